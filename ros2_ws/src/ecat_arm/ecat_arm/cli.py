@@ -1,0 +1,72 @@
+"""``ecat-arm``: the project's one command line (run, bench, report, replay, param, perf, sweep).
+
+Each subcommand lives in ``ecat_arm.commands.<name>`` with ``add_arguments(parser)`` and
+``run(args) -> int``. Exit codes: 0 success, 1 the run failed, 2 bad input.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from ecat_arm.environment import apply_defaults
+
+COMMANDS = {
+    'run': 'run an experiment: the whole graph, composed, one process per node, or in-process',
+    'bench': "reproduce the paper's tables (table1, harmonic, table2, all)",
+    'report': 'metrics, tables and figures from recorded bags',
+    'replay': 'republish a bag with its original QoS and /clock',
+    'param': 'list, get or set parameters of a running node',
+    'perf': 'measure real-time factor and latency of the graph',
+    'sweep': 'run an experiment over a grid of parameter values in parallel (in-process)',
+}
+
+
+class UsageError(Exception):
+    """Bad input found after argument parsing: printed as one line, exit code 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2 (argparse's own convention)
+        self.exit(2, f'{self.prog}: error: {message}\n')
+
+
+def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
+    parser = _Parser(prog='ecat-arm', description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest='command', metavar='COMMAND', parser_class=_Parser)
+    modules: dict[str, object] = {}
+    for name, help_text in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        try:
+            module = importlib.import_module(f'ecat_arm.commands.{name}')
+        except ModuleNotFoundError as exc:
+            if exc.name != f'ecat_arm.commands.{name}':
+                raise
+            continue
+        module.add_arguments(p)  # type: ignore[attr-defined]
+        modules[name] = module
+    return parser, modules
+
+
+def main(argv: list[str] | None = None) -> int:
+    apply_defaults()
+    parser, modules = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    module = modules.get(args.command)
+    if module is None:
+        print(f'ecat-arm {args.command}: not built yet', file=sys.stderr)
+        return 2
+    try:
+        return int(module.run(args))  # type: ignore[attr-defined]
+    except UsageError as exc:
+        print(f'ecat-arm {args.command}: {exc}', file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == '__main__':
+    sys.exit(main())

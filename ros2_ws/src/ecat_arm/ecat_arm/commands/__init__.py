@@ -1,0 +1,1 @@
+"""Subcommands of ``ecat-arm``; one module each (see ecat_arm.cli)."""

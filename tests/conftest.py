@@ -1,0 +1,64 @@
+"""Shared fixtures. Tests that start ROS nodes get a domain of their own and localhost discovery,
+so tests never hear each other, and every process they start is torn down."""
+from __future__ import annotations
+
+import itertools
+import os
+import subprocess
+import sys
+from pathlib import Path
+from typing import Iterator
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+_domains = itertools.count((os.getpid() % 50) * 4 + 20)
+
+
+def _next_domain() -> int:
+    # 20..232 avoids the default domain 0 and stays below Fast DDS's port limit (232).
+    return 20 + (next(_domains) - 20) % 212
+
+
+@pytest.fixture
+def ros_env() -> dict[str, str]:
+    """An environment for child processes: own ROS_DOMAIN_ID, localhost only, Fast DDS."""
+    env = dict(os.environ)
+    env.update({
+        'ROS_DOMAIN_ID': str(_next_domain()),
+        'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
+        'RMW_IMPLEMENTATION': 'rmw_fastrtps_cpp',
+        'AMENT_PREFIX_PATH': sys.prefix,
+        'PYTHONUNBUFFERED': '1',
+    })
+    return env
+
+
+@pytest.fixture
+def rclpy_context(ros_env: dict[str, str]) -> Iterator[object]:
+    """rclpy initialised in this process on a domain of its own; shut down afterwards."""
+    os.environ.update({k: ros_env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE',
+                                                'RMW_IMPLEMENTATION', 'AMENT_PREFIX_PATH')})
+    import rclpy
+    from rclpy.context import Context
+
+    context = Context()
+    rclpy.init(context=context, domain_id=int(ros_env['ROS_DOMAIN_ID']))
+    try:
+        yield context
+    finally:
+        rclpy.shutdown(context=context)
+
+
+@pytest.fixture
+def processes() -> Iterator[list[subprocess.Popen]]:
+    """Processes a test starts: appended here, killed (with their process groups) at teardown."""
+    started: list[subprocess.Popen] = []
+    yield started
+    for p in started:
+        if p.poll() is None:
+            try:
+                os.killpg(p.pid, 9)
+            except (ProcessLookupError, PermissionError):
+                p.kill()
+        p.wait(timeout=10)

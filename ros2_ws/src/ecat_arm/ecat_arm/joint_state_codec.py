@@ -1,0 +1,116 @@
+"""Fast CDR encoding/decoding of sensor_msgs/JointState with a fixed joint list.
+
+``rclpy.serialization.deserialize_message`` costs ~35 µs per 7-joint JointState (it builds Python
+lists, strings and arrays); at 1 kHz with seven servos each reading two state topics that alone is
+half the cycle budget. In a running graph the joint names never change, so the byte layout of a
+JointState is fixed except for the stamp and the numbers. :class:`JointStateCodec` learns that
+layout once from rclpy's own serializer (so it follows whatever CDR the rmw uses) and then
+
+- ``encode`` writes stamp and arrays into a preallocated template with ``struct.pack_into``;
+- ``decode_*`` checks the message against the template (names, frame id and array lengths must
+  match byte for byte, else :class:`LayoutMismatch`) and reads numbers at fixed offsets.
+
+The result is bit-identical to rclpy's serialization (tested).
+"""
+from __future__ import annotations
+
+import struct
+from typing import Sequence
+
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import JointState
+
+_STAMP = struct.Struct('<iI')
+
+
+class LayoutMismatch(ValueError):
+    """A message whose names, frame id or array lengths differ from the codec's layout."""
+
+
+def _find(blob: bytes, needle: bytes) -> int:
+    at = blob.find(needle)
+    if at < 0 or blob.find(needle, at + 1) >= 0:
+        raise RuntimeError('could not locate a JointState field in its serialization')
+    return at
+
+
+class JointStateCodec:
+    """Encoder/decoder for JointStates with these ``names`` and these array lengths.
+
+    ``with_position``/``with_velocity``/``with_effort`` say which arrays are present (full length)
+    or empty; e.g. a one-joint motor torque command has only ``effort``.
+    """
+
+    def __init__(self, names: Sequence[str], frame_id: str = '', *, with_position: bool = True,
+                 with_velocity: bool = True, with_effort: bool = True) -> None:
+        self.names = tuple(names)
+        n = self.n = len(self.names)
+        present = (with_position, with_velocity, with_effort)
+        # Distinct marker values locate each array in the serialized template.
+        markers = [[float(1000 * (f + 1) + i) + 0.5 for i in range(n)] if on else []
+                   for f, on in enumerate(present)]
+        msg = JointState()
+        msg.header.frame_id = frame_id
+        msg.name = list(self.names)
+        msg.position, msg.velocity, msg.effort = markers
+        blob = serialize_message(msg)
+        self._template = bytearray(blob)
+        self._offsets: list[int | None] = [
+            _find(blob, struct.pack(f'<{n}d', *m)) if m else None for m in markers]
+        self._array = struct.Struct(f'<{n}d')
+        # Everything after the stamp up to the first array must match exactly.
+        first = min((o for o in self._offsets if o is not None), default=len(blob))
+        self._fixed = bytes(blob[12:first])
+        self._fixed_end = first
+        self._size = len(blob)
+
+    @property
+    def size(self) -> int:
+        return self._size
+
+    # -- encoding --------------------------------------------------------------------------
+    def encode(self, sec: int, nanosec: int, position: Sequence[float] | None = None,
+               velocity: Sequence[float] | None = None,
+               effort: Sequence[float] | None = None) -> bytes:
+        """Serialized JointState with this stamp and arrays (each of length n, where present)."""
+        buf = self._template
+        _STAMP.pack_into(buf, 4, sec, nanosec)
+        for off, values in zip(self._offsets, (position, velocity, effort)):
+            if off is not None:
+                self._array.pack_into(buf, off, *values)  # type: ignore[misc]
+        return bytes(buf)
+
+    # -- decoding --------------------------------------------------------------------------
+    def _check(self, data: bytes) -> None:
+        if len(data) != self._size or data[12:self._fixed_end] != self._fixed:
+            raise LayoutMismatch(
+                f'JointState layout differs from the expected joints {list(self.names)}')
+
+    @staticmethod
+    def stamp(data: bytes) -> tuple[int, int]:
+        """(sec, nanosec) of a serialized message that starts with a std_msgs/Header."""
+        return _STAMP.unpack_from(data, 4)
+
+    def decode(self, data: bytes) -> tuple[int, int, tuple | None, tuple | None, tuple | None]:
+        """(sec, nanosec, position, velocity, effort); absent arrays are None."""
+        self._check(data)
+        sec, nsec = _STAMP.unpack_from(data, 4)
+        arrays = [self._array.unpack_from(data, off) if off is not None else None
+                  for off in self._offsets]
+        return sec, nsec, arrays[0], arrays[1], arrays[2]
+
+    def decode_joint(self, data: bytes, index: int) -> tuple[int, int, float, float, float]:
+        """(sec, nanosec, position[i], velocity[i], effort[i]) of one joint (NaN if absent)."""
+        self._check(data)
+        sec, nsec = _STAMP.unpack_from(data, 4)
+        vals = [struct.unpack_from('<d', data, off + 8 * index)[0] if off is not None
+                else float('nan') for off in self._offsets]
+        return sec, nsec, vals[0], vals[1], vals[2]
+
+
+def stamp_to_ns(sec: int, nanosec: int) -> int:
+    return sec * 1_000_000_000 + nanosec
+
+
+def ns_to_stamp(t_ns: int) -> tuple[int, int]:
+    return t_ns // 1_000_000_000, t_ns % 1_000_000_000

@@ -1,0 +1,189 @@
+"""A single-threaded executor with less per-message machinery, for the 1 kHz lock-step graph.
+
+rclpy's SingleThreadedExecutor builds a new wait set and wraps every callback in a Task for each
+message; measured on a 2-core machine that machinery, not DDS, limits a 1-state/7-command
+lock-step cycle to ~445 cycles/s. This executor keeps the same public interface (``add_node``,
+``spin``, ``spin_once``, ``spin_until_future_complete``, ``shutdown``) and semantics for plain
+(non-coroutine) callbacks, but
+
+- waits on subscriptions, timers and guard conditions with one reused wait set and calls their
+  callbacks directly, draining every queued message of a ready subscription;
+- serves services, clients and waitables (parameter services, QoS events) from a second wait
+  set polled without blocking every ``slow_period`` seconds: a parameter change still lands
+  within milliseconds, without 7 services per node on the 1 kHz path.
+
+Callbacks run in the calling thread, one at a time, in a fixed order for a given set of ready
+entities; coroutine callbacks are not supported (none of the project's nodes uses them).
+"""
+from __future__ import annotations
+
+import time
+from typing import Any, Callable, Optional
+
+from rclpy.executors import ExternalShutdownException, ShutdownException
+from rclpy.executors import Executor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
+from rclpy.subscription import Subscription
+
+
+def _run(coro_or_value: Any) -> None:
+    """Drive a coroutine that never awaits a pending future (rclpy's waitables) to its end."""
+    if hasattr(coro_or_value, 'send'):
+        try:
+            coro_or_value.send(None)
+        except StopIteration:
+            pass
+
+
+class LeanExecutor(Executor):
+    """Executor for many nodes in one process at a high message rate (see module docstring)."""
+
+    def __init__(self, *, context: Any = None, slow_period: float = 0.005) -> None:
+        super().__init__(context=context)
+        self._slow_period = slow_period
+        self._next_slow = 0.0
+        self._signature: tuple = ()
+        self._fast_ws: Any = None
+        self._slow_ws: Any = None
+
+    # -- entity bookkeeping ---------------------------------------------------------------
+    def _current_signature(self) -> tuple:
+        # Node keeps its entities in lists behind generator properties; their lengths are cheap.
+        return tuple((id(n), len(n._subscriptions), len(n._timers), len(n._guards),
+                      len(n._services), len(n._clients), sum(1 for _ in n.waitables))
+                     for n in self.get_nodes())
+
+    def _rebuild(self) -> None:
+        nodes = self.get_nodes()
+        self._subs = [s for n in nodes for s in n.subscriptions]
+        self._timers = [t for n in nodes for t in n.timers]
+        self._guards = [g for n in nodes for g in n.guards] + [self._guard, self._sigint_gc]
+        self._services = [s for n in nodes for s in n.services]
+        self._clients = [c for n in nodes for c in n.clients]
+        self._waitables = [w for n in nodes for w in n.waitables]
+        self._sub_by_ptr = {s.handle.pointer: s for s in self._subs}
+        self._timer_by_ptr = {t.handle.pointer: t for t in self._timers}
+        self._srv_by_ptr = {s.handle.pointer: s for s in self._services}
+        self._cli_by_ptr = {c.handle.pointer: c for c in self._clients}
+        with self._context.handle:
+            self._fast_ws = _rclpy.WaitSet(len(self._subs), len(self._guards), len(self._timers),
+                                           0, 0, 0, self._context.handle)
+            n_events = sum(w.get_num_entities().num_events for w in self._waitables)
+            n_subs = sum(w.get_num_entities().num_subscriptions for w in self._waitables)
+            self._slow_ws = _rclpy.WaitSet(n_subs, 0, 0, len(self._clients), len(self._services),
+                                           n_events, self._context.handle)
+        self._signature = self._current_signature()
+
+    # -- spinning ---------------------------------------------------------------------------
+    def spin_once(self, timeout_sec: Optional[float] = None) -> None:
+        """Wait up to ``timeout_sec`` (None: forever) for work and execute all that is ready."""
+        if self._is_shutdown:
+            raise ShutdownException()
+        if not self._context.ok():
+            raise ExternalShutdownException()
+        if self._fast_ws is None or self._current_signature() != self._signature:
+            self._rebuild()
+        now = time.monotonic()
+        if now >= self._next_slow:
+            self._next_slow = now + self._slow_period
+            self._serve_slow()
+        wait_ns = -1 if timeout_sec is None or timeout_sec < 0 else int(timeout_sec * 1e9)
+        # Never block past the next slow poll, so services stay responsive.
+        slow_ns = int((self._next_slow - now) * 1e9)
+        wait_ns = slow_ns if wait_ns < 0 else min(wait_ns, slow_ns)
+        ws = self._fast_ws
+        ws.clear_entities()
+        for s in self._subs:
+            ws.add_subscription(s.handle)
+        for g in self._guards:
+            ws.add_guard_condition(g.handle)
+        for t in self._timers:
+            ws.add_timer(t.handle)
+        ws.wait(max(wait_ns, 0))
+        if self._is_shutdown:
+            raise ShutdownException()
+        if not self._context.ok():
+            raise ExternalShutdownException()
+        for ptr in ws.get_ready_entities('timer'):
+            tmr = self._timer_by_ptr.get(ptr)
+            if tmr is not None and tmr.handle.is_timer_ready():
+                tmr.handle.call_timer()
+                tmr.callback()
+        for ptr in ws.get_ready_entities('subscription'):
+            sub = self._sub_by_ptr.get(ptr)
+            if sub is not None:
+                self._drain(sub)
+        ready_guards = ws.get_ready_entities('guard_condition')
+        if ready_guards:
+            for g in self._guards:
+                if g.handle.pointer in ready_guards and g.callback is not None:
+                    g.callback()
+
+    @staticmethod
+    def _drain(sub: Subscription) -> None:
+        take = sub.handle.take_message
+        callback: Callable[..., None] = sub.callback
+        with_info = sub._callback_type is not Subscription.CallbackType.MessageOnly
+        while True:
+            taken = take(sub.msg_type, sub.raw)
+            if taken is None:
+                return
+            if with_info:
+                callback(taken[0], taken[1])
+            else:
+                callback(taken[0])
+
+    def _serve_slow(self) -> None:
+        """Poll services, clients and waitables without blocking."""
+        if not (self._services or self._clients or self._waitables):
+            return
+        ws = self._slow_ws
+        ws.clear_entities()
+        for s in self._services:
+            ws.add_service(s.handle)
+        for c in self._clients:
+            ws.add_client(c.handle)
+        for w in self._waitables:
+            w.add_to_wait_set(ws)
+        ws.wait(0)
+        for ptr in ws.get_ready_entities('service'):
+            srv = self._srv_by_ptr.get(ptr)
+            if srv is None:
+                continue
+            request, header = srv.handle.service_take_request(srv.srv_type.Request)
+            if header is not None:
+                response = srv.callback(request, srv.srv_type.Response())
+                srv.send_response(response, header)
+        for ptr in ws.get_ready_entities('client'):
+            cli = self._cli_by_ptr.get(ptr)
+            if cli is None:
+                continue
+            header, response = cli.handle.take_response(cli.srv_type.Response)
+            if header is not None:
+                try:
+                    future = cli.get_pending_request(header.request_id.sequence_number)
+                except KeyError:
+                    continue
+                future._set_executor(self)
+                future.set_result(response)
+        for w in self._waitables:
+            if w.is_ready(ws):
+                _run(w.execute(w.take_data()))
+
+    def spin_until_future_complete(self, future: Any, timeout_sec: Optional[float] = None) -> None:
+        deadline = None if timeout_sec is None else time.monotonic() + timeout_sec
+        while self._context.ok() and not future.done():
+            remaining = None if deadline is None else deadline - time.monotonic()
+            if remaining is not None and remaining <= 0:
+                return
+            self.spin_once(remaining)
+
+    def spin(self) -> None:
+        while self._context.ok() and not self._is_shutdown:
+            self.spin_once()
+
+    def add_node(self, node: Node) -> bool:
+        added = super().add_node(node)
+        self._signature = ()
+        return added

@@ -1,0 +1,263 @@
+"""CiA 402 (IEC 61800-7-201) power drive state machine of one servo drive.
+
+The drive is commanded by the controlword (object 0x6040) and reports its state in the
+statusword (0x6041). Device control commands are decoded from the controlword bits
+(0 switch on, 1 enable voltage, 2 quick stop - active low, 3 enable operation, 7 fault reset)
+under the standard's masks::
+
+    command                     mask   value   e.g.
+    Shutdown                    0x87   0x06    0x06
+    Switch on / Disable op.     0x8F   0x07    0x07
+    Enable operation            0x8F   0x0F    0x0F
+    Disable voltage             0x82   0x00    0x00
+    Quick stop                  0x86   0x02    0x02
+    Fault reset                 rising edge 0 -> 1 of bit 7 (0x80)
+
+The state transitions (the standard's numbers in brackets) are the rows of :data:`TRANSITIONS`;
+a command that has no row for the current state is ignored, as the standard requires::
+
+    Not ready to switch on --(automatic, first cycle) [1]--> Switch on disabled
+    Switch on disabled --Shutdown [2]--> Ready to switch on
+    Ready to switch on --Switch on [3]--> Switched on
+    Ready to switch on --Enable operation [3+4]--> Operation enabled
+    Ready to switch on --Disable voltage | Quick stop [7]--> Switch on disabled
+    Switched on --Enable operation [4]--> Operation enabled
+    Switched on --Shutdown [6]--> Ready to switch on
+    Switched on --Disable voltage | Quick stop [10]--> Switch on disabled
+    Operation enabled --Disable operation [5]--> Switched on
+    Operation enabled --Shutdown [8]--> Ready to switch on
+    Operation enabled --Disable voltage [9]--> Switch on disabled
+    Operation enabled --Quick stop [11]--> Quick stop active
+    Quick stop active --Disable voltage [12]--> Switch on disabled
+    Quick stop active --Enable operation [16]--> Operation enabled
+    any state --fault [13]--> Fault reaction active --(automatic) [14]--> Fault
+    Fault --Fault reset edge [15]--> Switch on disabled
+
+Quick stop follows option code 6 of 0x605A (stop, then stay in Quick stop active until the
+master sends Disable voltage or Enable operation). The fault reaction stops the drive like a
+quick stop and lasts ``fault_reaction_cycles`` cycles, then the drive is in Fault.
+
+The holding brake follows the standard's automatic brake control: it is released only in
+Operation enabled and closes in every other state (Quick stop active and the fault reaction
+included). Torque is produced only in Operation enabled with modes of operation display
+(0x6061) = Cyclic synchronous torque (CST, 10).
+
+Fault codes are CiA 301 emergency error codes as reported in the error code object 0x603F.
+"""
+from __future__ import annotations
+
+import enum
+from typing import Final
+
+
+class State(enum.Enum):
+    """The eight CiA 402 power states."""
+
+    NOT_READY_TO_SWITCH_ON = 'Not ready to switch on'
+    SWITCH_ON_DISABLED = 'Switch on disabled'
+    READY_TO_SWITCH_ON = 'Ready to switch on'
+    SWITCHED_ON = 'Switched on'
+    OPERATION_ENABLED = 'Operation enabled'
+    QUICK_STOP_ACTIVE = 'Quick stop active'
+    FAULT_REACTION_ACTIVE = 'Fault reaction active'
+    FAULT = 'Fault'
+
+
+class Command(enum.Enum):
+    """Device control commands carried by the controlword (bit 7 low)."""
+
+    SHUTDOWN = 'Shutdown'
+    SWITCH_ON = 'Switch on / Disable operation'
+    ENABLE_OPERATION = 'Enable operation'
+    DISABLE_VOLTAGE = 'Disable voltage'
+    QUICK_STOP = 'Quick stop'
+
+
+#: Controlword values the master sends for each command (the canonical encodings).
+CONTROLWORD: Final[dict[Command, int]] = {
+    Command.SHUTDOWN: 0x06,
+    Command.SWITCH_ON: 0x07,
+    Command.ENABLE_OPERATION: 0x0F,
+    Command.DISABLE_VOLTAGE: 0x00,
+    Command.QUICK_STOP: 0x02,
+}
+CW_FAULT_RESET: Final = 0x80
+
+# (mask, value) that identifies each command; the five patterns are mutually exclusive.
+_COMMAND_PATTERNS: Final = (
+    (Command.DISABLE_VOLTAGE, 0x82, 0x00),
+    (Command.QUICK_STOP, 0x86, 0x02),
+    (Command.SHUTDOWN, 0x87, 0x06),
+    (Command.SWITCH_ON, 0x8F, 0x07),
+    (Command.ENABLE_OPERATION, 0x8F, 0x0F),
+)
+
+#: Statusword pattern of each state: (mask, value) as in the standard.
+STATUSWORD_PATTERN: Final[dict[State, tuple[int, int]]] = {
+    State.NOT_READY_TO_SWITCH_ON: (0x4F, 0x00),
+    State.SWITCH_ON_DISABLED: (0x4F, 0x40),
+    State.READY_TO_SWITCH_ON: (0x6F, 0x21),
+    State.SWITCHED_ON: (0x6F, 0x23),
+    State.OPERATION_ENABLED: (0x6F, 0x27),
+    State.QUICK_STOP_ACTIVE: (0x6F, 0x07),
+    State.FAULT_REACTION_ACTIVE: (0x4F, 0x0F),
+    State.FAULT: (0x4F, 0x08),
+}
+
+SW_VOLTAGE_ENABLED: Final = 1 << 4
+SW_WARNING: Final = 1 << 7
+SW_REMOTE: Final = 1 << 9
+SW_INTERNAL_LIMIT_ACTIVE: Final = 1 << 11
+
+# States in which the power stage is supplied (statusword bit 4).
+_VOLTAGE_STATES: Final = frozenset({
+    State.READY_TO_SWITCH_ON, State.SWITCHED_ON, State.OPERATION_ENABLED,
+    State.QUICK_STOP_ACTIVE, State.FAULT_REACTION_ACTIVE,
+})
+
+#: Transition table: (state, command) -> (next state, the standard's transition number).
+TRANSITIONS: Final[dict[tuple[State, Command], tuple[State, str]]] = {
+    (State.SWITCH_ON_DISABLED, Command.SHUTDOWN): (State.READY_TO_SWITCH_ON, '2'),
+    (State.READY_TO_SWITCH_ON, Command.SWITCH_ON): (State.SWITCHED_ON, '3'),
+    (State.READY_TO_SWITCH_ON, Command.ENABLE_OPERATION): (State.OPERATION_ENABLED, '3+4'),
+    (State.READY_TO_SWITCH_ON, Command.DISABLE_VOLTAGE): (State.SWITCH_ON_DISABLED, '7'),
+    (State.READY_TO_SWITCH_ON, Command.QUICK_STOP): (State.SWITCH_ON_DISABLED, '7'),
+    (State.SWITCHED_ON, Command.ENABLE_OPERATION): (State.OPERATION_ENABLED, '4'),
+    (State.SWITCHED_ON, Command.SHUTDOWN): (State.READY_TO_SWITCH_ON, '6'),
+    (State.SWITCHED_ON, Command.DISABLE_VOLTAGE): (State.SWITCH_ON_DISABLED, '10'),
+    (State.SWITCHED_ON, Command.QUICK_STOP): (State.SWITCH_ON_DISABLED, '10'),
+    (State.OPERATION_ENABLED, Command.SWITCH_ON): (State.SWITCHED_ON, '5'),
+    (State.OPERATION_ENABLED, Command.SHUTDOWN): (State.READY_TO_SWITCH_ON, '8'),
+    (State.OPERATION_ENABLED, Command.DISABLE_VOLTAGE): (State.SWITCH_ON_DISABLED, '9'),
+    (State.OPERATION_ENABLED, Command.QUICK_STOP): (State.QUICK_STOP_ACTIVE, '11'),
+    (State.QUICK_STOP_ACTIVE, Command.DISABLE_VOLTAGE): (State.SWITCH_ON_DISABLED, '12'),
+    (State.QUICK_STOP_ACTIVE, Command.ENABLE_OPERATION): (State.OPERATION_ENABLED, '16'),
+}
+
+MODE_CST: Final = 10  # modes of operation 0x6060: cyclic synchronous torque
+
+# CiA 301 emergency error codes (0x603F) of the faults the emulation raises.
+FAULT_SYNC_MANAGER_WATCHDOG: Final = 0x8250  # RPDO timeout
+FAULT_NON_FINITE_TARGET: Final = 0xFF01      # device specific: invalid target torque
+FAULT_DRIVE_DROPPED_OUT: Final = 0x8100      # communication, generic
+FAULT_NON_FINITE_FEEDBACK: Final = 0x7300    # sensor, generic
+
+
+def decode_command(controlword: int) -> Command | None:
+    """The device control command in ``controlword``, or None if it encodes none (e.g. bit 7
+    set, which is the fault-reset bit and masks every other command)."""
+    for command, mask, value in _COMMAND_PATTERNS:
+        if controlword & mask == value:
+            return command
+    return None
+
+
+def state_from_statusword(statusword: int) -> State:
+    """The state a statusword reports (the inverse of :data:`STATUSWORD_PATTERN`)."""
+    for state, (mask, value) in STATUSWORD_PATTERN.items():
+        if statusword & mask == value:
+            return state
+    raise ValueError(f'statusword 0x{statusword:04X} encodes no CiA 402 state')
+
+
+class Cia402Drive:
+    """One drive's CiA 402 state machine, fault record and brake/torque gating.
+
+    Call :meth:`step` once per bus cycle with the controlword and modes of operation the drive
+    holds in its process data buffer (the last ones received: a drive re-evaluates its buffer
+    every cycle, so a repeated controlword is harmless and produces no second fault-reset edge).
+    :meth:`fault` is called by whoever detects a fault (watchdog, invalid data, lost drive)
+    before that cycle's :meth:`step`; the statusword then shows Fault reaction active for
+    ``fault_reaction_cycles`` cycles (0: Fault at once) and Fault afterwards.
+    """
+
+    def __init__(self, name: str = 'drive', fault_reaction_cycles: int = 1) -> None:
+        if isinstance(fault_reaction_cycles, bool) or not isinstance(fault_reaction_cycles, int) \
+                or fault_reaction_cycles < 0:
+            raise ValueError(f'{name}: fault_reaction_cycles must be an integer >= 0, '
+                             f'got {fault_reaction_cycles!r}')
+        self.name = name
+        self.fault_reaction_cycles = fault_reaction_cycles
+        self.state = State.NOT_READY_TO_SWITCH_ON
+        self.mode_display = 0
+        self.fault_code = 0
+        self.fault_cause = ''
+        self._reaction_cycles_left = 0
+        self._fault_reset_bit = False
+
+    def step(self, controlword: int, mode_of_operation: int) -> State:
+        """Advance one cycle with the buffered RxPDO; returns the new state.
+
+        Raises ValueError if ``controlword`` is not a uint16 or ``mode_of_operation`` not an int8.
+        """
+        if not 0 <= controlword <= 0xFFFF:
+            raise ValueError(f'{self.name}: controlword must be a uint16, got {controlword!r}')
+        if not -128 <= mode_of_operation <= 127:
+            raise ValueError(f'{self.name}: modes of operation must be an int8, '
+                             f'got {mode_of_operation!r}')
+        self.mode_display = int(mode_of_operation)
+        reset_bit = bool(controlword & CW_FAULT_RESET)
+        reset_edge = reset_bit and not self._fault_reset_bit
+        self._fault_reset_bit = reset_bit
+        state = self.state
+        if state is State.NOT_READY_TO_SWITCH_ON:
+            self.state = State.SWITCH_ON_DISABLED  # [1] self-test done
+        elif state is State.FAULT_REACTION_ACTIVE:
+            if self._reaction_cycles_left > 0:
+                self._reaction_cycles_left -= 1
+            else:
+                self.state = State.FAULT  # [14]
+        elif state is State.FAULT:
+            if reset_edge:
+                self.state = State.SWITCH_ON_DISABLED  # [15]
+                self.fault_code = 0
+                self.fault_cause = ''
+        else:
+            command = decode_command(int(controlword))
+            if command is not None:
+                self.state = TRANSITIONS.get((state, command), (state, ''))[0]
+        return self.state
+
+    def fault(self, code: int, cause: str) -> None:
+        """Raise a fault [13]: Fault reaction active (torque off, brake closing), then Fault.
+
+        A drive already reacting to or holding a fault keeps its first code and cause.
+        """
+        if self.state in (State.FAULT_REACTION_ACTIVE, State.FAULT):
+            return
+        self.state = State.FAULT_REACTION_ACTIVE
+        self.fault_code = int(code)
+        self.fault_cause = cause
+        # The step() of the cycle that raised the fault counts as the first reaction cycle.
+        self._reaction_cycles_left = self.fault_reaction_cycles
+        if self._reaction_cycles_left == 0:
+            self.state = State.FAULT
+
+    @property
+    def statusword(self) -> int:
+        """Statusword 0x6041: the state's pattern, bit 4 voltage enabled, bit 9 remote.
+
+        Bits 7 (warning) and 11 (internal limit active) depend on the process data and are
+        added by the bus (see :data:`SW_WARNING`, :data:`SW_INTERNAL_LIMIT_ACTIVE`).
+        """
+        word = STATUSWORD_PATTERN[self.state][1]
+        if self.state in _VOLTAGE_STATES:
+            word |= SW_VOLTAGE_ENABLED
+        if self.state is not State.NOT_READY_TO_SWITCH_ON:
+            word |= SW_REMOTE
+        return word
+
+    @property
+    def torque_enabled(self) -> bool:
+        """True when the target torque is applied: Operation enabled in CST mode."""
+        return self.state is State.OPERATION_ENABLED and self.mode_display == MODE_CST
+
+    @property
+    def brake_engaged(self) -> bool:
+        """True when the holding brake is closed (every state but Operation enabled)."""
+        return self.state is not State.OPERATION_ENABLED
+
+    @property
+    def faulted(self) -> bool:
+        """True in Fault reaction active and Fault."""
+        return self.state in (State.FAULT_REACTION_ACTIVE, State.FAULT)

@@ -1,0 +1,85 @@
+"""Composed graph: every node of a run in one process, on one LeanExecutor.
+
+``python -m ecat_arm.composition PARAMS_FILE NODE...`` creates the nodes with the parameters of
+PARAMS_FILE (a ROS parameter file keyed by node name, as the launcher writes it), spins them
+together and exits with the hardware's exit code once it has run its duration, or 0 on
+SIGINT/SIGTERM after tearing every node down (the recorder last, so its bag is finalised).
+"""
+from __future__ import annotations
+
+import signal
+import sys
+from typing import Any
+
+import rclpy
+from ecat_arm_core.config import ConfigError, load_param_file
+from rclpy.executors import ExternalShutdownException
+from rclpy.parameter import Parameter
+
+from ecat_arm import graph
+from ecat_arm.environment import apply_defaults
+from ecat_arm.lean_executor import LeanExecutor
+
+
+def _interrupt(_signum: int, _frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
+def build(nodes: list[str], params: dict[str, dict[str, object]], context: Any) -> dict[str, Any]:
+    """Create the nodes (the hardware last: it waits for the others), in ``context``."""
+    created: dict[str, Any] = {}
+    for name in sorted(nodes, key=lambda n: n == 'hardware'):
+        overrides = [Parameter(k, value=v) for k, v in params.get(name, {}).items()
+                     if v != []]
+        overrides.append(Parameter('use_sim_time', value=True))
+        created[name] = graph.create_node(name, context=context, parameter_overrides=overrides)
+    return created
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if len(argv) < 2:
+        print('usage: python -m ecat_arm.composition PARAMS_FILE NODE...', file=sys.stderr)
+        return 2
+    apply_defaults()
+    signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        params = load_param_file(argv[0])
+    except ConfigError as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        return 2
+    code = 0
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    executor = LeanExecutor(context=context)
+    created: dict[str, Any] = {}
+    try:
+        created = build(argv[1:], params, context)
+        for node in created.values():
+            executor.add_node(node)
+        hardware = created.get('hardware')
+        if hardware is None:
+            executor.spin()
+        else:
+            executor.spin_until_future_complete(hardware.finished)
+            code = int(hardware.finished.result() or 0) if hardware.finished.done() else 1
+    except ValueError as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        code = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        for name in sorted(created, key=lambda n: n == 'recorder'):
+            node = created[name]
+            close = getattr(node, 'close', None)
+            if close is not None:
+                close()
+            node.destroy_node()
+        executor.shutdown()
+        if context.ok():
+            rclpy.shutdown(context=context)
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,344 @@
+"""``hardware``: the emulated EtherCAT arm as a ROS node (a thin wrapper of ArmHardware).
+
+Each bus cycle k the node publishes ``/clock`` (t_k), ``/joint_states``, ``/motor_states``,
+``/ft_sensor/wrench`` and ``/hardware/true_friction``, all stamped t_k, and then
+
+- **lock-step** (default): waits until it holds a command stamped t_k from every commanded
+  drive (not braked, enabled), then integrates the plant to t_{k+1} and publishes the next
+  state. A drive whose command has not come within ``lockstep_timeout`` (wall clock) loses that
+  frame — it keeps its previous target, as a real drive does on a working-counter error — and
+  after ``lockstep_max_misses`` consecutive losses it is no longer waited for (its sync-manager
+  watchdog then trips in simulated time) until it sends again;
+- **real-time**: a wall-clock timer runs the cycle at 1/h with the newest commands, and counts
+  deadline misses and the state-to-command latency, as an EtherCAT master does.
+
+Before cycle 0 the node waits until the nodes in ``wait_for_nodes`` are up and matched, so no
+message of the run is lost. ``/diagnostics`` reports every drive (CiA 402 state, statusword,
+fault cause, working counter, lost frames, clamped commands) every ``diagnostics_period`` and at
+once on a drive state change. Services ``~/enable``, ``~/disable``, ``~/reset_faults``.
+"""
+from __future__ import annotations
+
+import math
+import struct
+import time
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from ecat_arm_core.hardware import HARDWARE_PARAMETERS, ArmHardware
+from ecat_arm_core.parameters import ParamSpec, Value
+from geometry_msgs.msg import WrenchStamped
+from rclpy.node import Node
+from rclpy.task import Future
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from ecat_arm.joint_state_codec import JointStateCodec, LayoutMismatch, ns_to_stamp
+from ecat_arm.node_runtime import STATE_QOS, run_node
+from ecat_arm.parameter_binding import ParameterBinding
+
+NODE_PARAMETERS: tuple[ParamSpec, ...] = (
+    ParamSpec('duration', 0.0, 'stop after this much simulated time (s); 0 runs until stopped',
+              0.0, 1e6, read_only=True),
+    ParamSpec('lockstep_timeout', 0.5, 'wall-clock wait for a cycle\'s commands before the frame '
+              'is counted lost (s)', 0.001, 60.0),
+    ParamSpec('lockstep_max_misses', 3, 'consecutive lost frames after which a drive is no longer '
+              'waited for', 1, 1000),
+    ParamSpec('wait_for_nodes', [], 'nodes that must be up and matched before cycle 0',
+              item_type=str, read_only=True),
+    ParamSpec('startup_timeout', 30.0, 'how long to wait for wait_for_nodes (s)', 0.1, 600.0,
+              read_only=True),
+    ParamSpec('diagnostics_period', 0.1, 'simulated time between /diagnostics messages (s)',
+              0.001, 10.0),
+)
+PARAMETERS: tuple[ParamSpec, ...] = tuple(HARDWARE_PARAMETERS) + NODE_PARAMETERS
+_PLANT_NAMES = frozenset(s.name for s in HARDWARE_PARAMETERS)
+_CLOCK = struct.Struct('<4siI')
+_CDR_LE = b'\x00\x01\x00\x00'
+
+
+class HardwareNode(Node):
+    """The ``hardware`` node (see module docstring)."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('hardware', **kwargs)
+        self._hw: ArmHardware | None = None
+        self.params = ParameterBinding(self, PARAMETERS, validate_extra=self._refuse_plant_change)
+        p = self.params.values
+        self._hw = hw = ArmHardware({k: v for k, v in p.items() if k in _PLANT_NAMES})
+        self.finished: Future = Future()
+        self.exit_code = 0
+        names = list(hw.joint_names)
+        self._n = n = hw.n
+        self._h_ns = int(round(hw.cycle_time * 1e9))
+        self._realtime = p.get('mode') == 'realtime'
+        self._state_codec = JointStateCodec(names)
+        self._truth_codec = JointStateCodec(
+            names + ['contact_force_x', 'contact_force_y', 'contact_force_z'],
+            with_position=False, with_velocity=False)
+        self._wrench = WrenchStamped()
+        self._wrench.header.frame_id = 'ft_sensor'
+        self._pub_clock = self.create_publisher(Clock, '/clock', STATE_QOS)
+        self._pub_joint = self.create_publisher(JointState, '/joint_states', STATE_QOS)
+        self._pub_motor = self.create_publisher(JointState, '/motor_states', STATE_QOS)
+        self._pub_wrench = self.create_publisher(WrenchStamped, '/ft_sensor/wrench', STATE_QOS)
+        self._pub_truth = self.create_publisher(JointState, '/hardware/true_friction', STATE_QOS)
+        self._pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', STATE_QOS)
+        self._cmd = np.zeros(n)
+        self._received = np.zeros(n, dtype=bool)
+        self._misses = np.zeros(n, dtype=np.int64)
+        self._cmd_codecs = [JointStateCodec([name], with_position=False, with_velocity=False)
+                            for name in names]
+        self._cmd_subs = [
+            self.create_subscription(JointState, f'/{name}/motor_torque_command',
+                                     self._command_callback(i), STATE_QOS, raw=True)
+            for i, name in enumerate(names)]
+        self.create_service(Trigger, '~/enable', self._service(hw.enable))
+        self.create_service(Trigger, '~/disable', self._service(hw.disable))
+        self._commanded = hw.commanded_joints().copy()
+        self._gone = np.zeros(n, dtype=bool)
+        self._t_ns = 0
+        self._cycle_started = 0.0
+        self._dropped_warned = 0.0
+        self.create_service(Trigger, '~/reset_faults', self._service(hw.reset_faults))
+        self._started = False
+        self._startup_deadline = time.monotonic() + float(p['startup_timeout'])
+        self._settle_until: float | None = None
+        self._last_diag_ns = -10**18
+        self._last_states: tuple = ()
+        self.lockstep_timeouts = 0
+        self.deadline_misses = 0
+        self.latencies_us: list[float] = []
+        self._published_at = 0.0
+        self._duration_ns = int(round(float(p['duration']) * 1e9))
+        self._startup_timer = self.create_timer(0.02, self._startup_check)
+
+    # -- parameters ------------------------------------------------------------------------
+    def _refuse_plant_change(self, proposed: dict[str, Value]) -> str | None:
+        if self._hw is None:
+            return None
+        for name in _PLANT_NAMES:
+            if proposed.get(name) != self.params.values.get(name):
+                return f'{name} is a plant parameter, fixed while the hardware runs'
+        return None
+
+    # -- start-up ----------------------------------------------------------------------------
+    def _startup_check(self) -> None:
+        if self._started:
+            return
+        missing = self._graph_missing()
+        now = time.monotonic()
+        if missing:
+            self._settle_until = None
+            if now > self._startup_deadline:
+                self.get_logger().error(f'graph did not come up: {missing}')
+                self.exit_code = 1
+                self._finish()
+            return
+        # Matching is asynchronous on both sides: give the readers a moment more.
+        if self._settle_until is None:
+            self._settle_until = now + 0.2
+        if now >= self._settle_until:
+            self._started = True
+            self._startup_timer.cancel()
+            self.destroy_timer(self._startup_timer)
+            self._begin()
+
+    def _graph_missing(self) -> str:
+        """What the graph still lacks before cycle 0 ('' when complete)."""
+        expected = list(self.params.values['wait_for_nodes'])  # type: ignore[arg-type]
+        present = set(self.get_node_names())
+        absent = [n for n in expected if n not in present]
+        if absent:
+            return 'nodes not up: ' + ', '.join(absent)
+        needed: dict[str, int] = {}
+        for node in expected:
+            try:
+                topics = self.get_subscriber_names_and_types_by_node(node, '/')
+            except Exception:  # the node vanished between the two graph queries
+                return f'node {node} not ready'
+            for topic, _types in topics:
+                needed[topic] = needed.get(topic, 0) + 1
+        for pub in (self._pub_clock, self._pub_joint, self._pub_motor, self._pub_wrench,
+                    self._pub_truth, self._pub_diag):
+            want = needed.get(pub.topic_name, 0)
+            if pub.get_subscription_count() < want:
+                return f'{pub.topic_name}: {pub.get_subscription_count()}/{want} matched'
+        for i, sub in enumerate(self._cmd_subs):
+            if self._commanded[i] and f'{self._cmd_codecs[i].names[0]}_torque_servo' in expected:
+                if sub.get_publisher_count() < 1:
+                    return f'{sub.topic_name}: no publisher'
+        return ''
+
+    def _begin(self) -> None:
+        self.get_logger().info(
+            f'{"real-time" if self._realtime else "lock-step"} at h = '
+            f'{self._h_ns / 1e6:g} ms, commanded joints: '
+            f'{[self._state_codec.names[i] for i in np.flatnonzero(self._commanded)]}')
+        self._publish_state()
+        if self._realtime:
+            self._next_tick = time.monotonic() + self._h_ns * 1e-9
+            self.create_timer(self._h_ns * 1e-9, self._realtime_tick)
+        else:
+            self.create_timer(0.001, self._lockstep_watchdog)
+
+    # -- the cycle ---------------------------------------------------------------------------
+    def _publish_state(self) -> None:
+        hw = self._hw
+        assert hw is not None
+        s = hw.state()
+        self._t_ns = t_ns = hw.cycle * self._h_ns
+        sec, nsec = ns_to_stamp(t_ns)
+        self._pub_clock.publish(_CLOCK.pack(_CDR_LE, sec, nsec))
+        self._pub_joint.publish(self._state_codec.encode(sec, nsec, s.q, s.dq, s.tau))
+        self._pub_motor.publish(self._state_codec.encode(sec, nsec, s.qm, s.vm, s.tau_m))
+        w = self._wrench
+        w.header.stamp.sec, w.header.stamp.nanosec = sec, nsec
+        f, m = w.wrench.force, w.wrench.torque
+        f.x, f.y, f.z, m.x, m.y, m.z = (float(x) for x in s.wrench)
+        self._pub_wrench.publish(w)
+        self._pub_truth.publish(self._truth_codec.encode(
+            sec, nsec, effort=list(s.friction) + list(s.contact_force)))
+        self._publish_diagnostics(t_ns)
+        self._received[:] = False
+        self._cycle_started = self._published_at = time.monotonic()
+
+    def _command_callback(self, i: int):
+        codec = self._cmd_codecs[i]
+
+        def on_command(data: bytes) -> None:
+            try:
+                sec, nsec, _q, _v, effort = codec.decode_joint(data, 0)
+            except LayoutMismatch as exc:
+                self._warn_dropped(f'dropped a command on {self._cmd_subs[i].topic_name}: {exc}')
+                return
+            if self._realtime:
+                self._cmd[i] = effort
+                if not self._received[i]:
+                    self.latencies_us.append((time.monotonic() - self._published_at) * 1e6)
+                self._received[i] = True
+                return
+            if sec * 1_000_000_000 + nsec != self._t_ns or not self._started:
+                return  # late answer to a frame already lost
+            self._cmd[i] = effort
+            self._received[i] = True
+            self._misses[i] = 0
+            self._gone[i] = False
+            if not np.any(self._commanded & ~self._gone & ~self._received):
+                self._advance()
+        return on_command
+
+    def _warn_dropped(self, text: str) -> None:
+        now = time.monotonic()
+        if now - self._dropped_warned > 1.0:
+            self._dropped_warned = now
+            self.get_logger().warning(text)
+
+    def _advance(self) -> None:
+        hw = self._hw
+        assert hw is not None
+        hw.step(self._cmd, self._received)
+        self._commanded = hw.commanded_joints()
+        if self._duration_ns and hw.cycle * self._h_ns >= self._duration_ns:
+            self._publish_state()
+            self._finish()
+            return
+        self._publish_state()
+
+    def _lockstep_watchdog(self) -> None:
+        """Runs every millisecond: free-runs the plant while no drive is waited for (all braked
+        or faulted), and counts a frame lost when its commands are overdue."""
+        if self.finished.done() or not self._started:
+            return
+        need = self._commanded & ~self._gone
+        if not np.any(need):
+            burst_end = time.monotonic() + 0.0005  # then let the executor serve the rest
+            while not self.finished.done() and time.monotonic() < burst_end:
+                self._advance()
+                if np.any(self._commanded & ~self._gone):
+                    break
+            return
+        if time.monotonic() - self._cycle_started < float(self.params.values['lockstep_timeout']):
+            return
+        late = need & ~self._received
+        self.lockstep_timeouts += 1
+        self._misses[late] += 1
+        gone = late & (self._misses >= int(self.params.values['lockstep_max_misses']))
+        if np.any(gone):
+            self._gone |= gone
+            self.get_logger().error(
+                'no command from ' + ', '.join(self._state_codec.names[i]
+                                               for i in np.flatnonzero(gone))
+                + ': no longer waiting for them (their drives\' watchdogs will trip)')
+        self._advance()
+
+    def _realtime_tick(self) -> None:
+        if self.finished.done():
+            return
+        now = time.monotonic()
+        late = now - self._next_tick
+        h = self._h_ns * 1e-9
+        if late > h:
+            missed = int(late / h)
+            self.deadline_misses += missed
+            self._next_tick += missed * h
+        self._next_tick += h
+        self._advance()
+
+    def _finish(self) -> None:
+        if not self.finished.done():
+            self.finished.set_result(self.exit_code)
+
+    # -- diagnostics and services --------------------------------------------------------------
+    def _publish_diagnostics(self, t_ns: int) -> None:
+        hw = self._hw
+        assert hw is not None
+        drives = hw.diagnostics()
+        states = tuple(d.get('state') for d in drives)
+        period_ns = int(float(self.params.values['diagnostics_period']) * 1e9)
+        if states == self._last_states and t_ns - self._last_diag_ns < period_ns:
+            return
+        self._last_states = states
+        self._last_diag_ns = t_ns
+        msg = DiagnosticArray()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = ns_to_stamp(t_ns)
+        for d in drives:
+            fault = str(d.get('fault', '') or '')
+            status = DiagnosticStatus(
+                level=DiagnosticStatus.ERROR if fault else DiagnosticStatus.OK,
+                name=f'hardware: drive {d.get("name")}', hardware_id=str(d.get('name')),
+                message=fault or str(d.get('state')))
+            status.values = [KeyValue(key=str(k), value=str(v)) for k, v in d.items()]
+            msg.status.append(status)
+        bus = DiagnosticStatus(level=DiagnosticStatus.OK, name='hardware: bus',
+                               hardware_id='ethercat', message='lock-step' if not self._realtime
+                               else 'real-time')
+        bus.values = [KeyValue(key='cycle', value=str(hw.cycle)),
+                      KeyValue(key='lockstep_timeouts', value=str(self.lockstep_timeouts)),
+                      KeyValue(key='deadline_misses', value=str(self.deadline_misses))]
+        msg.status.append(bus)
+        self._pub_diag.publish(msg)
+
+    def _service(self, action):
+        def serve(_request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+            ok, message = action()
+            response.success, response.message = bool(ok), str(message)
+            self.get_logger().info(f'{message}')
+            return response
+        return serve
+
+    def close(self) -> None:
+        if self._hw is not None:
+            self._hw.close()
+
+    def latency_summary(self) -> dict[str, float]:
+        lat = np.asarray(self.latencies_us)
+        if lat.size == 0:
+            return {'p50_us': math.nan, 'p99_us': math.nan}
+        return {'p50_us': float(np.percentile(lat, 50)), 'p99_us': float(np.percentile(lat, 99))}
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(HardwareNode, args)

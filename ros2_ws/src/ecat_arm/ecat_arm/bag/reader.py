@@ -1,0 +1,323 @@
+"""The project's one bag reader: rosbag2 MCAP bags, complete or cut short.
+
+A bag is a directory with ``metadata.yaml`` and ``<run>_0.mcap`` (or the ``.mcap`` alone). The
+file is read front to back once, record by record, so a file without summary (its recorder was
+killed) reads up to its last complete chunk; :attr:`BagReader.complete` tells which case it was.
+Messages are kept raw; :meth:`BagReader.messages` yields them raw or decoded by ``mcap_ros2``,
+and :meth:`BagReader.series` turns JointState / WrenchStamped / PoseStamped topics into numpy
+arrays without decoding message by message (:mod:`ecat_arm.bag.cdr`).
+
+Every problem with the input (missing path, not MCAP, nothing readable, missing topic) is a
+ValueError with one line that names the file and the problem.
+"""
+from __future__ import annotations
+
+import io
+import struct
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from mcap.exceptions import McapError
+from mcap.records import Attachment, Channel, Chunk, Footer, Header, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap_ros2.decoder import DecoderFactory
+
+from ecat_arm.bag import cdr
+from ecat_arm.bag.writer import EXPERIMENT_ATTACHMENT, PARAMETERS_ATTACHMENT, RUN_METADATA_NAME
+
+MAGIC = b'\x89MCAP0\r\n'
+_SERIES_KINDS = {
+    'sensor_msgs/msg/JointState': 'joint_state',
+    'geometry_msgs/msg/WrenchStamped': 'wrench',
+    'geometry_msgs/msg/PoseStamped': 'pose',
+}
+
+Progress = Callable[[int, int], None]
+
+
+@dataclass(frozen=True)
+class TopicInfo:
+    """One topic of the bag: name, type, message count, offered QoS profiles, RIHS01 hash."""
+
+    name: str
+    type: str
+    count: int
+    offered_qos: list[dict[str, Any]]
+    type_hash: str
+
+
+@dataclass(frozen=True)
+class RunInfo:
+    """What the run was, as the recorder stored it (empty when the bag carries none)."""
+
+    run: str
+    experiment: dict[str, Any]
+    experiment_text: str
+    run_parameters: dict[str, Any]
+    git_revision: str
+
+
+@dataclass(frozen=True)
+class BagMessage:
+    topic: str
+    type: str
+    log_time_ns: int
+    publish_time_ns: int
+    data: Any  # bytes when raw, else the decoded message
+
+
+@dataclass
+class _Channel:
+    channel: Channel
+    schema: Schema | None
+    log_ns: list[int] = field(default_factory=list)
+    publish_ns: list[int] = field(default_factory=list)
+    data: list[bytes] = field(default_factory=list)
+
+
+class BagReader:
+    """Reads a bag directory or an ``.mcap`` file (everything is read in the constructor).
+
+    ``progress(done_bytes, total_bytes)`` is called while reading, for progress bars.
+    """
+
+    def __init__(self, path: Path | str, progress: Progress | None = None) -> None:
+        self.path = Path(path)
+        self.mcap_path = _locate_mcap(self.path)
+        self.name = self.path.name if self.path.is_dir() else self.mcap_path.stem.removesuffix(
+            '_0')
+        self.complete = False
+        self.header: Header | None = None
+        self.metadata: dict[str, dict[str, str]] = {}
+        self.attachments: dict[str, bytes] = {}
+        self._channels: dict[int, _Channel] = {}
+        self._read(progress)
+
+    # -- reading -------------------------------------------------------------------------------
+
+    def _read(self, progress: Progress | None) -> None:
+        raw = self.mcap_path.read_bytes()
+        if not raw.startswith(MAGIC):
+            raise ValueError(f'{self.mcap_path}: not an MCAP file (no MCAP magic at the start)')
+        total = len(raw)
+        schemas: dict[int, Schema] = {}
+        stream = io.BytesIO(raw)
+        reader = StreamReader(stream, emit_chunks=True, record_size_limit=total)
+        records = reader.records
+        next_report = 0
+        try:
+            for record in records:
+                if isinstance(record, Chunk):
+                    for inner in breakup_chunk(record):
+                        self._take(inner, schemas)
+                    if progress is not None and stream.tell() >= next_report:
+                        progress(stream.tell(), total)
+                        next_report = stream.tell() + total // 100
+                else:
+                    self._take(record, schemas)
+                if isinstance(record, Header):
+                    self.header = record
+                elif isinstance(record, Footer):
+                    self.complete = True
+        except (McapError, struct.error, ValueError, IndexError) as exc:
+            # a cut-off record: everything before it was read
+            if self.header is None:
+                raise ValueError(f'{self.mcap_path}: not a readable MCAP file '
+                                 f'({type(exc).__name__})') from None
+        if not self.complete and not self.message_count:
+            raise ValueError(f'{self.mcap_path}: truncated MCAP file without one complete chunk '
+                             '(no message is readable)')
+        if self.header is not None and self.header.profile != 'ros2':
+            raise ValueError(f'{self.mcap_path}: MCAP profile {self.header.profile!r}, '
+                             "not a ROS 2 bag (profile 'ros2')")
+        if progress is not None:
+            progress(total, total)
+
+    def _take(self, record: object, schemas: dict[int, Schema]) -> None:
+        if isinstance(record, Message):
+            ch = self._channels.get(record.channel_id)
+            if ch is None:
+                raise McapError(f'message on unknown channel {record.channel_id}')
+            ch.log_ns.append(record.log_time)
+            ch.publish_ns.append(record.publish_time)
+            ch.data.append(record.data)
+        elif isinstance(record, Schema):
+            schemas[record.id] = record
+        elif isinstance(record, Channel):
+            if record.id not in self._channels:
+                self._channels[record.id] = _Channel(record, schemas.get(record.schema_id))
+        elif isinstance(record, Metadata):
+            self.metadata[record.name] = dict(record.metadata)
+        elif isinstance(record, Attachment):
+            self.attachments[record.name] = bytes(record.data)
+
+    # -- what is in it -------------------------------------------------------------------------
+
+    @property
+    def message_count(self) -> int:
+        return sum(len(ch.data) for ch in self._channels.values())
+
+    @property
+    def topics(self) -> dict[str, TopicInfo]:
+        """Topics by name, in channel order."""
+        out = {}
+        for ch in self._channels.values():
+            meta = ch.channel.metadata
+            try:
+                qos = yaml.safe_load(meta.get('offered_qos_profiles', '')) or []
+            except yaml.YAMLError:
+                qos = []
+            out[ch.channel.topic] = TopicInfo(
+                name=ch.channel.topic, type=ch.schema.name if ch.schema else '',
+                count=len(ch.data), offered_qos=qos if isinstance(qos, list) else [],
+                type_hash=meta.get('topic_type_hash', ''))
+        return out
+
+    @property
+    def start_ns(self) -> int:
+        """Earliest log time (0 for a bag without messages)."""
+        firsts = [min(ch.log_ns) for ch in self._channels.values() if ch.log_ns]
+        return min(firsts) if firsts else 0
+
+    @property
+    def end_ns(self) -> int:
+        lasts = [max(ch.log_ns) for ch in self._channels.values() if ch.log_ns]
+        return max(lasts) if lasts else 0
+
+    def run_info(self) -> RunInfo:
+        """The experiment definition, resolved parameters and revision stored with the run."""
+        record = self.metadata.get(RUN_METADATA_NAME, {})
+        text = record.get('experiment', '') or self.attachments.get(
+            EXPERIMENT_ATTACHMENT, b'').decode()
+        params_text = self.attachments.get(PARAMETERS_ATTACHMENT, b'').decode()
+        experiment = self._yaml_mapping(text, 'experiment')
+        params = self._yaml_mapping(params_text, 'run parameters')
+        return RunInfo(run=record.get('run', self.name), experiment=experiment,
+                       experiment_text=text, run_parameters=params,
+                       git_revision=record.get('git_revision', ''))
+
+    def _yaml_mapping(self, text: str, what: str) -> dict[str, Any]:
+        if not text:
+            return {}
+        try:
+            value = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise ValueError(f'{self.mcap_path}: stored {what} is not valid YAML: '
+                             f'{str(exc).splitlines()[0]}') from None
+        if value is None:
+            return {}
+        if not isinstance(value, dict):
+            raise ValueError(f'{self.mcap_path}: stored {what} is not a YAML mapping')
+        return value
+
+    # -- messages ------------------------------------------------------------------------------
+
+    def _channel(self, topic: str) -> _Channel:
+        for ch in self._channels.values():
+            if ch.channel.topic == topic:
+                return ch
+        known = ', '.join(sorted(self.topics)) or 'none'
+        raise ValueError(f'{self.path}: no topic {topic} in the bag (topics: {known})')
+
+    def messages(self, topics: Iterable[str] | None = None,
+                 raw: bool = True) -> Iterator[BagMessage]:
+        """Messages of ``topics`` (all when None) in log-time order (file order for ties);
+        ``raw=False`` decodes them with mcap_ros2 (attribute access like the ROS message)."""
+        channels = (list(self._channels.values()) if topics is None
+                    else [self._channel(t) for t in topics])
+        if not channels:
+            return
+        which = np.concatenate([np.full(len(ch.data), i) for i, ch in enumerate(channels)])
+        index = np.concatenate([np.arange(len(ch.data)) for ch in channels])
+        times = np.concatenate([np.asarray(ch.log_ns, dtype=np.int64) for ch in channels])
+        order = np.argsort(times, kind='stable')
+        decoders: list[Callable[[bytes], Any] | None] = [None] * len(channels)
+        if not raw:
+            factory = DecoderFactory()
+            for i, ch in enumerate(channels):
+                decoders[i] = factory.decoder_for(ch.channel.message_encoding, ch.schema)
+                if decoders[i] is None:
+                    raise ValueError(f'{self.path}: cannot decode topic {ch.channel.topic} '
+                                     '(needs cdr messages with a ros2msg schema)')
+        for k in order:
+            i, j = int(which[k]), int(index[k])
+            ch = channels[i]
+            data = ch.data[j]
+            decoder = decoders[i]
+            yield BagMessage(
+                topic=ch.channel.topic, type=ch.schema.name if ch.schema else '',
+                log_time_ns=ch.log_ns[j], publish_time_ns=ch.publish_ns[j],
+                data=data if decoder is None else decoder(data))
+
+    def raw(self, topic: str) -> tuple[np.ndarray, np.ndarray, list[bytes]]:
+        """(log times ns, publish times ns, serialized messages) of one topic, in file order."""
+        ch = self._channel(topic)
+        return (np.asarray(ch.log_ns, dtype=np.int64), np.asarray(ch.publish_ns, dtype=np.int64),
+                list(ch.data))
+
+    def series(self, topic: str) -> dict[str, Any]:
+        """Arrays of a JointState, WrenchStamped or PoseStamped topic, sorted by header stamp.
+
+        Always ``t`` (header stamp, s), ``log_time`` (s), ``frame_id``. JointState: ``names``,
+        ``position``, ``velocity``, ``effort`` as (N, n) (NaN where a message left a field
+        empty). WrenchStamped: ``force``, ``torque`` (N, 3). PoseStamped: ``position`` (N, 3),
+        ``orientation`` (N, 4, xyzw)."""
+        ch = self._channel(topic)
+        type_name = ch.schema.name if ch.schema else ''
+        kind = _SERIES_KINDS.get(type_name)
+        if kind is None:
+            raise ValueError(f'{self.path}: topic {topic} is {type_name or "untyped"}; series '
+                             f'reads {", ".join(_SERIES_KINDS)}')
+        if not ch.data:
+            raise ValueError(f'{self.path}: topic {topic} has no messages')
+        try:
+            stamps, blocks, strings = cdr.extract(ch.data, kind)
+        except (ValueError, struct.error) as exc:
+            raise ValueError(f'{self.path}: topic {topic}: {exc}') from None
+        order = np.argsort(stamps, kind='stable')
+        out: dict[str, Any] = {
+            't': stamps[order] * 1e-9,
+            'log_time': np.asarray(ch.log_ns, dtype=np.int64)[order] * 1e-9,
+            'frame_id': strings[0],
+        }
+        blocks = [b[order] for b in blocks]
+        if kind == 'joint_state':
+            out.update(names=list(strings[1:]), position=blocks[0], velocity=blocks[1],
+                       effort=blocks[2])
+        elif kind == 'wrench':
+            out.update(force=blocks[0][:, :3], torque=blocks[0][:, 3:])
+        else:
+            out.update(position=blocks[0][:, :3], orientation=blocks[0][:, 3:])
+        return out
+
+
+def _locate_mcap(path: Path) -> Path:
+    if not path.exists():
+        raise ValueError(f'{path}: no such file or directory')
+    if path.is_file():
+        return path
+    metadata = path / 'metadata.yaml'
+    if metadata.is_file():
+        try:
+            info = yaml.safe_load(metadata.read_text())['rosbag2_bagfile_information']
+            files = [path / Path(p).name for p in info['relative_file_paths']]
+        except (yaml.YAMLError, KeyError, TypeError) as exc:
+            raise ValueError(f'{metadata}: not a rosbag2 metadata file ({exc!r})') from None
+        if info.get('storage_identifier') != 'mcap':
+            raise ValueError(f'{path}: storage {info.get("storage_identifier")!r}, '
+                             'only mcap bags are read')
+        if len(files) != 1:
+            raise ValueError(f'{path}: {len(files)} storage files; one per bag is read')
+        if not files[0].is_file():
+            raise ValueError(f'{path}: storage file {files[0].name} named in metadata.yaml is '
+                             'missing')
+        return files[0]
+    found = sorted(path.glob('*.mcap'))
+    if len(found) != 1:
+        raise ValueError(f'{path}: not a bag directory ({len(found)} .mcap files, '
+                         'no metadata.yaml)')
+    return found[0]

@@ -36,4 +36,5 @@ def test_colcon_build_installs_lib_executables_and_share(tmp_path: Path) -> None
     assert (share / 'config' / 'experiments' / 'torque_step_rigid.yaml').is_file()
     index = tmp_path / 'install' / 'ecat_arm' / 'share' / 'ament_index' / 'resource_index'
     assert (index / 'packages' / 'ecat_arm').is_file()
-    assert (tmp_path / 'install' / 'ecat_arm_core' / 'share' / 'ecat_arm_core' / 'package.xml').is_file()
+    core_share = tmp_path / 'install' / 'ecat_arm_core' / 'share' / 'ecat_arm_core'
+    assert (core_share / 'package.xml').is_file()

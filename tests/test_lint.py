@@ -28,7 +28,8 @@ def test_core_imports_no_rclpy() -> None:
     modules = sorted('ecat_arm_core.' + '.'.join(p.relative_to(core).with_suffix('').parts)
                      for p in core.rglob('*.py') if p.name != '__init__.py')
     code = ('import sys\n' + ''.join(f'import {m}\n' for m in modules)
-            + 'bad = [m for m in sys.modules if m.split(".")[0] in ("rclpy", "rosidl_runtime_py")]\n'
+            + 'bad = [m for m in sys.modules\n'
+            + '       if m.split(".")[0] in ("rclpy", "rosidl_runtime_py")]\n'
             + 'assert not bad, bad\n')
     result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr[-2000:]

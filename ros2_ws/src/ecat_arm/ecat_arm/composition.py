@@ -12,13 +12,13 @@ import sys
 from typing import Any
 
 import rclpy
-from ecat_arm_core.config import ConfigError, load_param_file
 from rclpy.executors import ExternalShutdownException
 from rclpy.parameter import Parameter
 
 from ecat_arm import graph
 from ecat_arm.environment import apply_defaults
 from ecat_arm.lean_executor import LeanExecutor
+from ecat_arm_core.config import ConfigError, load_param_file
 
 
 def _interrupt(_signum: int, _frame: Any) -> None:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import os
 import sys
-from typing import MutableMapping
+from collections.abc import MutableMapping
 
 DEFAULTS = {
     'RMW_IMPLEMENTATION': 'rmw_fastrtps_cpp',

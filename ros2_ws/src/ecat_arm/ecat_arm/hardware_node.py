@@ -20,14 +20,11 @@ once on a drive state change. Services ``~/enable``, ``~/disable``, ``~/reset_fa
 from __future__ import annotations
 
 import math
-import struct
 import time
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from ecat_arm_core.hardware import HARDWARE_PARAMETERS, ArmHardware
-from ecat_arm_core.parameters import ParamSpec, Value
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
 from rclpy.task import Future
@@ -35,9 +32,22 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from ecat_arm.joint_state_codec import JointStateCodec, LayoutMismatch, ns_to_stamp
+from ecat_arm.hardware_messages import (
+    CLOCK,
+    DIAGNOSTICS,
+    JOINT_STATES,
+    MOTOR_STATES,
+    TOPIC_TYPES,
+    TRUE_FRICTION,
+    WRENCH,
+    HardwareEncoder,
+    diagnostics_message,
+)
+from ecat_arm.joint_state_codec import JointStateCodec, LayoutMismatch
 from ecat_arm.node_runtime import STATE_QOS, run_node
 from ecat_arm.parameter_binding import ParameterBinding
+from ecat_arm_core.hardware import HARDWARE_PARAMETERS, ArmHardware
+from ecat_arm_core.parameters import ParamSpec, Value
 
 NODE_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('duration', 0.0, 'stop after this much simulated time (s); 0 runs until stopped',
@@ -55,8 +65,6 @@ NODE_PARAMETERS: tuple[ParamSpec, ...] = (
 )
 PARAMETERS: tuple[ParamSpec, ...] = tuple(HARDWARE_PARAMETERS) + NODE_PARAMETERS
 _PLANT_NAMES = frozenset(s.name for s in HARDWARE_PARAMETERS)
-_CLOCK = struct.Struct('<4siI')
-_CDR_LE = b'\x00\x01\x00\x00'
 
 
 class HardwareNode(Node):
@@ -74,18 +82,14 @@ class HardwareNode(Node):
         self._n = n = hw.n
         self._h_ns = int(round(hw.cycle_time * 1e9))
         self._realtime = p.get('mode') == 'realtime'
-        self._state_codec = JointStateCodec(names)
-        self._truth_codec = JointStateCodec(
-            names + ['contact_force_x', 'contact_force_y', 'contact_force_z'],
-            with_position=False, with_velocity=False)
-        self._wrench = WrenchStamped()
-        self._wrench.header.frame_id = 'ft_sensor'
-        self._pub_clock = self.create_publisher(Clock, '/clock', STATE_QOS)
-        self._pub_joint = self.create_publisher(JointState, '/joint_states', STATE_QOS)
-        self._pub_motor = self.create_publisher(JointState, '/motor_states', STATE_QOS)
-        self._pub_wrench = self.create_publisher(WrenchStamped, '/ft_sensor/wrench', STATE_QOS)
-        self._pub_truth = self.create_publisher(JointState, '/hardware/true_friction', STATE_QOS)
-        self._pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', STATE_QOS)
+        self._joint_names = names
+        self._encoder = HardwareEncoder(names)
+        types = {'rosgraph_msgs/msg/Clock': Clock, 'sensor_msgs/msg/JointState': JointState,
+                 'geometry_msgs/msg/WrenchStamped': WrenchStamped}
+        self._state_pubs = [self.create_publisher(types[TOPIC_TYPES[topic]], topic, STATE_QOS)
+                            for topic in (CLOCK, JOINT_STATES, MOTOR_STATES, WRENCH,
+                                          TRUE_FRICTION)]
+        self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, STATE_QOS)
         self._cmd = np.zeros(n)
         self._received = np.zeros(n, dtype=bool)
         self._misses = np.zeros(n, dtype=np.int64)
@@ -161,8 +165,7 @@ class HardwareNode(Node):
                 return f'node {node} not ready'
             for topic, _types in topics:
                 needed[topic] = needed.get(topic, 0) + 1
-        for pub in (self._pub_clock, self._pub_joint, self._pub_motor, self._pub_wrench,
-                    self._pub_truth, self._pub_diag):
+        for pub in (*self._state_pubs, self._pub_diag):
             want = needed.get(pub.topic_name, 0)
             if pub.get_subscription_count() < want:
                 return f'{pub.topic_name}: {pub.get_subscription_count()}/{want} matched'
@@ -176,7 +179,7 @@ class HardwareNode(Node):
         self.get_logger().info(
             f'{"real-time" if self._realtime else "lock-step"} at h = '
             f'{self._h_ns / 1e6:g} ms, commanded joints: '
-            f'{[self._state_codec.names[i] for i in np.flatnonzero(self._commanded)]}')
+            f'{[self._joint_names[i] for i in np.flatnonzero(self._commanded)]}')
         self._publish_state()
         if self._realtime:
             self._next_tick = time.monotonic() + self._h_ns * 1e-9
@@ -188,19 +191,9 @@ class HardwareNode(Node):
     def _publish_state(self) -> None:
         hw = self._hw
         assert hw is not None
-        s = hw.state()
         self._t_ns = t_ns = hw.cycle * self._h_ns
-        sec, nsec = ns_to_stamp(t_ns)
-        self._pub_clock.publish(_CLOCK.pack(_CDR_LE, sec, nsec))
-        self._pub_joint.publish(self._state_codec.encode(sec, nsec, s.q, s.dq, s.tau))
-        self._pub_motor.publish(self._state_codec.encode(sec, nsec, s.qm, s.vm, s.tau_m))
-        w = self._wrench
-        w.header.stamp.sec, w.header.stamp.nanosec = sec, nsec
-        f, m = w.wrench.force, w.wrench.torque
-        f.x, f.y, f.z, m.x, m.y, m.z = (float(x) for x in s.wrench)
-        self._pub_wrench.publish(w)
-        self._pub_truth.publish(self._truth_codec.encode(
-            sec, nsec, effort=list(s.friction) + list(s.contact_force)))
+        for pub, (_topic, data) in zip(self._state_pubs, self._encoder.cycle(t_ns, hw.state())):
+            pub.publish(data)
         self._publish_diagnostics(t_ns)
         self._received[:] = False
         self._cycle_started = self._published_at = time.monotonic()
@@ -269,7 +262,7 @@ class HardwareNode(Node):
         if np.any(gone):
             self._gone |= gone
             self.get_logger().error(
-                'no command from ' + ', '.join(self._state_codec.names[i]
+                'no command from ' + ', '.join(self._joint_names[i]
                                                for i in np.flatnonzero(gone))
                 + ': no longer waiting for them (their drives\' watchdogs will trip)')
         self._advance()
@@ -293,6 +286,7 @@ class HardwareNode(Node):
 
     # -- diagnostics and services --------------------------------------------------------------
     def _publish_diagnostics(self, t_ns: int) -> None:
+        """On a drive state change at once, else every diagnostics_period."""
         hw = self._hw
         assert hw is not None
         drives = hw.diagnostics()
@@ -302,24 +296,10 @@ class HardwareNode(Node):
             return
         self._last_states = states
         self._last_diag_ns = t_ns
-        msg = DiagnosticArray()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = ns_to_stamp(t_ns)
-        for d in drives:
-            fault = str(d.get('fault', '') or '')
-            status = DiagnosticStatus(
-                level=DiagnosticStatus.ERROR if fault else DiagnosticStatus.OK,
-                name=f'hardware: drive {d.get("name")}', hardware_id=str(d.get('name')),
-                message=fault or str(d.get('state')))
-            status.values = [KeyValue(key=str(k), value=str(v)) for k, v in d.items()]
-            msg.status.append(status)
-        bus = DiagnosticStatus(level=DiagnosticStatus.OK, name='hardware: bus',
-                               hardware_id='ethercat', message='lock-step' if not self._realtime
-                               else 'real-time')
-        bus.values = [KeyValue(key='cycle', value=str(hw.cycle)),
-                      KeyValue(key='lockstep_timeouts', value=str(self.lockstep_timeouts)),
-                      KeyValue(key='deadline_misses', value=str(self.deadline_misses))]
-        msg.status.append(bus)
-        self._pub_diag.publish(msg)
+        bus = {'mode': 'real-time' if self._realtime else 'lock-step', 'cycle': hw.cycle,
+               'lockstep_timeouts': self.lockstep_timeouts,
+               'deadline_misses': self.deadline_misses}
+        self._pub_diag.publish(diagnostics_message(t_ns, drives, bus))
 
     def _service(self, action):
         def serve(_request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:

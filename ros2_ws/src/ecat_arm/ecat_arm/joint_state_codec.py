@@ -15,7 +15,7 @@ The result is bit-identical to rclpy's serialization (tested).
 from __future__ import annotations
 
 import struct
-from typing import Sequence
+from collections.abc import Sequence
 
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState

@@ -24,16 +24,16 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
 
 import yaml
-from ecat_arm_core.config import ConfigError, Experiment, dump_parameters, load_experiment, resolve
-from ecat_arm_core.parameters import Value
 
 from ecat_arm import graph
 from ecat_arm.environment import apply_defaults
+from ecat_arm_core.config import ConfigError, Experiment, dump_parameters, load_experiment, resolve
+from ecat_arm_core.parameters import Value
 
 STOP_TIMEOUT = 15.0
 _PR_SET_PDEATHSIG = 1

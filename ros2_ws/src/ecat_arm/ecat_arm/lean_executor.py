@@ -18,10 +18,10 @@ entities; coroutine callbacks are not supported (none of the project's nodes use
 from __future__ import annotations
 
 import time
-from typing import Any, Callable, Optional
+from collections.abc import Callable
+from typing import Any
 
-from rclpy.executors import ExternalShutdownException, ShutdownException
-from rclpy.executors import Executor
+from rclpy.executors import Executor, ExternalShutdownException, ShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.subscription import Subscription
@@ -76,7 +76,7 @@ class LeanExecutor(Executor):
         self._signature = self._current_signature()
 
     # -- spinning ---------------------------------------------------------------------------
-    def spin_once(self, timeout_sec: Optional[float] = None) -> None:
+    def spin_once(self, timeout_sec: float | None = None) -> None:
         """Wait up to ``timeout_sec`` (None: forever) for work and execute all that is ready."""
         if self._is_shutdown:
             raise ShutdownException()
@@ -171,7 +171,7 @@ class LeanExecutor(Executor):
             if w.is_ready(ws):
                 _run(w.execute(w.take_data()))
 
-    def spin_until_future_complete(self, future: Any, timeout_sec: Optional[float] = None) -> None:
+    def spin_until_future_complete(self, future: Any, timeout_sec: float | None = None) -> None:
         deadline = None if timeout_sec is None else time.monotonic() + timeout_sec
         while self._context.ok() and not future.done():
             remaining = None if deadline is None else deadline - time.monotonic()

@@ -17,8 +17,6 @@ from __future__ import annotations
 import time
 from typing import Any
 
-from ecat_arm_core.control.servo import SERVO_PARAMETERS, TorqueServo
-from ecat_arm_core.parameters import ParamSpec, Value
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
@@ -26,6 +24,8 @@ from sensor_msgs.msg import JointState
 from ecat_arm.joint_state_codec import JointStateCodec, LayoutMismatch
 from ecat_arm.node_runtime import STATE_QOS, run_node
 from ecat_arm.parameter_binding import ParameterBinding
+from ecat_arm_core.control.servo import SERVO_PARAMETERS, TorqueServo
+from ecat_arm_core.parameters import ParamSpec, Value
 
 NODE_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('wait_for_desired', False, 'lock-step: wait for the desired torque of the previous '
@@ -57,7 +57,7 @@ class DesiredTorque:
             msg = deserialize_message(data, JointState)
             names = list(msg.name)
             n = len(names)
-            if len(msg.effort) != n or len(msg.velocity) not in (0, n) or len(msg.position) not in (0, n):
+            if len(msg.effort) != n or {len(msg.velocity), len(msg.position)} - {0, n}:
                 raise
             self._codec = JointStateCodec(names, msg.header.frame_id,
                                           with_position=len(msg.position) == n,

@@ -8,8 +8,9 @@ resolves the same values without ROS. One description, three users, no drift.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Iterable, Mapping, Sequence, Union
+from typing import Union
 
 Value = Union[bool, int, float, str, list]
 

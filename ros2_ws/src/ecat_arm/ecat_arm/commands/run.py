@@ -3,9 +3,8 @@ from __future__ import annotations
 
 import argparse
 
-from ecat_arm_core.config import ConfigError
-
 from ecat_arm.cli import UsageError
+from ecat_arm_core.config import ConfigError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

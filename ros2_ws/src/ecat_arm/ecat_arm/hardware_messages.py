@@ -1,0 +1,101 @@
+"""The hardware's messages of one cycle, serialized: shared by the hardware node and the
+in-process runner, so both write byte-identical data for the same plant state.
+
+Topics (DESIGN.md §2): ``/clock``, ``/joint_states`` (q, q', sensed joint torque),
+``/motor_states`` (motor position, motor velocity, applied motor torque), ``/ft_sensor/wrench``,
+``/hardware/true_friction`` (ground truth: motor friction torque per joint, then the contact
+force x, y, z in the world frame), ``/diagnostics`` (built on change / periodically).
+"""
+from __future__ import annotations
+
+import struct
+from collections.abc import Sequence
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import WrenchStamped
+from rclpy.serialization import serialize_message
+
+from ecat_arm.joint_state_codec import JointStateCodec, ns_to_stamp
+
+CLOCK = '/clock'
+JOINT_STATES = '/joint_states'
+MOTOR_STATES = '/motor_states'
+WRENCH = '/ft_sensor/wrench'
+TRUE_FRICTION = '/hardware/true_friction'
+DIAGNOSTICS = '/diagnostics'
+TOPIC_TYPES = {
+    CLOCK: 'rosgraph_msgs/msg/Clock',
+    JOINT_STATES: 'sensor_msgs/msg/JointState',
+    MOTOR_STATES: 'sensor_msgs/msg/JointState',
+    WRENCH: 'geometry_msgs/msg/WrenchStamped',
+    TRUE_FRICTION: 'sensor_msgs/msg/JointState',
+    DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
+}
+CONTACT_NAMES = ('contact_force_x', 'contact_force_y', 'contact_force_z')
+_CLOCK = struct.Struct('<4siI')
+_CDR_LE = b'\x00\x01\x00\x00'
+_SIX = struct.Struct('<6d')
+
+
+class _WrenchCodec:
+    """WrenchStamped with a fixed frame id: stamp and the six numbers at learned offsets."""
+
+    def __init__(self, frame_id: str) -> None:
+        msg = WrenchStamped()
+        msg.header.frame_id = frame_id
+        marks = [1001.5, 1002.5, 1003.5, 1004.5, 1005.5, 1006.5]
+        f, m = msg.wrench.force, msg.wrench.torque
+        f.x, f.y, f.z, m.x, m.y, m.z = marks
+        blob = serialize_message(msg)
+        self._buf = bytearray(blob)
+        self._at = blob.find(_SIX.pack(*marks))
+        if self._at < 0:
+            raise RuntimeError('cannot locate the wrench in its serialization')
+
+    def encode(self, sec: int, nsec: int, wrench: Sequence[float]) -> bytes:
+        struct.pack_into('<iI', self._buf, 4, sec, nsec)
+        _SIX.pack_into(self._buf, self._at, *wrench)
+        return bytes(self._buf)
+
+
+class HardwareEncoder:
+    """Serializes a HardwareState (ecat_arm_core.hardware) into the cycle's messages."""
+
+    def __init__(self, joint_names: Sequence[str]) -> None:
+        names = list(joint_names)
+        self.state = JointStateCodec(names)
+        self.truth = JointStateCodec(names + list(CONTACT_NAMES), with_position=False,
+                                     with_velocity=False)
+        self.wrench = _WrenchCodec('ft_sensor')
+
+    def cycle(self, t_ns: int, s: Any) -> list[tuple[str, bytes]]:
+        """(topic, serialized message) of one cycle's state, in publishing order."""
+        sec, nsec = ns_to_stamp(t_ns)
+        return [
+            (CLOCK, _CLOCK.pack(_CDR_LE, sec, nsec)),
+            (JOINT_STATES, self.state.encode(sec, nsec, s.q, s.dq, s.tau)),
+            (MOTOR_STATES, self.state.encode(sec, nsec, s.qm, s.vm, s.tau_m)),
+            (WRENCH, self.wrench.encode(sec, nsec, s.wrench)),
+            (TRUE_FRICTION, self.truth.encode(sec, nsec,
+                                              effort=[*s.friction, *s.contact_force])),
+        ]
+
+
+def diagnostics_message(t_ns: int, drives: Sequence[dict], bus: dict[str, object]) -> bytes:
+    """/diagnostics: one status per drive (ERROR with the cause when faulted) and the bus."""
+    msg = DiagnosticArray()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = ns_to_stamp(t_ns)
+    for d in drives:
+        fault = str(d.get('fault', '') or d.get('cause', '') or '')
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.ERROR if fault else DiagnosticStatus.OK,
+            name=f'hardware: drive {d.get("name")}', hardware_id=str(d.get('name')),
+            message=fault or str(d.get('state')))
+        status.values = [KeyValue(key=str(k), value=str(v)) for k, v in d.items()]
+        msg.status.append(status)
+    status = DiagnosticStatus(level=DiagnosticStatus.OK, name='hardware: bus',
+                              hardware_id='ethercat', message=str(bus.get('mode', '')))
+    status.values = [KeyValue(key=str(k), value=str(v)) for k, v in bus.items()]
+    msg.status.append(status)
+    return serialize_message(msg)

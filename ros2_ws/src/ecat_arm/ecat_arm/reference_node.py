@@ -1,0 +1,71 @@
+"""``reference``: a joint torque reference (square, sine, step, chirp, constant) for the servos.
+
+On every ``/clock`` message (t_k, published by the hardware before the state of cycle k) it
+publishes one ``/desired_joint_torques`` message stamped t_k: name = [joint], effort = [tau_d(t_k)]
+and an empty velocity (no v_ff). The value is a pure function of the stamp
+(:func:`ecat_arm_core.signals.torque_reference`), never of the node clock, so a lock-step run is
+deterministic; a repeated stamp is not answered twice. Parameters: REFERENCE_PARAMETERS, all
+live (a change applies from the next cycle).
+"""
+from __future__ import annotations
+
+import struct
+from collections.abc import Callable
+from typing import Any
+
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from ecat_arm.joint_state_codec import JointStateCodec
+from ecat_arm.node_runtime import STATE_QOS, run_node
+from ecat_arm.parameter_binding import ParameterBinding
+from ecat_arm_core.parameters import ParamSpec, Value
+from ecat_arm_core.signals import REFERENCE_PARAMETERS, torque_reference
+
+PARAMETERS: tuple[ParamSpec, ...] = REFERENCE_PARAMETERS
+# rosgraph_msgs/Clock in CDR: encapsulation header, int32 sec, uint32 nanosec.
+_CLOCK = struct.Struct('<4xiI')
+
+
+class ReferenceNode(Node):
+    """The ``reference`` node (see module docstring)."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('reference', **kwargs)
+        self._signal: Callable[[float], Any] | None = None
+        self._codec: JointStateCodec | None = None
+        self._last_t: int | None = None
+        self._values: dict[str, Value] = {}
+        self.params = ParameterBinding(self, PARAMETERS, on_change=self._on_params,
+                                       validate_extra=_refusal)
+        self._pub = self.create_publisher(JointState, '/desired_joint_torques', STATE_QOS)
+        self.create_subscription(Clock, '/clock', self._on_clock, STATE_QOS, raw=True)
+
+    def _on_params(self, changed: dict[str, Value]) -> None:
+        self._values.update(changed)  # all values on the first call, then what changed
+        self._signal = torque_reference(self._values)
+        self._codec = JointStateCodec([str(self._values['joint'])], with_position=False,
+                                      with_velocity=False)
+
+    def _on_clock(self, data: bytes) -> None:
+        sec, nsec = _CLOCK.unpack_from(data)
+        t_ns = sec * 1_000_000_000 + nsec
+        if t_ns == self._last_t:
+            return  # one output per cycle
+        self._last_t = t_ns
+        assert self._signal is not None and self._codec is not None
+        tau_d = float(self._signal(t_ns * 1e-9))
+        self._pub.publish(self._codec.encode(sec, nsec, effort=(tau_d,)))
+
+
+def _refusal(values: dict[str, Value]) -> str | None:
+    try:
+        torque_reference(values)
+    except ValueError as exc:
+        return str(exc)
+    return None
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(ReferenceNode, args)

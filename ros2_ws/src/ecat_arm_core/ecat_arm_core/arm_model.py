@@ -1,0 +1,152 @@
+"""Rigid-body model of the arm (Pinocchio) for the impedance law: kinematics of the tool frame,
+Jacobians and the joint-space dynamics of the paper's eq. (1),
+
+    D(q) q'' + C(q, q') q' + g(q) = tau - tau_e,
+
+on the same URDF the emulated hardware loads in PyBullet. ``model_error`` scales every link mass
+and rotational inertia (the centres of mass stay put) to emulate an imperfect identification, so
+that D_hat, C_hat, g_hat of eq. (26) differ from the plant's D, C, g.
+
+Conventions: joint order is the URDF's actuated joint order (graph joint ``jointN`` is the N-th);
+twists, Jacobians and accelerations are 6-vectors [linear; angular] in the LOCAL_WORLD_ALIGNED
+frame (origin at the tool point, axes of the world), so ``X' = J(q) q'`` (eq. 18) gives the
+world-frame velocity of the tool point and ``X'' = J q'' + J' q'`` (eq. 20).
+"""
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+FLANGE_LINK = 'lbr_iiwa_link_7'
+TOOL_FRAME = 'tool'
+
+
+def default_urdf() -> str:
+    """The KUKA iiwa URDF shipped with pybullet_data (the hardware's default arm)."""
+    import pybullet_data
+
+    return os.path.join(pybullet_data.getDataPath(), 'kuka_iiwa', 'model.urdf')
+
+
+@dataclass
+class KinematicState:
+    """Everything the impedance law needs at one (q, q'): tool pose, J, J'q', D, C q' + g.
+
+    ``mass_matrix`` is D(q) (symmetric), ``nonlinear`` is C(q, q') q' + g(q).
+    """
+
+    position: np.ndarray
+    rotation: np.ndarray
+    jacobian: np.ndarray
+    jacobian_dot_v: np.ndarray
+    mass_matrix: np.ndarray
+    nonlinear: np.ndarray
+
+
+class ArmModel:
+    """Pinocchio model of a serial arm with a tool frame ``tool_offset`` (m, flange frame) from
+    the flange link ``flange``; ``model_error`` multiplies masses and inertias (1 = exact)."""
+
+    def __init__(self, urdf: str | None = None, tool_offset: Sequence[float] = (0.0, 0.0, 0.0),
+                 model_error: float = 1.0, flange: str = FLANGE_LINK) -> None:
+        path = urdf or default_urdf()
+        if not os.path.isfile(path):
+            raise ValueError(f'URDF not found: {path}')
+        if not np.isfinite(model_error) or model_error <= 0.0:
+            raise ValueError(f'model_error must be a positive factor, got {model_error}')
+        offset = np.asarray(tool_offset, dtype=float)
+        if offset.shape != (3,) or not np.all(np.isfinite(offset)):
+            raise ValueError(f'tool_offset must be 3 finite numbers, got {list(tool_offset)}')
+        model = pin.buildModelFromUrdf(path)
+        if not model.existFrame(flange):
+            raise ValueError(f'{path} has no link {flange!r} to attach the tool to')
+        for i in range(1, model.njoints):
+            inertia = model.inertias[i]
+            model.inertias[i] = pin.Inertia(inertia.mass * model_error, inertia.lever,
+                                            inertia.inertia * model_error)
+        flange_id = model.getFrameId(flange)
+        parent = model.frames[flange_id]
+        model.addFrame(pin.Frame(TOOL_FRAME, parent.parentJoint, flange_id,
+                                 parent.placement * pin.SE3(np.eye(3), offset),
+                                 pin.FrameType.OP_FRAME))
+        self.urdf = path
+        self.model_error = float(model_error)
+        self.tool_offset = offset
+        self.model = model
+        self.data = model.createData()
+        self.n = model.nv
+        self.tool_id = model.getFrameId(TOOL_FRAME)
+        self.joint_names = tuple(model.names[1:])
+        self.lower = model.lowerPositionLimit.copy()
+        self.upper = model.upperPositionLimit.copy()
+        # CRBA fills only the upper triangle of D; this mask mirrors it.
+        self._upper = np.triu(np.ones((self.n, self.n), dtype=bool))
+        if model.nq != model.nv:
+            raise ValueError(f'{path}: only revolute/prismatic joints are supported')
+
+    def _check(self, q: np.ndarray) -> np.ndarray:
+        q = np.asarray(q, dtype=float)
+        if q.shape != (self.n,):
+            raise ValueError(f'expected {self.n} joint values, got shape {q.shape}')
+        return q
+
+    # -- kinematics --------------------------------------------------------------------------
+    def tool_pose(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Tool point position (m, world) and orientation matrix R (tool axes in world)."""
+        q = self._check(q)
+        pin.framesForwardKinematics(self.model, self.data, q)
+        pose = self.data.oMf[self.tool_id]
+        return pose.translation.copy(), pose.rotation.copy()
+
+    def jacobian(self, q: np.ndarray) -> np.ndarray:
+        """6 x n geometric Jacobian of the tool point, LOCAL_WORLD_ALIGNED (eq. 18)."""
+        q = self._check(q)
+        return pin.computeFrameJacobian(self.model, self.data, q, self.tool_id, LWA).copy()
+
+    def jacobian_dot_v(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """J'(q, q') q': the tool's classical acceleration at q'' = 0 (the bias term of eq. 20)."""
+        q, v = self._check(q), self._check(v)
+        pin.forwardKinematics(self.model, self.data, q, v, np.zeros(self.n))
+        return pin.getFrameClassicalAcceleration(self.model, self.data, self.tool_id,
+                                                 LWA).vector.copy()
+
+    # -- dynamics ----------------------------------------------------------------------------
+    def inverse_dynamics(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """RNEA: D(q) a + C(q, v) v + g(q)."""
+        return pin.rnea(self.model, self.data, self._check(q), self._check(v),
+                        self._check(a)).copy()
+
+    def gravity(self, q: np.ndarray) -> np.ndarray:
+        """g(q)."""
+        return pin.computeGeneralizedGravity(self.model, self.data, self._check(q)).copy()
+
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """D(q), symmetric (CRBA fills only the upper triangle)."""
+        m = pin.crba(self.model, self.data, self._check(q))
+        return np.where(self._upper, m, m.T)
+
+    def coriolis(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """The Coriolis/centrifugal matrix C(q, v) (Pinocchio's, with D' - 2C skew)."""
+        return pin.computeCoriolisMatrix(self.model, self.data, self._check(q),
+                                         self._check(v)).copy()
+
+    def state(self, q: np.ndarray, v: np.ndarray) -> KinematicState:
+        """Pose, J, J'q', D and C q' + g at (q, v) from one pass of Pinocchio's algorithms."""
+        q, v = self._check(q), self._check(v)
+        model, data = self.model, self.data
+        pin.computeAllTerms(model, data, q, v)  # kinematics with q'' = 0, J, D (upper), C q' + g
+        pin.updateFramePlacement(model, data, self.tool_id)
+        pose = data.oMf[self.tool_id]
+        return KinematicState(
+            position=pose.translation.copy(),
+            rotation=pose.rotation.copy(),
+            jacobian=pin.getFrameJacobian(model, data, self.tool_id, LWA).copy(),
+            jacobian_dot_v=pin.getFrameClassicalAcceleration(model, data, self.tool_id,
+                                                             LWA).vector.copy(),
+            mass_matrix=np.where(self._upper, data.M, data.M.T),
+            nonlinear=data.nle.copy())

@@ -1,0 +1,118 @@
+"""ArmModel (Pinocchio) against PyBullet on the same URDF and against finite differences."""
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pybullet as pb
+import pytest
+
+from ecat_arm_core.arm_model import ArmModel, default_urdf
+
+TOOL = (0.0, 0.0, 0.1)
+
+
+@pytest.fixture(scope='module')
+def bullet():
+    client = pb.connect(pb.DIRECT)
+    pb.setGravity(0, 0, -9.81, physicsClientId=client)
+    body = pb.loadURDF(default_urdf(), useFixedBase=True, flags=pb.URDF_USE_INERTIA_FROM_FILE,
+                       physicsClientId=client)
+    yield client, body
+    pb.disconnect(client)
+
+
+@pytest.fixture(scope='module')
+def model() -> ArmModel:
+    return ArmModel(tool_offset=TOOL)
+
+
+def _states(count: int, seed: int = 1):
+    rng = np.random.default_rng(seed)
+    for _ in range(count):
+        yield rng.uniform(-2.0, 2.0, 7), rng.uniform(-2.0, 2.0, 7), rng.uniform(-5.0, 5.0, 7)
+
+
+def test_gravity_matches_pybullet_inverse_dynamics_at_rest(bullet, model):
+    client, body = bullet
+    for q, _, _ in _states(10):
+        expected = np.array(pb.calculateInverseDynamics(body, q.tolist(), [0.0] * 7, [0.0] * 7,
+                                                        physicsClientId=client))
+        assert np.allclose(model.gravity(q), expected, rtol=1e-6, atol=1e-6 * np.abs(
+            expected).max())
+
+
+def test_inverse_dynamics_matches_pybullet_at_random_states(bullet, model):
+    client, body = bullet
+    for q, v, a in _states(10, seed=2):
+        expected = np.array(pb.calculateInverseDynamics(body, q.tolist(), v.tolist(), a.tolist(),
+                                                        physicsClientId=client))
+        got = model.inverse_dynamics(q, v, a)
+        assert np.max(np.abs(got - expected)) <= 1e-6 * np.max(np.abs(expected))
+
+
+def test_mass_matrix_and_coriolis_reassemble_rnea(model):
+    for q, v, a in _states(5, seed=3):
+        d = model.mass_matrix(q)
+        assert np.allclose(d, d.T) and np.all(np.linalg.eigvalsh(d) > 0.0)
+        rhs = d @ a + model.coriolis(q, v) @ v + model.gravity(q)
+        assert np.allclose(rhs, model.inverse_dynamics(q, v, a), atol=1e-10)
+        state = model.state(q, v)
+        assert np.allclose(state.mass_matrix, d, atol=1e-12)
+        assert np.allclose(state.nonlinear, model.inverse_dynamics(q, v, np.zeros(7)),
+                           atol=1e-10)
+
+
+def test_jacobian_matches_finite_differences_of_forward_kinematics(model):
+    eps = 1e-6
+    for q, _, _ in _states(5, seed=4):
+        p0, r0 = model.tool_pose(q)
+        fd = np.zeros((6, 7))
+        for i in range(7):
+            dq = np.zeros(7)
+            dq[i] = eps
+            p1, r1 = model.tool_pose(q + dq)
+            fd[:3, i] = (p1 - p0) / eps
+            fd[3:, i] = pin.log3(r1 @ r0.T) / eps  # world-frame rotation vector
+        assert np.max(np.abs(model.jacobian(q) - fd)) < 1e-5
+
+
+def test_jacobian_matches_pybullet_calculate_jacobian(bullet, model):
+    client, body = bullet
+    for q, _, _ in _states(5, seed=5):
+        for i in range(7):
+            pb.resetJointState(body, i, q[i], physicsClientId=client)
+        # PyBullet takes the point in the last link's URDF frame (same as the flange frame).
+        lin, ang = pb.calculateJacobian(body, 6, list(TOOL), q.tolist(), [0.0] * 7, [0.0] * 7,
+                                        physicsClientId=client)
+        assert np.max(np.abs(np.vstack((lin, ang)) - model.jacobian(q))) < 1e-9
+        flange = pb.getLinkState(body, 6, computeForwardKinematics=True,
+                                 physicsClientId=client)[4]
+        p, r = model.tool_pose(q)
+        assert np.allclose(p - r @ np.array(TOOL), flange, atol=1e-6)
+
+
+def test_jacobian_dot_v_matches_finite_differences(model):
+    eps = 1e-6
+    for q, v, _ in _states(5, seed=6):
+        fd = (model.jacobian(q + eps * v) - model.jacobian(q - eps * v)) / (2 * eps) @ v
+        assert np.max(np.abs(model.jacobian_dot_v(q, v) - fd)) < 1e-6
+        assert np.allclose(model.state(q, v).jacobian_dot_v, model.jacobian_dot_v(q, v))
+
+
+def test_model_error_scales_masses_and_inertias():
+    exact, heavy = ArmModel(), ArmModel(model_error=1.2)
+    q, v, a = next(_states(1, seed=7))
+    # g and D are linear in the masses/inertias (centres of mass unchanged).
+    assert np.allclose(heavy.gravity(q), 1.2 * exact.gravity(q))
+    assert np.allclose(heavy.inverse_dynamics(q, v, a), 1.2 * exact.inverse_dynamics(q, v, a))
+
+
+@pytest.mark.parametrize('kwargs, message', [
+    ({'urdf': '/nonexistent/arm.urdf'}, 'URDF not found'),
+    ({'model_error': 0.0}, 'model_error'),
+    ({'tool_offset': (0.0, 0.1)}, 'tool_offset'),
+    ({'flange': 'no_such_link'}, 'no link'),
+])
+def test_refuses_bad_construction(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        ArmModel(**kwargs)

@@ -82,6 +82,23 @@ class HardwareEncoder:
         ]
 
 
+class DiagnosticsSchedule:
+    """When /diagnostics is due: at once on any drive state change, else every period."""
+
+    def __init__(self, period: float) -> None:
+        self.period_ns = int(round(period * 1e9))
+        self._last_ns: int | None = None
+        self._last_states: tuple = ()
+
+    def due(self, t_ns: int, drives: Sequence[dict]) -> bool:
+        states = tuple(d.get('state') for d in drives)
+        if (self._last_ns is not None and states == self._last_states
+                and t_ns - self._last_ns < self.period_ns):
+            return False
+        self._last_ns, self._last_states = t_ns, states
+        return True
+
+
 def diagnostics_message(t_ns: int, drives: Sequence[dict], bus: dict[str, object]) -> bytes:
     """/diagnostics: one status per drive (ERROR with the cause when faulted) and the bus."""
     msg = DiagnosticArray()

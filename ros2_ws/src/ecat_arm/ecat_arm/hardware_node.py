@@ -40,6 +40,7 @@ from ecat_arm.hardware_messages import (
     TOPIC_TYPES,
     TRUE_FRICTION,
     WRENCH,
+    DiagnosticsSchedule,
     HardwareEncoder,
     diagnostics_message,
 )
@@ -102,6 +103,13 @@ class HardwareNode(Node):
         self.create_service(Trigger, '~/enable', self._service(hw.enable))
         self.create_service(Trigger, '~/disable', self._service(hw.disable))
         self._commanded = hw.commanded_joints().copy()
+        # Lock-step waits for every servo of the graph (a braked or faulted joint's servo still
+        # answers), so what a cycle applies never depends on arrival order; a hardware started
+        # on its own waits for the commanded drives.
+        expected = set(p['wait_for_nodes'])  # type: ignore[arg-type]
+        self._servo_listed = any(f'{j}_torque_servo' in expected for j in names)
+        self._expected = (np.array([f'{j}_torque_servo' in expected for j in names])
+                          if self._servo_listed else self._commanded.copy())
         self._gone = np.zeros(n, dtype=bool)
         self._t_ns = 0
         self._cycle_started = 0.0
@@ -110,8 +118,7 @@ class HardwareNode(Node):
         self._started = False
         self._startup_deadline = time.monotonic() + float(p['startup_timeout'])
         self._settle_until: float | None = None
-        self._last_diag_ns = -10**18
-        self._last_states: tuple = ()
+        self._diag_schedule = DiagnosticsSchedule(float(p['diagnostics_period']))
         self.lockstep_timeouts = 0
         self.deadline_misses = 0
         self.latencies_us: list[float] = []
@@ -170,7 +177,7 @@ class HardwareNode(Node):
             if pub.get_subscription_count() < want:
                 return f'{pub.topic_name}: {pub.get_subscription_count()}/{want} matched'
         for i, sub in enumerate(self._cmd_subs):
-            if self._commanded[i] and f'{self._cmd_codecs[i].names[0]}_torque_servo' in expected:
+            if self._expected[i] and f'{self._joint_names[i]}_torque_servo' in expected:
                 if sub.get_publisher_count() < 1:
                     return f'{sub.topic_name}: no publisher'
         return ''
@@ -219,7 +226,7 @@ class HardwareNode(Node):
             self._received[i] = True
             self._misses[i] = 0
             self._gone[i] = False
-            if not np.any(self._commanded & ~self._gone & ~self._received):
+            if not np.any(self._expected & ~self._gone & ~self._received):
                 self._advance()
         return on_command
 
@@ -234,6 +241,8 @@ class HardwareNode(Node):
         assert hw is not None
         hw.step(self._cmd, self._received)
         self._commanded = hw.commanded_joints()
+        if not self._servo_listed:
+            self._expected = self._commanded
         if self._duration_ns and hw.cycle * self._h_ns >= self._duration_ns:
             self._publish_state()
             self._finish()
@@ -245,12 +254,12 @@ class HardwareNode(Node):
         or faulted), and counts a frame lost when its commands are overdue."""
         if self.finished.done() or not self._started:
             return
-        need = self._commanded & ~self._gone
+        need = self._expected & ~self._gone
         if not np.any(need):
             burst_end = time.monotonic() + 0.0005  # then let the executor serve the rest
             while not self.finished.done() and time.monotonic() < burst_end:
                 self._advance()
-                if np.any(self._commanded & ~self._gone):
+                if np.any(self._expected & ~self._gone):
                     break
             return
         if time.monotonic() - self._cycle_started < float(self.params.values['lockstep_timeout']):
@@ -290,12 +299,8 @@ class HardwareNode(Node):
         hw = self._hw
         assert hw is not None
         drives = hw.diagnostics()
-        states = tuple(d.get('state') for d in drives)
-        period_ns = int(float(self.params.values['diagnostics_period']) * 1e9)
-        if states == self._last_states and t_ns - self._last_diag_ns < period_ns:
+        if not self._diag_schedule.due(t_ns, drives):
             return
-        self._last_states = states
-        self._last_diag_ns = t_ns
         bus = {'mode': 'real-time' if self._realtime else 'lock-step', 'cycle': hw.cycle,
                'lockstep_timeouts': self.lockstep_timeouts,
                'deadline_misses': self.deadline_misses}

@@ -50,10 +50,17 @@ class KinematicState:
 
 class ArmModel:
     """Pinocchio model of a serial arm with a tool frame ``tool_offset`` (m, flange frame) from
-    the flange link ``flange``; ``model_error`` multiplies masses and inertias (1 = exact)."""
+    the flange link ``flange``; ``model_error`` multiplies masses and inertias (1 = exact).
+
+    A tool body of ``tool_mass`` (kg) with its centre of mass at ``tool_com`` (m, flange frame)
+    and principal inertia ``tool_inertia`` (kg m^2, about the centre of mass, flange axes) is
+    added to the last link, as the hardware's tool behind the F/T sensor.
+    """
 
     def __init__(self, urdf: str | None = None, tool_offset: Sequence[float] = (0.0, 0.0, 0.0),
-                 model_error: float = 1.0, flange: str = FLANGE_LINK) -> None:
+                 model_error: float = 1.0, flange: str = FLANGE_LINK, tool_mass: float = 0.0,
+                 tool_com: Sequence[float] = (0.0, 0.0, 0.0),
+                 tool_inertia: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
         path = urdf or default_urdf()
         if not os.path.isfile(path):
             raise ValueError(f'URDF not found: {path}')
@@ -62,15 +69,25 @@ class ArmModel:
         offset = np.asarray(tool_offset, dtype=float)
         if offset.shape != (3,) or not np.all(np.isfinite(offset)):
             raise ValueError(f'tool_offset must be 3 finite numbers, got {list(tool_offset)}')
+        com = np.asarray(tool_com, dtype=float)
+        inertia_diag = np.asarray(tool_inertia, dtype=float)
+        if not (np.isfinite(tool_mass) and tool_mass >= 0.0) or com.shape != (3,) or \
+                inertia_diag.shape != (3,) or np.any(inertia_diag < 0.0):
+            raise ValueError('tool_mass must be >= 0, tool_com 3 numbers, tool_inertia 3 '
+                             'numbers >= 0')
         model = pin.buildModelFromUrdf(path)
         if not model.existFrame(flange):
             raise ValueError(f'{path} has no link {flange!r} to attach the tool to')
+        flange_id = model.getFrameId(flange)
+        parent = model.frames[flange_id]
+        if tool_mass > 0.0:
+            model.appendBodyToJoint(parent.parentJoint,
+                                    pin.Inertia(tool_mass, com, np.diag(inertia_diag)),
+                                    parent.placement)
         for i in range(1, model.njoints):
             inertia = model.inertias[i]
             model.inertias[i] = pin.Inertia(inertia.mass * model_error, inertia.lever,
                                             inertia.inertia * model_error)
-        flange_id = model.getFrameId(flange)
-        parent = model.frames[flange_id]
         model.addFrame(pin.Frame(TOOL_FRAME, parent.parentJoint, flange_id,
                                  parent.placement * pin.SE3(np.eye(3), offset),
                                  pin.FrameType.OP_FRAME))

@@ -318,9 +318,18 @@ IMPEDANCE_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('nullspace.damping_ratio', 0.7, 'posture damping ratio', low=0.0, high=10.0),
     ParamSpec('model_error', 1.0, 'factor on the model masses and inertias (1: exact)',
               low=0.5, high=2.0),
-    ParamSpec('tool_offset', [0.0, 0.0, 0.1], 'tool point in the flange frame (m)',
-              low=-1.0, high=1.0, item_type=float),
-    ParamSpec('surface.height', 0.0, 'x_e: height of the contact surface, world z (m)',
+    # Tool defaults: the hardware's wheel tool behind the F/T sensor (arm_world.ToolSpec).
+    ParamSpec('tool_offset', [0.0, 0.0, 0.135], 'tool point (wheel rim) in the flange frame (m)',
+              low=-1.0, high=1.0, item_type=float, read_only=True),
+    ParamSpec('tool_mass', 0.3, 'mass of sensor and tool (kg)', low=0.0, high=50.0,
+              read_only=True),
+    ParamSpec('tool_com', [0.0, 0.0, 0.075], 'tool centre of mass in the flange frame (m)',
+              low=-1.0, high=1.0, item_type=float, read_only=True),
+    ParamSpec('tool_inertia', [1.575e-4, 1.575e-4, 1.35e-4],
+              'tool principal inertia about its centre of mass, flange axes (kg m^2)',
+              low=0.0, high=10.0, item_type=float, read_only=True),
+    # The hardware's elastic plate 1 mm below the wheel at its default initial posture.
+    ParamSpec('surface.height', 0.39876, 'x_e: height of the contact surface, world z (m)',
               low=-2.0, high=3.0),
     ParamSpec('surface.stiffness', 5000.0, 'k_e: contact stiffness of the surface (N/m)',
               low=1.0, high=1e8),
@@ -384,8 +393,9 @@ def active_indices(names: Sequence[str], joints: Sequence[str] = _JOINTS) -> lis
 def controller_from(values: Mapping[str, Value]) -> CartesianImpedance:
     """Model and impedance law from IMPEDANCE_PARAMETERS ``values`` (refusals as ValueError)."""
     active = active_indices(values['active_joints'])  # type: ignore[arg-type]
-    if len(values['tool_offset']) != 3:  # type: ignore[arg-type]
-        raise ValueError('tool_offset needs 3 values (x y z in the flange frame)')
+    for name in ('tool_offset', 'tool_com', 'tool_inertia'):
+        if len(values[name]) != 3:  # type: ignore[arg-type]
+            raise ValueError(f'{name} needs 3 values (x y z in the flange frame)')
     damping = values['damping']
     if damping and len(damping) != 6:  # type: ignore[arg-type]
         raise ValueError('damping needs 6 values (x y z rx ry rz) or none')
@@ -393,7 +403,10 @@ def controller_from(values: Mapping[str, Value]) -> CartesianImpedance:
         if len(values[name]) != 6:  # type: ignore[arg-type]
             raise ValueError(f'{name} needs 6 values (x y z rx ry rz)')
     model = ArmModel(str(values['urdf']) or None, values['tool_offset'],  # type: ignore
-                     float(values['model_error']))  # type: ignore[arg-type]
+                     float(values['model_error']),  # type: ignore[arg-type]
+                     tool_mass=float(values['tool_mass']),  # type: ignore[arg-type]
+                     tool_com=values['tool_com'],  # type: ignore[arg-type]
+                     tool_inertia=values['tool_inertia'])  # type: ignore[arg-type]
     if model.n != len(_JOINTS):
         raise ValueError(f'the URDF has {model.n} joints, the graph drives {len(_JOINTS)}')
     task_from(values)

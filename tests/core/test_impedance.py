@@ -1,0 +1,194 @@
+"""Cartesian impedance law (eqs. 25-31) closed around ideal torque sources in PyBullet."""
+from __future__ import annotations
+
+import numpy as np
+import pybullet as pb
+import pytest
+
+from ecat_arm_core.arm_model import ArmModel, default_urdf
+from ecat_arm_core.impedance import (
+    IMPEDANCE_PARAMETERS,
+    CartesianImpedance,
+    ImpedanceGains,
+    PolishingTask,
+    check_reachable,
+    contact_reference_height,
+    controller_from,
+    effective_stiffness,
+)
+
+ALL_AXES = ('x', 'y', 'z', 'rx', 'ry', 'rz')
+PLANAR = (0.0, 0.5, 0.0, -1.6, 0.0, 1.058, 0.0)  # joints 2, 4, 6 in the x-z plane, tool down
+TOOL = (0.0, 0.0, 0.1)
+DEFAULTS = {s.name: s.default for s in IMPEDANCE_PARAMETERS}
+
+
+class BareArm:
+    """Ideal torque sources: the URDF arm in PyBullet, torque controlled, no damping; braked
+    joints held by PyBullet's (constraint-based) position motors."""
+
+    def __init__(self, q0, braked=()) -> None:
+        self.c = pb.connect(pb.DIRECT)
+        pb.setTimeStep(1e-3, physicsClientId=self.c)
+        pb.setGravity(0, 0, -9.81, physicsClientId=self.c)
+        self.body = pb.loadURDF(default_urdf(), useFixedBase=True,
+                                flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=self.c)
+        for i in range(-1, 7):
+            pb.changeDynamics(self.body, i, linearDamping=0, angularDamping=0, jointDamping=0,
+                              physicsClientId=self.c)
+        for i in range(7):
+            pb.resetJointState(self.body, i, q0[i], 0.0, physicsClientId=self.c)
+        self.free = [i for i in range(7) if i not in braked]
+        pb.setJointMotorControlArray(self.body, self.free, pb.VELOCITY_CONTROL,
+                                     forces=[0.0] * len(self.free), physicsClientId=self.c)
+        for i in braked:
+            pb.setJointMotorControl2(self.body, i, pb.POSITION_CONTROL, targetPosition=q0[i],
+                                     force=1e4, physicsClientId=self.c)
+
+    def state(self):
+        s = pb.getJointStates(self.body, range(7), physicsClientId=self.c)
+        return np.array([x[0] for x in s]), np.array([x[1] for x in s])
+
+    def step(self, tau, force_at=None, force=None):
+        pb.setJointMotorControlArray(self.body, self.free, pb.TORQUE_CONTROL,
+                                     forces=[float(tau[i]) for i in self.free],
+                                     physicsClientId=self.c)
+        if force is not None:
+            pb.applyExternalForce(self.body, 6, list(force), list(force_at), pb.WORLD_FRAME,
+                                  physicsClientId=self.c)
+        pb.stepSimulation(physicsClientId=self.c)
+
+    def close(self):
+        pb.disconnect(self.c)
+
+
+def _run(arm, ctl, p_r, r_r, steps, force=None):
+    zero = np.zeros(6)
+    taus = []
+    for _ in range(steps):
+        q, v = arm.state()
+        tau = ctl.torque(q, v, p_r, r_r, zero, zero)
+        taus.append(tau)
+        arm.step(tau, ctl.model.tool_pose(q)[0], force)
+    return arm.state()[0], np.array(taus)
+
+
+def test_free_space_7_joints_converges_and_displacement_gives_k():
+    q0 = np.array([0.0, 0.6, 0.0, -1.2, 0.0, 1.0, 0.0])
+    model = ArmModel(tool_offset=TOOL)
+    k = (1500.0, 2500.0, 2000.0, 100.0, 100.0, 100.0)
+    ctl = CartesianImpedance(model, range(7), ALL_AXES, ImpedanceGains(stiffness=k))
+    ctl.set_posture(q0)
+    p0, r0 = model.tool_pose(q0)
+    p_r = p0 + np.array([0.03, -0.02, 0.01])
+    arm = BareArm(q0)
+    try:
+        q, _ = _run(arm, ctl, p_r, r0, 1500)
+        p, r = model.tool_pose(q)
+        assert np.linalg.norm(p - p_r) < 1e-4
+        force = np.array([10.0, -8.0, -5.0])
+        q, _ = _run(arm, ctl, p_r, r0, 1500, force)
+    finally:
+        arm.close()
+    p, r = model.tool_pose(q)
+    measured = force / (p - p_r)
+    assert measured == pytest.approx(k[:3], rel=0.02)
+
+
+def test_planar_task_with_joints_2_4_6_braked_others():
+    q0 = np.array(PLANAR)
+    model = ArmModel(tool_offset=TOOL)
+    k = (2000.0, 2000.0, 1000.0, 100.0, 100.0, 100.0)
+    ctl = CartesianImpedance(model, (1, 3, 5), ('x', 'z', 'ry'), ImpedanceGains(stiffness=k))
+    p0, r0 = model.tool_pose(q0)
+    p_r = p0 + np.array([0.02, 0.0, -0.015])
+    arm = BareArm(q0, braked=(0, 2, 4, 6))
+    try:
+        q, taus = _run(arm, ctl, p_r, r0, 1500)
+        p, _ = model.tool_pose(q)
+        assert abs(p[0] - p_r[0]) < 1e-4 and abs(p[2] - p_r[2]) < 1e-4
+        assert np.all(taus[:, [0, 2, 4, 6]] == 0.0)  # braked joints: no torque demand
+        force = np.array([12.0, 0.0, 6.0])
+        q, _ = _run(arm, ctl, p_r, r0, 1500, force)
+    finally:
+        arm.close()
+    p, _ = model.tool_pose(q)
+    assert force[0] / (p[0] - p_r[0]) == pytest.approx(2000.0, rel=0.02)
+    assert force[2] / (p[2] - p_r[2]) == pytest.approx(1000.0, rel=0.02)
+
+
+def test_effective_stiffness_and_contact_reference_eqs_30_31():
+    assert effective_stiffness(2000.0, 5000.0) == pytest.approx(10000.0 / 7.0)
+    assert contact_reference_height(0.4, 5000.0, 2000.0, -20.0) == pytest.approx(0.4 - 0.014)
+    with pytest.raises(ValueError):
+        effective_stiffness(0.0, 5000.0)
+
+
+def test_polishing_reference_approaches_then_strokes_100mm():
+    task = PolishingTask(surface_height=0.4, surface_stiffness=5000.0, force_z=-20.0,
+                         approach_time=2.0, start_delay=3.0, duration=24.0, ramp_time=2.0)
+    origin = np.array([-0.6, 0.0, 0.41])
+    p, v, a = task.reference(0.0, origin, 2000.0)
+    assert np.allclose(p, origin) and np.all(v == 0.0) and np.all(a == 0.0)
+    p, v, _ = task.reference(2.5, origin, 2000.0)
+    assert p[2] == pytest.approx(0.386) and v[2] == 0.0 and p[0] == origin[0]
+    p, v, _ = task.reference(3.0 + 12.0, origin, 2000.0)
+    assert p[0] == pytest.approx(origin[0] + 0.1) and v[0] == pytest.approx(0.0, abs=1e-12)
+    _, v, _ = task.reference(3.0 + 6.0, origin, 2000.0)
+    assert v[0] == pytest.approx(0.01)  # cruise 0.1 m / (12 s - 2 s)
+
+
+def test_contact_force_on_elastic_surface_matches_fz_desired():
+    arm_world = pytest.importorskip('ecat_arm_core.arm_world')
+    world = arm_world.ArmWorld(environment='elastic', gap=0.002)
+    values = dict(DEFAULTS, active_joints=[f'joint{i}' for i in range(1, 8)],
+                  task_axes=list(ALL_AXES))
+    ctl = controller_from(values)
+    task = PolishingTask(surface_height=world.surface_height,
+                         surface_stiffness=world.contact_stiffness, force_z=-20.0,
+                         approach_time=0.5, trajectory_enabled=False)
+    try:
+        q, v = world.joint_state()
+        ctl.set_posture(q)
+        origin, r0 = ctl.model.tool_pose(q)
+        forces = []
+        for k in range(2000):
+            q, v = world.joint_state()
+            p_r, twist, accel = task.reference(k * 1e-3, origin, 2000.0)
+            world.step(ctl.torque(q, v, p_r, r0, twist, accel), 1e-3)
+            forces.append(world.contact_force()[2])
+    finally:
+        world.close()
+    steady = np.mean(forces[-300:])
+    assert steady == pytest.approx(-20.0, rel=0.02)
+
+
+@pytest.mark.parametrize('change, message', [
+    ({'active_joints': []}, 'empty'),
+    ({'active_joints': ['joint2', 'joint9']}, 'unknown joint'),
+    ({'stiffness': [2000.0, 2000.0, 0.0, 100.0, 100.0, 100.0]}, 'positive definite'),
+    ({'task_axes': ['x', 'y', 'z', 'ry']}, 'cannot be controlled'),
+    ({'stiffness': [2000.0] * 5}, '6 values'),
+    ({'trajectory.ramp_time': 7.0}, 'quarter'),
+])
+def test_refuses_bad_settings(change, message):
+    with pytest.raises(ValueError, match=message):
+        controller_from(dict(DEFAULTS, **change))
+
+
+def test_refuses_singular_task_selection():
+    ctl = CartesianImpedance(ArmModel(), (1, 3, 5), ('x', 'y', 'z'))
+    with pytest.raises(ValueError, match='not controllable'):
+        ctl.check_controllable(np.array(PLANAR))  # joints 2, 4, 6 cannot move along y
+
+
+def test_refuses_reference_outside_workspace():
+    model = ArmModel(tool_offset=TOOL)
+    q0 = np.array(PLANAR)
+    p0, r0 = model.tool_pose(q0)
+    reachable = PolishingTask(surface_height=p0[2] - 0.01, amplitude=0.1)
+    check_reachable(model, q0, (1, 3, 5), ('x', 'z', 'ry'), r0, reachable.waypoints(p0, 2000.0))
+    too_far = PolishingTask(surface_height=p0[2] - 0.01, amplitude=0.8)
+    with pytest.raises(ValueError, match='outside the workspace'):
+        check_reachable(model, q0, (1, 3, 5), ('x', 'z', 'ry'), r0,
+                        too_far.waypoints(p0, 2000.0))

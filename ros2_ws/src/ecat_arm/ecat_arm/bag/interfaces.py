@@ -97,3 +97,17 @@ def type_hash(type_name: str) -> str:
         if entry.get('type_name') == type_name:
             return str(entry['hash_string'])
     raise ValueError(f'{path} holds no type hash for {type_name}')
+
+
+@cache
+def starts_with_stamp(type_name: str) -> bool:
+    """Whether the first field of ``type_name`` is a std_msgs/Header or a builtin Time, so that
+    the 8 bytes after the CDR encapsulation header are its stamp (sec, nanosec)."""
+    package, name = split_type_name(type_name)
+    for line in _msg_text(f'{package}/{name}').splitlines():
+        tokens = line.split('#', 1)[0].split()
+        if len(tokens) < 2 or '=' in line.split('#', 1)[0]:
+            continue  # blank, comment or constant
+        field_type = tokens[0] if '/' in tokens[0] else f'{package}/{tokens[0]}'
+        return field_type in ('std_msgs/Header', 'builtin_interfaces/Time')
+    return False

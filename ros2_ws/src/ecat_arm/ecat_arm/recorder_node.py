@@ -1,0 +1,281 @@
+"""``recorder``: every topic of the graph into a rosbag2 MCAP bag, as ``ros2 bag record -s mcap``.
+
+Subscriptions are raw (serialized bytes, never deserialized), reliable and ``queue_depth`` deep,
+so nothing is lost at 1 kHz; a topic whose publishers all offer best effort is re-subscribed best
+effort (a reliable request would not match them). The callback only queues (bytes, receive
+time); a writer thread creates each topic's channel on its first message, with the QoS its
+publishers offer (``get_publishers_info_by_topic``), and writes the messages:
+
+- log time = receive time on the node's clock (simulated time under ``use_sim_time``, like
+  ``ros2 bag record --use-sim-time``),
+- publish time = the message's own stamp (the first 8 bytes after the 4-byte CDR header for
+  types that start with a Header or a Time), else the log time.
+
+The experiment definition, every node's resolved parameters and the git revision go into the
+bag at start (metadata record and attachments, see :meth:`Rosbag2McapWriter.add_run_info`).
+Chunks are flushed every ``flush_period`` s, so a killed recorder loses at most that much. On
+Ctrl-C, SIGTERM or external shutdown the bag is finalised (:meth:`RecorderNode.close`). A write
+error (disk full) stops the recording with an error log and exit code 1; the bag written so far
+stays readable.
+"""
+from __future__ import annotations
+
+import collections
+import importlib
+import struct
+import threading
+import time
+from typing import Any
+
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.task import Future
+
+from ecat_arm.bag.interfaces import split_type_name, starts_with_stamp
+from ecat_arm.bag.writer import BagWriteError, Rosbag2McapWriter
+from ecat_arm.node_runtime import run_node
+from ecat_arm.parameter_binding import ParameterBinding
+from ecat_arm_core.parameters import ParamSpec, joint_names
+
+DEFAULT_TOPIC_TYPES: dict[str, str] = {
+    '/clock': 'rosgraph_msgs/msg/Clock',
+    '/joint_states': 'sensor_msgs/msg/JointState',
+    '/motor_states': 'sensor_msgs/msg/JointState',
+    **{f'/{j}/motor_torque_command': 'sensor_msgs/msg/JointState' for j in joint_names()},
+    '/desired_joint_torques': 'sensor_msgs/msg/JointState',
+    '/ft_sensor/wrench': 'geometry_msgs/msg/WrenchStamped',
+    '/impedance/pose': 'geometry_msgs/msg/PoseStamped',
+    '/impedance/reference_pose': 'geometry_msgs/msg/PoseStamped',
+    '/hardware/true_friction': 'sensor_msgs/msg/JointState',
+    '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
+    '/parameter_events': 'rcl_interfaces/msg/ParameterEvent',
+    '/rosout': 'rcl_interfaces/msg/Log',
+}
+
+PARAMETERS: tuple[ParamSpec, ...] = (
+    ParamSpec('bag_dir', '', 'output bag directory (must not exist or be empty); the run is '
+              'named after its last component; empty: bags/recording_<date-time>',
+              read_only=True),
+    ParamSpec('topics', list(DEFAULT_TOPIC_TYPES), 'topics to record: "name" (type known or '
+              'discovered from the graph) or "name:pkg/msg/Type"', read_only=True, item_type=str),
+    ParamSpec('flush_period', 1.0, 'longest time [s, wall clock] a received message stays '
+              'unwritten (what a killed recorder can lose)', low=0.05, high=60.0, read_only=True),
+    ParamSpec('queue_depth', 1000, 'subscription history depth (keep last)', low=1, high=100000,
+              read_only=True),
+    ParamSpec('experiment', '', 'experiment definition (YAML text) stored in the bag',
+              read_only=True),
+    ParamSpec('run_parameters', '', "every node's resolved parameters (YAML text) stored in "
+              'the bag', read_only=True),
+    ParamSpec('git_revision', '', 'source revision stored in the bag', read_only=True),
+)
+_DISCOVERY_PERIOD = 0.5  # s between looks at the graph for new publishers and their QoS
+_IDLE_SLEEP = 0.002      # s the writer thread sleeps when the queue is empty
+
+
+def parse_topic_entry(entry: str) -> tuple[str, str | None]:
+    """``'/x'`` → ``('/x', known type or None)``; ``'/x:pkg/msg/T'`` → ``('/x', 'pkg/msg/T')``."""
+    name, _, type_name = entry.partition(':')
+    if not name.startswith('/'):
+        raise ValueError(f'topics: {entry!r} must start with / (absolute topic name)')
+    if type_name:
+        split_type_name(type_name)
+        return name, type_name
+    return name, DEFAULT_TOPIC_TYPES.get(name)
+
+
+def qos_to_dict(profile: QoSProfile) -> dict[str, object]:
+    """An rclpy QoS profile in rosbag2's version-9 metadata form."""
+    def duration(d: Any) -> dict[str, int]:
+        sec, nsec = divmod(int(d.nanoseconds), 1_000_000_000)
+        return {'sec': sec, 'nsec': nsec}
+
+    return {
+        'history': profile.history.short_key, 'depth': int(profile.depth),
+        'reliability': profile.reliability.short_key,
+        'durability': profile.durability.short_key,
+        'deadline': duration(profile.deadline), 'lifespan': duration(profile.lifespan),
+        'liveliness': profile.liveliness.short_key,
+        'liveliness_lease_duration': duration(profile.liveliness_lease_duration),
+        'avoid_ros_namespace_conventions': bool(profile.avoid_ros_namespace_conventions),
+    }
+
+
+def message_class(type_name: str) -> Any:
+    package, name = split_type_name(type_name)
+    try:
+        return getattr(importlib.import_module(f'{package}.msg'), name)
+    except (ImportError, AttributeError):
+        raise ValueError(f'message type {type_name} is not installed') from None
+
+
+class _Topic:
+    __slots__ = ('name', 'type_name', 'stamped', 'channel', 'subscription', 'best_effort')
+
+    def __init__(self, name: str, type_name: str) -> None:
+        self.name = name
+        self.type_name = type_name
+        self.stamped = starts_with_stamp(type_name)
+        self.channel: int | None = None
+        self.subscription: Any = None
+        self.best_effort = False
+
+
+class RecorderNode(Node):
+    """The recorder; ``**kwargs`` go to :class:`rclpy.node.Node` (context, overrides, ...)."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('recorder', **kwargs)
+        self.params = ParameterBinding(self, PARAMETERS)
+        values = self.params.values
+        self.finished: Future = Future()
+        wanted = [parse_topic_entry(str(e)) for e in values['topics']]  # type: ignore[union-attr]
+        if len({name for name, _ in wanted}) != len(wanted):
+            raise ValueError('recorder: topics lists a topic twice')
+        bag_dir = str(values['bag_dir']) or time.strftime('bags/recording_%Y%m%d-%H%M%S')
+        self._writer = Rosbag2McapWriter(bag_dir, flush_period=float(values['flush_period']))
+        self._writer.add_run_info(experiment=str(values['experiment']),
+                                  run_parameters=str(values['run_parameters']),
+                                  git_revision=str(values['git_revision']))
+        self._depth = int(values['queue_depth'])  # type: ignore[arg-type]
+        self._topics: dict[str, _Topic] = {}
+        self._untyped = [name for name, type_name in wanted if type_name is None]
+        self._queue: collections.deque[tuple[_Topic, bytes, int]] = collections.deque()
+        self._now = self.get_clock().now
+        for name, type_name in wanted:
+            if type_name is not None:
+                self._subscribe(_Topic(name, type_name))
+        self._running = True
+        self._closed = False
+        self._wake = self.create_guard_condition(lambda: None)
+        self._thread = threading.Thread(target=self._write_loop, name='bag-writer', daemon=True)
+        self._thread.start()
+        self.create_timer(_DISCOVERY_PERIOD, self._discover)
+        self.get_logger().info(f'recording {len(wanted)} topics to {self._writer.bag_dir}')
+
+    @property
+    def bag_dir(self) -> Any:
+        return self._writer.bag_dir
+
+    # -- subscriptions -------------------------------------------------------------------------
+
+    def _subscribe(self, topic: _Topic, best_effort: bool = False) -> None:
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self._depth,
+                         reliability=(ReliabilityPolicy.BEST_EFFORT if best_effort
+                                      else ReliabilityPolicy.RELIABLE),
+                         durability=DurabilityPolicy.VOLATILE)
+        queue = self._queue
+        now = self._now
+
+        def on_message(data: bytes) -> None:
+            queue.append((topic, data, now().nanoseconds))
+
+        if topic.subscription is not None:
+            self.destroy_subscription(topic.subscription)
+        topic.subscription = self.create_subscription(
+            message_class(topic.type_name), topic.name, on_message, qos, raw=True)
+        topic.best_effort = best_effort
+        self._topics[topic.name] = topic
+
+    def _discover(self) -> None:
+        """Subscribe to topics whose type the graph now tells; match best-effort publishers."""
+        if self._untyped:
+            types = dict(self.get_topic_names_and_types())
+            for name in list(self._untyped):
+                if types.get(name):
+                    self._untyped.remove(name)
+                    self._subscribe(_Topic(name, types[name][0]))
+        for topic in list(self._topics.values()):
+            if topic.best_effort:
+                continue
+            offers = self.get_publishers_info_by_topic(topic.name)
+            if offers and all(o.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
+                              for o in offers):
+                self.get_logger().warning(f'{topic.name}: publishers offer best effort only; '
+                                          'recording it best effort (messages may be lost)')
+                self._subscribe(topic, best_effort=True)
+
+    # -- writing -------------------------------------------------------------------------------
+
+    def _offered_qos(self, topic: str) -> list[dict[str, object]]:
+        return [qos_to_dict(o.qos_profile) for o in self.get_publishers_info_by_topic(topic)]
+
+    def _write_loop(self) -> None:
+        queue = self._queue
+        writer = self._writer
+        while True:
+            try:
+                topic, data, log_ns = queue.popleft()
+            except IndexError:
+                if not self._running:
+                    return
+                try:
+                    writer.flush_if_due()
+                except BagWriteError as exc:
+                    self._fail(exc)
+                    return
+                time.sleep(_IDLE_SLEEP)
+                continue
+            try:
+                if topic.channel is None:
+                    topic.channel = writer.add_topic(topic.name, topic.type_name,
+                                                     self._offered_qos(topic.name))
+                publish_ns = log_ns
+                if topic.stamped and len(data) >= 12:
+                    order = '<' if data[1] == 1 else '>'
+                    sec, nsec = struct.unpack_from(order + 'iI', data, 4)
+                    if sec or nsec:
+                        publish_ns = sec * 1_000_000_000 + nsec
+                writer.write(topic.channel, data, log_ns, publish_ns)
+            except BagWriteError as exc:
+                self._fail(exc)
+                return
+            except ValueError as exc:  # a malformed message: keep recording the others
+                self.get_logger().error(f'{topic.name}: message not recorded: {exc}')
+
+    def _fail(self, exc: BagWriteError) -> None:
+        self.get_logger().error(str(exc))
+        self._running = False
+        self._queue.clear()
+        if not self.finished.done():
+            self.finished.set_result(1)
+        self._wake.trigger()
+
+    # -- closing -------------------------------------------------------------------------------
+
+    def close(self) -> None:
+        """Write what is queued, add the topics that never got a message, finalise the bag."""
+        if self._closed:
+            return
+        self._closed = True
+        for topic in self._topics.values():
+            if topic.subscription is not None:
+                self.destroy_subscription(topic.subscription)
+                topic.subscription = None
+        self._running = False
+        self._thread.join()
+        failed_before = self._writer.error is not None
+        try:
+            for topic in self._topics.values():
+                if topic.channel is None and self._writer.error is None:
+                    topic.channel = self._writer.add_topic(topic.name, topic.type_name,
+                                                           self._offered_qos(topic.name))
+            self._writer.close()
+        except BagWriteError as exc:
+            if not failed_before:
+                self.get_logger().error(str(exc))
+            return
+        counts = self._writer.topic_counts
+        self.get_logger().info(f'bag {self._writer.bag_dir}: {sum(counts.values())} messages '
+                               f'on {sum(1 for c in counts.values() if c)} topics')
+
+    def destroy_node(self) -> None:
+        self.close()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(lambda: RecorderNode(), args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

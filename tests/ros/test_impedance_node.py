@@ -1,0 +1,123 @@
+"""The impedance node answers each /joint_states with tau_d from that state, stamped with it."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import PoseStamped
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+
+from ecat_arm.impedance_node import ImpedanceNode
+from ecat_arm.node_runtime import STATE_QOS
+from ecat_arm_core.arm_model import ArmModel
+
+pytestmark = pytest.mark.ros
+
+Q0 = [0.0, -0.6, 0.0, 1.2, 0.0, -1.3416, 0.0]  # the hardware's default posture, tool down
+JOINTS = [f'joint{i}' for i in range(1, 8)]
+
+
+def _spin_until(executor, condition, timeout=10.0):
+    deadline = time.monotonic() + timeout
+    while not condition() and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.02)
+    return condition()
+
+
+def _graph(context, overrides=()):
+    node = ImpedanceNode(context=context, parameter_overrides=list(overrides))
+    probe = Node('probe', context=context)
+    out: dict[str, list] = {'desired': [], 'pose': [], 'ref': []}
+    states = probe.create_publisher(JointState, '/joint_states', STATE_QOS)
+    probe.create_subscription(JointState, '/desired_joint_torques', out['desired'].append,
+                              STATE_QOS)
+    probe.create_subscription(PoseStamped, '/impedance/pose', out['pose'].append, STATE_QOS)
+    probe.create_subscription(PoseStamped, '/impedance/reference_pose', out['ref'].append,
+                              STATE_QOS)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    executor.add_node(probe)
+    assert _spin_until(executor, lambda: states.get_subscription_count() >= 1 and
+                       probe.count_publishers('/impedance/reference_pose') >= 1)
+    time.sleep(0.2)
+    return node, probe, states, out, executor
+
+
+def _state(t_ns, q):
+    msg = JointState()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t_ns, 1_000_000_000)
+    msg.name = JOINTS
+    msg.position, msg.velocity, msg.effort = list(q), [0.0] * 7, [0.0] * 7
+    return msg
+
+
+def test_one_gravity_compensating_output_per_state_stamped_with_it(rclpy_context):
+    node, probe, states, out, executor = _graph(rclpy_context)
+    try:
+        for t_ns in (0, 1_000_000, 1_000_000, 2_000_000):
+            states.publish(_state(t_ns, Q0))
+        assert _spin_until(executor, lambda: len(out['ref']) >= 3)
+        executor.spin_once(timeout_sec=0.2)
+        desired = out['desired']
+        assert len(desired) == 3  # the repeated stamp is not answered twice
+        assert [m.header.stamp.nanosec for m in desired] == [0, 1_000_000, 2_000_000]
+        assert list(desired[0].name) == ['joint2', 'joint4', 'joint6']
+        model = ArmModel(tool_offset=(0, 0, 0.135), tool_mass=0.3, tool_com=(0, 0, 0.075),
+                         tool_inertia=(1.575e-4, 1.575e-4, 1.35e-4))
+        # At engage X_r = X and the reference is at rest: tau_d is the gravity torque alone.
+        g = model.gravity(np.array(Q0))[[1, 3, 5]]
+        assert np.allclose(desired[0].effort, g, atol=1e-9)
+        assert np.allclose(desired[0].velocity, 0.0)
+        p, _ = model.tool_pose(np.array(Q0))
+        pose = out['pose'][0].pose.position
+        assert np.allclose([pose.x, pose.y, pose.z], p, atol=1e-12)
+        # The approach has started to pull the reference down towards z_e + f_zd / k_eff.
+        ref = out['ref'][2].pose.position
+        assert ref.z < p[2] and ref.x == pytest.approx(p[0])
+        assert len(node.compute_us) == 3
+    finally:
+        executor.shutdown()
+        probe.destroy_node()
+        node.destroy_node()
+
+
+def test_live_gain_change_refused_when_not_positive_definite(rclpy_context):
+    node, probe, _states, _out, executor = _graph(rclpy_context)
+    try:
+        bad = node.set_parameters([Parameter('stiffness', value=[2000.0, 2000.0, 0.0,
+                                                                 100.0, 100.0, 100.0])])[0]
+        assert not bad.successful and 'positive definite' in bad.reason
+        fixed = node.set_parameters([Parameter('active_joints', value=['joint4'])])[0]
+        assert not fixed.successful
+        good = node.set_parameters([Parameter('force.fz_desired', value=-10.0)])[0]
+        assert good.successful
+    finally:
+        executor.shutdown()
+        probe.destroy_node()
+        node.destroy_node()
+
+
+def test_unreachable_reference_is_refused_at_engage(rclpy_context):
+    node, probe, states, out, executor = _graph(
+        rclpy_context, [Parameter('surface.height', value=-1.5)])
+    try:
+        states.publish(_state(0, Q0))
+        assert _spin_until(executor, node.finished.done)
+        assert node.finished.result() == 2
+        executor.spin_once(timeout_sec=0.2)
+        assert out['desired'] == []
+    finally:
+        executor.shutdown()
+        probe.destroy_node()
+        node.destroy_node()
+
+
+def test_unknown_joint_in_mask_is_refused_at_construction(rclpy_context):
+    with pytest.raises(ValueError, match='joint9'):
+        ImpedanceNode(context=rclpy_context,
+                      parameter_overrides=[Parameter('active_joints',
+                                                     value=['joint2', 'joint9'])])

@@ -1,0 +1,115 @@
+"""The config loader: layering, validation and one-line errors for every kind of bad input."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from ecat_arm_core.config import (ConfigError, dump_parameters, load_experiment, load_param_file,
+                                  parse_set, resolve)
+from ecat_arm_core.parameters import ParamSpec
+
+SPECS = {
+    'hardware': (ParamSpec('duration', 0.0, 'd', 0.0, 1e6), ParamSpec('seed', 0, 's', 0, 2**31),
+                 ParamSpec('joint4.static_friction', 22.0, 'Fs', 0.0, 500.0),
+                 ParamSpec('braked_joints', [], 'b', item_type=str)),
+    'joint4_torque_servo': (ParamSpec('controller', 'pd_adrc', 'c',
+                                      choices=('pd_adrc', 'dlr')),
+                            ParamSpec('w0', 300.0, 'w0', 1.0, 1e5)),
+}
+
+
+def specs_for(name):
+    return SPECS.get(name)
+
+
+def _experiment(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / 'exp.yaml'
+    path.write_text(text)
+    return path
+
+
+GOOD = """
+experiment:
+  name: step
+  kind: torque_step
+  duration: 2.5
+  seed: 7
+  nodes: [hardware, joint4_torque_servo]
+  controller: dlr
+parameters:
+  hardware:
+    ros__parameters:
+      joint4: {static_friction: 25.0}
+      braked_joints: [joint1]
+"""
+
+
+def test_layers_resolve_in_order(tmp_path: Path) -> None:
+    exp = load_experiment(str(_experiment(tmp_path, GOOD)))
+    base = {'joint4_torque_servo': {'w0': 400.0}, 'hardware': {'joint4.static_friction': 30.0}}
+    out = resolve(exp, specs_for, base=base, sets=['joint4_torque_servo.w0=500'])
+    assert out['hardware'] == {'duration': 2.5, 'seed': 7, 'joint4.static_friction': 25.0,
+                               'braked_joints': ['joint1']}
+    assert out['joint4_torque_servo'] == {'controller': 'dlr', 'w0': 500.0}
+    assert isinstance(out['joint4_torque_servo']['w0'], float)
+    out = resolve(exp, specs_for, base=base, controller='pd_adrc', duration=1.0, seed=3)
+    assert out['joint4_torque_servo']['controller'] == 'pd_adrc'
+    assert (out['hardware']['duration'], out['hardware']['seed']) == (1.0, 3)
+
+
+@pytest.mark.parametrize('sets, message', [
+    (['joint4_torque_servo.w0=-1'], 'below its range'),
+    (['joint4_torque_servo.w0=.nan'], 'finite'),
+    (['joint4_torque_servo.w0=abc'], 'must be a number'),
+    (['joint4_torque_servo.bogus=1'], "unknown parameter 'bogus'"),
+    (['impedance.x=1'], "'impedance' is not a node"),
+    (['joint4_torque_servo.controller=lqr'], 'must be one of pd_adrc, dlr'),
+    (['w0=3'], 'expected NODE.PARAM=VALUE'),
+])
+def test_bad_overrides_are_one_clear_line(tmp_path: Path, sets, message) -> None:
+    exp = load_experiment(str(_experiment(tmp_path, GOOD)))
+    with pytest.raises(ConfigError) as info:
+        resolve(exp, specs_for, base={}, sets=sets)
+    assert message in str(info.value) and '\n' not in str(info.value)
+
+
+@pytest.mark.parametrize('text, message', [
+    ('experiment: [1, 2', 'malformed YAML'),
+    ('foo: 1', 'expected an "experiment:" section'),
+    ('experiment: {nodes: [hardware], colour: red}', "unknown key 'colour'"),
+    ('experiment: {nodes: [joint4_torque_servo]}', 'must include hardware'),
+    ('experiment: {nodes: [hardware], kind: dance}', 'experiment.kind'),
+    ('experiment: {nodes: [hardware]}\nparameters: {impedance: {ros__parameters: {a: 1}}}',
+     'not in experiment.nodes'),
+    ('experiment: {nodes: [hardware]}\nparameters: {hardware: {a: 1}}', 'ros__parameters'),
+    ('experiment: {nodes: [hardware], duration: -1}', 'positive'),
+])
+def test_bad_experiment_files(tmp_path: Path, text, message) -> None:
+    with pytest.raises(ConfigError) as info:
+        load_experiment(str(_experiment(tmp_path, text)))
+    assert message in str(info.value)
+
+
+def test_unknown_node_and_missing_file(tmp_path: Path) -> None:
+    exp = load_experiment(str(_experiment(tmp_path, 'experiment: {nodes: [hardware, ghost]}')))
+    with pytest.raises(ConfigError, match="unknown node 'ghost'"):
+        resolve(exp, specs_for, base={})
+    with pytest.raises(ConfigError, match='no such experiment file'):
+        load_experiment(str(tmp_path / 'missing.yaml'))
+    with pytest.raises(ConfigError, match='unknown experiment'):
+        load_experiment('no_such_experiment_name')
+
+
+def test_param_file_round_trip(tmp_path: Path) -> None:
+    resolved = {'hardware': {'duration': 1.0, 'braked_joints': [], 'joint4.static_friction': 2.0}}
+    path = tmp_path / 'p.yaml'
+    path.write_text(dump_parameters(resolved))
+    # Empty lists are left out (rcl cannot type them); everything else comes back.
+    assert load_param_file(path) == {'hardware': {'duration': 1.0,
+                                                  'joint4.static_friction': 2.0}}
+
+
+def test_parse_set_reads_yaml_values() -> None:
+    assert parse_set(['hardware.braked_joints=[joint1, joint2]', 'a.b=true', 'a.c=28']) == {
+        'hardware': {'braked_joints': ['joint1', 'joint2']}, 'a': {'b': True, 'c': 28}}

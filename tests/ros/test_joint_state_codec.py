@@ -1,0 +1,85 @@
+"""JointStateCodec writes exactly what rclpy's serializer writes and reads it back."""
+from __future__ import annotations
+
+import math
+
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
+
+from ecat_arm.hardware_messages import HardwareEncoder
+from ecat_arm.joint_state_codec import JointStateCodec, LayoutMismatch
+
+NAMES = [f'joint{i}' for i in range(1, 8)]
+
+
+def _msg(sec, nsec, names, position, velocity, effort, frame_id=''):
+    m = JointState()
+    m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
+    m.header.frame_id = frame_id
+    m.name, m.position, m.velocity, m.effort = list(names), position, velocity, effort
+    return m
+
+
+def test_encode_is_byte_identical_to_rclpy() -> None:
+    codec = JointStateCodec(NAMES)
+    q = [0.1 * i - 0.3 for i in range(7)]
+    v = [-1e-300, 2.5, math.pi, -0.0, 7.0, 1e9, 3.0]
+    e = [float(i) ** 3 for i in range(7)]
+    for sec, nsec in ((0, 0), (12, 999_999_999), (2**31 - 1, 1)):
+        assert codec.encode(sec, nsec, q, v, e) == serialize_message(
+            _msg(sec, nsec, NAMES, q, v, e))
+
+
+def test_one_joint_effort_only_layout() -> None:
+    codec = JointStateCodec(['joint4'], with_position=False, with_velocity=False)
+    data = codec.encode(3, 500, effort=[12.25])
+    assert data == serialize_message(_msg(3, 500, ['joint4'], [], [], [12.25]))
+    sec, nsec, q, v, e = codec.decode_joint(data, 0)
+    assert (sec, nsec, e) == (3, 500, 12.25) and math.isnan(q) and math.isnan(v)
+
+
+def test_decode_reads_back_rclpy_messages() -> None:
+    codec = JointStateCodec(NAMES, 'base')
+    q, v, e = [1.0] * 7, [2.0 + i for i in range(7)], [-3.5] * 7
+    data = serialize_message(_msg(5, 6, NAMES, q, v, e, 'base'))
+    assert codec.decode(data) == (5, 6, tuple(q), tuple(v), tuple(e))
+    assert codec.decode_joint(data, 3) == (5, 6, 1.0, 5.0, -3.5)
+
+
+@pytest.mark.parametrize('names, lengths', [
+    (['joint1', 'joint2', 'joint3', 'joint4', 'joint5', 'joint6', 'jointX'], (7, 7, 7)),
+    (NAMES, (7, 7, 6)),
+    (NAMES[:6], (6, 6, 6)),
+])
+def test_other_layouts_are_refused(names, lengths) -> None:
+    codec = JointStateCodec(NAMES)
+    data = serialize_message(_msg(1, 2, names, *([0.0] * n for n in lengths)))
+    with pytest.raises(LayoutMismatch):
+        codec.decode(data)
+
+
+def test_hardware_encoder_messages_deserialize() -> None:
+    class State:
+        q = [0.1] * 7
+        dq = [0.2] * 7
+        tau = [0.3] * 7
+        qm = [0.4] * 7
+        vm = [0.5] * 7
+        tau_m = [0.6] * 7
+        wrench = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
+        friction = [0.7] * 7
+        contact_force = [0.0, 0.0, -20.0]
+
+    from geometry_msgs.msg import WrenchStamped
+    from rosgraph_msgs.msg import Clock
+    out = dict(HardwareEncoder(NAMES).cycle(1_500_000_000, State()))
+    clock = deserialize_message(out['/clock'], Clock)
+    assert (clock.clock.sec, clock.clock.nanosec) == (1, 500_000_000)
+    wrench = deserialize_message(out['/ft_sensor/wrench'], WrenchStamped)
+    assert wrench.header.frame_id == 'ft_sensor' and wrench.wrench.torque.z == 6.0
+    truth = deserialize_message(out['/hardware/true_friction'], JointState)
+    assert list(truth.name)[-3:] == ['contact_force_x', 'contact_force_y', 'contact_force_z']
+    assert list(truth.effort)[-1] == -20.0
+    motor = deserialize_message(out['/motor_states'], JointState)
+    assert list(motor.velocity) == [0.5] * 7 and motor.header.stamp.nanosec == 500_000_000

@@ -1,0 +1,113 @@
+"""LeanExecutor delivers every message in order, runs timers, and serves parameter services."""
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from std_msgs.msg import Int64
+
+from ecat_arm.lean_executor import LeanExecutor
+from ecat_arm.node_runtime import STATE_QOS
+from ecat_arm.parameter_binding import ParameterBinding
+from ecat_arm_core.parameters import ParamSpec
+
+
+class Echo(Node):
+    def __init__(self, context):
+        super().__init__('echo', context=context)
+        self.got: list[int] = []
+        self.raw_sizes: list[int] = []
+        self.ticks = 0
+        self.binding = ParameterBinding(self, (ParamSpec('gain', 1.0, 'g', 0.0, 10.0),))
+        self.create_subscription(Int64, '/numbers', lambda m: self.got.append(m.data), STATE_QOS)
+        self.create_subscription(Int64, '/numbers', lambda b: self.raw_sizes.append(len(b)),
+                                 STATE_QOS, raw=True)
+        self.create_timer(0.01, self._tick)
+
+    def _tick(self):
+        self.ticks += 1
+
+
+def test_messages_timers_and_parameters(rclpy_context, ros_env) -> None:
+    echo = Echo(rclpy_context)
+    source = Node('source', context=rclpy_context)
+    pub = source.create_publisher(Int64, '/numbers', STATE_QOS)
+    executor = LeanExecutor(context=rclpy_context)
+    executor.add_node(echo)
+    executor.add_node(source)
+    deadline = time.monotonic() + 10
+    while pub.get_subscription_count() < 2 and time.monotonic() < deadline:
+        executor.spin_once(0.05)
+    for i in range(500):
+        pub.publish(Int64(data=i))
+        if i % 50 == 0:
+            executor.spin_once(0.0)
+    deadline = time.monotonic() + 10
+    while len(echo.got) < 500 and time.monotonic() < deadline:
+        executor.spin_once(0.05)
+    assert echo.got == list(range(500))
+    assert len(echo.raw_sizes) == 500 and set(echo.raw_sizes) == {12}  # CDR header + int64
+
+    # A parameter client in another context (as `ecat-arm param` is) against the lean executor.
+    other = Context()
+    rclpy.init(context=other, domain_id=int(ros_env['ROS_DOMAIN_ID']))
+    client_node = Node('client', context=other)
+    client_exec = SingleThreadedExecutor(context=other)
+    client_exec.add_node(client_node)
+    results: dict[str, object] = {}
+
+    def ask():
+        client = AsyncParameterClient(client_node, 'echo')
+        assert client.wait_for_services(timeout_sec=10)
+        for value in (5.0, 50.0):
+            future = client.set_parameters([Parameter('gain', value=value)])
+            client_exec.spin_until_future_complete(future, timeout_sec=10)
+            results[str(value)] = future.result().results[0]
+
+    thread = threading.Thread(target=ask)
+    thread.start()
+    deadline = time.monotonic() + 20
+    while thread.is_alive() and time.monotonic() < deadline:
+        executor.spin_once(0.01)
+    thread.join(timeout=1)
+    try:
+        assert results['5.0'].successful
+        assert not results['50.0'].successful and 'out of range' in results['50.0'].reason
+        assert echo.binding.values['gain'] == 5.0
+        assert echo.ticks >= 5
+    finally:
+        client_exec.shutdown()
+        client_node.destroy_node()
+        rclpy.shutdown(context=other)
+        echo.destroy_node()
+        source.destroy_node()
+
+
+def test_spin_returns_on_shutdown(rclpy_context) -> None:
+    executor = LeanExecutor(context=rclpy_context)
+    node = Node('idle', context=rclpy_context)
+    executor.add_node(node)
+    timer = threading.Timer(0.3, executor.shutdown)
+    timer.start()
+    start = time.monotonic()
+    executor.spin()
+    assert time.monotonic() - start < 5
+    node.destroy_node()
+
+
+@pytest.mark.parametrize('timeout', [0.0, 0.05])
+def test_spin_once_honours_timeout(rclpy_context, timeout) -> None:
+    executor = LeanExecutor(context=rclpy_context)
+    node = Node('quiet', context=rclpy_context)
+    executor.add_node(node)
+    start = time.monotonic()
+    executor.spin_once(timeout)
+    assert time.monotonic() - start < timeout + 0.5
+    node.destroy_node()

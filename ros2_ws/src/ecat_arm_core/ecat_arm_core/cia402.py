@@ -115,6 +115,12 @@ _VOLTAGE_STATES: Final = frozenset({
     State.QUICK_STOP_ACTIVE, State.FAULT_REACTION_ACTIVE,
 })
 
+#: Full statusword of each state: the pattern plus bit 4 voltage enabled and bit 9 remote.
+STATUSWORD_VALUE: Final[dict[State, int]] = {
+    state: value | (SW_VOLTAGE_ENABLED if state in _VOLTAGE_STATES else 0)
+    | (SW_REMOTE if state is not State.NOT_READY_TO_SWITCH_ON else 0)
+    for state, (_, value) in STATUSWORD_PATTERN.items()}
+
 #: Transition table: (state, command) -> (next state, the standard's transition number).
 TRANSITIONS: Final[dict[tuple[State, Command], tuple[State, str]]] = {
     (State.SWITCH_ON_DISABLED, Command.SHUTDOWN): (State.READY_TO_SWITCH_ON, '2'),
@@ -133,6 +139,9 @@ TRANSITIONS: Final[dict[tuple[State, Command], tuple[State, str]]] = {
     (State.QUICK_STOP_ACTIVE, Command.DISABLE_VOLTAGE): (State.SWITCH_ON_DISABLED, '12'),
     (State.QUICK_STOP_ACTIVE, Command.ENABLE_OPERATION): (State.OPERATION_ENABLED, '16'),
 }
+
+# States the drive leaves without a command.
+_AUTOMATIC_STATES: Final = frozenset({State.NOT_READY_TO_SWITCH_ON, State.FAULT_REACTION_ACTIVE})
 
 MODE_CST: Final = 10  # modes of operation 0x6060: cyclic synchronous torque
 
@@ -184,12 +193,15 @@ class Cia402Drive:
         self.fault_cause = ''
         self._reaction_cycles_left = 0
         self._fault_reset_bit = False
+        self._settled_controlword: int | None = None
 
     def step(self, controlword: int, mode_of_operation: int) -> State:
         """Advance one cycle with the buffered RxPDO; returns the new state.
 
         Raises ValueError if ``controlword`` is not a uint16 or ``mode_of_operation`` not an int8.
         """
+        if controlword == self._settled_controlword and mode_of_operation == self.mode_display:
+            return self.state  # already evaluated in this state without effect
         if not 0 <= controlword <= 0xFFFF:
             raise ValueError(f'{self.name}: controlword must be a uint16, got {controlword!r}')
         if not -128 <= mode_of_operation <= 127:
@@ -216,6 +228,10 @@ class Cia402Drive:
             command = decode_command(int(controlword))
             if command is not None:
                 self.state = TRANSITIONS.get((state, command), (state, ''))[0]
+        # A word that changed nothing changes nothing when repeated (no edge, no command row),
+        # except where the drive moves on its own.
+        settles = self.state is state and state not in _AUTOMATIC_STATES
+        self._settled_controlword = int(controlword) if settles else None
         return self.state
 
     def fault(self, code: int, cause: str) -> None:
@@ -226,6 +242,7 @@ class Cia402Drive:
         if self.state in (State.FAULT_REACTION_ACTIVE, State.FAULT):
             return
         self.state = State.FAULT_REACTION_ACTIVE
+        self._settled_controlword = None
         self.fault_code = int(code)
         self.fault_cause = cause
         # The step() of the cycle that raised the fault counts as the first reaction cycle.
@@ -240,12 +257,7 @@ class Cia402Drive:
         Bits 7 (warning) and 11 (internal limit active) depend on the process data and are
         added by the bus (see :data:`SW_WARNING`, :data:`SW_INTERNAL_LIMIT_ACTIVE`).
         """
-        word = STATUSWORD_PATTERN[self.state][1]
-        if self.state in _VOLTAGE_STATES:
-            word |= SW_VOLTAGE_ENABLED
-        if self.state is not State.NOT_READY_TO_SWITCH_ON:
-            word |= SW_REMOTE
-        return word
+        return STATUSWORD_VALUE[self.state]
 
     @property
     def torque_enabled(self) -> bool:

@@ -1,0 +1,167 @@
+"""EtherCAT process data images of the CiA 402 drives and their integer scaling.
+
+Each drive exchanges, every bus cycle, one RxPDO (master -> drive) and one TxPDO
+(drive -> master), laid out little-endian and packed as on the wire::
+
+    RxPDO (5 bytes)  controlword 0x6040 uint16 | modes of operation 0x6060 int8 |
+                     target torque 0x6071 int16 [per mille of rated torque]
+    TxPDO (16 bytes) statusword 0x6041 uint16 | position actual 0x6064 int32 [increments] |
+                     velocity actual 0x606C int32 [increments/s] |
+                     torque actual 0x6077 int16 [per mille of rated torque] |
+                     joint torque sensor int32 [counts of the sensor resolution]
+
+Images for n drives are numpy structured arrays of :data:`RXPDO_DTYPE` / :data:`TXPDO_DTYPE`
+(``image.tobytes()`` is the process data of the frame).
+
+Scaling (round to nearest, ties to even, then saturation to the integer type's range)::
+
+    target/actual torque  k = rint(1000 * tau / tau_rated)    tau = k * tau_rated / 1000
+    position              k = rint(q * N / (2*pi))            q = k * 2*pi / N
+    velocity              k = rint(v * N / (2*pi))            v = k * 2*pi / N
+    torque sensor         k = rint(tau_s / r)                 tau_s = k * r
+
+with ``tau_rated`` the rated torque (0x6076, here the joint's torque limit), ``N`` the encoder
+increments per revolution and ``r`` the sensor resolution in Nm per count. The quantisation is
+real: the command resolution of a drive is ``tau_rated / 1000`` (0.176 Nm for tau_rated = 176 Nm)
+and positions are resolved to ``2*pi / N`` (1.2e-5 rad for N = 2**19). Positions and velocities
+are link-referred here (N increments per link revolution).
+"""
+from __future__ import annotations
+
+import math
+from typing import Final
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+RXPDO_DTYPE: Final = np.dtype([
+    ('controlword', '<u2'), ('modes_of_operation', 'i1'), ('target_torque', '<i2')])
+TXPDO_DTYPE: Final = np.dtype([
+    ('statusword', '<u2'), ('position_actual', '<i4'), ('velocity_actual', '<i4'),
+    ('torque_actual', '<i2'), ('torque_sensor', '<i4')])
+
+PERMILLE: Final = 1000.0
+
+_INT_RANGE: Final = {dtype: (float(np.iinfo(dtype).min), float(np.iinfo(dtype).max))
+                     for dtype in (np.int8, np.int16, np.int32, np.uint16)}
+
+
+def quantize(value: ArrayLike, step: ArrayLike, dtype: type) -> np.ndarray:
+    """``rint(value / step)`` saturated to the range of the integer ``dtype``.
+
+    ``+-inf`` saturate to the range ends; NaN has no integer value and raises ValueError.
+    """
+    step = np.asarray(step, dtype=float)
+    low, high = _INT_RANGE[dtype]
+    return _quantize(value, step, low * step, high * step, dtype)
+
+
+def _quantize(value: ArrayLike, step: np.ndarray | float, low: np.ndarray | float,
+              high: np.ndarray | float, dtype: type) -> np.ndarray:
+    x = np.asarray(value, dtype=float)
+    if np.logical_or.reduce(np.isnan(x), axis=None):
+        raise ValueError('cannot encode NaN as process data')
+    # Saturate before dividing: no overflow for huge values, and the result is in range.
+    return np.rint(np.minimum(np.maximum(x, low), high) / step).astype(dtype)
+
+
+def rxpdo_image(controlword: ArrayLike, modes_of_operation: ArrayLike,
+                target_torque: ArrayLike) -> np.ndarray:
+    """The RxPDO image (RXPDO_DTYPE) of n drives from its integer fields."""
+    controlword = np.asarray(controlword)
+    image = np.zeros(controlword.shape, dtype=RXPDO_DTYPE)
+    image['controlword'] = controlword
+    image['modes_of_operation'] = modes_of_operation
+    image['target_torque'] = target_torque
+    return image
+
+
+def txpdo_image(statusword: ArrayLike, position_actual: ArrayLike, velocity_actual: ArrayLike,
+                torque_actual: ArrayLike, torque_sensor: ArrayLike) -> np.ndarray:
+    """The TxPDO image (TXPDO_DTYPE) of n drives from its integer fields."""
+    statusword = np.asarray(statusword)
+    image = np.zeros(statusword.shape, dtype=TXPDO_DTYPE)
+    image['statusword'] = statusword
+    image['position_actual'] = position_actual
+    image['velocity_actual'] = velocity_actual
+    image['torque_actual'] = torque_actual
+    image['torque_sensor'] = torque_sensor
+    return image
+
+
+class PdoScaling:
+    """The integer scaling of n drives' process data.
+
+    ``rated_torque`` (n,) Nm: 1000 per mille; ``increments_per_rev``: encoder increments per
+    revolution; ``torque_sensor_resolution``: Nm per count of the joint torque sensor value.
+    All methods work on (n,) arrays, one entry per drive.
+    """
+
+    def __init__(self, rated_torque: ArrayLike, increments_per_rev: int = 2**19,
+                 torque_sensor_resolution: float = 0.01) -> None:
+        rated = np.array(rated_torque, dtype=float)
+        if rated.ndim != 1 or rated.size == 0:
+            raise ValueError(f'rated_torque must be a non-empty 1-D array, got shape {rated.shape}')
+        if not np.all(np.isfinite(rated)) or np.any(rated <= 0.0):
+            raise ValueError(f'rated_torque must be finite and > 0, got {rated.tolist()}')
+        if isinstance(increments_per_rev, bool) \
+                or not isinstance(increments_per_rev, (int, np.integer)) or increments_per_rev <= 0:
+            raise ValueError(f'encoder resolution must be a positive integer (increments per '
+                             f'revolution), got {increments_per_rev!r}')
+        if isinstance(torque_sensor_resolution, bool) or not isinstance(
+                torque_sensor_resolution, (int, float)) \
+                or not (math.isfinite(torque_sensor_resolution) and torque_sensor_resolution > 0):
+            raise ValueError(f'torque sensor resolution must be finite and > 0 Nm per count, '
+                             f'got {torque_sensor_resolution!r}')
+        rated.flags.writeable = False
+        self.rated_torque = rated
+        self.increments_per_rev = int(increments_per_rev)
+        self.torque_sensor_resolution = float(torque_sensor_resolution)
+        self._torque_step = rated / PERMILLE
+        self._torque_step.flags.writeable = False
+        self._angle_step = 2.0 * math.pi / self.increments_per_rev
+        # Saturation bounds in physical units, (low, high) per field.
+        self._torque_bounds = tuple(b * self._torque_step for b in _INT_RANGE[np.int16])
+        self._angle_bounds = tuple(b * self._angle_step for b in _INT_RANGE[np.int32])
+        self._sensor_bounds = tuple(b * self.torque_sensor_resolution
+                                    for b in _INT_RANGE[np.int32])
+
+    @property
+    def size(self) -> int:
+        return int(self.rated_torque.size)
+
+    @property
+    def torque_step(self) -> np.ndarray:
+        """The torque resolution per drive, Nm (one per mille of rated torque)."""
+        return self._torque_step
+
+    @property
+    def angle_step(self) -> float:
+        """The position resolution, rad (velocity: rad/s), one encoder increment."""
+        return self._angle_step
+
+    def encode_torque(self, torque_nm: ArrayLike) -> np.ndarray:
+        """Target torque 0x6071 / torque actual 0x6077: int16 per mille of rated torque
+        (saturates at +-32767 = 32.767 x rated)."""
+        return _quantize(torque_nm, self._torque_step, *self._torque_bounds, np.int16)
+
+    def decode_torque(self, permille: ArrayLike) -> np.ndarray:
+        """Torque in Nm from per mille (0x6071 or 0x6077)."""
+        return np.asarray(permille, dtype=float) * self._torque_step
+
+    def encode_angle(self, angle: ArrayLike) -> np.ndarray:
+        """Position actual 0x6064 (rad) or velocity actual 0x606C (rad/s) to int32 increments."""
+        return _quantize(angle, self._angle_step, *self._angle_bounds, np.int32)
+
+    def decode_angle(self, increments: ArrayLike) -> np.ndarray:
+        """rad or rad/s from int32 increments."""
+        return np.asarray(increments, dtype=float) * self._angle_step
+
+    def encode_sensor_torque(self, torque_nm: ArrayLike) -> np.ndarray:
+        """Joint torque sensor value, int32 counts of the sensor resolution."""
+        return _quantize(torque_nm, self.torque_sensor_resolution, *self._sensor_bounds,
+                         np.int32)
+
+    def decode_sensor_torque(self, counts: ArrayLike) -> np.ndarray:
+        """Nm from joint torque sensor counts."""
+        return np.asarray(counts, dtype=float) * self.torque_sensor_resolution

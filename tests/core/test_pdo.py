@@ -1,0 +1,126 @@
+"""Process data images and integer scaling: per-mille torque, encoder increments, saturation."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from ecat_arm_core.pdo import (
+    RXPDO_DTYPE,
+    TXPDO_DTYPE,
+    PdoScaling,
+    quantize,
+    rxpdo_image,
+    txpdo_image,
+)
+
+RATED = np.array([320.0, 320.0, 176.0, 176.0, 110.0, 40.0, 40.0])
+
+
+@pytest.fixture
+def scaling() -> PdoScaling:
+    return PdoScaling(RATED, increments_per_rev=2**19, torque_sensor_resolution=0.01)
+
+
+def test_torque_step_is_one_per_mille_of_rated(scaling):
+    assert scaling.torque_step[3] == pytest.approx(0.176)
+    assert scaling.torque_step[0] == pytest.approx(0.320)
+    joint4 = PdoScaling([176.0])
+    assert joint4.encode_torque([0.176]).tolist() == [1]
+    assert joint4.encode_torque([0.087]).tolist() == [0]     # 0.494 per mille
+    assert joint4.encode_torque([0.089]).tolist() == [1]     # 0.506 per mille
+    assert joint4.encode_torque([-10.05]).tolist() == [-57]  # -57.1 per mille
+    assert joint4.decode_torque([-57]).tolist() == pytest.approx([-10.032])
+
+
+def test_torque_encoding_is_vectorised_per_drive(scaling):
+    permille = scaling.encode_torque(np.full(7, 40.0))
+    assert permille.dtype == np.int16
+    assert permille.tolist() == [125, 125, 227, 227, 364, 1000, 1000]
+
+
+def test_torque_round_trip_error_is_at_most_half_a_step(scaling):
+    rng = np.random.default_rng(3)
+    torque = rng.uniform(-1.0, 1.0, (1000, 7)) * RATED
+    decoded = scaling.decode_torque(scaling.encode_torque(torque))
+    error = np.abs(decoded - torque) / scaling.torque_step
+    assert error.max() <= 0.5 + 1e-9
+    assert error.max() > 0.49  # the steps are really there
+
+
+def test_rounding_is_to_nearest_with_ties_to_even():
+    unit = PdoScaling([1000.0])  # one per mille = 1 Nm
+    assert unit.encode_torque([0.5, 1.5, 2.5, -0.5, -1.5, 0.49]).tolist() == [0, 2, 2, 0, -2, 0]
+
+
+def test_torque_saturates_at_int16_limits(scaling):
+    huge = np.array([1e9, -1e9, math.inf, -math.inf, 1e308, -1e308, 32767.4 * 0.04])
+    assert scaling.encode_torque(huge).tolist() == [32767, -32768, 32767, -32768,
+                                                    32767, -32768, 32767]
+
+
+def test_subnormal_torque_encodes_to_zero(scaling):
+    assert scaling.encode_torque(np.full(7, 5e-324)).tolist() == [0] * 7
+
+
+def test_nan_cannot_be_encoded(scaling):
+    with pytest.raises(ValueError, match='NaN'):
+        scaling.encode_torque([0.0, math.nan, 0, 0, 0, 0, 0])
+
+
+def test_encoder_increments_per_revolution(scaling):
+    assert scaling.angle_step == pytest.approx(1.1984224905356572e-05)
+    counts = scaling.encode_angle([2 * math.pi, math.pi / 2, -math.pi, 0.1])
+    assert counts.dtype == np.int32
+    assert counts.tolist() == [524288, 131072, -262144, 8344]
+    assert scaling.decode_angle([8344])[0] == pytest.approx(0.1, abs=0.5 * scaling.angle_step)
+    assert scaling.decode_angle([8344])[0] == pytest.approx(8344 * 2 * math.pi / 2**19)
+
+
+def test_encoder_saturates_at_int32_limits(scaling):
+    beyond = 4097 * 2 * math.pi  # 2**19 * 4097 > 2**31 increments
+    assert scaling.encode_angle([beyond, -beyond]).tolist() == [2**31 - 1, -2**31]
+
+
+def test_velocity_in_increments_per_second(scaling):
+    assert scaling.encode_angle([1.0]).tolist() == [83443]  # 2**19 / (2 pi) = 83443.03
+    assert scaling.decode_angle([83443])[0] == pytest.approx(0.99999968, abs=1e-8)
+
+
+def test_torque_sensor_counts_at_configured_resolution():
+    fine = PdoScaling([176.0], torque_sensor_resolution=0.001)
+    assert fine.encode_sensor_torque([12.3456]).tolist() == [12346]
+    assert fine.decode_sensor_torque([12346]).tolist() == pytest.approx([12.346])
+    coarse = PdoScaling([176.0], torque_sensor_resolution=0.05)
+    assert coarse.encode_sensor_torque([12.3456]).tolist() == [247]
+    assert coarse.decode_sensor_torque([247]).tolist() == pytest.approx([12.35])
+
+
+def test_quantize_generic_step_and_type():
+    assert quantize([3.7, -3.7, 1e6], 2.0, np.int8).tolist() == [2, -2, 127]
+    assert quantize([70000.0, -5.0], 1.0, np.uint16).tolist() == [65535, 0]
+
+
+def test_image_layouts_are_packed_little_endian():
+    assert RXPDO_DTYPE.itemsize == 5
+    assert TXPDO_DTYPE.itemsize == 16
+    rx = rxpdo_image([0x0F, 0x06], [10, 10], [-2, 1000])
+    assert rx.tobytes() == bytes([0x0F, 0x00, 0x0A, 0xFE, 0xFF, 0x06, 0x00, 0x0A, 0xE8, 0x03])
+    tx = txpdo_image([0x0237], [-1], [2], [-3], [258])
+    assert tx.tobytes() == bytes([0x37, 0x02, 0xFF, 0xFF, 0xFF, 0xFF, 0x02, 0, 0, 0,
+                                  0xFD, 0xFF, 0x02, 0x01, 0, 0])
+
+
+@pytest.mark.parametrize(('kwargs', 'message'), [
+    ({'rated_torque': [176.0, 0.0]}, 'finite and > 0'),
+    ({'rated_torque': [[176.0]]}, '1-D'),
+    ({'rated_torque': [math.nan]}, 'finite and > 0'),
+    ({'rated_torque': [1.0], 'increments_per_rev': 0}, 'positive integer'),
+    ({'rated_torque': [1.0], 'increments_per_rev': 2.5}, 'positive integer'),
+    ({'rated_torque': [1.0], 'torque_sensor_resolution': -0.01}, 'finite and > 0 Nm'),
+    ({'rated_torque': [1.0], 'torque_sensor_resolution': math.inf}, 'finite and > 0 Nm'),
+])
+def test_bad_scaling_parameters_raise_value_error(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        PdoScaling(**kwargs)

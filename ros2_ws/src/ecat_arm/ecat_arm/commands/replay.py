@@ -1,0 +1,132 @@
+"""``ecat-arm replay BAG [--rate R] [--loop] [--topics T ...]``: republish a bag.
+
+What ``ros2 bag play --clock`` does: every message is published again as the serialized bytes
+that were recorded, on a publisher with the QoS its original publishers offered (the recorded
+``offered_qos_profiles``; several different offers fall back to reliable/volatile), paced by the
+recorded log times divided by ``--rate``. ``/clock`` carries the bag's time: the recorded
+``/clock`` messages when the bag has them, else a rosgraph_msgs/Clock of the current log time
+every ``1/--clock-rate`` s of bag time, so nodes with ``use_sim_time`` follow the replay.
+"""
+from __future__ import annotations
+
+import argparse
+import time
+from typing import Any
+
+from ecat_arm.cli import UsageError
+
+CLOCK_TOPIC = '/clock'
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument('bag', help='bag directory or .mcap file')
+    p.add_argument('--rate', type=float, default=1.0, help='playback speed factor (default 1)')
+    p.add_argument('--loop', action='store_true', help='start again at the end, until Ctrl-C')
+    p.add_argument('--topics', nargs='+', metavar='T', help='replay only these topics')
+    p.add_argument('--clock-rate', type=float, default=100.0,
+                   help='Hz of bag time at which /clock is published when the bag has none')
+    p.add_argument('--delay', type=float, default=0.5,
+                   help='seconds to wait after creating the publishers (discovery)')
+
+
+def qos_from_offers(offers: list[dict[str, Any]]) -> Any:
+    """The QoS to publish with: the recorded offer when all publishers offered the same
+    compatibility policies, else reliable/volatile depth 10 (what rosbag2 falls back to)."""
+    from rclpy.duration import Duration
+    from rclpy.qos import (
+        DurabilityPolicy,
+        HistoryPolicy,
+        LivelinessPolicy,
+        QoSProfile,
+        ReliabilityPolicy,
+    )
+
+    keys = ('reliability', 'durability', 'deadline', 'liveliness', 'liveliness_lease_duration')
+    if not offers or any(tuple(o.get(k) for k in keys) != tuple(offers[0].get(k) for k in keys)
+                         for o in offers):
+        return QoSProfile(depth=10)
+    o = offers[0]
+
+    def duration(d: Any) -> Duration:
+        return Duration(seconds=int(d['sec']), nanoseconds=int(d['nsec']))
+
+    def policy(enum: Any, name: str) -> Any:
+        for member in enum:
+            if member.short_key == name:
+                return member
+        raise UsageError(f'recorded QoS policy {name!r} is unknown')
+
+    return QoSProfile(
+        history=policy(HistoryPolicy, o['history']), depth=max(1, int(o['depth'])),
+        reliability=policy(ReliabilityPolicy, o['reliability']),
+        durability=policy(DurabilityPolicy, o['durability']),
+        deadline=duration(o['deadline']), lifespan=duration(o['lifespan']),
+        liveliness=policy(LivelinessPolicy, o['liveliness']),
+        liveliness_lease_duration=duration(o['liveliness_lease_duration']),
+        avoid_ros_namespace_conventions=bool(o['avoid_ros_namespace_conventions']))
+
+
+def run(args: argparse.Namespace) -> int:
+    if not args.rate > 0:
+        raise UsageError(f'--rate must be positive, got {args.rate}')
+    if not args.clock_rate > 0:
+        raise UsageError(f'--clock-rate must be positive, got {args.clock_rate}')
+    if args.delay < 0:
+        raise UsageError(f'--delay must not be negative, got {args.delay}')
+    from ecat_arm.bag import BagReader
+    try:
+        reader = BagReader(args.bag)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    topics = reader.topics
+    selected = list(args.topics) if args.topics else [t for t in topics if topics[t].count]
+    missing = [t for t in selected if t not in topics]
+    if missing:
+        raise UsageError(f'{args.bag}: no topic {", ".join(missing)} in the bag '
+                         f'(topics: {", ".join(topics)})')
+    messages = list(reader.messages(selected))
+    if not messages:
+        raise UsageError(f'{args.bag}: no messages on {", ".join(selected)}')
+
+    import rclpy
+    from rosgraph_msgs.msg import Clock
+
+    from ecat_arm.recorder_node import message_class
+
+    with rclpy.init():
+        node = rclpy.create_node('replay')
+        try:
+            publishers = {t: node.create_publisher(message_class(topics[t].type), t,
+                                                   qos_from_offers(topics[t].offered_qos))
+                          for t in selected}
+            own_clock = None
+            if CLOCK_TOPIC not in selected:
+                own_clock = node.create_publisher(Clock, CLOCK_TOPIC, 10)
+            time.sleep(args.delay)
+            clock_step = int(1e9 / args.clock_rate)
+            while True:
+                _play(messages, publishers, own_clock, args.rate, clock_step)
+                if not args.loop:
+                    break
+        finally:
+            node.destroy_node()
+    return 0
+
+
+def _play(messages: list[Any], publishers: dict[str, Any], own_clock: Any, rate: float,
+          clock_step: int) -> None:
+    from rosgraph_msgs.msg import Clock
+
+    start_ns = messages[0].log_time_ns
+    wall0 = time.monotonic()
+    next_clock = start_ns
+    for m in messages:
+        delay = wall0 + (m.log_time_ns - start_ns) * 1e-9 / rate - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+        if own_clock is not None and m.log_time_ns >= next_clock:
+            stamp = Clock()
+            stamp.clock.sec, stamp.clock.nanosec = divmod(m.log_time_ns, 1_000_000_000)
+            own_clock.publish(stamp)
+            next_clock = m.log_time_ns + clock_step
+        publishers[m.topic].publish(m.data)

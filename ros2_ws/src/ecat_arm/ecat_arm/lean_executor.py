@@ -19,8 +19,10 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from contextlib import ExitStack
 from typing import Any
 
+from rclpy.exceptions import InvalidHandle
 from rclpy.executors import Executor, ExternalShutdownException, ShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
@@ -46,6 +48,11 @@ class LeanExecutor(Executor):
         self._signature: tuple = ()
         self._fast_ws: Any = None
         self._slow_ws: Any = None
+        # The handles waited on stay entered (in use) until the next rebuild or shutdown, so an
+        # entity destroyed meanwhile (executor.shutdown() from another thread, a node torn
+        # down) is freed only once no wait set refers to it.
+        self._hold = ExitStack()
+        self._in_wait = False
 
     # -- entity bookkeeping ---------------------------------------------------------------
     def _current_signature(self) -> tuple:
@@ -54,13 +61,26 @@ class LeanExecutor(Executor):
                       len(n._services), len(n._clients), sum(1 for _ in n.waitables))
                      for n in self.get_nodes())
 
+    def _held(self, entities: list) -> list:
+        kept = []
+        for e in entities:
+            try:
+                self._hold.enter_context(e.handle)
+                kept.append(e)
+            except InvalidHandle:
+                pass
+        return kept
+
     def _rebuild(self) -> None:
+        self._hold.close()
+        self._hold = ExitStack()
         nodes = self.get_nodes()
-        self._subs = [s for n in nodes for s in n.subscriptions]
-        self._timers = [t for n in nodes for t in n.timers]
-        self._guards = [g for n in nodes for g in n.guards] + [self._guard, self._sigint_gc]
-        self._services = [s for n in nodes for s in n.services]
-        self._clients = [c for n in nodes for c in n.clients]
+        self._subs = self._held([s for n in nodes for s in n.subscriptions])
+        self._timers = self._held([t for n in nodes for t in n.timers])
+        self._guards = self._held([g for n in nodes for g in n.guards]
+                                  + [self._guard, self._sigint_gc])
+        self._services = self._held([s for n in nodes for s in n.services])
+        self._clients = self._held([c for n in nodes for c in n.clients])
         self._waitables = [w for n in nodes for w in n.waitables]
         self._sub_by_ptr = {s.handle.pointer: s for s in self._subs}
         self._timer_by_ptr = {t.handle.pointer: t for t in self._timers}
@@ -78,10 +98,9 @@ class LeanExecutor(Executor):
     # -- spinning ---------------------------------------------------------------------------
     def spin_once(self, timeout_sec: float | None = None) -> None:
         """Wait up to ``timeout_sec`` (None: forever) for work and execute all that is ready."""
-        if self._is_shutdown:
-            raise ShutdownException()
-        if not self._context.ok():
-            raise ExternalShutdownException()
+        if self._is_shutdown or not self._context.ok():
+            self._release()
+            raise ShutdownException() if self._is_shutdown else ExternalShutdownException()
         if self._fast_ws is None or self._current_signature() != self._signature:
             self._rebuild()
         now = time.monotonic()
@@ -100,11 +119,14 @@ class LeanExecutor(Executor):
             ws.add_guard_condition(g.handle)
         for t in self._timers:
             ws.add_timer(t.handle)
-        ws.wait(max(wait_ns, 0))
-        if self._is_shutdown:
-            raise ShutdownException()
-        if not self._context.ok():
-            raise ExternalShutdownException()
+        self._in_wait = True
+        try:
+            ws.wait(max(wait_ns, 0))
+        finally:
+            self._in_wait = False
+        if self._is_shutdown or not self._context.ok():
+            self._release()
+            raise ShutdownException() if self._is_shutdown else ExternalShutdownException()
         for ptr in ws.get_ready_entities('timer'):
             tmr = self._timer_by_ptr.get(ptr)
             if tmr is not None and tmr.handle.is_timer_ready():
@@ -180,8 +202,27 @@ class LeanExecutor(Executor):
             self.spin_once(remaining)
 
     def spin(self) -> None:
-        while self._context.ok() and not self._is_shutdown:
-            self.spin_once()
+        try:
+            while self._context.ok() and not self._is_shutdown:
+                self.spin_once()
+        except ShutdownException:
+            pass
+
+    def _release(self) -> None:
+        self._hold.close()
+        self._fast_ws = None
+        self._signature = ()
+
+    def shutdown(self, timeout_sec: float | None = None) -> bool:
+        if self._in_wait:
+            # Wake the spinning thread, which releases the handles before the entities go.
+            self._is_shutdown = True
+            self._guard.trigger()
+            deadline = time.monotonic() + (1.0 if timeout_sec is None else timeout_sec)
+            while self._in_wait and time.monotonic() < deadline:
+                time.sleep(0.001)
+            self._release()
+        return super().shutdown(timeout_sec)
 
     def add_node(self, node: Node) -> bool:
         added = super().add_node(node)

@@ -76,3 +76,12 @@ def test_torque_reference_from_parameters():
     assert torque_reference({'waveform': 'constant', 'offset': 12.0})(3.0) == 12.0
     with pytest.raises(ValueError, match='waveform'):
         torque_reference({'waveform': 'triangle'})
+
+
+def test_scalar_and_array_polishing_trajectory_agree():
+    t = np.linspace(-1.0, 26.0, 541)
+    s, v, a = polishing_trajectory(t, 0.1, 24.0, 2.0, start_time=0.5)
+    scalar = np.array([polishing_trajectory(float(x), 0.1, 24.0, 2.0, start_time=0.5) for x in t])
+    assert np.allclose(scalar, np.stack((s, v, a), axis=1), atol=1e-15)
+    with pytest.raises(ValueError, match='ramp_time'):
+        polishing_trajectory(1.0, 0.1, 24.0, 7.0)

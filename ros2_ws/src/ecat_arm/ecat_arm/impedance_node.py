@@ -62,6 +62,12 @@ def _set_pose(msg: PoseStamped, sec: int, nsec: int, position: np.ndarray,
 class ImpedanceNode(Node):
     """The ``impedance`` node (see module docstring)."""
 
+    _pose_msg: PoseStamped
+    _ref_msg: PoseStamped
+    _pub_desired: Any
+    _pub_pose: Any
+    _pub_ref: Any
+
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('impedance', **kwargs)
         self._controller: CartesianImpedance | None = None
@@ -77,11 +83,12 @@ class ImpedanceNode(Node):
                                        validate_extra=self._refusal)
         values = self.params.values
         assert self._controller is not None
-        self._active_names = [JOINTS[i] for i in self._controller.active]
-        self._feedforward = bool(values['velocity_feedforward'])
-        self._state_codec = JointStateCodec(JOINTS)
-        self._desired_codec = JointStateCodec(self._active_names, with_position=False)
-        self._zero_velocity = (0.0,) * len(self._active_names)
+        self._active_names: list[str] = [JOINTS[i] for i in self._controller.active]
+        self._feedforward: bool = bool(values['velocity_feedforward'])
+        self._state_codec: JointStateCodec = JointStateCodec(JOINTS)
+        self._desired_codec: JointStateCodec = JointStateCodec(self._active_names,
+                                                               with_position=False)
+        self._zero_velocity: tuple[float, ...] = (0.0,) * len(self._active_names)
         self._pose_msg = PoseStamped()
         self._ref_msg = PoseStamped()
         self._pose_msg.header.frame_id = self._ref_msg.header.frame_id = _WORLD
@@ -181,7 +188,8 @@ class ImpedanceNode(Node):
         state = controller.model.state(q, v)
         tau = controller.torque(q, v, position_ref, self._rotation0, twist_ref, accel_ref, state)
         self.compute_us.append((time.perf_counter() - start) * 1e6)
-        velocity = controller.velocity_reference if self._feedforward else self._zero_velocity
+        velocity: Any = controller.velocity_reference if self._feedforward else \
+            self._zero_velocity
         self._pub_desired.publish(self._desired_codec.encode(
             sec, nsec, velocity=velocity, effort=tau[controller.active]))
         _set_pose(self._pose_msg, sec, nsec, state.position, state.rotation)

@@ -75,7 +75,8 @@ class CartesianImpedance:
     """tau_d of eqs. (25-26) for the tool of ``model`` on task axes ``task_axes`` (names from
     AXES) with the joints ``active`` (indices into the model's joints) driving it."""
 
-    def __init__(self, model: ArmModel, active: Sequence[int], task_axes: Sequence[str],
+    def __init__(self, model: ArmModel, active: Sequence[int] | np.ndarray,
+                 task_axes: Sequence[str],
                  gains: ImpedanceGains = ImpedanceGains()) -> None:
         self.model = model
         n = model.n
@@ -256,10 +257,10 @@ class PolishingTask:
             position[2] += s * dz
             twist[2], accel[2] = ds * dz, dds * dz
         if self.trajectory_enabled:
-            s, ds, dds = polishing_trajectory(t, self.amplitude, self.duration, self.ramp_time,
-                                              self.start_delay)
-            position[0] += s
-            twist[0], accel[0] = ds, dds
+            sx, dsx, ddsx = polishing_trajectory(t, self.amplitude, self.duration,
+                                                 self.ramp_time, self.start_delay)
+            position[0] += sx
+            twist[0], accel[0] = dsx, ddsx
         return position, twist, accel
 
     def waypoints(self, origin: np.ndarray, stiffness_z: float, count: int = 12) -> np.ndarray:
@@ -270,7 +271,7 @@ class PolishingTask:
         return np.array([self.reference(float(t), origin, stiffness_z)[0] for t in times])
 
 
-def check_reachable(model: ArmModel, q0: np.ndarray, active: Sequence[int],
+def check_reachable(model: ArmModel, q0: np.ndarray, active: Sequence[int] | np.ndarray,
                     task_axes: Sequence[str], rotation: np.ndarray, positions: np.ndarray,
                     tolerance: float = 1e-4) -> None:
     """Refuse a reference the active joints cannot reach within their limits: damped

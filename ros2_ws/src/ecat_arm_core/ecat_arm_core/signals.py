@@ -16,6 +16,7 @@ velocity and acceleration are continuous and the acceleration starts and ends at
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 
 import numpy as np
@@ -81,6 +82,8 @@ def smooth_trapezoid(t: ArrayLike, distance: float, duration: float,
     if duration <= 0.0 or ramp_time <= 0.0 or 2.0 * ramp_time > duration:
         raise ValueError(f'need 0 < 2*ramp_time <= duration, got ramp_time={ramp_time}, '
                          f'duration={duration}')
+    if np.ndim(t) == 0:
+        return _smooth_trapezoid_scalar(float(t), distance, duration, ramp_time)
     tt = np.clip(np.asarray(t, dtype=float), 0.0, duration)
     v_max = distance / (duration - ramp_time)
     w = np.pi / ramp_time
@@ -102,18 +105,45 @@ def smooth_trapezoid(t: ArrayLike, distance: float, duration: float,
     return _out(s), _out(np.where(inside, v, 0.0)), _out(np.where(inside, a, 0.0))
 
 
+def _smooth_trapezoid_scalar(t: float, distance: float, duration: float,
+                             ramp_time: float) -> tuple[float, float, float]:
+    """:func:`smooth_trapezoid` for one time (the per-cycle path: ~50x cheaper than numpy)."""
+    if t <= 0.0:
+        return 0.0, 0.0, 0.0
+    if t >= duration:
+        return distance, 0.0, 0.0
+    v_max = distance / (duration - ramp_time)
+    w = math.pi / ramp_time
+    if t < ramp_time:
+        return (v_max * (0.5 * t - math.sin(w * t) / (2.0 * w)),
+                0.5 * v_max * (1.0 - math.cos(w * t)), 0.5 * v_max * w * math.sin(w * t))
+    if t > duration - ramp_time:
+        tau = duration - t
+        return (distance - v_max * (0.5 * tau - math.sin(w * tau) / (2.0 * w)),
+                0.5 * v_max * (1.0 - math.cos(w * tau)), -0.5 * v_max * w * math.sin(w * tau))
+    return 0.5 * v_max * ramp_time + v_max * (t - ramp_time), v_max, 0.0
+
+
 def polishing_trajectory(t: ArrayLike, amplitude: float = 0.1, duration: float = 24.0,
                          ramp_time: float = 2.0,
                          start_time: float = 0.0) -> tuple[ArrayLike, ArrayLike, ArrayLike]:
     """Offset s, velocity v, acceleration a of the polishing stroke along x: forth by
     ``amplitude`` in ``duration``/2, back in ``duration``/2 (each leg a smooth trapezoid),
     zero before ``start_time`` and after the stroke."""
-    tau = np.asarray(t, dtype=float) - start_time
+    if ramp_time <= 0.0 or 4.0 * ramp_time > duration:
+        raise ValueError(f'need 0 < ramp_time <= duration/4, got ramp_time={ramp_time}, '
+                         f'duration={duration}')
     leg = 0.5 * duration
-    s1, v1, a1 = smooth_trapezoid(tau, amplitude, leg, ramp_time)
-    s2, v2, a2 = smooth_trapezoid(tau - leg, amplitude, leg, ramp_time)
-    return (_out(np.asarray(s1) - np.asarray(s2)), _out(np.asarray(v1) - np.asarray(v2)),
-            _out(np.asarray(a1) - np.asarray(a2)))
+    if np.ndim(t) == 0:
+        tau = float(t) - start_time  # type: ignore[arg-type]
+        s1, v1, a1 = _smooth_trapezoid_scalar(tau, amplitude, leg, ramp_time)
+        s2, v2, a2 = _smooth_trapezoid_scalar(tau - leg, amplitude, leg, ramp_time)
+        return s1 - s2, v1 - v2, a1 - a2
+    times = np.asarray(t, dtype=float) - start_time
+    forth = smooth_trapezoid(times, amplitude, leg, ramp_time)
+    back = smooth_trapezoid(times - leg, amplitude, leg, ramp_time)
+    return tuple(_out(np.asarray(f) - np.asarray(b))  # type: ignore[return-value]
+                 for f, b in zip(forth, back))
 
 
 REFERENCE_PARAMETERS: tuple[ParamSpec, ...] = (

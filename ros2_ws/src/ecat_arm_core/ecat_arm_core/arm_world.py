@@ -1,0 +1,388 @@
+"""The arm and its world in PyBullet: link dynamics, the tool behind a 6-axis F/T sensor, and the
+contact environment; coupled to the flexible-joint actuators of :mod:`ecat_arm_core.actuator`.
+
+PyBullet integrates the rigid-link dynamics of the paper's eq. (1),
+``D(q) q'' + C(q, q') q' + g(q) = tau + tau_e``, with ``tau`` the transmitted joint torques of
+the actuators (TORQUE_CONTROL; PyBullet's joint motors, joint damping and link damping are all
+off) and ``tau_e = J^T F`` the torques of the contact force on the tool.
+
+Coupling. The joint springs are stiff against the light distal links (joint 7: Km = 3e3 Nm/rad on
+~3e-3 kg m^2, ~160 Hz): a spring torque computed once per 1 ms link step is unstable
+(0.3-0.6 rad off in 0.5 s). :meth:`ArmWorld.advance` therefore steps PyBullet at
+``max_time_step`` (default 0.5 ms, 2 kHz) and, per link step, integrates the actuators over that
+step at >= 10 kHz with the link moving as ``q + dq t``, applying the spring torque averaged over
+the sub-steps. Measured against the same model at 20 kHz (PyBullet and actuators), 0.5 s after a
+5 Nm step on every joint of the free iiwa under gravity: ~1e-4 rad (1 kHz: unstable; 4 kHz:
+~5e-5 rad for twice the cost).
+
+Tool and F/T sensor. The tool is appended to the URDF behind a fixed joint at the flange:
+``flange_offset`` along the flange's z axis sits the sensor origin (sensor frame = flange axes),
+then a rod of ``tool_length`` ending in a wheel of ``wheel_radius`` whose rim touches the surface.
+The wheel contact is a sphere of that radius with the Coulomb coefficient ``tool_friction`` (a
+low value: the rolling wheel offers little resistance along the surface). The sensor reading is
+the wrench the environment exerts on the tool, expressed at the sensor origin in the sensor
+frame (ATI convention, tool weight biased out as after a tare): pressing a downward-pointing tool
+on a surface reads ``fz < 0``, like the paper's ``f_zd = -20 N``.
+
+Environments: ``free``; ``rigid`` (a fixture, contact stiffness 1e6 N/m) and ``elastic`` (a
+foam-covered plate, 5e3 N/m) — a box whose top lies ``gap`` below the wheel rim at the initial
+pose, with Bullet's compliant contact (``contactStiffness``/``contactDamping``: an implicit
+spring-damper per contact point, so the static normal force is stiffness times penetration).
+"""
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+import xml.etree.ElementTree as ET
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as p
+
+from ecat_arm_core.actuator import FlexibleJointActuator
+
+#: Nominal contact stiffness (N/m) and damping (N s/m) of the environment types.
+ENVIRONMENTS: dict[str, tuple[float, float] | None] = {
+    'free': None,
+    'rigid': (1.0e6, 2.0e3),
+    'elastic': (5.0e3, 50.0),
+}
+#: iiwa pose with the tool pointing straight down (q2 - q4 + q6 = -pi in the x-z plane); a
+#: positive joint-4 torque presses the tool onto a surface under it.
+DEFAULT_INITIAL_POSITIONS = (0.0, -0.6, 0.0, 1.2, 0.0, -1.3416, 0.0)
+SENSOR_JOINT = 'ft_sensor_joint'
+TOOL_LINK = 'ft_tool'
+GRAVITY = 9.81
+
+
+def default_urdf() -> str:
+    """The KUKA LBR iiwa URDF shipped with pybullet_data (the default arm)."""
+    import pybullet_data
+
+    return os.path.join(pybullet_data.getDataPath(), 'kuka_iiwa', 'model.urdf')
+
+
+@dataclass(frozen=True)
+class ToolSpec:
+    """The tool behind the F/T sensor (m, kg): sensor origin ``flange_offset`` along the flange z
+    axis, wheel centre ``length`` further, wheel ``wheel_radius``, mass ``mass`` (centre of mass
+    half-way along the rod), wheel Coulomb coefficient ``friction``."""
+
+    flange_offset: float = 0.045
+    length: float = 0.06
+    wheel_radius: float = 0.03
+    mass: float = 0.3
+    friction: float = 0.05
+
+    def validate(self) -> None:
+        for name in ('flange_offset', 'length', 'wheel_radius', 'mass', 'friction'):
+            value = getattr(self, name)
+            if not math.isfinite(value) or value < 0.0:
+                raise ValueError(f'tool {name} must be a finite value >= 0, got {value}')
+        if self.wheel_radius <= 0.0 or self.mass <= 0.0:
+            raise ValueError('tool wheel_radius and mass must be > 0')
+
+    @property
+    def tip_offset(self) -> float:
+        """Distance (m) from the flange to the wheel rim along the flange z axis."""
+        return self.flange_offset + self.length + self.wheel_radius
+
+
+def tip_link(root: ET.Element) -> str:
+    """Name of the URDF's end link (the one link that is no joint's parent, along the chain)."""
+    parents = {j.find('parent').get('link') for j in root.iter('joint')}  # type: ignore[union-attr]
+    children = [j.find('child').get('link') for j in root.iter('joint')]  # type: ignore[union-attr]
+    tips = [c for c in children if c not in parents]
+    if len(tips) != 1:
+        raise ValueError(f'URDF must be a serial chain with one end link, found {tips}')
+    return str(tips[0])
+
+
+def urdf_with_tool(urdf: str, tool: ToolSpec) -> tuple[str, str]:
+    """The URDF text of the arm with the F/T sensor joint and the tool appended to its end link,
+    and the end link's name. Relative mesh paths are made absolute so the text loads anywhere."""
+    if not os.path.isfile(urdf):
+        raise ValueError(f'URDF not found: {urdf}')
+    try:
+        root = ET.parse(urdf).getroot()
+    except ET.ParseError as error:
+        raise ValueError(f'URDF {urdf} is not valid XML: {error}') from error
+    base = os.path.dirname(os.path.abspath(urdf))
+    for mesh in root.iter('mesh'):
+        filename = mesh.get('filename', '')
+        if filename and not filename.startswith('package://') and not os.path.isabs(filename):
+            mesh.set('filename', os.path.join(base, filename))
+    flange = tip_link(root)
+    joint = ET.SubElement(root, 'joint', name=SENSOR_JOINT, type='fixed')
+    ET.SubElement(joint, 'parent', link=flange)
+    ET.SubElement(joint, 'child', link=TOOL_LINK)
+    ET.SubElement(joint, 'origin', xyz=f'0 0 {tool.flange_offset!r}', rpy='0 0 0')
+    link = ET.SubElement(root, 'link', name=TOOL_LINK)
+    inertial = ET.SubElement(link, 'inertial')
+    ET.SubElement(inertial, 'origin', xyz=f'0 0 {tool.length / 2.0!r}', rpy='0 0 0')
+    ET.SubElement(inertial, 'mass', value=repr(tool.mass))
+    # A solid cylinder of the wheel's radius and the rod's length about its centre of mass.
+    r, h = tool.wheel_radius, max(tool.length, tool.wheel_radius)
+    side = tool.mass * (3.0 * r * r + h * h) / 12.0
+    ET.SubElement(inertial, 'inertia', ixx=repr(side), iyy=repr(side),
+                  izz=repr(tool.mass * r * r / 2.0), ixy='0', ixz='0', iyz='0')
+    collision = ET.SubElement(link, 'collision')
+    ET.SubElement(collision, 'origin', xyz=f'0 0 {tool.length!r}', rpy='0 0 0')
+    ET.SubElement(ET.SubElement(collision, 'geometry'), 'sphere', radius=repr(tool.wheel_radius))
+    return ET.tostring(root, encoding='unicode'), flange
+
+
+class ArmWorld:
+    """A 7-DOF arm (any serial URDF; ``joints`` picks and orders its revolute joints, default all
+    of them in URDF order) on a fixed base in its own PyBullet DIRECT client, with the tool and an
+    environment (``free|rigid|elastic``). ``stiffness``/``damping`` 0 select the type's nominal
+    contact values. ``gap`` (m) is the distance of the surface below the wheel rim at
+    ``initial_positions``."""
+
+    def __init__(self, urdf: str = '', joints: Sequence[str] = (), environment: str = 'free',
+                 stiffness: float = 0.0, damping: float = 0.0, gap: float = 0.001,
+                 initial_positions: Sequence[float] = DEFAULT_INITIAL_POSITIONS,
+                 tool: ToolSpec = ToolSpec(), max_time_step: float = 5e-4,
+                 surface_friction: float = 1.0) -> None:
+        if environment not in ENVIRONMENTS:
+            raise ValueError(f'environment must be one of {", ".join(ENVIRONMENTS)}, '
+                             f'got {environment!r}')
+        for name, value in (('stiffness', stiffness), ('damping', damping), ('gap', gap),
+                            ('surface_friction', surface_friction)):
+            if not math.isfinite(value) or value < 0.0:
+                raise ValueError(f'environment {name} must be a finite value >= 0, got {value}')
+        if not (math.isfinite(max_time_step) and 0.0 < max_time_step <= 0.01):
+            raise ValueError(f'max_time_step must be in (0, 0.01] s, got {max_time_step}')
+        tool.validate()
+        self.tool = tool
+        self.environment = environment
+        self.max_time_step = float(max_time_step)
+        text, self.flange_link = urdf_with_tool(urdf or default_urdf(), tool)
+        self._client = p.connect(p.DIRECT)
+        try:
+            self._load(text, joints)
+            self.initial_positions = self._checked_positions(initial_positions)
+            self.reset()
+            self.surface_height = math.nan
+            self.contact_stiffness = 0.0
+            self.contact_damping = 0.0
+            self._surface = -1
+            nominal = ENVIRONMENTS[environment]
+            if nominal is not None:
+                self.contact_stiffness = stiffness or nominal[0]
+                self.contact_damping = damping or nominal[1]
+                self._add_surface(gap, surface_friction)
+        except BaseException:
+            p.disconnect(self._client)
+            raise
+
+    # -- construction -------------------------------------------------------------------------
+
+    def _load(self, text: str, joints: Sequence[str]) -> None:
+        c = self._client
+        with tempfile.NamedTemporaryFile('w', suffix='.urdf', delete=False) as handle:
+            handle.write(text)
+        try:
+            self._body = p.loadURDF(handle.name, useFixedBase=True,
+                                    flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c)
+        except p.error as error:
+            raise ValueError(f'PyBullet could not load the URDF: {error}') from error
+        finally:
+            os.unlink(handle.name)
+        p.setGravity(0.0, 0.0, -GRAVITY, physicsClientId=c)
+        # Without slop Bullet's compliant contact force is exactly stiffness * penetration
+        # (the default slop of 1e-5 m shifts it: -28 % at 25 N on the 1e6 N/m fixture).
+        p.setPhysicsEngineParameter(contactSlop=0.0, physicsClientId=c)
+        revolute: dict[str, int] = {}
+        self._tool_index = -1
+        for index in range(p.getNumJoints(self._body, physicsClientId=c)):
+            info = p.getJointInfo(self._body, index, physicsClientId=c)
+            name = info[1].decode()
+            if info[2] == p.JOINT_REVOLUTE:
+                revolute[name] = index
+            elif name == SENSOR_JOINT:
+                self._tool_index = index
+            p.changeDynamics(self._body, index, linearDamping=0.0, angularDamping=0.0,
+                             jointDamping=0.0, physicsClientId=c)
+        names = list(joints) if joints else list(revolute)
+        unknown = [name for name in names if name not in revolute]
+        if unknown:
+            raise ValueError(f'URDF has no revolute joint {unknown[0]!r} '
+                             f'(it has {", ".join(revolute)})')
+        if len(set(names)) != len(names):
+            raise ValueError(f'URDF joints must be distinct, got {names}')
+        if len(revolute) != len(names):
+            raise ValueError(f'every revolute URDF joint must be mapped, got {names} '
+                             f'of {list(revolute)}')
+        self.urdf_joints = tuple(names)
+        self.n = len(names)
+        self._indices = [revolute[name] for name in names]
+        # Inverse dynamics takes the DOFs in URDF order; keep the map to ours.
+        urdf_order = sorted(self._indices)
+        self._dof_order = [urdf_order.index(i) for i in self._indices]
+        # Release PyBullet's default velocity motors so joints are torque driven only.
+        p.setJointMotorControlArray(self._body, self._indices, p.VELOCITY_CONTROL,
+                                    forces=[0.0] * self.n, physicsClientId=c)
+        p.changeDynamics(self._body, self._tool_index, lateralFriction=self.tool.friction,
+                         physicsClientId=c)
+        self._time_step = self.max_time_step
+        p.setTimeStep(self._time_step, physicsClientId=c)
+        self._joints_cache: tuple[list[float], list[float]] | None = None
+
+    def _checked_positions(self, positions: Sequence[float]) -> np.ndarray:
+        q = np.array(positions, dtype=float, ndmin=1)
+        if q.shape != (self.n,) or not np.all(np.isfinite(q)):
+            raise ValueError(f'initial_positions must be {self.n} finite values, got {positions}')
+        return q
+
+    def _add_surface(self, gap: float, friction: float) -> None:
+        c = self._client
+        tip = self.tool_position()
+        half = (0.2, 0.2, 0.05)
+        self.surface_height = float(tip[2] - gap)
+        shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=c)
+        self._surface = p.createMultiBody(
+            baseMass=0.0, baseCollisionShapeIndex=shape,
+            basePosition=[tip[0], tip[1], self.surface_height - half[2]], physicsClientId=c)
+        p.changeDynamics(self._surface, -1, contactStiffness=self.contact_stiffness,
+                         contactDamping=self.contact_damping, lateralFriction=friction,
+                         physicsClientId=c)
+
+    # -- state --------------------------------------------------------------------------------
+
+    def reset(self, positions: Sequence[float] | None = None) -> None:
+        """Put the links at ``positions`` (default ``initial_positions``) at rest."""
+        q = self.initial_positions if positions is None else self._checked_positions(positions)
+        for index, value in zip(self._indices, q.tolist()):
+            p.resetJointState(self._body, index, value, 0.0, physicsClientId=self._client)
+        self._joints_cache = None
+
+    def _read_joints(self) -> tuple[list[float], list[float]]:
+        # Cached until the next physics step or reset: a cycle reads the links once for its
+        # sensors and once per link step, and the first of those reads is the same state.
+        if self._joints_cache is None:
+            states = p.getJointStates(self._body, self._indices, physicsClientId=self._client)
+            self._joints_cache = ([s[0] for s in states], [s[1] for s in states])
+        return self._joints_cache
+
+    def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Link positions q (rad) and velocities q' (rad/s), shape (n,)."""
+        q, dq = self._read_joints()
+        return np.array(q), np.array(dq)
+
+    def step(self, tau: Sequence[float], time_step: float) -> None:
+        """Apply the joint torques ``tau`` (Nm) and integrate the links over ``time_step``."""
+        c = self._client
+        if time_step != self._time_step:
+            p.setTimeStep(time_step, physicsClientId=c)
+            self._time_step = time_step
+        p.setJointMotorControlArray(self._body, self._indices, p.TORQUE_CONTROL,
+                                    forces=tau, physicsClientId=c)
+        p.stepSimulation(physicsClientId=c)
+        self._joints_cache = None
+
+    def advance(self, actuator: FlexibleJointActuator, tau_m: np.ndarray, dt: float,
+                locked: np.ndarray | None = None) -> None:
+        """Integrate actuators and links over ``dt`` under the motor torques ``tau_m``.
+
+        ``ceil(dt / max_time_step)`` link steps; for each, the actuators advance with the link
+        moving at its current velocity and the averaged spring torque drives the links.
+        """
+        if actuator.n != self.n:
+            raise ValueError(f'actuator has {actuator.n} joints, the arm {self.n}')
+        count = max(1, math.ceil(dt / self.max_time_step - 1e-9))
+        h = dt / count
+        c = self._client
+        body = self._body
+        indices = self._indices
+        if h != self._time_step:
+            p.setTimeStep(h, physicsClientId=c)
+            self._time_step = h
+        for _ in range(count):
+            q, dq = self._read_joints()
+            tau = actuator.advance(tau_m, q, dq, h, locked)
+            p.setJointMotorControlArray(body, indices, p.TORQUE_CONTROL, forces=tau.tolist(),
+                                        physicsClientId=c)
+            p.stepSimulation(physicsClientId=c)
+            self._joints_cache = None
+
+    # -- tool, contact, sensor ----------------------------------------------------------------
+
+    def _sensor_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        state = p.getLinkState(self._body, self._tool_index, computeForwardKinematics=True,
+                               physicsClientId=self._client)
+        rotation = np.array(p.getMatrixFromQuaternion(state[5])).reshape(3, 3)
+        return np.array(state[4]), rotation
+
+    def sensor_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """World position (3,) and rotation matrix (3, 3) of the F/T sensor frame."""
+        return self._sensor_pose()
+
+    def tool_position(self) -> np.ndarray:
+        """World position (3,) of the tool point: the wheel rim on the tool axis."""
+        origin, rotation = self._sensor_pose()
+        return origin + rotation[:, 2] * (self.tool.length + self.tool.wheel_radius)
+
+    def _contact_forces(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(world point on the tool, force of the environment on the tool) per contact point."""
+        if self._surface < 0:
+            return []
+        points = p.getContactPoints(self._body, self._surface, self._tool_index, -1,
+                                    physicsClientId=self._client)
+        forces = []
+        for point in points:
+            # The normal on B points from the surface (B) to the tool (A); the friction
+            # directions are those of the friction on A (checked: it opposes the sliding).
+            force = (point[9] * np.asarray(point[7]) + point[10] * np.asarray(point[11])
+                     + point[12] * np.asarray(point[13]))
+            forces.append((np.asarray(point[5]), force))
+        return forces
+
+    def tool_readings(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(:meth:`wrench`, :meth:`tool_position`, :meth:`contact_force`) from one query."""
+        origin, rotation = self._sensor_pose()
+        force = np.zeros(3)
+        moment = np.zeros(3)
+        for point, f in self._contact_forces():
+            force += f
+            moment += np.cross(point - origin, f)
+        wrench = np.concatenate((rotation.T @ force, rotation.T @ moment))
+        tip = origin + rotation[:, 2] * (self.tool.length + self.tool.wheel_radius)
+        return wrench, tip, -force
+
+    def contact_force(self) -> np.ndarray:
+        """Force (3,) the tool exerts on the environment, world frame (paper's F_e; pressing
+        down reads a negative z)."""
+        return self.tool_readings()[2]
+
+    def wrench(self) -> np.ndarray:
+        """F/T sensor reading (6,): force and moment of the environment on the tool about the
+        sensor origin, in the sensor frame [fx, fy, fz, tx, ty, tz]."""
+        return self.tool_readings()[0]
+
+    def penetration(self) -> float:
+        """Deepest penetration (m, >= 0) of the wheel into the surface."""
+        if self._surface < 0:
+            return 0.0
+        points = p.getContactPoints(self._body, self._surface, self._tool_index, -1,
+                                    physicsClientId=self._client)
+        return max([0.0] + [-point[8] for point in points])
+
+    def gravity_torques(self, q: Sequence[float] | None = None) -> np.ndarray:
+        """g(q) of eq. (1) (Nm, shape (n,)) by PyBullet's inverse dynamics; q defaults to now."""
+        if q is None:
+            q = self.joint_state()[0]
+        positions = np.zeros(self.n)
+        positions[self._dof_order] = np.asarray(q, dtype=float)
+        zero = [0.0] * self.n
+        torques = p.calculateInverseDynamics(self._body, positions.tolist(), zero, zero,
+                                             physicsClientId=self._client)
+        return np.asarray(torques)[self._dof_order]
+
+    def close(self) -> None:
+        """Disconnect the physics client (idempotent)."""
+        if self._client >= 0:
+            p.disconnect(self._client)
+            self._client = -1

@@ -1,0 +1,353 @@
+"""The emulated EtherCAT arm: bus and CiA 402 drives, flexible-joint actuators, PyBullet arm.
+
+:class:`ArmHardware` is what the ``hardware`` node (and the in-process runner) drives, one bus
+cycle of length ``h`` per :meth:`ArmHardware.step`::
+
+    state k (sensors at t_k)  ->  commands for cycle k  ->  bus exchange (CiA 402, PDO scaling,
+    frame loss, watchdog)  ->  applied motor torques tau_m  ->  actuators + links integrated
+    from t_k to t_{k+1} (eq. 1-2, see arm_world)  ->  state k+1
+
+Sensors (all from the plant at t_k):
+
+- joint torque sensor ``tau = Km (qm - q) + Dj (qm' - q') + bias + noise``, noise white
+  Gaussian with sigma ``sensor_noise`` (+ ``fault.extra_sensor_noise``), quantised to
+  ``torque_sensor_resolution`` in the TxPDO;
+- motor position ``qm`` (link-referred) quantised to ``encoder_resolution`` increments per
+  revolution; motor velocity the backward difference of the quantised position over one cycle;
+- link position from a link-side encoder of the same resolution, velocity by differencing;
+- F/T sensor: the wrench of the environment on the tool (arm_world) + white noise;
+- ground truth for analysis: motor friction torque, contact force, tool point.
+
+Brakes: a drive that is not in Operation enabled has its holding brake closed, which locks the
+motor (``qm`` fixed); the link then rests on the joint spring, and its torque sensor reads the
+reaction. Joints listed in ``braked_joints`` keep their brake closed for the whole run; the
+master sends their drives a zero target every cycle (so their watchdog never trips) and the
+lock-step does not wait for their commands.
+
+At construction the links rest at ``initial_positions`` and the motors are wound so that the
+springs carry gravity (``qm = q + g(q)/Km``): the arm starts in static equilibrium, brakes closed.
+Noise and frame losses come from ``np.random.default_rng(seed)`` only (two spawned streams), so
+the same parameters and commands give bit-identical state streams.
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from ecat_arm_core.actuator import FlexibleJointActuator
+from ecat_arm_core.arm_world import DEFAULT_INITIAL_POSITIONS, ENVIRONMENTS, ArmWorld, ToolSpec
+from ecat_arm_core.bus import EthercatBus
+from ecat_arm_core.parameters import ParamSpec, Value, defaults, joint_names, spec_table, validate
+
+JOINTS = tuple(joint_names(7))
+
+# DESIGN §3 table (link side): tau_max, Dm, Km, Bm, F_c, F_s, sensor sigma per joint. Dj gives
+# the link-side resonance a few per cent of damping (joint 4: ~4 %, joint 7: ~10 %). The viscous
+# friction defaults to 0 because Bm already is the viscous term of eq. (2).
+_JOINT_TABLE = {
+    # joint: (torque_limit, rotor_inertia, stiffness, motor_damping, F_c, F_s, sigma, Dj)
+    'joint1': (320.0, 3.3, 2.0e4, 20.0, 18.0, 25.0, 0.10, 10.0),
+    'joint2': (320.0, 3.3, 2.0e4, 20.0, 18.0, 25.0, 0.10, 10.0),
+    'joint3': (176.0, 1.8, 1.2e4, 15.0, 15.0, 22.0, 0.07, 5.0),
+    'joint4': (176.0, 1.8, 1.2e4, 15.0, 15.0, 22.0, 0.07, 5.0),
+    'joint5': (110.0, 1.34, 8.0e3, 12.0, 10.0, 14.0, 0.05, 2.0),
+    'joint6': (40.0, 0.17, 3.0e3, 4.5, 4.0, 6.0, 0.02, 0.5),
+    'joint7': (40.0, 0.17, 3.0e3, 4.5, 4.0, 6.0, 0.02, 0.5),
+}
+#: Link-referred encoder: a 19-bit motor encoder behind a 100:1 harmonic drive.
+DEFAULT_ENCODER_RESOLUTION = 2**19 * 100
+
+
+def _joint_specs(joint: str) -> tuple[ParamSpec, ...]:
+    limit, dm, km, bm, fc, fs, sigma, dj = _JOINT_TABLE[joint]
+    return (
+        ParamSpec(f'{joint}.rotor_inertia', dm, 'Dm: link-referred rotor inertia (kg m^2)',
+                  1e-3, 100.0, read_only=True),
+        ParamSpec(f'{joint}.motor_damping', bm, 'Bm: motor viscous damping (Nm s/rad)',
+                  0.0, 1e3, read_only=True),
+        ParamSpec(f'{joint}.stiffness', km, 'Km: joint stiffness (Nm/rad)', 10.0, 1e7,
+                  read_only=True),
+        ParamSpec(f'{joint}.coulomb_friction', fc, 'F_c: Coulomb friction (Nm)', 0.0, 500.0,
+                  read_only=True),
+        ParamSpec(f'{joint}.static_friction', fs, 'F_s: static (break-away) friction (Nm), >= F_c',
+                  0.0, 500.0, read_only=True),
+        ParamSpec(f'{joint}.stribeck_velocity', 0.01, 'v_s: Stribeck velocity (rad/s)',
+                  1e-4, 10.0, read_only=True),
+        ParamSpec(f'{joint}.viscous_friction', 0.0,
+                  'F_v: viscous friction on top of Bm (Nm s/rad)', 0.0, 1e3, read_only=True),
+        ParamSpec(f'{joint}.joint_damping', dj, 'Dj: structural damping of the joint spring '
+                  '(Nm s/rad)', 0.0, 1e3, read_only=True),
+        ParamSpec(f'{joint}.torque_limit', limit, 'rated = maximum motor torque of the drive (Nm)',
+                  1.0, 2000.0, read_only=True),
+        ParamSpec(f'{joint}.sensor_noise', sigma, 'joint torque sensor noise sigma (Nm)',
+                  0.0, 10.0, read_only=True),
+        ParamSpec(f'{joint}.sensor_bias', 0.0, 'joint torque sensor offset (Nm)', -100.0, 100.0,
+                  read_only=True),
+        ParamSpec(f'{joint}.urdf_joint', '', 'URDF joint driven by this joint (empty: the '
+                  f'{joint[5:]}. revolute joint of the URDF)', read_only=True),
+    )
+
+
+HARDWARE_PARAMETERS: tuple[ParamSpec, ...] = tuple(
+    spec for joint in JOINTS for spec in _joint_specs(joint)) + (
+    # The world.
+    ParamSpec('urdf', '', 'arm URDF (empty: the KUKA iiwa of pybullet_data)', read_only=True),
+    ParamSpec('environment.type', 'free', 'contact environment under the tool',
+              choices=tuple(ENVIRONMENTS), read_only=True),
+    ParamSpec('environment.stiffness', 0.0, 'contact stiffness (N/m); 0: nominal of the type '
+              '(rigid 1e6, elastic 5e3)', 0.0, 1e8, read_only=True),
+    ParamSpec('environment.damping', 0.0, 'contact damping (N s/m); 0: nominal of the type '
+              '(rigid 2e3, elastic 50)', 0.0, 1e6, read_only=True),
+    ParamSpec('environment.gap', 0.001, 'surface distance below the tool at the initial pose (m)',
+              0.0, 0.5, read_only=True),
+    ParamSpec('environment.friction', 1.0, 'surface Coulomb coefficient (times the tool\'s)',
+              0.0, 5.0, read_only=True),
+    ParamSpec('initial_positions', list(DEFAULT_INITIAL_POSITIONS),
+              'link positions at start (rad), joint1..joint7', -6.3, 6.3, item_type=float,
+              read_only=True),
+    ParamSpec('tool.flange_offset', 0.045, 'F/T sensor origin along the flange z axis (m)',
+              0.0, 0.5, read_only=True),
+    ParamSpec('tool.length', 0.06, 'sensor origin to wheel centre (m)', 0.0, 0.5,
+              read_only=True),
+    ParamSpec('tool.wheel_radius', 0.03, 'tool wheel radius (m)', 0.001, 0.2, read_only=True),
+    ParamSpec('tool.mass', 0.3, 'tool mass behind the sensor (kg)', 0.001, 20.0, read_only=True),
+    ParamSpec('tool.friction', 0.05, 'wheel Coulomb coefficient along the surface (rolling)',
+              0.0, 2.0, read_only=True),
+    ParamSpec('ft_sensor.force_noise', 0.05, 'F/T force noise sigma (N)', 0.0, 10.0,
+              read_only=True),
+    ParamSpec('ft_sensor.torque_noise', 0.002, 'F/T moment noise sigma (Nm)', 0.0, 1.0,
+              read_only=True),
+    ParamSpec('physics_time_step', 5e-4, 'longest PyBullet link step (s); each cycle runs '
+              'ceil(cycle_time / physics_time_step) of them', 5e-5, 2e-3, read_only=True),
+    ParamSpec('actuator_substep', 1e-4, 'longest actuator sub-step (s)', 1e-6, 1e-4,
+              read_only=True),
+    # The bus.
+    ParamSpec('cycle_time', 0.001, 'bus cycle h (s)', 0.00025, 0.004, read_only=True),
+    ParamSpec('mode', 'lockstep', 'lockstep (simulated time) or realtime (wall clock)',
+              choices=('lockstep', 'realtime'), read_only=True),
+    ParamSpec('seed', 0, 'seed of sensor noise and frame losses', 0, 2**31 - 1, read_only=True),
+    ParamSpec('braked_joints', [], 'joints held by their brake for the whole run',
+              choices=JOINTS, item_type=str, read_only=True),
+    ParamSpec('watchdog_timeout', 0.1, 'sync-manager watchdog (s), at least two cycles',
+              0.0005, 10.0, read_only=True),
+    ParamSpec('auto_enable', True, 'enable every drive at start (else wait for ~/enable)',
+              read_only=True),
+    ParamSpec('encoder_resolution', DEFAULT_ENCODER_RESOLUTION,
+              'position increments per link revolution (motor encoder x gear ratio)',
+              1024, 2**30, read_only=True),
+    ParamSpec('torque_sensor_resolution', 0.01, 'joint torque sensor resolution (Nm per count)',
+              1e-6, 1.0, read_only=True),
+    # Fault injection.
+    ParamSpec('fault.frame_loss', 0.0, 'probability that a bus cycle\'s frame is lost',
+              0.0, 1.0, read_only=True),
+    ParamSpec('fault.extra_sensor_noise', 0.0, 'extra joint torque sensor noise sigma on every '
+              'joint (Nm)', 0.0, 10.0, read_only=True),
+    ParamSpec('fault.dropout_joint', '', 'drive that drops off the bus (empty: none)',
+              choices=('',) + JOINTS, read_only=True),
+    ParamSpec('fault.dropout_time', 0.0, 'when fault.dropout_joint drops out (s)', 0.0, 1e6,
+              read_only=True),
+)
+_SPECS = spec_table(HARDWARE_PARAMETERS)
+
+
+@dataclass
+class HardwareState:
+    """One cycle's published data (fresh arrays every cycle; shape (n,) unless noted).
+
+    ``q``, ``dq``: link position (rad) and velocity (rad/s); ``tau``: sensed joint torque (Nm);
+    ``qm``, ``vm``: motor position (link-referred, quantised encoder) and velocity (differenced
+    encoder); ``tau_m``: applied motor torque (torque actual); ``wrench`` (6,): F/T sensor
+    fx fy fz (N) tx ty tz (Nm) in the sensor frame; ``tool_position`` (3,): world position of
+    the tool point (ground truth); ``friction``: true motor friction torque; ``contact_force``
+    (3,): true force of the tool on the environment, world frame (N).
+    """
+
+    t: float
+    q: np.ndarray
+    dq: np.ndarray
+    tau: np.ndarray
+    qm: np.ndarray
+    vm: np.ndarray
+    tau_m: np.ndarray
+    wrench: np.ndarray
+    tool_position: np.ndarray
+    friction: np.ndarray
+    contact_force: np.ndarray
+
+
+def _per_joint(values: Mapping[str, Value], name: str) -> np.ndarray:
+    return np.array([float(values[f'{joint}.{name}']) for joint in JOINTS])  # type: ignore[arg-type]
+
+
+def resolve_parameters(params: Mapping[str, Value]) -> dict[str, Value]:
+    """Validated hardware parameters with defaults filled in; ValueError names the culprit."""
+    values = defaults(HARDWARE_PARAMETERS)
+    values.update(validate(_SPECS, params, 'hardware'))
+    for joint in JOINTS:
+        fc = values[f'{joint}.coulomb_friction']
+        fs = values[f'{joint}.static_friction']
+        if fs < fc:  # type: ignore[operator]
+            raise ValueError(f'hardware: {joint}.static_friction={fs:g} is below '
+                             f'{joint}.coulomb_friction={fc:g}')
+    if len(values['initial_positions']) != len(JOINTS):  # type: ignore[arg-type]
+        raise ValueError(f'hardware: initial_positions must have {len(JOINTS)} values, got '
+                         f'{values["initial_positions"]}')
+    cycle = float(values['cycle_time'])  # type: ignore[arg-type]
+    if float(values['watchdog_timeout']) < 2.0 * cycle:  # type: ignore[arg-type]
+        raise ValueError(f'hardware: watchdog_timeout={values["watchdog_timeout"]:g} must be '
+                         f'at least two cycles ({2.0 * cycle:g} s)')
+    return values
+
+
+class ArmHardware:
+    """The emulated arm at the bus level (see the module docstring); ``params`` are hardware
+    parameters by flat dotted name (missing names take their defaults)."""
+
+    def __init__(self, params: Mapping[str, Value]) -> None:
+        values = resolve_parameters(params)
+        self.parameters = values
+        self.joint_names: tuple[str, ...] = JOINTS
+        self.n = n = len(JOINTS)
+        self.cycle_time = h = float(values['cycle_time'])  # type: ignore[arg-type]
+        self.cycle = 0
+        mapped = [str(values[f'{joint}.urdf_joint']) for joint in JOINTS]
+        tool = ToolSpec(*(float(values[f'tool.{name}'])  # type: ignore[arg-type]
+                          for name in ('flange_offset', 'length', 'wheel_radius', 'mass',
+                                       'friction')))
+        self.world = ArmWorld(
+            urdf=str(values['urdf']), joints=mapped if all(mapped) else (),
+            environment=str(values['environment.type']),
+            stiffness=float(values['environment.stiffness']),  # type: ignore[arg-type]
+            damping=float(values['environment.damping']),  # type: ignore[arg-type]
+            gap=float(values['environment.gap']),  # type: ignore[arg-type]
+            surface_friction=float(values['environment.friction']),  # type: ignore[arg-type]
+            initial_positions=values['initial_positions'],  # type: ignore[arg-type]
+            tool=tool, max_time_step=float(values['physics_time_step']))  # type: ignore[arg-type]
+        if any(mapped) and not all(mapped):
+            self.world.close()
+            raise ValueError('hardware: set urdf_joint for every joint or for none')
+        if self.world.n != n:
+            self.world.close()
+            raise ValueError(f'hardware: the URDF has {self.world.n} revolute joints, '
+                             f'the hardware drives {n}')
+        self.actuator = FlexibleJointActuator(
+            _per_joint(values, 'rotor_inertia'), _per_joint(values, 'motor_damping'),
+            _per_joint(values, 'stiffness'), _per_joint(values, 'coulomb_friction'),
+            _per_joint(values, 'static_friction'), _per_joint(values, 'stribeck_velocity'),
+            _per_joint(values, 'viscous_friction'), _per_joint(values, 'joint_damping'),
+            substep=float(values['actuator_substep']))  # type: ignore[arg-type]
+        q0, _ = self.world.joint_state()
+        self.actuator.reset(q0 + self.world.gravity_torques(q0) / self.actuator.stiffness)
+
+        root = np.random.default_rng(int(values['seed']))  # type: ignore[arg-type]
+        bus_rng, self._noise_rng = root.spawn(2)
+        dropout_joint = str(values['fault.dropout_joint'])
+        self.bus = EthercatBus(
+            _per_joint(values, 'torque_limit'), h,
+            encoder_resolution=int(values['encoder_resolution']),  # type: ignore[arg-type]
+            torque_sensor_resolution=float(values['torque_sensor_resolution']),  # type: ignore
+            watchdog_timeout=float(values['watchdog_timeout']),  # type: ignore[arg-type]
+            frame_loss=float(values['fault.frame_loss']),  # type: ignore[arg-type]
+            rng=bus_rng, names=JOINTS,
+            dropout=((JOINTS.index(dropout_joint), float(values['fault.dropout_time']))  # type: ignore
+                     if dropout_joint else None))
+        self._braked = np.array([j in values['braked_joints'] for j in JOINTS])  # type: ignore
+        self._sensor_sigma = (_per_joint(values, 'sensor_noise')
+                              + float(values['fault.extra_sensor_noise']))  # type: ignore
+        self._sensor_bias = _per_joint(values, 'sensor_bias')
+        self._ft_sigma = np.array([float(values['ft_sensor.force_noise'])] * 3  # type: ignore
+                                  + [float(values['ft_sensor.torque_noise'])] * 3)  # type: ignore
+        self._angle_step = self.bus.scaling.angle_step
+        self._tau_m = np.zeros(n)
+        self._previous: tuple[np.ndarray, np.ndarray] | None = None
+        if values['auto_enable']:
+            self.bus.enable()
+        self._state = self._measure()
+
+    # -- device control ----------------------------------------------------------------------
+
+    def enable(self) -> tuple[bool, str]:
+        """Bring every drive to Operation enabled over the next cycles (refused if faulted)."""
+        return self.bus.enable()
+
+    def disable(self) -> tuple[bool, str]:
+        """Disable every drive (brakes close at the next cycle)."""
+        return self.bus.disable()
+
+    def reset_faults(self) -> tuple[bool, str]:
+        """Reset the faulted drives (they then wait in Switch on disabled for enable)."""
+        return self.bus.reset_faults()
+
+    def commanded_joints(self) -> np.ndarray:
+        """bool (n,): joints whose command the lock-step waits for (not braked, enabled)."""
+        return self.bus.operation_enabled() & ~self._braked
+
+    def braked_joints(self) -> np.ndarray:
+        """bool (n,): joints held by their brake for the whole run (``braked_joints``)."""
+        return self._braked.copy()
+
+    def diagnostics(self) -> list[dict]:
+        """Per drive: the bus's diagnostics (name, state, statusword, fault_code, fault_cause,
+        working_counter, lost_frames, missed_commands, clamped_commands, ...) plus ``fault``
+        (the cause text, empty when healthy) and ``braked`` (held by configuration)."""
+        out = self.bus.diagnostics()
+        for entry, braked in zip(out, self._braked.tolist(), strict=True):
+            entry['fault'] = entry['fault_cause']
+            entry['braked'] = braked
+        return out
+
+    # -- the cycle ---------------------------------------------------------------------------
+
+    def state(self) -> HardwareState:
+        """The sensors of the current cycle k (the same object until the next :meth:`step`)."""
+        return self._state
+
+    def step(self, command: np.ndarray, received: np.ndarray) -> None:
+        """Apply the motor torque commands (Nm) of the drives with ``received[i]`` through the
+        bus (quantisation, clamp, NaN -> fault, frame loss, watchdog), then integrate the plant
+        from t_k to t_{k+1}."""
+        command = np.array(command, dtype=float)
+        fresh = np.array(received, dtype=bool)
+        if command.shape != (self.n,) or fresh.shape != (self.n,):
+            raise ValueError(f'step: command and received must have shape ({self.n},)')
+        braked = self._braked
+        if braked.any():
+            command[braked] = 0.0
+            fresh[braked] = True
+        t = self.cycle * self.cycle_time
+        applied = self.bus.exchange(t, command, fresh)
+        locked = self.bus.brake_engaged() | braked
+        self.world.advance(self.actuator, applied, self.cycle_time, locked)
+        self._tau_m = applied
+        self.cycle += 1
+        self._state = self._measure()
+
+    def _measure(self) -> HardwareState:
+        world = self.world
+        actuator = self.actuator
+        h = self.cycle_time
+        step = self._angle_step
+        q_true, _ = world.joint_state()
+        # Encoder quantisation as the PDO scaling does it (rint of increments).
+        q_link = np.rint(q_true / step) * step
+        qm_true = actuator.qm
+        sensed = (actuator.tau_spring + self._sensor_bias
+                  + self._sensor_sigma * self._noise_rng.standard_normal(self.n))
+        ft_noise = self._ft_sigma * self._noise_rng.standard_normal(6)
+        # Differencing needs the previous quantised positions; at cycle 0 the arm is at rest.
+        qm_q = np.rint(qm_true / step) * step
+        previous_qm, previous_q = (qm_q, q_link) if self._previous is None else self._previous
+        self._previous = (qm_q, q_link)
+        qm, vm, tau_m, tau = self.bus.feedback(qm_true, (qm_q - previous_qm) / h, self._tau_m,
+                                               sensed)
+        wrench, tool_position, contact_force = world.tool_readings()
+        return HardwareState(
+            t=self.cycle * h, q=q_link, dq=(q_link - previous_q) / h, tau=tau, qm=qm, vm=vm,
+            tau_m=tau_m, wrench=wrench + ft_noise, tool_position=tool_position,
+            friction=actuator.tau_friction.copy(), contact_force=contact_force)
+
+    def close(self) -> None:
+        """Release the physics client."""
+        self.world.close()

@@ -5,8 +5,14 @@ from pathlib import Path
 
 import pytest
 
-from ecat_arm_core.config import (ConfigError, dump_parameters, load_experiment, load_param_file,
-                                  parse_set, resolve)
+from ecat_arm_core.config import (
+    ConfigError,
+    dump_parameters,
+    load_experiment,
+    load_param_file,
+    parse_set,
+    resolve,
+)
 from ecat_arm_core.parameters import ParamSpec
 
 SPECS = {

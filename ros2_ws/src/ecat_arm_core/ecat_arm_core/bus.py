@@ -1,0 +1,435 @@
+"""The EtherCAT master's cyclic process data exchange with n CiA 402 torque drives.
+
+One :class:`EthercatBus` owns the drives (:class:`~ecat_arm_core.cia402.Cia402Drive`), the
+process data images (:mod:`ecat_arm_core.pdo`) and the master's device control. Per bus cycle
+``k`` at time ``t_k`` its owner calls, in this order::
+
+    q_m, v_m, tau_m, tau_s = bus.feedback(qm, vm, tau_m, tau_sensor)   # TxPDO, as the master
+    ...                                                                # sees it (quantised)
+    tau_applied = bus.exchange(t_k, command_nm, received)              # RxPDO, state machines
+    ...                                                                # integrate with tau_applied
+
+Device control: :meth:`enable`, :meth:`disable` and :meth:`reset_faults` set the master's goal
+and return at once; the master then writes the controlword sequence over the next cycles, one
+step per cycle as it reads each drive's statusword back (as an EtherCAT master's CiA 402 driver
+does)::
+
+    enable:        Switch on disabled -0x06-> Ready -0x07-> Switched on -0x0F-> Operation enabled
+    disable:       0x00 (Disable voltage) -> Switch on disabled
+    reset_faults:  0x80 rising edge (after a 0x00 if bit 7 was high) -> Switch on disabled
+
+so a freshly built bus reaches Operation enabled in the 4th :meth:`exchange` after
+:meth:`enable` (the first cycle is the drives' power-up self-test) and a drive in Switch on
+disabled in the 3rd. A faulted drive drops the enable goal (it is never re-enabled
+automatically); after :meth:`reset_faults` it waits in Switch on disabled for :meth:`enable`.
+Lost frames delay these sequences by the cycles lost.
+
+Faults the bus raises (CiA 301 code in 0x603F, cause text):
+
+- ``0x8250 'sync manager watchdog'``: a drive in Operation enabled got no new target torque for
+  ``watchdog_timeout`` (received false or frame lost). It trips at the first cycle with
+  ``t - t_last_command >= watchdog_timeout - cycle_time/2``, i.e. within the timeout +- 1 cycle.
+  In every other state the target is not used and the watchdog timer restarts.
+- ``0xFF01 'non-finite target torque'``: a received NaN/inf command (the master refuses to
+  encode it; the drive faults, the other drives go on).
+- ``0x8100 'drive dropped out'``: the ``dropout`` drive leaves the bus at its time; it no longer
+  exchanges process data (working counter -3), cannot be reset, and its feedback freezes.
+- ``0x7300 'non-finite feedback'``: a NaN/inf measurement handed to :meth:`feedback`.
+
+A fault takes the drive through Fault reaction active (``fault_reaction_cycles`` cycles) to
+Fault: torque zero and brake closed from the cycle the fault is raised.
+
+Frame loss: each cycle the whole frame is lost with probability ``frame_loss``, drawn from
+``rng`` only (one uniform draw per cycle when ``frame_loss > 0``; same generator state, same
+loss pattern). A lost frame delivers nothing: no drive gets the new controlword or target (they
+keep what they hold, as on a working-counter error), the master keeps its previous statusword
+and the next :meth:`feedback` returns the previous input image.
+"""
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ecat_arm_core.cia402 import (
+    CW_FAULT_RESET,
+    FAULT_DRIVE_DROPPED_OUT,
+    FAULT_NON_FINITE_FEEDBACK,
+    FAULT_NON_FINITE_TARGET,
+    FAULT_SYNC_MANAGER_WATCHDOG,
+    MODE_CST,
+    STATUSWORD_VALUE,
+    SW_INTERNAL_LIMIT_ACTIVE,
+    SW_WARNING,
+    Cia402Drive,
+    State,
+)
+from ecat_arm_core.parameters import joint_names
+from ecat_arm_core.pdo import PdoScaling, rxpdo_image, txpdo_image
+
+#: Working counter of one drive that exchanged its process data (LRW: +1 read, +2 write).
+WKC_PER_DRIVE = 3
+#: The drive limits its target torque to the rated torque (max torque 0x6072 = 1000 per mille).
+MAX_TORQUE_PERMILLE = 1000
+
+
+class _Goal(enum.Enum):
+    DISABLED = 'disabled'
+    ENABLED = 'enabled'
+    RESET = 'reset'
+
+
+# The controlword the master writes to bring a drive one step closer to Operation enabled.
+_ENABLE_STEP = {
+    State.NOT_READY_TO_SWITCH_ON: 0x00,
+    State.SWITCH_ON_DISABLED: 0x06,
+    State.READY_TO_SWITCH_ON: 0x07,
+    State.SWITCHED_ON: 0x0F,
+    State.OPERATION_ENABLED: 0x0F,
+    State.QUICK_STOP_ACTIVE: 0x00,
+}
+_FAULTED = (State.FAULT_REACTION_ACTIVE, State.FAULT)
+
+
+def _check_array(name: str, value: ArrayLike, n: int, dtype: type = float) -> np.ndarray:
+    array = np.asarray(value, dtype=dtype)
+    if array.shape != (n,):
+        raise ValueError(f'{name} must have shape ({n},), got {array.shape}')
+    return array
+
+
+class EthercatBus:
+    """Master, frame and drives of an n-axis EtherCAT torque bus (see the module docstring).
+
+    Parameters: ``rated_torque`` (n,) Nm (1000 per mille; the applied torque never exceeds it),
+    ``cycle_time`` h in s, ``encoder_resolution`` increments per revolution,
+    ``torque_sensor_resolution`` Nm per count, ``watchdog_timeout`` s, ``frame_loss``
+    probability per cycle, ``rng`` the generator of frame losses (default
+    ``np.random.default_rng(0)``; pass a dedicated one so other random draws do not shift the
+    loss pattern), ``dropout`` ``(drive index, time s)`` or None, ``names`` of the drives
+    (default joint1..jointN), ``fault_reaction_cycles`` per fault.
+
+    ``drives`` are the :class:`Cia402Drive` objects (read their state; change it only through
+    the bus). ``cycles``, ``lost_frames``, ``working_counter`` (last cycle) and
+    ``expected_working_counter`` (3 per drive) are bus-wide counters.
+    """
+
+    def __init__(self, rated_torque: ArrayLike, cycle_time: float, *,
+                 encoder_resolution: int = 2**19, torque_sensor_resolution: float = 0.01,
+                 watchdog_timeout: float = 0.1, frame_loss: float = 0.0,
+                 rng: np.random.Generator | None = None,
+                 dropout: tuple[int, float] | None = None, names: Sequence[str] | None = None,
+                 fault_reaction_cycles: int = 1) -> None:
+        self.scaling = PdoScaling(rated_torque, encoder_resolution, torque_sensor_resolution)
+        n = self.scaling.size
+        if isinstance(cycle_time, bool) or not isinstance(cycle_time, (int, float)) \
+                or not (math.isfinite(cycle_time) and cycle_time > 0.0):
+            raise ValueError(f'cycle_time must be finite and > 0 s, got {cycle_time!r}')
+        if isinstance(watchdog_timeout, bool) or not isinstance(watchdog_timeout, (int, float)) \
+                or not (math.isfinite(watchdog_timeout) and watchdog_timeout >= 2.0 * cycle_time):
+            raise ValueError(f'watchdog_timeout must be finite and at least two cycles '
+                             f'({2.0 * cycle_time:g} s), got {watchdog_timeout!r}')
+        names = tuple(joint_names(n)) if names is None else tuple(names)
+        if len(names) != n or len(set(names)) != n:
+            raise ValueError(f'names must be {n} distinct names, got {list(names)}')
+        if dropout is not None:
+            index, at = dropout
+            if isinstance(index, bool) or not isinstance(index, (int, np.integer)) \
+                    or not 0 <= index < n or not math.isfinite(at):
+                raise ValueError(f'dropout must be (drive index in 0..{n - 1}, finite time), '
+                                 f'got {dropout!r}')
+            dropout = (int(index), float(at))
+        self.cycle_time = float(cycle_time)
+        self.watchdog_timeout = float(watchdog_timeout)
+        self.frame_loss = frame_loss
+        self.names = names
+        self.drives = tuple(Cia402Drive(name, fault_reaction_cycles) for name in names)
+        self._rng = np.random.default_rng(0) if rng is None else rng
+        self._dropout = dropout
+        self._trip_after = self.watchdog_timeout - 0.5 * self.cycle_time
+        self._goal = [_Goal.DISABLED] * n
+        # Output image of the master and what each drive holds (mode is always CST).
+        self._master_controlword = [0] * n
+        self._master_target = [0] * n
+        self._drive_controlword = [0] * n
+        self._drive_target = [0] * n
+        # What the master last read back: state (from the statusword) and measurements.
+        self._seen_state = [State.NOT_READY_TO_SWITCH_ON] * n
+        self._seen_flags = [0] * n
+        self._inputs: list[np.ndarray] | None = None
+        self._inputs_fresh = np.ones(n, dtype=bool)
+        self._on_bus = [True] * n
+        self._last_command_t = [0.0] * n
+        self._flags = [0] * n   # statusword bits 7 and 11 of the last cycle
+        self._t_last: float | None = None
+        self.cycles = 0
+        self.lost_frames = 0
+        self.working_counter = 0
+        self.expected_working_counter = WKC_PER_DRIVE * n
+        self._wkc = [0] * n
+        self._missed = [0] * n
+        self._clamped = [0] * n
+        self._rejected = [0] * n
+        self._watchdog_trips = [0] * n
+
+    @property
+    def size(self) -> int:
+        return len(self.drives)
+
+    @property
+    def frame_loss(self) -> float:
+        """Probability that a cycle's frame is lost (settable at run time, 0..1)."""
+        return self._frame_loss
+
+    @frame_loss.setter
+    def frame_loss(self, value: float) -> None:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                or not (math.isfinite(value) and 0.0 <= value <= 1.0):
+            raise ValueError(f'frame_loss must be a probability in [0, 1], got {value!r}')
+        self._frame_loss = float(value)
+
+    # -- device control --------------------------------------------------------------------
+
+    def enable(self) -> tuple[bool, str]:
+        """Request Operation enabled for every drive (refused while any drive is faulted)."""
+        faulted = [d for d in self.drives if d.faulted]
+        if faulted:
+            listing = ', '.join(f'{d.name} in {d.state.value} ({d.fault_cause})'
+                                for d in faulted)
+            return False, f'not enabled: {listing}; reset faults first'
+        self._goal = [_Goal.ENABLED] * self.size
+        if all(d.state is State.OPERATION_ENABLED for d in self.drives):
+            return True, f'all {self.size} drives already in Operation enabled'
+        return True, f'enabling {self.size} drives: Operation enabled within 4 bus cycles'
+
+    def disable(self) -> tuple[bool, str]:
+        """Request Switch on disabled (Disable voltage) for every drive; brakes close."""
+        self._goal = [_Goal.RESET if g is _Goal.RESET else _Goal.DISABLED for g in self._goal]
+        return True, f'disabling {self.size} drives: Switch on disabled at the next bus cycle'
+
+    def reset_faults(self) -> tuple[bool, str]:
+        """Reset every faulted drive that is on the bus (rising edge of controlword bit 7)."""
+        unreachable = [d.name for d, on in zip(self.drives, self._on_bus, strict=True) if not on]
+        resetting = [i for i, d in enumerate(self.drives) if d.faulted and self._on_bus[i]]
+        for i in resetting:
+            self._goal[i] = _Goal.RESET
+        names = ', '.join(self.names[i] for i in resetting)
+        if unreachable:
+            return False, (f'{", ".join(unreachable)}: drive dropped out (not on the bus), '
+                           f'cannot reset' + (f'; resetting {names}' if resetting else ''))
+        if not resetting:
+            return True, 'no drive in fault'
+        return True, f'resetting {names}: Switch on disabled after the fault reaction'
+
+    def _controlword(self, i: int, seen: State) -> int:
+        """The controlword the master writes to drive i this cycle, from its last statusword."""
+        goal = self._goal[i]
+        if goal is _Goal.RESET:
+            if seen is State.FAULT:
+                last = self._master_controlword[i]
+                return 0x00 if last & CW_FAULT_RESET else CW_FAULT_RESET
+            if seen is State.SWITCH_ON_DISABLED:  # reset done (the fault may be unseen yet)
+                self._goal[i] = _Goal.DISABLED
+            return 0x00
+        if goal is _Goal.ENABLED:
+            if seen in _FAULTED:
+                self._goal[i] = _Goal.DISABLED
+                return 0x00
+            return _ENABLE_STEP[seen]
+        return 0x00
+
+    # -- the cycle -------------------------------------------------------------------------
+
+    def exchange(self, t: float, command_nm: ArrayLike,
+                 received: ArrayLike | None = None) -> np.ndarray:
+        """One bus cycle at time ``t``; returns the motor torque each drive applies, Nm (n,).
+
+        ``command_nm`` (n,) are the target torques of this cycle, used for the drives with
+        ``received[i]`` true (default: all); the others keep their previous target (zero when
+        they are not in Operation enabled). A finite command is encoded to per mille
+        (saturating at the int16 range); the drive limits it to +-1000 per mille (rated torque)
+        and raises statusword bit 11; a command beyond the rated torque is counted in
+        ``clamped_commands``. A non-finite received command is not sent: the target becomes 0
+        and the drive faults. The applied torque is the drive's target, limited and quantised
+        to 1 per mille of rated torque, and 0 unless the drive is in Operation enabled in CST
+        mode. ``t`` must increase from call to call.
+        """
+        t = float(t)
+        if not math.isfinite(t) or (self._t_last is not None and t <= self._t_last):
+            raise ValueError(f'bus time must be finite and increasing, got t={t!r} after '
+                             f'{self._t_last!r}')
+        n = self.size
+        command = _check_array('command_nm', command_nm, n)
+        fresh = [True] * n if received is None else \
+            _check_array('received', received, n, dtype=bool).tolist()
+        self._t_last = t
+        self.cycles += 1
+        drives = self.drives
+
+        if self._dropout is not None and self._on_bus[self._dropout[0]] \
+                and t >= self._dropout[1]:
+            self._on_bus[self._dropout[0]] = False
+            drives[self._dropout[0]].fault(FAULT_DRIVE_DROPPED_OUT, 'drive dropped out')
+
+        lost = self._frame_loss > 0.0 and bool(self._rng.random() < self._frame_loss)
+        self.lost_frames += lost
+        finite_mask = np.isfinite(command)
+        finite = finite_mask.tolist()
+        if not all(finite):
+            command = np.where(finite_mask, command, 0.0)
+        encoded = self.scaling.encode_torque(command).tolist()
+
+        applied = [0] * n
+        wkc_total = 0
+        for i, drive in enumerate(drives):
+            # Master side: controlword from the last statusword read, target from the command.
+            seen = self._seen_state[i]
+            word = self._controlword(i, seen)
+            self._master_controlword[i] = word
+            accepted = fresh[i] and finite[i]
+            if accepted:
+                self._master_target[i] = encoded[i]
+                if abs(encoded[i]) > MAX_TORQUE_PERMILLE:
+                    self._clamped[i] += 1
+            elif fresh[i]:
+                self._rejected[i] += 1
+                self._master_target[i] = 0
+                drive.fault(FAULT_NON_FINITE_TARGET, 'non-finite target torque')
+            elif seen is not State.OPERATION_ENABLED:
+                self._master_target[i] = 0
+
+            # The frame reaches the drives on the bus unless it is lost.
+            delivered = self._on_bus[i] and not lost
+            if delivered:
+                self._drive_controlword[i] = word
+                self._drive_target[i] = self._master_target[i]
+            new_command = accepted and delivered
+
+            # Sync-manager watchdog of a drive that uses its target (Operation enabled).
+            was_enabled = drive.state is State.OPERATION_ENABLED
+            starved = was_enabled and not new_command
+            if new_command:
+                self._last_command_t[i] = t
+            elif starved:
+                self._missed[i] += 1
+                if t - self._last_command_t[i] >= self._trip_after:
+                    self._watchdog_trips[i] += 1
+                    drive.fault(FAULT_SYNC_MANAGER_WATCHDOG, 'sync manager watchdog')
+
+            drive.step(self._drive_controlword[i], MODE_CST)
+            if not (was_enabled and drive.state is State.OPERATION_ENABLED):
+                self._last_command_t[i] = t  # the window opens on entering Operation enabled
+
+            held = self._drive_target[i]
+            limited = max(-MAX_TORQUE_PERMILLE, min(MAX_TORQUE_PERMILLE, held))
+            torque_on = drive.torque_enabled
+            self._flags[i] = (SW_WARNING if starved else 0) \
+                | (SW_INTERNAL_LIMIT_ACTIVE if torque_on and limited != held else 0)
+            if torque_on:
+                applied[i] = limited
+            if delivered:
+                self._seen_state[i] = drive.state
+                self._seen_flags[i] = self._flags[i]
+                wkc_total += WKC_PER_DRIVE
+            self._wkc[i] = WKC_PER_DRIVE if delivered else 0
+            self._inputs_fresh[i] = delivered
+        self.working_counter = wkc_total
+        return self.scaling.decode_torque(applied)
+
+    def feedback(self, qm: ArrayLike, vm: ArrayLike, tau_m: ArrayLike, tau_sensor: ArrayLike
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The measurements as the master reads them from the TxPDOs.
+
+        Inputs (n,): motor position rad and velocity rad/s (link-referred), motor torque Nm,
+        joint torque sensor Nm. Returns the same four quantities decoded from the master's
+        input image: quantised to encoder increments, 1 per mille of rated torque and the
+        sensor resolution (int32/int16 saturation). A drive whose last frame was lost or that
+        is off the bus keeps its previous values; a drive handed a non-finite value faults
+        ('non-finite feedback') and keeps its previous values too (zeros before the first).
+        """
+        n = self.size
+        values = [_check_array(name, v, n) for name, v in
+                  (('qm', qm), ('vm', vm), ('tau_m', tau_m), ('tau_sensor', tau_sensor))]
+        finite = np.isfinite(values[0]) & np.isfinite(values[1]) & np.isfinite(values[2]) \
+            & np.isfinite(values[3])
+        refresh = self._inputs_fresh
+        if not all(finite.tolist()):
+            for i in np.flatnonzero(~finite):
+                if self._on_bus[i]:
+                    self.drives[i].fault(FAULT_NON_FINITE_FEEDBACK, 'non-finite feedback')
+            values = [np.where(finite, v, 0.0) for v in values]
+            refresh = refresh & finite
+        scaling = self.scaling
+        sampled = [scaling.encode_angle(values[0]), scaling.encode_angle(values[1]),
+                   scaling.encode_torque(values[2]), scaling.encode_sensor_torque(values[3])]
+        if self._inputs is None:
+            self._inputs = [np.where(refresh, s, 0).astype(s.dtype) for s in sampled]
+        elif all(refresh.tolist()):
+            self._inputs = sampled
+        else:
+            self._inputs = [np.where(refresh, s, old).astype(s.dtype)
+                            for s, old in zip(sampled, self._inputs, strict=True)]
+        position, velocity, torque, sensor = self._inputs
+        return (scaling.decode_angle(position), scaling.decode_angle(velocity),
+                scaling.decode_torque(torque), scaling.decode_sensor_torque(sensor))
+
+    # -- state, images and diagnostics -----------------------------------------------------
+
+    def statuswords(self) -> np.ndarray:
+        """Each drive's statusword (uint16): state bits, bit 7 warning (no new command in the
+        last cycle while enabled), bit 11 internal limit active (target limited to rated)."""
+        return np.array([d.statusword | f for d, f in zip(self.drives, self._flags, strict=True)],
+                        dtype=np.uint16)
+
+    def states(self) -> list[State]:
+        """Each drive's CiA 402 state."""
+        return [d.state for d in self.drives]
+
+    def operation_enabled(self) -> np.ndarray:
+        """bool (n,): the drive applies torque (Operation enabled, CST)."""
+        return np.array([d.torque_enabled for d in self.drives])
+
+    def brake_engaged(self) -> np.ndarray:
+        """bool (n,): the holding brake is closed (every state but Operation enabled)."""
+        return np.array([d.brake_engaged for d in self.drives])
+
+    @property
+    def rxpdo(self) -> np.ndarray:
+        """The RxPDO image the drives hold (RXPDO_DTYPE, n), e.g. ``bus.rxpdo.tobytes()``."""
+        return rxpdo_image(self._drive_controlword, [MODE_CST] * self.size, self._drive_target)
+
+    @property
+    def txpdo(self) -> np.ndarray:
+        """The master's TxPDO input image (TXPDO_DTYPE, n): the statuswords it last read and the
+        measurements of the last :meth:`feedback` (zeros before)."""
+        words = [STATUSWORD_VALUE[s] | f
+                 for s, f in zip(self._seen_state, self._seen_flags, strict=True)]
+        zeros = [0] * self.size
+        inputs = self._inputs if self._inputs is not None else [zeros] * 4
+        return txpdo_image(words, *inputs)
+
+    def diagnostics(self) -> list[dict]:
+        """Per drive: name, state, statusword, mode_of_operation, fault_code, fault_cause,
+        on_bus, brake_engaged, working_counter (its share of the last cycle, 0 or 3),
+        lost_frames (bus total), missed_commands (cycles in Operation enabled without a new
+        command), clamped_commands, rejected_commands (non-finite), watchdog_trips."""
+        words = self.statuswords()
+        return [{
+            'name': d.name,
+            'state': d.state.value,
+            'statusword': int(words[i]),
+            'mode_of_operation': d.mode_display,
+            'fault_code': d.fault_code,
+            'fault_cause': d.fault_cause,
+            'on_bus': self._on_bus[i],
+            'brake_engaged': d.brake_engaged,
+            'working_counter': self._wkc[i],
+            'lost_frames': self.lost_frames,
+            'missed_commands': self._missed[i],
+            'clamped_commands': self._clamped[i],
+            'rejected_commands': self._rejected[i],
+            'watchdog_trips': self._watchdog_trips[i],
+        } for i, d in enumerate(self.drives)]

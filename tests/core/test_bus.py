@@ -1,0 +1,356 @@
+"""EtherCAT bus: enable sequence, torque quantisation and clamping, watchdog, faults, frame loss."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from ecat_arm_core.bus import EthercatBus
+from ecat_arm_core.cia402 import State
+
+RATED = np.array([320.0, 320.0, 176.0, 176.0, 110.0, 40.0, 40.0])
+N = RATED.size
+
+
+def _enabled_bus(h: float = 1e-3, **kwargs) -> tuple[EthercatBus, float]:
+    """A bus whose drives are all in Operation enabled; returns it and the next cycle time."""
+    bus = EthercatBus(RATED, h, **kwargs)
+    assert bus.enable()[0]
+    k = 0
+    while not bus.operation_enabled().all():
+        bus.exchange(k * h, np.zeros(N))
+        k += 1
+        assert k < 10
+    return bus, k * h
+
+
+def test_enable_walks_the_controlword_sequence_in_four_cycles():
+    bus = EthercatBus(RATED, 1e-3)
+    ok, message = bus.enable()
+    assert ok and 'enabling 7 drives' in message
+    command = np.full(N, 10.0)
+    seen = []
+    for k in range(5):
+        torque = bus.exchange(k * 1e-3, command)
+        seen.append((int(bus.rxpdo['controlword'][3]), int(bus.statuswords()[3]) & 0x6F,
+                     float(torque[3])))
+    assert [s[0] for s in seen] == [0x00, 0x06, 0x07, 0x0F, 0x0F]
+    assert [s[1] for s in seen] == [0x40, 0x21, 0x23, 0x27, 0x27]
+    assert [s[2] for s in seen] == pytest.approx([0, 0, 0, 10.032, 10.032])  # 57 per mille
+    assert bus.rxpdo['modes_of_operation'].tolist() == [10] * N
+    assert not bus.brake_engaged().any()
+
+
+def test_applied_torque_is_quantised_to_one_per_mille():
+    bus, t = _enabled_bus()
+    command = np.array([100.07, -0.17, 9.9, 10.05, 1.0, 0.019, 0.021])
+    torque = bus.exchange(t, command)
+    assert torque.tolist() == pytest.approx([100.16, -0.32, 9.856, 10.032, 0.99, 0.0, 0.04])
+    assert bus.rxpdo['target_torque'].tolist() == [313, -1, 56, 57, 9, 0, 1]
+
+
+def test_over_range_commands_are_clamped_to_rated_and_counted():
+    bus, t = _enabled_bus()
+    command = np.array([400.0, -1e12, 176.0, 177.0, 1e300, -40.1, 0.0])
+    for k in range(3):
+        torque = bus.exchange(t + k * 1e-3, command)
+    assert torque.tolist() == pytest.approx([320, -320, 176, 176, 110, -40, 0])
+    diag = bus.diagnostics()
+    assert [d['clamped_commands'] for d in diag] == [3, 3, 0, 3, 3, 3, 0]
+    limited = [bool(d['statusword'] & 0x0800) for d in diag]
+    assert limited == [True, True, False, True, True, True, False]
+    assert all(d['state'] == 'Operation enabled' for d in diag)
+
+
+def test_nan_command_faults_only_that_drive():
+    bus, t = _enabled_bus()
+    command = np.full(N, 5.0)
+    command[2] = math.nan
+    torque = bus.exchange(t, command)
+    assert torque[2] == 0.0
+    assert torque[[0, 1, 3, 4, 5, 6]].tolist() == pytest.approx([5.12, 5.12, 4.928, 4.95,
+                                                                  5.0, 5.0])
+    assert bus.states()[2] is State.FAULT_REACTION_ACTIVE
+    command[2] = 5.0
+    bus.exchange(t + 1e-3, command)
+    diag = bus.diagnostics()[2]
+    assert diag['name'] == 'joint3' and diag['state'] == 'Fault'
+    assert diag['fault_code'] == 0xFF01 and diag['fault_cause'] == 'non-finite target torque'
+    assert diag['rejected_commands'] == 1 and diag['statusword'] & 0x4F == 0x08
+    assert bus.brake_engaged().tolist() == [False, False, True, False, False, False, False]
+    assert [s is State.OPERATION_ENABLED for s in bus.states()].count(True) == 6
+
+
+@pytest.mark.parametrize('bad', [math.inf, -math.inf])
+def test_infinite_command_faults_the_drive(bad):
+    bus, t = _enabled_bus()
+    command = np.zeros(N)
+    command[6] = bad
+    assert bus.exchange(t, command)[6] == 0.0
+    assert bus.diagnostics()[6]['fault_cause'] == 'non-finite target torque'
+
+
+def test_nan_of_a_drive_not_received_is_ignored():
+    bus, t = _enabled_bus()
+    received = np.ones(N, dtype=bool)
+    received[4] = False
+    command = np.zeros(N)
+    command[4] = math.nan
+    bus.exchange(t, command, received)
+    assert bus.states()[4] is State.OPERATION_ENABLED
+    assert bus.diagnostics()[4]['rejected_commands'] == 0
+
+
+def test_not_received_drive_keeps_previous_target_and_warns():
+    bus, t = _enabled_bus()
+    bus.exchange(t, np.full(N, 20.0))
+    received = np.ones(N, dtype=bool)
+    received[3] = False
+    torque = bus.exchange(t + 1e-3, np.full(N, -20.0), received)
+    assert torque[3] == pytest.approx(20.064)   # 114 per mille, the previous target
+    assert torque[2] == pytest.approx(-20.064)
+    diag = bus.diagnostics()
+    assert diag[3]['missed_commands'] == 1 and diag[2]['missed_commands'] == 0
+    assert diag[3]['statusword'] & 0x80 and not diag[2]['statusword'] & 0x80
+    assert bus.working_counter == 21 == bus.expected_working_counter
+
+
+@pytest.mark.parametrize('h', [1e-3, 0.25e-3])
+def test_watchdog_trips_within_timeout_of_the_last_command(h):
+    bus, t = _enabled_bus(h)
+    received = np.ones(N, dtype=bool)
+    cycles = 0
+    for cycles in range(20):
+        bus.exchange(t + cycles * h, np.full(N, 3.0), received)
+    last_command = t + cycles * h
+    received[2] = False
+    tripped_at = None
+    for k in range(1, int(0.2 / h)):
+        now = last_command + k * h
+        torque = bus.exchange(now, np.full(N, 3.0), received)
+        if bus.states()[2] is not State.OPERATION_ENABLED:
+            tripped_at = now
+            break
+    assert tripped_at is not None
+    assert abs(tripped_at - last_command - 0.1) <= h + 1e-12
+    assert torque[2] == 0.0 and torque[3] == pytest.approx(2.992)
+    assert bus.brake_engaged().tolist() == [False, False, True, False, False, False, False]
+    diag = bus.diagnostics()[2]
+    assert diag['name'] == 'joint3'
+    assert diag['fault_cause'] == 'sync manager watchdog' and diag['fault_code'] == 0x8250
+    assert diag['watchdog_trips'] == 1
+    assert diag['missed_commands'] == round(0.1 / h)
+    bus.exchange(tripped_at + h, np.full(N, 3.0), received)
+    assert bus.states()[2] is State.FAULT
+
+
+def test_watchdog_counts_lost_frames_too():
+    bus, t = _enabled_bus()
+    bus.frame_loss = 1.0
+    trips = []
+    for k in range(150):
+        bus.exchange(t + k * 1e-3, np.ones(N))
+        trips.append(bus.diagnostics()[0]['watchdog_trips'])
+    # The last command arrived at t - 1 ms (while enabling): the trip comes 100 ms later.
+    assert trips.index(1) == 99
+    assert all(s is State.FAULT for s in bus.states())
+    assert bus.lost_frames == 150 and bus.working_counter == 0
+
+
+def test_watchdog_restarts_when_drive_is_enabled_again():
+    bus, t = _enabled_bus()
+    bus.disable()
+    for k in range(300):  # far longer than the timeout without any command
+        bus.exchange(t + k * 1e-3, np.zeros(N), np.zeros(N, dtype=bool))
+    assert all(s is State.SWITCH_ON_DISABLED for s in bus.states())
+    assert bus.brake_engaged().all()
+    assert bus.enable()[0]
+    for k in range(300, 303):
+        torque = bus.exchange(t + k * 1e-3, np.ones(N))
+    assert bus.operation_enabled().all()
+    assert torque[6] == pytest.approx(1.0)
+    assert sum(d['watchdog_trips'] for d in bus.diagnostics()) == 0
+
+
+def test_lost_frame_delivers_nothing_and_feedback_is_stale():
+    bus, t = _enabled_bus()
+    bus.feedback(np.full(N, 0.1), np.zeros(N), np.zeros(N), np.full(N, 1.0))
+    bus.exchange(t, np.full(N, 8.0))
+    bus.frame_loss = 1.0
+    torque = bus.exchange(t + 1e-3, np.full(N, -8.0))
+    assert torque[5] == pytest.approx(8.0)  # the target the drive still holds
+    assert bus.working_counter == 0 and bus.lost_frames == 1
+    q, _, _, sensor = bus.feedback(np.full(N, 0.2), np.zeros(N), np.zeros(N), np.full(N, 2.0))
+    assert q[0] == pytest.approx(0.1, abs=1.2e-5) and sensor[0] == pytest.approx(1.0)
+    bus.frame_loss = 0.0
+    torque = bus.exchange(t + 2e-3, np.full(N, -8.0))
+    assert torque[5] == pytest.approx(-8.0)
+    q, _, _, sensor = bus.feedback(np.full(N, 0.2), np.zeros(N), np.zeros(N), np.full(N, 2.0))
+    assert q[0] == pytest.approx(0.2, abs=1.2e-5) and sensor[0] == pytest.approx(2.0)
+
+
+def test_frame_loss_rate_over_100k_cycles_is_within_statistical_bounds():
+    bus, t = _enabled_bus(frame_loss=0.01, rng=np.random.default_rng(20260101))
+    cycles = 100_000
+    command = np.zeros(N)
+    lost_before = bus.lost_frames
+    for k in range(cycles):
+        bus.exchange(t + k * 1e-3, command)
+    lost = bus.lost_frames - lost_before
+    sigma = math.sqrt(cycles * 0.01 * 0.99)  # 31.5 frames
+    assert abs(lost - 1000) < 4.5 * sigma
+    diag = bus.diagnostics()
+    assert all(d['missed_commands'] == bus.lost_frames for d in diag)
+    assert all(d['state'] == 'Operation enabled' for d in diag)
+
+
+def _loss_pattern(seed: int, cycles: int = 5000) -> list[int]:
+    bus = EthercatBus(RATED, 1e-3, frame_loss=0.05, rng=np.random.default_rng(seed))
+    pattern = []
+    for k in range(cycles):
+        bus.exchange(k * 1e-3, np.zeros(N))
+        pattern.append(bus.working_counter == 0)
+    return [k for k, lost in enumerate(pattern) if lost]
+
+
+def test_same_seed_gives_same_loss_pattern():
+    first, again, other = _loss_pattern(7), _loss_pattern(7), _loss_pattern(8)
+    assert first == again
+    assert 150 < len(first) < 350
+    assert first != other
+
+
+def test_drive_dropout_faults_it_and_removes_it_from_the_bus():
+    bus, t = _enabled_bus(dropout=(1, 0.05))
+    bus.feedback(np.full(N, 0.3), np.zeros(N), np.zeros(N), np.zeros(N))
+    k = 0
+    while t + k * 1e-3 < 0.05:
+        assert bus.exchange(t + k * 1e-3, np.full(N, 4.2))[1] == pytest.approx(4.16)
+        k += 1
+    torque = bus.exchange(t + k * 1e-3, np.full(N, 4.2))
+    assert torque[1] == 0.0 and torque[0] == pytest.approx(4.16)
+    assert bus.working_counter == 18
+    diag = bus.diagnostics()[1]
+    assert diag['fault_cause'] == 'drive dropped out' and diag['fault_code'] == 0x8100
+    assert not diag['on_bus'] and diag['working_counter'] == 0
+    q = bus.feedback(np.full(N, 0.4), np.zeros(N), np.zeros(N), np.zeros(N))[0]
+    assert q[1] == pytest.approx(0.3, abs=1.2e-5) and q[0] == pytest.approx(0.4, abs=1.2e-5)
+    ok, message = bus.reset_faults()
+    assert not ok and 'joint2: drive dropped out' in message
+    assert not bus.enable()[0]
+
+
+def test_reset_faults_then_enable_recovers_a_faulted_drive():
+    bus, t = _enabled_bus(fault_reaction_cycles=2)
+    command = np.zeros(N)
+    command[0] = math.nan
+    bus.exchange(t, command)
+    ok, message = bus.enable()
+    assert not ok and 'joint1 in Fault reaction active (non-finite target torque)' in message
+    ok, message = bus.reset_faults()
+    assert ok and 'resetting joint1' in message
+    states = []
+    for k in range(1, 8):
+        bus.exchange(t + k * 1e-3, np.ones(N))
+        states.append(bus.states()[0])
+    # reaction 2 cycles in total, Fault, then the reset edge the cycle after the master saw it.
+    assert states[:4] == [State.FAULT_REACTION_ACTIVE, State.FAULT, State.SWITCH_ON_DISABLED,
+                          State.SWITCH_ON_DISABLED]
+    assert bus.diagnostics()[0]['fault_code'] == 0
+    assert bus.states()[1] is State.OPERATION_ENABLED  # the healthy drives stay enabled
+    assert bus.states()[0] is State.SWITCH_ON_DISABLED  # not re-enabled automatically
+    assert bus.enable()[0]
+    for k in range(8, 12):
+        torque = bus.exchange(t + k * 1e-3, np.ones(N))
+    assert bus.operation_enabled().all() and torque[0] == pytest.approx(0.96)
+
+
+def test_reset_fault_edge_follows_the_statusword_and_survives_a_lost_frame():
+    bus, t = _enabled_bus(watchdog_timeout=0.01)
+    bus.frame_loss = 1.0
+    for k in range(15):  # all drives trip their watchdog
+        bus.exchange(t + k * 1e-3, np.zeros(N))
+    assert all(s is State.FAULT for s in bus.states())
+    bus.frame_loss = 0.0
+    assert bus.reset_faults()[0]
+    words, states = [], []
+    for k in range(15, 18):
+        bus.exchange(t + k * 1e-3, np.zeros(N))
+        words.append(int(bus.rxpdo['controlword'][0]))
+        states.append(bus.states()[0])
+    # The master first reads Fault (its image was stale), then writes the 0 -> 1 edge.
+    assert words == [0x00, 0x80, 0x00]
+    assert states == [State.FAULT, State.SWITCH_ON_DISABLED, State.SWITCH_ON_DISABLED]
+
+    bus.exchange(t + 0.018, np.full(N, math.nan))  # fault again
+    bus.exchange(t + 0.019, np.zeros(N))
+    assert bus.reset_faults()[0]
+    bus.frame_loss = 1.0   # the frame with the edge is lost: the drive holds 0x00
+    bus.exchange(t + 0.020, np.zeros(N))
+    bus.frame_loss = 0.0
+    held = []
+    for k in range(21, 24):
+        bus.exchange(t + k * 1e-3, np.zeros(N))
+        held.append((int(bus.rxpdo['controlword'][0]), bus.states()[0]))
+    # Bit 7 was high in the master's last word: it writes 0 first, then a fresh edge.
+    assert held == [(0x00, State.FAULT), (0x80, State.SWITCH_ON_DISABLED),
+                    (0x00, State.SWITCH_ON_DISABLED)]
+
+
+def test_disable_closes_brakes_and_zeroes_torque_at_the_next_cycle():
+    bus, t = _enabled_bus()
+    assert bus.disable()[0]
+    torque = bus.exchange(t, np.full(N, 10.0))
+    assert torque.tolist() == [0.0] * N
+    assert bus.brake_engaged().all()
+    assert all(s is State.SWITCH_ON_DISABLED for s in bus.states())
+
+
+def test_feedback_is_quantised_as_the_master_reads_it():
+    bus = EthercatBus(RATED, 1e-3, torque_sensor_resolution=0.01)
+    qm, vm, tau_m, tau_s = bus.feedback(np.full(N, 0.1), np.full(N, -1.0),
+                                        np.full(N, 10.05), np.full(N, 12.346))
+    assert qm[0] == pytest.approx(8344 * 2 * math.pi / 2**19)
+    assert vm[0] == pytest.approx(-83443 * 2 * math.pi / 2**19)
+    assert tau_m.tolist() == pytest.approx([9.92, 9.92, 10.032, 10.032, 10.01, 10.04, 10.04])
+    assert tau_s[0] == pytest.approx(12.35)
+    tx = bus.txpdo
+    assert tx['position_actual'][0] == 8344 and tx['torque_sensor'][0] == 1235
+
+
+def test_non_finite_feedback_faults_that_drive():
+    bus, t = _enabled_bus()
+    bus.feedback(np.full(N, 0.5), np.zeros(N), np.zeros(N), np.zeros(N))
+    qm = np.full(N, 0.6)
+    qm[4] = math.nan
+    q = bus.feedback(qm, np.zeros(N), np.zeros(N), np.zeros(N))[0]
+    assert q[4] == pytest.approx(0.5, abs=1.2e-5) and q[3] == pytest.approx(0.6, abs=1.2e-5)
+    assert bus.diagnostics()[4]['fault_cause'] == 'non-finite feedback'
+    assert bus.exchange(t, np.ones(N))[4] == 0.0
+
+
+@pytest.mark.parametrize(('kwargs', 'message'), [
+    ({'cycle_time': 0.0}, 'cycle_time'),
+    ({'cycle_time': 1e-3, 'watchdog_timeout': 1e-3}, 'watchdog_timeout'),
+    ({'cycle_time': 1e-3, 'frame_loss': 1.5}, 'frame_loss'),
+    ({'cycle_time': 1e-3, 'frame_loss': math.nan}, 'frame_loss'),
+    ({'cycle_time': 1e-3, 'dropout': (7, 0.1)}, 'dropout'),
+    ({'cycle_time': 1e-3, 'names': ['a'] * 7}, 'distinct'),
+])
+def test_bad_bus_parameters_raise_value_error(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        EthercatBus(RATED, **kwargs)
+
+
+def test_bad_exchange_inputs_raise_value_error():
+    bus = EthercatBus(RATED, 1e-3)
+    with pytest.raises(ValueError, match=r'command_nm must have shape \(7,\)'):
+        bus.exchange(0.0, np.zeros(6))
+    with pytest.raises(ValueError, match='received'):
+        bus.exchange(0.0, np.zeros(N), np.ones(3, dtype=bool))
+    bus.exchange(0.0, np.zeros(N))
+    with pytest.raises(ValueError, match='increasing'):
+        bus.exchange(0.0, np.zeros(N))
+    with pytest.raises(ValueError, match='qm must have shape'):
+        bus.feedback(np.zeros(2), np.zeros(N), np.zeros(N), np.zeros(N))

@@ -1,0 +1,355 @@
+"""The five joint torque control laws, one sample at a time (paper §3 and its baselines).
+
+All laws see the same :class:`ServoInputs` (sensed torque, its tracking-differentiator estimates,
+motor velocity, the reference and the torque actually applied over the last period) and return
+the motor torque ``u`` *before* saturation; :class:`~ecat_arm_core.control.servo.TorqueServo`
+saturates it and hands the saturated value back as ``u_applied`` of the next sample, so
+observers and incremental laws always see the torque that really acted.
+
+Units: torques Nm, motor velocity ``v_m`` rad/s (link-referred), ``Dm`` kg m^2, ``Km`` Nm/rad.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+from ecat_arm_core.control.observers import ExtendedStateObserver
+
+
+@dataclass(frozen=True, slots=True)
+class ServoInputs:
+    """What a law may use at sample k.
+
+    ``tau`` sensed joint torque; ``tau_f``, ``dtau_f``, ``ddtau_f`` the tracking differentiator's
+    filtered torque, derivative and acceleration (paper eq. 14: tau_bar, its rate, fh);
+    ``v_m`` motor velocity; ``tau_d``, ``dtau_d``, ``ddtau_d`` the desired torque and its
+    derivatives (0 unless the servo differentiates the reference); ``v_ff`` velocity
+    feed-forward; ``u_applied`` the saturated motor torque applied over the last period.
+    """
+
+    tau: float
+    tau_f: float
+    dtau_f: float
+    ddtau_f: float
+    v_m: float
+    tau_d: float
+    dtau_d: float
+    ddtau_d: float
+    v_ff: float
+    u_applied: float
+
+
+class TorqueController(Protocol):
+    """One torque law. ``update`` advances its states by one sample and returns ``u``.
+
+    ``reset`` initialises the states for a start from ``inputs`` (at rest, holding
+    ``inputs.u_applied``). ``transfer(delta)`` is the bumpless-transfer hook: ``delta`` is what
+    must be added to the law's output to continue from the previous output; the law absorbs what
+    its states can and returns the rest, which the servo blends out.
+    """
+
+    name: str
+
+    def reset(self, inputs: ServoInputs) -> None: ...
+
+    def update(self, inputs: ServoInputs) -> float: ...
+
+    def transfer(self, delta: float) -> float: ...
+
+
+def _require(condition: bool, message: str) -> None:
+    if not condition:
+        raise ValueError(message)
+
+
+def _finite(name: str, value: float, low: float = -math.inf) -> None:
+    _require(math.isfinite(value) and value >= low,
+             f'{name} must be finite and >= {low:g}, got {value}')
+
+
+# ---------------------------------------------------------------------------------- PD-ADRC
+@dataclass(frozen=True, slots=True)
+class PdAdrcGains:
+    """Outer PD ``kp`` (rad/s per Nm), ``kd`` (rad/s per Nm/s); inner ADRC ``w0`` (ESO
+    bandwidth, rad/s), ``wc`` (velocity-loop bandwidth, rad/s); ``dm_hat`` the estimated rotor
+    inertia Dm (b0 = 1/dm_hat); ``use_vff`` adds the velocity feed-forward (eq. 17)."""
+
+    kp: float
+    kd: float
+    w0: float
+    wc: float
+    dm_hat: float
+    use_vff: bool = True
+
+    def check(self) -> None:
+        _finite('kp', self.kp, 0.0)
+        _finite('kd', self.kd, 0.0)
+        _finite('wc', self.wc, 0.0)
+        _require(math.isfinite(self.w0) and self.w0 > 0.0, f'w0 must be > 0, got {self.w0}')
+        _require(math.isfinite(self.dm_hat) and self.dm_hat > 0.0,
+                 f'dm_hat must be > 0, got {self.dm_hat}')
+
+
+class PdAdrc:
+    """The paper's cascade: outer PD torque loop, inner linear ADRC on the motor velocity.
+
+    Outer loop on the TD estimates (eqs. 16-17)::
+
+        v_c = kp*(tau_d - tau_bar) + kd*(dtau_d - dtau_bar),   v_d = v_c + v_ff
+
+    Inner loop (eqs. 7-13): ``v_m' = f + b0*u`` with ``b0 = 1/dm_hat``; the order-1 ESO of
+    eqs. 9-10 estimates ``z1 ~ v_m``, ``z2 ~ f``, and::
+
+        u = kap*(v_d - z1) - z2/b0,   kap = wc*dm_hat
+
+    which leaves ``v_m' = b0*kap*(v_d - v_m) = wc*(v_d - v_m)``: the velocity pole at ``-wc``.
+    (The paper writes ``kAP = wc``; that places the pole at ``-wc`` only if ``b0 = 1``, so the
+    gain here is ``wc/b0``.)
+    """
+
+    name = 'pd_adrc'
+
+    def __init__(self, gains: PdAdrcGains, h: float) -> None:
+        gains.check()
+        self.gains = gains
+        self.eso = ExtendedStateObserver(1, gains.w0, 1.0 / gains.dm_hat, h)
+        self._u_applied = 0.0
+
+    def set_gains(self, gains: PdAdrcGains) -> None:
+        gains.check()
+        self.gains = gains
+        self.eso.set_gains(gains.w0, 1.0 / gains.dm_hat, self._u_applied)
+
+    def reset(self, inputs: ServoInputs) -> None:
+        # At rest v_m' = 0, so the disturbance is what the applied torque balances.
+        self.eso.reset(inputs.v_m, -self.eso.b0 * inputs.u_applied)
+        self._u_applied = inputs.u_applied
+
+    def update(self, inputs: ServoInputs) -> float:
+        g = self.gains
+        self._u_applied = inputs.u_applied
+        z1, z2 = self.eso.update(inputs.v_m, inputs.u_applied)
+        v_d = g.kp * (inputs.tau_d - inputs.tau_f) + g.kd * (inputs.dtau_d - inputs.dtau_f)
+        if g.use_vff:
+            v_d += inputs.v_ff
+        return g.wc * g.dm_hat * (v_d - z1) - z2 * g.dm_hat
+
+    def transfer(self, delta: float) -> float:
+        return delta
+
+
+# ------------------------------------------------------------------------------------- ADRC
+@dataclass(frozen=True, slots=True)
+class AdrcGains:
+    """Torque ADRC: ESO bandwidth ``w0`` and controller bandwidth ``wc`` (rad/s); ``dm_hat``,
+    ``km_hat`` give b0 = km_hat/dm_hat."""
+
+    w0: float
+    wc: float
+    dm_hat: float
+    km_hat: float
+
+    def check(self) -> None:
+        _require(math.isfinite(self.w0) and self.w0 > 0.0, f'adrc_w0 must be > 0, got {self.w0}')
+        _finite('adrc_wc', self.wc, 0.0)
+        _require(math.isfinite(self.dm_hat) and self.dm_hat > 0.0,
+                 f'dm_hat must be > 0, got {self.dm_hat}')
+        _require(math.isfinite(self.km_hat) and self.km_hat > 0.0,
+                 f'km_hat must be > 0, got {self.km_hat}')
+
+
+class Adrc:
+    """The authors' earlier torque ADRC: ``tau'' = f + b0*u``, ``b0 = Km/Dm_hat``.
+
+    An order-2 ESO (3 states, poles at ``-w0``) on the sensed torque gives ``z1 ~ tau``,
+    ``z2 ~ tau'``, ``z3 ~ f``, and::
+
+        u = (wc**2*(tau_d - z1) - 2*wc*z2 - z3) / b0
+
+    which leaves ``tau'' = wc**2*(tau_d - tau) - 2*wc*tau'``: a double pole at ``-wc``.
+    """
+
+    name = 'adrc'
+
+    def __init__(self, gains: AdrcGains, h: float) -> None:
+        gains.check()
+        self.gains = gains
+        self.eso = ExtendedStateObserver(2, gains.w0, gains.km_hat / gains.dm_hat, h)
+        self._u_applied = 0.0
+
+    def set_gains(self, gains: AdrcGains) -> None:
+        gains.check()
+        self.gains = gains
+        self.eso.set_gains(gains.w0, gains.km_hat / gains.dm_hat, self._u_applied)
+
+    def reset(self, inputs: ServoInputs) -> None:
+        self.eso.reset(inputs.tau, inputs.dtau_f, -self.eso.b0 * inputs.u_applied)
+        self._u_applied = inputs.u_applied
+
+    def update(self, inputs: ServoInputs) -> float:
+        wc = self.gains.wc
+        self._u_applied = inputs.u_applied
+        z1, z2, z3 = self.eso.update(inputs.tau, inputs.u_applied)
+        return (wc * wc * (inputs.tau_d - z1) - 2.0 * wc * z2 - z3) / self.eso.b0
+
+    def transfer(self, delta: float) -> float:
+        return delta
+
+
+# -------------------------------------------------------------------------------------- DLR
+@dataclass(frozen=True, slots=True)
+class DlrGains:
+    """Torque gain ``K_T`` (dimensionless) and torque-derivative gain ``D_S`` (s)."""
+
+    K_T: float
+    D_S: float
+
+    def check(self) -> None:
+        _finite('K_T', self.K_T, 0.0)
+        _finite('D_S', self.D_S, 0.0)
+
+
+class Dlr:
+    """Albu-Schaeffer & Hirzinger's joint torque state feedback::
+
+        tau_m = tau_d + K_T*(tau_d - tau) - D_S*tau'
+
+    equivalently a scaling of the apparent motor inertia ``Dm/Dm_theta = 1 + K_T``. With the
+    link fixed (``tau = Km*qm``) the loop is
+    ``(Dm/Km) tau'' + (Bm/Km + D_S) tau' + (1 + K_T) tau = (1 + K_T) tau_d - tau_f``:
+    natural frequency ``sqrt(Km*(1 + K_T)/Dm)``, friction reduced by ``1 + K_T``.
+    ``tau`` is the sensed torque, ``tau'`` the TD derivative.
+    """
+
+    name = 'dlr'
+
+    def __init__(self, gains: DlrGains, h: float) -> None:
+        gains.check()
+        self.gains = gains
+
+    def set_gains(self, gains: DlrGains) -> None:
+        gains.check()
+        self.gains = gains
+
+    def reset(self, inputs: ServoInputs) -> None:
+        """Stateless."""
+
+    def update(self, inputs: ServoInputs) -> float:
+        g = self.gains
+        return inputs.tau_d + g.K_T * (inputs.tau_d - inputs.tau) - g.D_S * inputs.dtau_f
+
+    def transfer(self, delta: float) -> float:
+        return delta
+
+
+# -------------------------------------------------------------------------------------- TDC
+@dataclass(frozen=True, slots=True)
+class TdcGains:
+    """Time-delay control: ``M`` (s^2, the estimate of Dm/Km), error dynamics ``K_P`` (1/s^2)
+    and ``K_D`` (1/s)."""
+
+    M: float
+    K_P: float
+    K_D: float
+
+    def check(self) -> None:
+        _require(math.isfinite(self.M) and self.M > 0.0, f'M must be > 0, got {self.M}')
+        _finite('K_P', self.K_P, 0.0)
+        _finite('K_D', self.K_D, 0.0)
+
+
+class Tdc:
+    """Hur et al.'s time-delay torque control::
+
+        tau_m[k] = tau_m[k-1] - M*tau''[k-1] + M*(tau_d'' + K_D*(tau_d' - tau') + K_P*(tau_d - tau))
+
+    The rigid plant is ``(Dm/Km) tau'' + H = tau_m`` (H: spring, damping, friction); the
+    previous sample's ``tau_m[k-1] - M*tau''[k-1]`` estimates H, leaving the error dynamics
+    ``e'' + K_D e' + K_P e = 0``. Stable only for ``0 < M < 2*Dm/Km``. ``tau_m[k-1]`` is the torque
+    actually applied (saturated), so the law is incremental and needs no anti-windup;
+    ``tau''[k-1]`` is the TD's acceleration from the previous to this sample, ``tau'`` its
+    derivative, ``tau`` the sensed torque.
+    """
+
+    name = 'tdc'
+
+    def __init__(self, gains: TdcGains, h: float) -> None:
+        gains.check()
+        self.gains = gains
+
+    def set_gains(self, gains: TdcGains) -> None:
+        gains.check()
+        self.gains = gains
+
+    def reset(self, inputs: ServoInputs) -> None:
+        """Stateless: the memory is the applied torque and the TD."""
+
+    def update(self, inputs: ServoInputs) -> float:
+        g = self.gains
+        desired_accel = (inputs.ddtau_d + g.K_D * (inputs.dtau_d - inputs.dtau_f)
+                         + g.K_P * (inputs.tau_d - inputs.tau))
+        return inputs.u_applied + g.M * (desired_accel - inputs.ddtau_f)
+
+    def transfer(self, delta: float) -> float:
+        return 0.0  # incremental: it continues from the applied torque by construction
+
+
+# -------------------------------------------------------------------------------------- PID
+@dataclass(frozen=True, slots=True)
+class PidGains:
+    """``kp`` (-), ``ki`` (1/s), ``kd`` (s) on the torque error; ``tau_limit`` for anti-windup."""
+
+    kp: float
+    ki: float
+    kd: float
+    tau_limit: float
+
+    def check(self) -> None:
+        _finite('pid_kp', self.kp, 0.0)
+        _finite('pid_ki', self.ki, 0.0)
+        _finite('pid_kd', self.kd, 0.0)
+        _require(math.isfinite(self.tau_limit) and self.tau_limit > 0.0,
+                 f'tau_limit must be > 0, got {self.tau_limit}')
+
+
+class Pid:
+    """Torque PID with the desired torque fed forward (the motor must supply it at rest)::
+
+        u = tau_d + kp*e + I - kd*tau',   I[k] = I[k-1] + ki*h*e[k],   e = tau_d - tau
+
+    Derivative on the measurement (TD rate), so a reference step gives no kick. The integral is
+    stored as a torque, so a change of ``ki`` does not bump; it is frozen while the output is
+    saturated in the direction the error pushes (conditional integration anti-windup).
+    """
+
+    name = 'pid'
+
+    def __init__(self, gains: PidGains, h: float) -> None:
+        gains.check()
+        self.gains = gains
+        self.h = h
+        self.integral = 0.0
+
+    def set_gains(self, gains: PidGains) -> None:
+        gains.check()
+        self.gains = gains
+
+    def reset(self, inputs: ServoInputs) -> None:
+        self.integral = 0.0
+
+    def update(self, inputs: ServoInputs) -> float:
+        g = self.gains
+        e = inputs.tau_d - inputs.tau
+        without_i = inputs.tau_d + g.kp * e - g.kd * inputs.dtau_f
+        integral = self.integral + g.ki * self.h * e
+        u = without_i + integral
+        if abs(u) <= g.tau_limit or (u > 0.0) != (e > 0.0):
+            self.integral = integral
+        return without_i + self.integral
+
+    def transfer(self, delta: float) -> float:
+        if self.gains.ki > 0.0:
+            self.integral += delta
+            return 0.0
+        return delta

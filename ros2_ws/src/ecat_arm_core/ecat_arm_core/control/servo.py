@@ -1,0 +1,297 @@
+"""``TorqueServo``: one joint's torque servo, any of the five laws, parameters changed live.
+
+Per bus cycle (:meth:`TorqueServo.step`): the tracking differentiator (paper eq. 14) filters the
+sensed torque, the active law of :mod:`ecat_arm_core.control.controllers` computes the motor
+torque, which is saturated to ``±tau_limit`` and fed back to the law's observers as the torque
+applied over the next period.
+
+Bumpless changes: a parameter change (:meth:`TorqueServo.set_params`) is applied at the next
+step. Observer and TD states carry over; a controller switch starts the new law from the current
+measurements. On the step that applies a change the output repeats the previous output, then
+the new law takes over: at once where the law's states can absorb the difference (the PID
+integrator; TDC is incremental by construction), through an offset that decays with time
+constant ``blend_time`` for the algebraic laws (PD-ADRC, ADRC, DLR).
+
+Non-finite inputs: a step whose inputs are not all finite changes no state and returns the last
+output (counted in ``rejected_samples``); the drive keeps its previous target, as on a lost frame.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+from ecat_arm_core.control.controllers import (
+    Adrc,
+    AdrcGains,
+    Dlr,
+    DlrGains,
+    PdAdrc,
+    PdAdrcGains,
+    Pid,
+    PidGains,
+    ServoInputs,
+    Tdc,
+    TdcGains,
+    TorqueController,
+)
+from ecat_arm_core.control.tracking_differentiator import TrackingDifferentiator
+from ecat_arm_core.control.tuning import PlantKnowledge, default_gains
+from ecat_arm_core.parameters import ParamSpec, Value, defaults, joint_names, spec_table
+from ecat_arm_core.single_joint import ACTUATORS
+
+CONTROLLERS = ('pd_adrc', 'adrc', 'dlr', 'tdc', 'pid')
+
+_J4 = ACTUATORS['joint4']
+_DEFAULT = default_gains(PlantKnowledge(_J4.rotor_inertia, _J4.stiffness, _J4.tau_max, 1e-3))
+
+
+def _d(name: str) -> float:
+    return float(_DEFAULT[name])  # type: ignore[arg-type]
+
+
+#: Every parameter of a servo. Defaults: joint 4's actuator at h = 1 ms (control.tuning).
+SERVO_PARAMETERS: tuple[ParamSpec, ...] = (
+    ParamSpec('joint', 'joint1', 'joint this servo drives', choices=tuple(joint_names()),
+              read_only=True),
+    ParamSpec('controller', 'pd_adrc', 'torque control law', choices=CONTROLLERS),
+    # plant knowledge
+    ParamSpec('dm_hat', _d('dm_hat'), 'estimated rotor inertia Dm, link-referred (kg m^2)',
+              1e-3, 100.0),
+    ParamSpec('km_hat', _d('km_hat'), 'estimated joint stiffness Km (Nm/rad)', 10.0, 1e6),
+    ParamSpec('tau_limit', _d('tau_limit'), 'motor torque command limit (Nm)', 0.1, 5000.0),
+    # tracking differentiator on the sensed torque (all laws)
+    ParamSpec('r0', _d('r0'), 'TD speed factor: acceleration bound of the filtered torque '
+              '(Nm/s^2)', 1.0, 1e9),
+    ParamSpec('h0', _d('h0'), 'TD filter factor (s), at least the cycle time', 1e-4, 0.1),
+    ParamSpec('use_dtau_d', False, 'differentiate the desired torque with a second TD '
+              '(dtau_d, ddtau_d); otherwise they are 0'),
+    ParamSpec('blend_time', 0.02, 'bumpless transfer: time constant with which the output '
+              'offset after a gain change or controller switch decays (s)', 0.0, 10.0),
+    # PD-ADRC
+    ParamSpec('kp', _d('kp'), 'PD-ADRC outer torque loop P gain ((rad/s)/Nm)', 0.0, 10.0),
+    ParamSpec('kd', _d('kd'), 'PD-ADRC outer torque loop D gain ((rad/s)/(Nm/s))', 0.0, 1.0),
+    ParamSpec('w0', _d('w0'), 'PD-ADRC velocity ESO bandwidth (rad/s)', 1.0, 1e5),
+    ParamSpec('wc', _d('wc'), 'PD-ADRC velocity loop bandwidth (rad/s); kAP = wc*dm_hat',
+              0.0, 1e4),
+    ParamSpec('use_vff', True, 'PD-ADRC: add the velocity feed-forward v_ff (eq. 17)'),
+    # ADRC
+    ParamSpec('adrc_w0', _d('adrc_w0'), 'ADRC torque ESO bandwidth (rad/s)', 1.0, 1e5),
+    ParamSpec('adrc_wc', _d('adrc_wc'), 'ADRC torque loop bandwidth (rad/s)', 0.0, 1e4),
+    # DLR
+    ParamSpec('K_T', _d('K_T'), 'DLR torque feedback gain (-): Dm/Dm_theta = 1 + K_T',
+              0.0, 100.0),
+    ParamSpec('D_S', _d('D_S'), 'DLR torque derivative gain (s)', 0.0, 1.0),
+    # TDC
+    ParamSpec('M', _d('M'), 'TDC inertia estimate Dm/Km (s^2); stable for M < 2*Dm/Km',
+              1e-7, 1.0),
+    ParamSpec('K_P', _d('K_P'), 'TDC error stiffness (1/s^2)', 0.0, 1e7),
+    ParamSpec('K_D', _d('K_D'), 'TDC error damping (1/s)', 0.0, 1e4),
+    # PID
+    ParamSpec('pid_kp', _d('pid_kp'), 'PID proportional gain (-)', 0.0, 100.0),
+    ParamSpec('pid_ki', _d('pid_ki'), 'PID integral gain (1/s)', 0.0, 1e5),
+    ParamSpec('pid_kd', _d('pid_kd'), 'PID derivative gain on the measured torque (s)',
+              0.0, 10.0),
+)
+
+_SPECS = spec_table(SERVO_PARAMETERS)
+
+
+def servo_params_problem(values: Mapping[str, Value], cycle_time: float) -> str | None:
+    """What is wrong with a complete set of servo values as a whole (None: nothing):
+    the checks one parameter at a time cannot make, e.g. ``h0 >= cycle_time``."""
+    h0 = values.get('h0', _SPECS['h0'].default)
+    if float(h0) < cycle_time * (1.0 - 1e-9):  # type: ignore[arg-type]
+        return f'h0={h0} must be at least the cycle time {cycle_time}'
+    return None
+
+
+def _build(name: str, p: Mapping[str, Value], h: float) -> TorqueController:
+    controller: TorqueController
+    if name == 'pd_adrc':
+        controller = PdAdrc(_pd_adrc_gains(p), h)
+    elif name == 'adrc':
+        controller = Adrc(_adrc_gains(p), h)
+    elif name == 'dlr':
+        controller = Dlr(_dlr_gains(p), h)
+    elif name == 'tdc':
+        controller = Tdc(_tdc_gains(p), h)
+    else:
+        controller = Pid(_pid_gains(p), h)
+    return controller
+
+
+def _pd_adrc_gains(p: Mapping[str, Value]) -> PdAdrcGains:
+    return PdAdrcGains(float(p['kp']), float(p['kd']), float(p['w0']), float(p['wc']),
+                       float(p['dm_hat']), bool(p['use_vff']))
+
+
+def _adrc_gains(p: Mapping[str, Value]) -> AdrcGains:
+    return AdrcGains(float(p['adrc_w0']), float(p['adrc_wc']), float(p['dm_hat']),
+                     float(p['km_hat']))
+
+
+def _dlr_gains(p: Mapping[str, Value]) -> DlrGains:
+    return DlrGains(float(p['K_T']), float(p['D_S']))
+
+
+def _tdc_gains(p: Mapping[str, Value]) -> TdcGains:
+    return TdcGains(float(p['M']), float(p['K_P']), float(p['K_D']))
+
+
+def _pid_gains(p: Mapping[str, Value]) -> PidGains:
+    return PidGains(float(p['pid_kp']), float(p['pid_ki']), float(p['pid_kd']),
+                    float(p['tau_limit']))
+
+
+_GAINS = {'pd_adrc': _pd_adrc_gains, 'adrc': _adrc_gains, 'dlr': _dlr_gains,
+          'tdc': _tdc_gains, 'pid': _pid_gains}
+
+
+class TorqueServo:
+    """One joint torque servo at cycle time ``cycle_time`` (s).
+
+    ``params`` maps servo parameter names (:data:`SERVO_PARAMETERS`) to values; missing ones
+    take their defaults, names that are not servo parameters (a node's own) are ignored. Bad
+    values raise ValueError with the reason.
+    """
+
+    def __init__(self, params: Mapping[str, Value], cycle_time: float) -> None:
+        if not (math.isfinite(cycle_time) and cycle_time > 0.0):
+            raise ValueError(f'cycle_time must be a positive time, got {cycle_time}')
+        self.h = cycle_time
+        values = defaults(SERVO_PARAMETERS)
+        values.update(self._checked(params))
+        self._problem(values)
+        self.params: dict[str, Value] = values
+        self.td = TrackingDifferentiator(cycle_time, float(values['r0']), float(values['h0']))
+        self.reference_td = TrackingDifferentiator(cycle_time, float(values['r0']),
+                                                   float(values['h0']))
+        self.controller = _build(str(values['controller']), values, cycle_time)
+        self.u = 0.0
+        self.offset = 0.0
+        self.rejected_samples = 0
+        self._decay = self._decay_factor(values)
+        self._pending: dict[str, Value] = {}
+        self._started = False
+        self._transfer = False
+        self._reference_started = False
+
+    # -- parameters ----------------------------------------------------------------------------
+    @staticmethod
+    def _checked(params: Mapping[str, Value]) -> dict[str, Value]:
+        out: dict[str, Value] = {}
+        for name, value in params.items():
+            spec = _SPECS.get(name)
+            if spec is None:
+                continue
+            reason = spec.check(value)
+            if reason:
+                raise ValueError(reason)
+            out[name] = spec.coerce(value)
+        return out
+
+    def _problem(self, values: Mapping[str, Value]) -> None:
+        reason = servo_params_problem(values, self.h)
+        if reason:
+            raise ValueError(reason)
+        _GAINS[str(values['controller'])](values).check()
+
+    def _decay_factor(self, values: Mapping[str, Value]) -> float:
+        blend = float(values['blend_time'])  # type: ignore[arg-type]
+        return math.exp(-self.h / blend) if blend > 0.0 else 0.0
+
+    def set_params(self, changed: Mapping[str, Value]) -> None:
+        """Validate ``changed`` now (ValueError with the reason, nothing applied) and apply it
+        at the next :meth:`step`, bumplessly (see the module docstring)."""
+        checked = self._checked(changed)
+        if 'joint' in checked and checked['joint'] != self.params['joint']:
+            raise ValueError('joint is fixed while the servo runs')
+        proposed = dict(self.params)
+        proposed.update(self._pending)
+        proposed.update(checked)
+        self._problem(proposed)
+        self._pending.update(checked)
+
+    def _apply_pending(self, inputs: ServoInputs) -> None:
+        changed = {k: v for k, v in self._pending.items() if v != self.params[k]}
+        self._pending = {}
+        if not changed:
+            return
+        self.params.update(changed)
+        p = self.params
+        if 'r0' in changed or 'h0' in changed:
+            self.td.set_gains(float(p['r0']), float(p['h0']))
+            self.reference_td.set_gains(float(p['r0']), float(p['h0']))
+        if 'use_dtau_d' in changed:
+            self._reference_started = False
+        self._decay = self._decay_factor(p)
+        name = str(p['controller'])
+        if name != self.controller.name:
+            self.controller = _build(name, p, self.h)
+            self.controller.reset(inputs)
+        else:
+            self.controller.set_gains(_GAINS[name](p))  # type: ignore[attr-defined]
+        self._transfer = True
+
+    # -- the cycle -----------------------------------------------------------------------------
+    def reset(self, tau: float, v_m: float, u: float = 0.0) -> None:
+        """Start at rest from sensed torque ``tau``, motor velocity ``v_m`` and output ``u``:
+        the TD holds ``tau``, the observers the equilibrium that ``u`` balances, and the first
+        step continues from ``u`` (then blends into the law). A servo stepped without a reset
+        starts this way with ``u = tau`` on its first step."""
+        for name, value in (('tau', tau), ('v_m', v_m), ('u', u)):
+            if not math.isfinite(value):
+                raise ValueError(f'reset: {name} must be finite, got {value}')
+        limit = float(self.params['tau_limit'])  # type: ignore[arg-type]
+        self.u = min(max(u, -limit), limit)
+        self.offset = 0.0
+        self.td.reset(tau)
+        self._reference_started = False
+        self.controller.reset(ServoInputs(tau, tau, 0.0, 0.0, v_m, tau, 0.0, 0.0, 0.0, self.u))
+        self._started = True
+        self._transfer = True
+
+    def step(self, tau: float, v_m: float, tau_d: float, v_ff: float = 0.0) -> float:
+        """One cycle: sensed joint torque ``tau`` (torque sensor), motor velocity ``v_m``
+        (link-referred), desired torque ``tau_d`` and velocity feed-forward ``v_ff`` → motor
+        torque command, saturated to ±tau_limit. Non-finite inputs: the last output, no state
+        change."""
+        if not (math.isfinite(tau) and math.isfinite(v_m) and math.isfinite(tau_d)
+                and math.isfinite(v_ff)):
+            self.rejected_samples += 1
+            return self.u
+        if not self._started:
+            self.reset(tau, v_m, tau)
+        p = self.params
+        td = self.td
+        td.update(tau)
+        dtau_d = ddtau_d = 0.0
+        if p['use_dtau_d']:
+            ref = self.reference_td
+            if not self._reference_started:
+                ref.reset(tau_d)
+                self._reference_started = True
+            ref.update(tau_d)
+            dtau_d, ddtau_d = ref.rate, ref.accel
+        inputs = ServoInputs(tau, td.value, td.rate, td.accel, v_m, tau_d, dtau_d, ddtau_d,
+                             v_ff, self.u)
+        if self._pending:
+            self._apply_pending(inputs)
+        u_law = self.controller.update(inputs)
+        if not math.isfinite(u_law):
+            # Only reachable through overflow of extreme gains: hold and restart the law.
+            self.rejected_samples += 1
+            self.controller.reset(inputs)
+            self._transfer = True
+            return self.u
+        if self._transfer:
+            delta = self.u - u_law
+            self.offset = self.controller.transfer(delta)
+            u = self.u
+            self._transfer = False
+        else:
+            self.offset *= self._decay
+            u = u_law + self.offset
+        limit = float(p['tau_limit'])  # type: ignore[arg-type]
+        self.u = min(max(u, -limit), limit)
+        return self.u

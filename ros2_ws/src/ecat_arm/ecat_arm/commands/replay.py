@@ -16,6 +16,7 @@ from typing import Any
 from ecat_arm.cli import UsageError
 
 CLOCK_TOPIC = '/clock'
+REPLAY_DEPTH = 100
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -31,7 +32,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def qos_from_offers(offers: list[dict[str, Any]]) -> Any:
     """The QoS to publish with: the recorded offer when all publishers offered the same
-    compatibility policies, else reliable/volatile depth 10 (what rosbag2 falls back to)."""
+    compatibility policies, else reliable/volatile (what rosbag2 falls back to). History is
+    always keep-last ``REPLAY_DEPTH``: discovery does not carry history and depth, so bags
+    record them as unknown/0."""
     from rclpy.duration import Duration
     from rclpy.qos import (
         DurabilityPolicy,
@@ -44,7 +47,7 @@ def qos_from_offers(offers: list[dict[str, Any]]) -> Any:
     keys = ('reliability', 'durability', 'deadline', 'liveliness', 'liveliness_lease_duration')
     if not offers or any(tuple(o.get(k) for k in keys) != tuple(offers[0].get(k) for k in keys)
                          for o in offers):
-        return QoSProfile(depth=10)
+        return QoSProfile(depth=REPLAY_DEPTH)
     o = offers[0]
 
     def duration(d: Any) -> Duration:
@@ -57,7 +60,7 @@ def qos_from_offers(offers: list[dict[str, Any]]) -> Any:
         raise UsageError(f'recorded QoS policy {name!r} is unknown')
 
     return QoSProfile(
-        history=policy(HistoryPolicy, o['history']), depth=max(1, int(o['depth'])),
+        history=HistoryPolicy.KEEP_LAST, depth=max(REPLAY_DEPTH, int(o['depth'])),
         reliability=policy(ReliabilityPolicy, o['reliability']),
         durability=policy(DurabilityPolicy, o['durability']),
         deadline=duration(o['deadline']), lifespan=duration(o['lifespan']),

@@ -20,6 +20,7 @@ from __future__ import annotations
 import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 
@@ -105,6 +106,25 @@ def stamped_doubles_layout(data: bytes, count: int) -> Layout:
 def joint_state_length(data: bytes) -> int:
     """The CDR length of a serialized JointState (``serialize_message`` may return more)."""
     return joint_state_layout(data).end
+
+
+def cdr_length(type_name: str, data: bytes) -> int:
+    """The CDR length of a serialized ``type_name`` message: JointState by its layout, other
+    types by walking them with rosbags' deserialiser (Jazzy type store)."""
+    if type_name == 'sensor_msgs/msg/JointState':
+        return joint_state_layout(data).end
+    store = _type_store()
+    _encapsulation(data)
+    msgdef = store.get_msgdef(type_name)
+    func = msgdef.deserialize_cdr_le if bytes(data[:2]) == _LE else msgdef.deserialize_cdr_be
+    _, end = func(data[4:], 0, msgdef.cls, store)
+    return int(end) + 4
+
+
+@cache
+def _type_store():  # type: ignore[no-untyped-def]
+    from rosbags.typesys import Stores, get_typestore
+    return get_typestore(Stores.ROS2_JAZZY)
 
 
 def stamps_ns(data: Sequence[bytes]) -> np.ndarray:

@@ -99,6 +99,16 @@ def type_hash(type_name: str) -> str:
     raise ValueError(f'{path} holds no type hash for {type_name}')
 
 
+_WIDE_SEQUENCE = re.compile(r'(?:^|\n)\s*(?:float64|int64|uint64)\[(?:<=\d+)?\]\s')
+
+
+@cache
+def has_wide_sequence(type_name: str) -> bool:
+    """Whether ``type_name`` (or a type it contains) has a sequence of 8-byte numbers, the case
+    in which ``serialize_message`` returns stray bytes after the message when it is empty."""
+    return _WIDE_SEQUENCE.search(message_definition(type_name)) is not None
+
+
 @cache
 def starts_with_stamp(type_name: str) -> bool:
     """Whether the first field of ``type_name`` is a std_msgs/Header or a builtin Time, so that

@@ -24,7 +24,6 @@ No rclpy needed: the in-process runner feeds it bytes from ``serialize_message``
 from __future__ import annotations
 
 import errno
-import struct
 import threading
 import time
 from collections.abc import Iterable, Mapping
@@ -35,8 +34,13 @@ from typing import BinaryIO
 import yaml
 from mcap.writer import CompressionType, Writer
 
-from ecat_arm.bag.cdr import joint_state_length
-from ecat_arm.bag.interfaces import message_definition, split_type_name, type_hash
+from ecat_arm.bag.cdr import cdr_length
+from ecat_arm.bag.interfaces import (
+    has_wide_sequence,
+    message_definition,
+    split_type_name,
+    type_hash,
+)
 
 METADATA_VERSION = 9
 ROS_DISTRO = 'jazzy'
@@ -125,7 +129,7 @@ class Rosbag2McapWriter:
         self._schemas: dict[str, int] = {}
         self._topics: dict[str, dict[str, object]] = {}  # topic -> topic_metadata
         self._channel_topic: dict[int, str] = {}
-        self._joint_state_channels: set[int] = set()
+        self._trimmed_channels: dict[int, str] = {}  # channel -> type, see write()
         self._counts: dict[str, int] = {}
         self._custom_data: dict[str, str] = {}
         self._first_ns = _INT64_MAX
@@ -171,23 +175,26 @@ class Rosbag2McapWriter:
                 'name': topic, 'type': type_name, 'serialization_format': 'cdr',
                 'offered_qos_profiles': profiles, 'type_description_hash': digest}
             self._channel_topic[channel_id] = topic
-            if type_name == 'sensor_msgs/msg/JointState':
-                self._joint_state_channels.add(channel_id)
+            if has_wide_sequence(type_name):
+                self._trimmed_channels[channel_id] = type_name
             self._counts[topic] = 0
             return channel_id
 
     def write(self, channel_id: int, data: bytes, log_time_ns: int, publish_time_ns: int) -> None:
         """Append one serialized message; log time = receive time, publish time = its stamp.
 
-        JointState payloads are cut to their CDR length: ``serialize_message`` counts alignment
-        for empty float64 sequences and returns that many stray bytes at the end, which strict
-        readers (rosbags) refuse; what arrives over DDS is exact already."""
-        if channel_id in self._joint_state_channels:
+        Payloads of types with 8-byte sequences (JointState, ParameterEvent ...) are cut to their
+        CDR length: for an empty such sequence ``serialize_message`` counts alignment it does not
+        write and returns that many stray bytes at the end, which strict readers (rosbags)
+        refuse. What arrives over DDS is exact already."""
+        self._check_open()
+        type_name = self._trimmed_channels.get(channel_id)
+        if type_name is not None:
             try:
-                length = joint_state_length(data)
-            except (ValueError, struct.error) as exc:
+                length = cdr_length(type_name, data)
+            except Exception as exc:  # any parse failure of the bytes means they are not CDR
                 raise ValueError(f'message for channel {channel_id} is not a serialized '
-                                 f'JointState: {exc}') from None
+                                 f'{type_name}: {exc}') from None
             if length < len(data):
                 data = data[:length]
         with self._lock:

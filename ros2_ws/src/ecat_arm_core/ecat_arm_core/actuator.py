@@ -6,24 +6,28 @@
 per joint, vectorised over the n joints of the arm. ``qm`` is the motor position referred to the
 link side (gear ratio folded in), ``tau`` the transmitted joint torque (what the joint torque
 sensor measures and what acts on the link), ``tau_f`` the motor friction of
-:mod:`ecat_arm_core.friction` (Stribeck + viscous, true stiction). ``Dj`` is a small structural
-damping of the flexspline; it gives the link-side resonance a few per cent of damping, as on a
-real harmonic drive, and is a parameter (0 allowed).
+:mod:`ecat_arm_core.friction` (Stribeck level ``tau_c`` + viscous ``F_v qm'``, true stiction).
+``Dj`` is a small structural damping of the flexspline; it gives the link-side resonance a few
+per cent of damping, as on a real harmonic drive, and is a parameter (0 allowed).
 
 Integration over an interval ``dt`` (one physics step of the link) runs ``ceil(dt / substep)``
-sub-steps of length ``d``, with the link moving as ``q + dq * t`` over the interval. Each
-sub-step is semi-implicit: spring, joint damping, motor damping and viscous friction are implicit
-(unconditionally stable for any Km/Dm), the Coulomb/Stribeck part explicit::
+sub-steps of length ``d`` with the link moving as ``q + dq * t``. In the deflection
+``e = qm - q`` and the relative velocity ``w = qm' - dq`` the motor side is linear::
 
-    vm+ = (Dm*vm + d*(tau_m + Dj*dq - Km*(qm - q_i) - tau_c)) / (Dm + d*(Bm + Dj + F_v) + d^2*Km)
-    qm+ = qm + d * vm+
+    e' = w,    Dm w' = f - (Bm + F_v + Dj) w - Km e,    f = tau_m - tau_c - (Bm + F_v) dq
 
-with ``tau_c`` the Coulomb/Stribeck level at ``vm`` (or, at rest, the stiction reaction
-``clip(tau_a, -F_s, F_s)``, which makes ``vm+`` exactly 0 inside the stick band). A sign change
-of the velocity within a sub-step while the net torque is inside the stick band sticks the rotor
-(``vm = 0`` exactly). The torque handed to the link is the spring torque averaged over the
-sub-steps: applied constant over one link step it transfers the same impulse as the sub-stepped
-spring, which is what keeps the stiff coupling accurate at a coarse link step.
+and each sub-step advances it exactly (zero-order hold of ``f``, ``[e, w]+ = Phi [e, w] +
+Gamma f`` with ``Phi = expm(A d)`` precomputed), so the discretisation is exact for any Km/Dm;
+only the Coulomb/Stribeck level ``tau_c`` is held over a sub-step (evaluated at its start).
+Stiction: a rotor at rest stays at rest (``qm' = 0`` exactly, friction reacting) while the net
+torque on it, ``tau_m - Km e + Dj dq``, is within ``F_s``; otherwise it breaks away with
+``tau_c = sign * F_s``. A velocity sign change within a sub-step while the net torque is inside
+the stick band sticks the rotor.
+
+The torque handed to the link is the spring torque averaged over the interval, computed exactly
+from the momentum balance of the rotor, ``int tau dt = d f - Dm dw - (Bm + F_v) de`` per
+sub-step: applied constant over one link step it transfers the impulse the spring transmitted,
+which is what keeps the stiff coupling accurate at a coarse link step.
 
 The sub-step loop runs on plain floats: for 7 joints and a handful of sub-steps that is several
 times faster than numpy on 7-element arrays (measured: ~30 us versus ~250 us for a 1 ms advance
@@ -34,6 +38,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.linalg import expm
 
 from ecat_arm_core.friction import StribeckFriction, _as_joint_array
 
@@ -85,20 +90,32 @@ class FlexibleJointActuator:
         self.tau_friction[:] = 0.0
 
     def _joint_constants(self, dt: float) -> tuple[int, float, list[tuple[float, ...]]]:
-        """Sub-step count, sub-step d and per-joint constants (Km, Dj, F_c, F_s, F_s - F_c,
-        1/v_s, F_v, c0, c1) for ``dt``, with ``c0 = Dm/den``, ``c1 = d/den`` of the implicit
-        update; cached for the last ``dt``."""
+        """Sub-step count, sub-step d and per-joint constants for ``dt`` (cached for the last
+        ``dt``): Km, Dj, F_c, F_s, F_s - F_c, 1/v_s, F_v, Dm, Bm + F_v and the exact sub-step
+        ``Phi`` (p11, p12, p21, p22), ``Gamma`` (g1, g2)."""
         count = max(1, math.ceil(dt / self.substep - 1e-9))
         d = dt / count
         if self._step_key != (dt, count):
             friction = self.friction
-            den = (self.rotor_inertia + d * (self.motor_damping + self.joint_damping
-                                             + friction.viscous) + d * d * self.stiffness)
-            self._constants = list(zip(
-                self.stiffness.tolist(), self.joint_damping.tolist(), friction.coulomb.tolist(),
-                friction.static.tolist(), (friction.static - friction.coulomb).tolist(),
-                (1.0 / friction.stribeck_velocity).tolist(), friction.viscous.tolist(),
-                (self.rotor_inertia / den).tolist(), (d / den).tolist()))
+            constants = []
+            for j in range(self.n):
+                dm = float(self.rotor_inertia[j])
+                km = float(self.stiffness[j])
+                dj = float(self.joint_damping[j])
+                fv = float(friction.viscous[j])
+                bm_fv = float(self.motor_damping[j]) + fv
+                augmented = np.array([[0.0, 1.0, 0.0],
+                                      [-km / dm, -(bm_fv + dj) / dm, 1.0 / dm],
+                                      [0.0, 0.0, 0.0]])
+                # Plain floats: numpy scalars would make the loop several times slower.
+                zoh = expm(augmented * d).tolist()
+                fc = float(friction.coulomb[j])
+                fs = float(friction.static[j])
+                constants.append((km, dj, fc, fs, fs - fc,
+                                  1.0 / float(friction.stribeck_velocity[j]), fv, dm, bm_fv,
+                                  zoh[0][0], zoh[0][1], zoh[1][0], zoh[1][1], zoh[0][2],
+                                  zoh[1][2]))
+            self._constants = constants
             self._step_key = (dt, count)
         return count, d, self._constants
 
@@ -106,9 +123,9 @@ class FlexibleJointActuator:
                 locked: np.ndarray | None = None) -> np.ndarray:
         """Integrate the motor side over ``dt`` with the link moving as ``q + dq * t``.
 
-        Returns the spring torque averaged over the sub-steps (to apply to the link over the
-        interval). Joints with ``locked[i]`` (motor brake engaged) keep ``qm`` fixed, ``vm = 0``;
-        their friction is 0 and their spring torque is the brake's reaction seen by the sensor.
+        Returns the spring torque averaged over the interval (to apply to the link over it).
+        Joints with ``locked[i]`` (motor brake engaged) keep ``qm`` fixed, ``vm = 0``; their
+        friction is 0 and their spring torque is the brake's reaction seen by the sensor.
         Updates ``qm``, ``vm``, ``tau_spring`` (end of interval) and ``tau_friction``.
         """
         if not (dt > 0.0 and math.isfinite(dt)):
@@ -123,68 +140,69 @@ class FlexibleJointActuator:
             raise ValueError('advance: tau_m, q and dq must be finite')
         brakes = self._no_brakes if locked is None else np.asarray(locked, dtype=bool).tolist()
         count, d, constants = self._joint_constants(dt)
-        # Sum of the link positions at the sub-step ends: count*q + tri*dq*d.
-        tri = count * (count + 1) * 0.5
         qm_out: list[float] = []
         vm_out: list[float] = []
         average: list[float] = []
         end_spring: list[float] = []
         end_friction: list[float] = []
         exp = math.exp
-        for (k, dj, fc, fs, dfs, inv_vs, fv, c0, c1), tau, qi, dqj, qm, vm, brake in zip(
-                constants, torques, positions, velocities, self.qm.tolist(), self.vm.tolist(),
-                brakes):
+        for (k, dj, fc, fs, dfs, inv_vs, fv, dm, bm_fv, p11, p12, p21, p22, g1, g2), tau, q0, \
+                dqj, qm, vm, brake in zip(constants, torques, positions, velocities,
+                                          self.qm.tolist(), self.vm.tolist(), brakes):
             q_step = dqj * d
-            q_end = qi + dqj * dt
-            if brake:
+            e_end = qm - (q0 + dqj * dt)
+            rest_drive = tau + dj * dqj  # net torque on a resting rotor: rest_drive - k * e
+            if brake or (vm == 0.0 and -fs <= rest_drive - k * (qm - q0 - q_step) <= fs
+                         and -fs <= rest_drive - k * e_end <= fs):
+                # Held by the brake, or at rest with the net torque (linear in t) inside the
+                # stick band at the first and the last sub-step, hence throughout: e falls
+                # linearly, its mean over the interval is e0 - dq dt / 2.
                 qm_out.append(qm)
                 vm_out.append(0.0)
-                average.append(k * (qm - qi - q_step * tri / count) - dj * dqj)
-                end_spring.append(k * (qm - q_end) - dj * dqj)
-                end_friction.append(0.0)
+                average.append(k * (qm - q0 - 0.5 * dqj * dt) - dj * dqj)
+                end_spring.append(k * e_end - dj * dqj)
+                end_friction.append(0.0 if brake else rest_drive - k * e_end)
                 continue
-            drive = tau + dj * dqj
-            if vm == 0.0:
-                # At rest: the net torque on the rotor is linear in t, so if it is inside the
-                # stick band at the first and the last sub-step it is inside throughout.
-                first = drive - k * (qm - qi - q_step)
-                last = drive - k * (qm - q_end)
-                if -fs <= first <= fs and -fs <= last <= fs:
-                    qm_out.append(qm)
-                    vm_out.append(0.0)
-                    average.append(k * (qm - qi - q_step * tri / count) - dj * dqj)
-                    end_spring.append(k * (qm - q_end) - dj * dqj)
-                    end_friction.append(last)
-                    continue
-            sum_deflection = 0.0
-            sum_vm = 0.0
+            e = qm - q0
+            w = vm - dqj
+            base = tau - bm_fv * dqj
+            impulse = 0.0  # integral of the spring torque over the interval
             friction = 0.0
             for _ in range(count):
-                qi += q_step
-                applied = drive - k * (qm - qi)  # net torque on a rotor at rest
+                e_rest = e - q_step  # deflection at the sub-step end if the rotor rests
                 if vm == 0.0:
+                    applied = rest_drive - k * e_rest
                     if -fs <= applied <= fs:
+                        impulse += d * (k * (e + e_rest) * 0.5 - dj * dqj)
+                        e = e_rest
                         friction = applied  # stiction reacts, the rotor stays put exactly
-                        sum_deflection += qm - qi
                         continue
-                    friction = fs if applied > 0.0 else -fs
-                    vm = c1 * (applied - friction)
+                    friction = fs if applied > 0.0 else -fs  # break-away
                 else:
                     x = vm * inv_vs
                     level = fc + dfs * exp(-x * x)
                     friction = level if vm > 0.0 else -level
-                    v_new = c0 * vm + c1 * (applied - friction)
-                    if v_new * vm <= 0.0 and -fs <= applied <= fs:
-                        v_new = 0.0  # reversal inside the stick band: the rotor sticks
+                f = base - friction
+                e_new = p11 * e + p12 * w + g1 * f
+                w_new = p21 * e + p22 * w + g2 * f
+                v_new = w_new + dqj
+                if vm != 0.0 and v_new * vm <= 0.0:
+                    applied = rest_drive - k * e_rest
+                    if -fs <= applied <= fs:  # reversal inside the stick band: the rotor sticks
+                        impulse += d * (k * (e + e_rest) * 0.5 - dj * dqj)
+                        e = e_rest
+                        w = -dqj
+                        vm = 0.0
                         friction = applied
-                    vm = v_new
-                qm += d * vm
-                sum_deflection += qm - qi
-                sum_vm += vm
-            qm_out.append(qm)
+                        continue
+                impulse += d * f - dm * (w_new - w) - bm_fv * (e_new - e)
+                e = e_new
+                w = w_new
+                vm = v_new
+            qm_out.append(e + q0 + dqj * dt)
             vm_out.append(vm)
-            average.append(k * sum_deflection / count + dj * (sum_vm / count - dqj))
-            end_spring.append(k * (qm - qi) + dj * (vm - dqj))
+            average.append(impulse / dt)
+            end_spring.append(k * e + dj * (vm - dqj))
             end_friction.append(friction + fv * vm)
         self.qm[:] = qm_out
         self.vm[:] = vm_out

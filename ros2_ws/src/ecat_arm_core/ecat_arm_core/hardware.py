@@ -201,6 +201,40 @@ def resolve_parameters(params: Mapping[str, Value]) -> dict[str, Value]:
     return values
 
 
+def actuator_from_parameters(values: Mapping[str, Value]) -> FlexibleJointActuator:
+    """The 7 actuators of resolved hardware parameters (see :func:`resolve_parameters`)."""
+    return FlexibleJointActuator(
+        _per_joint(values, 'rotor_inertia'), _per_joint(values, 'motor_damping'),
+        _per_joint(values, 'stiffness'), _per_joint(values, 'coulomb_friction'),
+        _per_joint(values, 'static_friction'), _per_joint(values, 'stribeck_velocity'),
+        _per_joint(values, 'viscous_friction'), _per_joint(values, 'joint_damping'),
+        substep=float(values['actuator_substep']))  # type: ignore[arg-type]
+
+
+def world_from_parameters(values: Mapping[str, Value]) -> ArmWorld:
+    """The PyBullet arm and environment of resolved hardware parameters."""
+    mapped = [str(values[f'{joint}.urdf_joint']) for joint in JOINTS]
+    if any(mapped) and not all(mapped):
+        raise ValueError('hardware: set urdf_joint for every joint or for none')
+    tool = ToolSpec(*(float(values[f'tool.{name}'])  # type: ignore[arg-type]
+                      for name in ('flange_offset', 'length', 'wheel_radius', 'mass',
+                                   'friction')))
+    world = ArmWorld(
+        urdf=str(values['urdf']), joints=mapped if all(mapped) else (),
+        environment=str(values['environment.type']),
+        stiffness=float(values['environment.stiffness']),  # type: ignore[arg-type]
+        damping=float(values['environment.damping']),  # type: ignore[arg-type]
+        gap=float(values['environment.gap']),  # type: ignore[arg-type]
+        surface_friction=float(values['environment.friction']),  # type: ignore[arg-type]
+        initial_positions=values['initial_positions'],  # type: ignore[arg-type]
+        tool=tool, max_time_step=float(values['physics_time_step']))  # type: ignore[arg-type]
+    if world.n != len(JOINTS):
+        world.close()
+        raise ValueError(f'hardware: the URDF has {world.n} revolute joints, '
+                         f'the hardware drives {len(JOINTS)}')
+    return world
+
+
 class ArmHardware:
     """The emulated arm at the bus level (see the module docstring); ``params`` are hardware
     parameters by flat dotted name (missing names take their defaults)."""
@@ -212,38 +246,11 @@ class ArmHardware:
         self.n = n = len(JOINTS)
         self.cycle_time = h = float(values['cycle_time'])  # type: ignore[arg-type]
         self.cycle = 0
-        mapped = [str(values[f'{joint}.urdf_joint']) for joint in JOINTS]
-        tool = ToolSpec(*(float(values[f'tool.{name}'])  # type: ignore[arg-type]
-                          for name in ('flange_offset', 'length', 'wheel_radius', 'mass',
-                                       'friction')))
-        self.world = ArmWorld(
-            urdf=str(values['urdf']), joints=mapped if all(mapped) else (),
-            environment=str(values['environment.type']),
-            stiffness=float(values['environment.stiffness']),  # type: ignore[arg-type]
-            damping=float(values['environment.damping']),  # type: ignore[arg-type]
-            gap=float(values['environment.gap']),  # type: ignore[arg-type]
-            surface_friction=float(values['environment.friction']),  # type: ignore[arg-type]
-            initial_positions=values['initial_positions'],  # type: ignore[arg-type]
-            tool=tool, max_time_step=float(values['physics_time_step']))  # type: ignore[arg-type]
-        if any(mapped) and not all(mapped):
-            self.world.close()
-            raise ValueError('hardware: set urdf_joint for every joint or for none')
-        if self.world.n != n:
-            self.world.close()
-            raise ValueError(f'hardware: the URDF has {self.world.n} revolute joints, '
-                             f'the hardware drives {n}')
-        self.actuator = FlexibleJointActuator(
-            _per_joint(values, 'rotor_inertia'), _per_joint(values, 'motor_damping'),
-            _per_joint(values, 'stiffness'), _per_joint(values, 'coulomb_friction'),
-            _per_joint(values, 'static_friction'), _per_joint(values, 'stribeck_velocity'),
-            _per_joint(values, 'viscous_friction'), _per_joint(values, 'joint_damping'),
-            substep=float(values['actuator_substep']))  # type: ignore[arg-type]
-        q0, _ = self.world.joint_state()
-        self.actuator.reset(q0 + self.world.gravity_torques(q0) / self.actuator.stiffness)
-
         root = np.random.default_rng(int(values['seed']))  # type: ignore[arg-type]
         bus_rng, self._noise_rng = root.spawn(2)
         dropout_joint = str(values['fault.dropout_joint'])
+        dropout_time = float(values['fault.dropout_time'])  # type: ignore[arg-type]
+        self.actuator = actuator_from_parameters(values)
         self.bus = EthercatBus(
             _per_joint(values, 'torque_limit'), h,
             encoder_resolution=int(values['encoder_resolution']),  # type: ignore[arg-type]
@@ -251,11 +258,14 @@ class ArmHardware:
             watchdog_timeout=float(values['watchdog_timeout']),  # type: ignore[arg-type]
             frame_loss=float(values['fault.frame_loss']),  # type: ignore[arg-type]
             rng=bus_rng, names=JOINTS,
-            dropout=((JOINTS.index(dropout_joint), float(values['fault.dropout_time']))  # type: ignore
-                     if dropout_joint else None))
+            dropout=(JOINTS.index(dropout_joint), dropout_time) if dropout_joint else None)
+        self.world = world_from_parameters(values)
+        q0, _ = self.world.joint_state()
+        self.actuator.reset(q0 + self.world.gravity_torques(q0) / self.actuator.stiffness)
         self._braked = np.array([j in values['braked_joints'] for j in JOINTS])  # type: ignore
-        self._sensor_sigma = (_per_joint(values, 'sensor_noise')
-                              + float(values['fault.extra_sensor_noise']))  # type: ignore
+        extra = float(values['fault.extra_sensor_noise'])  # type: ignore[arg-type]
+        # Independent noise sources add in quadrature.
+        self._sensor_sigma = np.hypot(_per_joint(values, 'sensor_noise'), extra)
         self._sensor_bias = _per_joint(values, 'sensor_bias')
         self._ft_sigma = np.array([float(values['ft_sensor.force_noise'])] * 3  # type: ignore
                                   + [float(values['ft_sensor.torque_noise'])] * 3)  # type: ignore

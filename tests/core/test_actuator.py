@@ -1,0 +1,152 @@
+"""Flexible-joint actuator (Spong model): resonance, exact linear response, momentum balance of
+the averaged spring torque, brakes and input checks."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from ecat_arm_core.actuator import FlexibleJointActuator
+from ecat_arm_core.hardware import actuator_from_parameters, resolve_parameters
+
+# Design table groups: joint 1 (Km 2e4, Dm 3.3), joint 4 (1.2e4, 1.8), joint 5 (8e3, 1.34),
+# joint 6 (3e3, 0.17).
+GROUPS = [0, 3, 4, 5]
+
+
+def _design(friction: bool = True, **overrides: float) -> FlexibleJointActuator:
+    values = resolve_parameters(overrides)
+    actuator = actuator_from_parameters(values)
+    if friction:
+        return actuator
+    n = actuator.n
+    return FlexibleJointActuator(actuator.rotor_inertia, actuator.motor_damping,
+                                 actuator.stiffness, np.zeros(n), np.zeros(n), np.full(n, 0.01),
+                                 np.zeros(n), actuator.joint_damping)
+
+
+def _zero_crossing_frequency(signal: np.ndarray, dt: float) -> float:
+    """Mean frequency (Hz) from the linearly interpolated zero crossings of ``signal``."""
+    sign_change = np.flatnonzero(np.signbit(signal[:-1]) != np.signbit(signal[1:]))
+    crossings = sign_change + signal[sign_change] / (signal[sign_change] - signal[sign_change + 1])
+    half_periods = np.diff(crossings) * dt
+    return 1.0 / (2.0 * half_periods.mean())
+
+
+def test_braked_link_resonance_is_sqrt_km_over_dm():
+    actuator = _design(friction=False)
+    actuator.reset(np.zeros(7))
+    q = np.zeros(7)
+    step = np.full(7, 10.0)
+    dt = 2e-4
+    samples = []
+    for _ in range(2500):  # 0.5 s
+        actuator.advance(step, q, q, dt)
+        samples.append(actuator.tau_spring.copy())
+    torque = np.array(samples)
+    for j in GROUPS:
+        measured = 2.0 * np.pi * _zero_crossing_frequency(torque[:, j] - step[j], dt)
+        nominal = np.sqrt(actuator.stiffness[j] / actuator.rotor_inertia[j])
+        assert measured == pytest.approx(nominal, rel=0.05), f'joint {j + 1}'
+
+
+def test_motor_response_matches_the_exact_linear_solution():
+    """Friction off, link held: x = (qm, vm), x' = A x + B tau_m solved with expm."""
+    actuator = _design(friction=False)
+    actuator.reset(np.zeros(7))
+    q = np.zeros(7)
+    tau_m = np.full(7, 10.0)
+    for _ in range(200):  # 0.2 s in 1 ms calls of 10 sub-steps
+        actuator.advance(tau_m, q, q, 1e-3)
+    for j in GROUPS:
+        dm, bm = actuator.rotor_inertia[j], actuator.motor_damping[j]
+        km, dj = actuator.stiffness[j], actuator.joint_damping[j]
+        system = np.array([[0.0, 1.0, 0.0], [-km / dm, -(bm + dj) / dm, tau_m[j] / dm],
+                           [0.0, 0.0, 0.0]])
+        qm_exact, vm_exact, _ = expm(system * 0.2) @ np.array([0.0, 0.0, 1.0])
+        amplitude = tau_m[j] / km
+        # The sub-steps are exact zero-order holds: only rounding remains.
+        assert abs(actuator.qm[j] - qm_exact) < 1e-9 * amplitude, f'joint {j + 1}'
+        assert abs(actuator.vm[j] - vm_exact) < 1e-9 * amplitude * np.sqrt(km / dm)
+
+
+def test_averaged_spring_torque_carries_the_rotor_momentum_change():
+    """Without motor damping and friction, Dm (vm(T) - vm(0)) = T (tau_m - tau_avg) exactly:
+    the averaged torque handed to the link is the impulse the sub-stepped spring transmitted."""
+    n = 7
+    actuator = FlexibleJointActuator(np.full(n, 1.8), np.zeros(n), np.full(n, 1.2e4), np.zeros(n),
+                                     np.zeros(n), np.full(n, 0.01), np.zeros(n), np.zeros(n))
+    actuator.reset(np.linspace(-0.01, 0.01, n), np.linspace(0.2, -0.3, n))
+    tau_m = np.linspace(-20.0, 30.0, n)
+    q, dq = np.full(n, 0.002), np.linspace(-0.5, 0.5, n)
+    before = actuator.vm.copy()
+    average = actuator.advance(tau_m, q, dq, 1e-3)
+    np.testing.assert_allclose(1.8 * (actuator.vm - before), 1e-3 * (tau_m - average),
+                               rtol=1e-9, atol=1e-12)
+
+
+def test_locked_joint_keeps_the_motor_fixed_and_reads_the_brake_reaction():
+    actuator = _design()
+    qm0 = np.linspace(0.01, 0.07, 7)
+    actuator.reset(qm0, np.full(7, 0.3))
+    locked = np.array([True, False, True, False, True, False, True])
+    q = np.zeros(7)
+    dq = np.full(7, 0.1)
+    average = actuator.advance(np.full(7, 100.0), q, dq, 1e-3, locked)
+    np.testing.assert_array_equal(actuator.qm[locked], qm0[locked])
+    np.testing.assert_array_equal(actuator.vm[locked], 0.0)
+    km, dj = actuator.stiffness[locked], actuator.joint_damping[locked]
+    # The link position averages q + dq * 0.5 ms over the interval.
+    np.testing.assert_allclose(average[locked], km * (qm0[locked] - 0.1 * 0.5e-3) - dj * 0.1,
+                               rtol=1e-12)
+    np.testing.assert_allclose(actuator.tau_spring[locked],
+                               km * (qm0[locked] - 0.1e-3) - dj * 0.1, rtol=1e-12)
+    assert np.all(actuator.qm[~locked] != qm0[~locked])
+
+
+def test_rotor_sticks_exactly_after_reversal_inside_the_stick_band():
+    """A rotor coasting against friction with a small net torque stops and stays at vm == 0."""
+    actuator = _design()
+    actuator.reset(np.zeros(7), np.full(7, 0.05))
+    q = np.zeros(7)
+    for _ in range(200):
+        actuator.advance(np.full(7, 1.0), q, q, 1e-3)
+    np.testing.assert_array_equal(actuator.vm, 0.0)
+    # Stuck: friction balances motor torque minus spring torque exactly.
+    np.testing.assert_allclose(actuator.tau_friction, 1.0 - actuator.tau_spring, atol=1e-9)
+
+
+def test_bad_parameters_and_inputs_raise_value_errors():
+    n = 7
+    with pytest.raises(ValueError, match='stiffness must be > 0'):
+        FlexibleJointActuator(np.ones(n), np.ones(n), np.zeros(n), np.zeros(n), np.zeros(n),
+                              np.full(n, 0.01), np.zeros(n), np.zeros(n))
+    with pytest.raises(ValueError, match='expected 7'):
+        FlexibleJointActuator(np.ones(n), np.ones(3), np.ones(n), np.zeros(n), np.zeros(n),
+                              np.full(n, 0.01), np.zeros(n), np.zeros(n))
+    actuator = _design()
+    with pytest.raises(ValueError, match='finite'):
+        actuator.advance(np.full(n, np.nan), np.zeros(n), np.zeros(n), 1e-3)
+    with pytest.raises(ValueError, match='dt must be a positive time'):
+        actuator.advance(np.zeros(n), np.zeros(n), np.zeros(n), 0.0)
+    with pytest.raises(ValueError, match='7 values each'):
+        actuator.advance(np.zeros(3), np.zeros(n), np.zeros(n), 1e-3)
+
+
+def test_one_millisecond_advance_of_seven_sliding_joints_is_cheap():
+    actuator = _design()
+    actuator.reset(np.zeros(7), np.full(7, 0.5))
+    dq, tau_m = np.full(7, 0.5), np.full(7, 30.0)
+    best = np.inf
+    t = 0.0
+    for _ in range(5):
+        start = time.perf_counter()
+        for _ in range(200):
+            actuator.advance(tau_m, dq * t, dq, 1e-3)  # the link turns at 0.5 rad/s
+            t += 1e-3
+        best = min(best, (time.perf_counter() - start) / 200)
+    assert actuator.vm.min() > 0.0  # really sliding: the Stribeck branch ran every sub-step
+    # ~40 us on a shared 2-core machine; numpy on 7-element arrays takes ~250 us.
+    assert best < 150e-6

@@ -8,9 +8,17 @@ from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 
 from ecat_arm.hardware_messages import HardwareEncoder
-from ecat_arm.joint_state_codec import JointStateCodec, LayoutMismatch
+from ecat_arm.joint_state_codec import JointStateCodec, LayoutMismatch, _padding
 
 NAMES = [f'joint{i}' for i in range(1, 8)]
+
+
+def _rclpy_bytes(msg) -> bytes:
+    """rclpy's serialization with its (uninitialised) alignment padding zeroed."""
+    blob = bytearray(serialize_message(msg))
+    for start, end in _padding(bytes(blob), len(msg.name)):
+        blob[start:end] = bytes(end - start)
+    return bytes(blob)
 
 
 def _msg(sec, nsec, names, position, velocity, effort, frame_id=''):
@@ -21,20 +29,20 @@ def _msg(sec, nsec, names, position, velocity, effort, frame_id=''):
     return m
 
 
-def test_encode_is_byte_identical_to_rclpy() -> None:
+def test_encode_equals_rclpy_up_to_padding() -> None:
     codec = JointStateCodec(NAMES)
     q = [0.1 * i - 0.3 for i in range(7)]
     v = [-1e-300, 2.5, math.pi, -0.0, 7.0, 1e9, 3.0]
     e = [float(i) ** 3 for i in range(7)]
     for sec, nsec in ((0, 0), (12, 999_999_999), (2**31 - 1, 1)):
-        assert codec.encode(sec, nsec, q, v, e) == serialize_message(
-            _msg(sec, nsec, NAMES, q, v, e))
+        assert codec.encode(sec, nsec, q, v, e) == _rclpy_bytes(_msg(sec, nsec, NAMES, q, v, e))
 
 
 def test_one_joint_effort_only_layout() -> None:
     codec = JointStateCodec(['joint4'], with_position=False, with_velocity=False)
     data = codec.encode(3, 500, effort=[12.25])
-    assert data == serialize_message(_msg(3, 500, ['joint4'], [], [], [12.25]))
+    assert data == _rclpy_bytes(_msg(3, 500, ['joint4'], [], [], [12.25]))
+    assert deserialize_message(data, JointState).effort.tolist() == [12.25]
     sec, nsec, q, v, e = codec.decode_joint(data, 0)
     assert (sec, nsec, e) == (3, 500, 12.25) and math.isnan(q) and math.isnan(v)
 
@@ -83,3 +91,19 @@ def test_hardware_encoder_messages_deserialize() -> None:
     assert list(truth.effort)[-1] == -20.0
     motor = deserialize_message(out['/motor_states'], JointState)
     assert list(motor.velocity) == [0.5] * 7 and motor.header.stamp.nanosec == 500_000_000
+
+
+def test_padding_is_ignored_when_reading_and_zero_when_writing() -> None:
+    codec = JointStateCodec(NAMES)
+    data = bytearray(serialize_message(_msg(1, 2, NAMES, [0.0] * 7, [1.0] * 7, [2.0] * 7)))
+    # After the empty frame id (length at 12, one NUL at 16) bytes 17-19 are padding; joint1's
+    # name (length at 24, 'joint1' NUL at 28-34) is followed by one padding byte, 35.
+    assert _padding(bytes(data), 7)[:2] == [(17, 20), (35, 36)]
+    for pad in (17, 18, 19, 35):
+        data[pad] = 0x5A
+    assert codec.decode_joint(bytes(data), 1)[3] == 1.0
+    data[28] = ord('J')  # a real difference is still refused
+    with pytest.raises(LayoutMismatch):
+        codec.decode(bytes(data))
+    out = codec.encode(1, 2, [0.0] * 7, [1.0] * 7, [2.0] * 7)
+    assert out[17:20] == b'\x00\x00\x00' and out[35:36] == b'\x00'

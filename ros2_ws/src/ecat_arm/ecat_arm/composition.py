@@ -31,7 +31,8 @@ def build(nodes: list[str], params: dict[str, dict[str, object]], context: Any) 
     for name in sorted(nodes, key=lambda n: n == 'hardware'):
         overrides = [Parameter(k, value=v) for k, v in params.get(name, {}).items()
                      if v != []]
-        overrides.append(Parameter('use_sim_time', value=True))
+        if name != 'hardware':  # the hardware publishes /clock
+            overrides.append(Parameter('use_sim_time', value=True))
         created[name] = graph.create_node(name, context=context, parameter_overrides=overrides)
     return created
 

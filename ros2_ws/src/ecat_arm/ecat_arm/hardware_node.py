@@ -26,6 +26,8 @@ from typing import Any
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
+from rclpy.clock import Clock as RosClock
+from rclpy.clock_type import ClockType
 from rclpy.node import Node
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
@@ -74,6 +76,8 @@ class HardwareNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('hardware', **kwargs)
         self._hw: ArmHardware | None = None
+        # The hardware is the clock of the graph: its own timers run on the steady clock.
+        self._wall = RosClock(clock_type=ClockType.STEADY_TIME)
         self.params = ParameterBinding(self, PARAMETERS, validate_extra=self._refuse_plant_change)
         p = self.params.values
         self._hw = hw = ArmHardware({k: v for k, v in p.items() if k in _PLANT_NAMES})
@@ -124,7 +128,7 @@ class HardwareNode(Node):
         self.latencies_us: list[float] = []
         self._published_at = 0.0
         self._duration_ns = int(round(float(p['duration']) * 1e9))
-        self._startup_timer = self.create_timer(0.02, self._startup_check)
+        self._startup_timer = self.create_timer(0.02, self._startup_check, clock=self._wall)
 
     # -- parameters ------------------------------------------------------------------------
     def _refuse_plant_change(self, proposed: dict[str, Value]) -> str | None:
@@ -190,9 +194,9 @@ class HardwareNode(Node):
         self._publish_state()
         if self._realtime:
             self._next_tick = time.monotonic() + self._h_ns * 1e-9
-            self.create_timer(self._h_ns * 1e-9, self._realtime_tick)
+            self.create_timer(self._h_ns * 1e-9, self._realtime_tick, clock=self._wall)
         else:
-            self.create_timer(0.001, self._lockstep_watchdog)
+            self.create_timer(0.001, self._lockstep_watchdog, clock=self._wall)
 
     # -- the cycle ---------------------------------------------------------------------------
     def _publish_state(self) -> None:

@@ -18,18 +18,24 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
-from ecat_arm_core.control.servo import TorqueServo
-from ecat_arm_core.hardware import HARDWARE_PARAMETERS, ArmHardware
 
 from ecat_arm import graph
-from ecat_arm.hardware_messages import (DIAGNOSTICS, TOPIC_TYPES, DiagnosticsSchedule,
-                                        HardwareEncoder, diagnostics_message)
+from ecat_arm.hardware_messages import (
+    DIAGNOSTICS,
+    TOPIC_TYPES,
+    DiagnosticsSchedule,
+    HardwareEncoder,
+    diagnostics_message,
+)
 from ecat_arm.joint_state_codec import JointStateCodec, ns_to_stamp
 from ecat_arm.launcher import RunPlan
+from ecat_arm_core.control.servo import TorqueServo
+from ecat_arm_core.hardware import HARDWARE_PARAMETERS, ArmHardware
 
 _PLANT = frozenset(s.name for s in HARDWARE_PARAMETERS)
 QOS = {'history': 'keep_last', 'depth': 100, 'reliability': 'reliable', 'durability': 'volatile'}

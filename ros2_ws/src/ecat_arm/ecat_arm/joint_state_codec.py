@@ -10,7 +10,8 @@ layout once from rclpy's own serializer (so it follows whatever CDR the rmw uses
 - ``decode_*`` checks the message against the template (names, frame id and array lengths must
   match byte for byte, else :class:`LayoutMismatch`) and reads numbers at fixed offsets.
 
-The result is bit-identical to rclpy's serialization (tested).
+The result is what rclpy's serializer writes, with the alignment padding (which rclpy leaves
+uninitialised) zeroed, so equal messages are equal bytes in every process (tested).
 """
 from __future__ import annotations
 
@@ -25,6 +26,43 @@ _STAMP = struct.Struct('<iI')
 
 class LayoutMismatch(ValueError):
     """A message whose names, frame id or array lengths differ from the codec's layout."""
+
+
+def _padding(blob: bytes, n_names: int) -> list[tuple[int, int]]:
+    """(start, end) of the alignment padding in a serialized JointState (XCDR1: 4-byte strings
+    and counts, 8-byte doubles, aligned relative to the body after the 4-byte header). rclpy
+    leaves padding bytes uninitialised, so they are zeroed in templates and skipped in checks."""
+    pads: list[tuple[int, int]] = []
+    at = 4 + 8  # encapsulation header, stamp
+
+    def align(to: int) -> None:
+        nonlocal at
+        end = 4 + -(-(at - 4) // to) * to
+        if end > at:
+            pads.append((at, end))
+        at = end
+
+    def string() -> None:
+        nonlocal at
+        align(4)
+        (length,) = struct.unpack_from('<I', blob, at)
+        at += 4 + length
+
+    string()  # frame_id
+    align(4)
+    at += 4  # name count
+    for _ in range(n_names):
+        string()
+    for _array in range(3):
+        align(4)
+        (count,) = struct.unpack_from('<I', blob, at)
+        at += 4
+        if count:
+            align(8)
+            at += 8 * count
+    if at < len(blob):  # rclpy may hand out a buffer longer than the message
+        pads.append((at, len(blob)))
+    return pads
 
 
 def _find(blob: bytes, needle: bytes) -> int:
@@ -53,15 +91,20 @@ class JointStateCodec:
         msg.header.frame_id = frame_id
         msg.name = list(self.names)
         msg.position, msg.velocity, msg.effort = markers
-        blob = serialize_message(msg)
-        self._template = bytearray(blob)
+        template = bytearray(serialize_message(msg))
+        pads = _padding(bytes(template), n)
+        for start, end in pads:
+            template[start:end] = bytes(end - start)
+        blob = bytes(template)
+        self._template = template
         self._offsets: list[int | None] = [
             _find(blob, struct.pack(f'<{n}d', *m)) if m else None for m in markers]
         self._array = struct.Struct(f'<{n}d')
-        # Everything after the stamp up to the first array must match exactly.
+        # Everything after the stamp up to the first array but the padding must match exactly.
         first = min((o for o in self._offsets if o is not None), default=len(blob))
-        self._fixed = bytes(blob[12:first])
-        self._fixed_end = first
+        edges = [12] + [x for start, end in pads if end <= first for x in (start, end)] + [first]
+        self._segments = [(edges[i], edges[i + 1], blob[edges[i]:edges[i + 1]])
+                          for i in range(0, len(edges), 2) if edges[i + 1] > edges[i]]
         self._size = len(blob)
 
     @property
@@ -82,7 +125,7 @@ class JointStateCodec:
 
     # -- decoding --------------------------------------------------------------------------
     def _check(self, data: bytes) -> None:
-        if len(data) != self._size or data[12:self._fixed_end] != self._fixed:
+        if len(data) != self._size or any(data[a:b] != ref for a, b, ref in self._segments):
             raise LayoutMismatch(
                 f'JointState layout differs from the expected joints {list(self.names)}')
 

@@ -139,9 +139,9 @@ def _spawn(cmd: list[str], env: dict[str, str]) -> subprocess.Popen:
 
 def _node_command(node: str, params_file: Path) -> list[str]:
     module = graph.KINDS[graph.kind_of(node) or ''].module
+    sim_time = [] if node == 'hardware' else ['-p', 'use_sim_time:=true']  # it is the clock
     return [sys.executable, '-c', f'import sys; from {module} import main; sys.exit(main())',
-            '--ros-args', '-r', f'__node:={node}', '-p', 'use_sim_time:=true',
-            '--params-file', str(params_file)]
+            '--ros-args', '-r', f'__node:={node}', *sim_time, '--params-file', str(params_file)]
 
 
 class Supervisor:

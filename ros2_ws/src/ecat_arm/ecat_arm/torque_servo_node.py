@@ -17,6 +17,8 @@ from __future__ import annotations
 import time
 from typing import Any
 
+from rclpy.clock import Clock as RosClock
+from rclpy.clock_type import ClockType
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
@@ -103,7 +105,8 @@ class TorqueServoNode(Node):
         self._desired_latest: tuple[float | None, float] | None = None
         self._last_state_wall = time.monotonic()
         self._stale = False
-        self.create_timer(0.1, self._check_stale)
+        self.create_timer(0.1, self._check_stale,
+                          clock=RosClock(clock_type=ClockType.STEADY_TIME))
 
     def _on_params(self, changed: dict[str, Value]) -> None:
         if self._servo is not None:

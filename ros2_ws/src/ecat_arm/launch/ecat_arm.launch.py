@@ -26,7 +26,7 @@ def _graph(context):
     params.close()
     return [Node(package='ecat_arm', executable=graph.KINDS[graph.kind_of(name)].executable,
                  name=name, output='screen',
-                 parameters=[params.name, {'use_sim_time': True}])
+                 parameters=[params.name, {'use_sim_time': name != 'hardware'}])
             for name in plan.nodes]
 
 

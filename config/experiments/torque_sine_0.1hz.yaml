@@ -1,0 +1,18 @@
+# Paper §5.1, Fig. 11 left: joint 4 tracks 25 +- 20 Nm at 0.1 Hz on the foam (two periods).
+experiment:
+  name: torque_sine_0.1hz
+  kind: harmonic
+  description: joint 4 sine 25 +- 20 Nm at 0.1 Hz against a foam-covered plate
+  duration: 20.0
+  seed: 1
+  joint: joint4
+  controller: pd_adrc
+  nodes: [hardware, joint4_torque_servo, reference, recorder]
+  info: {offset: 25.0, amplitude: 20.0, frequency: 0.1}
+parameters:
+  hardware:
+    ros__parameters:
+      environment: {type: elastic}
+      braked_joints: [joint1, joint2, joint3, joint5, joint6, joint7]
+  reference:
+    ros__parameters: {joint: joint4, waveform: sine, offset: 25.0, amplitude: 20.0, frequency: 0.1}

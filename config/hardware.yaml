@@ -1,0 +1,28 @@
+# The hardware node: EtherCAT bus, CiA 402 drives, flexible-joint actuators, PyBullet arm and world.
+# Every parameter and its range: `ecat-arm param list hardware` on a running graph, or
+# ecat_arm_core/hardware.py (HARDWARE_PARAMETERS). Per-joint plant parameters (joint1..joint7):
+# rotor_inertia, motor_damping, stiffness, coulomb_friction, static_friction, stribeck_velocity,
+# viscous_friction, joint_damping, torque_limit, sensor_noise, sensor_bias, urdf_joint; their
+# defaults are DESIGN.md §3's table (joint 4: F_s = 22 Nm, the paper's figure).
+hardware:
+  ros__parameters:
+    urdf: ''                 # empty: KUKA LBR iiwa of pybullet_data
+    cycle_time: 0.001        # bus cycle h (s), 0.00025 .. 0.004
+    mode: lockstep           # lockstep | realtime
+    seed: 0
+    watchdog_timeout: 0.1    # sync-manager watchdog (s)
+    auto_enable: true
+    braked_joints: []
+    environment:
+      type: free             # free | rigid | elastic
+      stiffness: 0.0         # 0: the type's nominal (rigid 1e6 N/m, elastic 5e3 N/m)
+      damping: 0.0
+      gap: 0.001             # surface below the tool at the initial pose (m)
+    initial_positions: [0.0, -0.6, 0.0, 1.2, 0.0, -1.3416, 0.0]
+    lockstep_timeout: 0.5    # wall-clock wait for a cycle's commands before the frame is lost
+    diagnostics_period: 0.1
+    fault:
+      frame_loss: 0.0
+      extra_sensor_noise: 0.0
+      dropout_joint: ''
+      dropout_time: 0.0

@@ -126,8 +126,8 @@ class BagReader:
         except (McapError, struct.error, ValueError, IndexError) as exc:
             # a cut-off record: everything before it was read
             if self.header is None:
-                raise ValueError(f'{self.mcap_path}: not a readable MCAP file '
-                                 f'({type(exc).__name__})') from None
+                raise ValueError(f'{self.mcap_path}: truncated or damaged MCAP file, cut off '
+                                 f'inside its header ({type(exc).__name__})') from None
         if not self.complete and not self.message_count:
             raise ValueError(f'{self.mcap_path}: truncated MCAP file without one complete chunk '
                              '(no message is readable)')

@@ -266,10 +266,12 @@ class Tdc:
 
     The rigid plant is ``(Dm/Km) tau'' + H = tau_m`` (H: spring, damping, friction); the
     previous sample's ``tau_m[k-1] - M*tau''[k-1]`` estimates H, leaving the error dynamics
-    ``e'' + K_D e' + K_P e = 0``. Stable only for ``0 < M < 2*Dm/Km``. ``tau_m[k-1]`` is the torque
-    actually applied (saturated), so the law is incremental and needs no anti-windup;
-    ``tau''[k-1]`` is the TD's acceleration from the previous to this sample, ``tau'`` its
-    derivative, ``tau`` the sensed torque.
+    ``e'' + K_D e' + K_P e = 0``. ``tau_m[k-1]`` is the torque actually applied (saturated), so
+    the law is incremental and needs no anti-windup. ``tau''[k-1]`` is the second difference of
+    the sensed torque ``(tau[k] - 2 tau[k-1] + tau[k-2])/h**2``, as in the original: with a ZOH
+    the loop becomes ``u[k] = u[k-1] - g*(u[k-1] + u[k-2]) + ...``, ``g = M*Km/(2*Dm)``, stable
+    exactly for ``0 < M < 2*Dm/Km`` (a filtered estimate adds lag and shrinks that bound; with
+    the TD at h0 = 1.5 h to about 0.7 of it). ``tau'`` is the TD derivative.
     """
 
     name = 'tdc'
@@ -277,19 +279,24 @@ class Tdc:
     def __init__(self, gains: TdcGains, h: float) -> None:
         gains.check()
         self.gains = gains
+        self.h = h
+        self._tau1 = self._tau2 = 0.0  # sensed torque one and two samples back
 
     def set_gains(self, gains: TdcGains) -> None:
         gains.check()
         self.gains = gains
 
     def reset(self, inputs: ServoInputs) -> None:
-        """Stateless: the memory is the applied torque and the TD."""
+        self._tau1 = self._tau2 = inputs.tau
 
     def update(self, inputs: ServoInputs) -> float:
         g = self.gains
+        tau = inputs.tau
+        accel_prev = (tau - 2.0 * self._tau1 + self._tau2) / (self.h * self.h)
+        self._tau2, self._tau1 = self._tau1, tau
         desired_accel = (inputs.ddtau_d + g.K_D * (inputs.dtau_d - inputs.dtau_f)
-                         + g.K_P * (inputs.tau_d - inputs.tau))
-        return inputs.u_applied + g.M * (desired_accel - inputs.ddtau_f)
+                         + g.K_P * (inputs.tau_d - tau))
+        return inputs.u_applied + g.M * (desired_accel - accel_prev)
 
     def transfer(self, delta: float) -> float:
         return 0.0  # incremental: it continues from the applied torque by construction

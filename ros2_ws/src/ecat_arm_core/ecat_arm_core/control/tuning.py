@@ -50,8 +50,11 @@ DLR_DAMPING = 0.7
 PID_BANDWIDTH = 0.3
 PID_DAMPING = 0.7
 PID_INTEGRAL_RATIO = 0.05
-#: TDC error dynamics natural frequency x 1/h (critically damped), M = Dm/Km.
+#: TDC error dynamics natural frequency x 1/h (critically damped) and M in units of Dm/Km
+#: (1/8 of the stability bound 2*Dm/Km: the second difference of the sensed torque that M
+#: multiplies puts ~16 Nm of ripple on the motor at M = Dm/Km with 0.07 Nm sensor noise).
 TDC_BANDWIDTH = 0.03
+TDC_INERTIA_FRACTION = 0.25
 
 
 @dataclass(frozen=True)
@@ -113,9 +116,9 @@ def dlr_gains(plant: PlantKnowledge) -> dict[str, Value]:
 
 
 def tdc_gains(plant: PlantKnowledge) -> dict[str, Value]:
-    """``M = Dm/Km`` (half the stability bound), error dynamics critically damped at ``wn``."""
+    """``M = 0.25*Dm/Km``, error dynamics critically damped at ``wn``."""
     wn = TDC_BANDWIDTH / plant.h
-    return {'M': plant.dm / plant.km, 'K_P': wn * wn, 'K_D': 2.0 * wn}
+    return {'M': TDC_INERTIA_FRACTION * plant.dm / plant.km, 'K_P': wn * wn, 'K_D': 2.0 * wn}
 
 
 def pid_gains(plant: PlantKnowledge) -> dict[str, Value]:

@@ -1,0 +1,195 @@
+"""The five torque laws: their equations on given inputs, and their closed loops on the rig."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from ecat_arm_core.control.controllers import (
+    Adrc,
+    AdrcGains,
+    Dlr,
+    DlrGains,
+    PdAdrc,
+    PdAdrcGains,
+    Pid,
+    PidGains,
+    ServoInputs,
+    Tdc,
+    TdcGains,
+)
+from ecat_arm_core.control.servo import TorqueServo
+from ecat_arm_core.control.tuning import (
+    PlantKnowledge,
+    default_gains,
+    pd_adrc_gains,
+    pd_adrc_rigid_poles,
+)
+from ecat_arm_core.single_joint import ACTUATORS, SingleJointRig
+
+H = 1e-3
+J4 = ACTUATORS['joint4']
+PLANT = PlantKnowledge(J4.rotor_inertia, J4.stiffness, J4.tau_max, H)
+
+
+def inputs(**kw: float) -> ServoInputs:
+    base = dict(tau=10.0, tau_f=9.5, dtau_f=20.0, ddtau_f=300.0, v_m=0.1, tau_d=12.0,
+                dtau_d=0.0, ddtau_d=0.0, v_ff=0.0, u_applied=11.0)
+    base.update(kw)
+    return ServoInputs(**base)
+
+
+# ------------------------------------------------------------------------------ the equations
+def test_dlr_law():
+    law = Dlr(DlrGains(K_T=4.0, D_S=0.01), H)
+    # tau_d + K_T (tau_d - tau) - D_S tau' = 12 + 4*2 - 0.2
+    assert law.update(inputs()) == pytest.approx(19.8, rel=1e-12)
+
+
+def test_tdc_law_uses_applied_torque_and_second_difference():
+    law = Tdc(TdcGains(M=1e-4, K_P=900.0, K_D=60.0), H)
+    law.reset(inputs(tau=10.0))
+    law.update(inputs(tau=10.0, u_applied=11.0))
+    u = law.update(inputs(tau=10.002, u_applied=11.0))
+    accel_prev = (10.002 - 2 * 10.0 + 10.0) / H ** 2  # 2000 Nm/s^2
+    desired = 60.0 * (0.0 - 20.0) + 900.0 * (12.0 - 10.002)
+    assert u == pytest.approx(11.0 + 1e-4 * (desired - accel_prev), rel=1e-12)
+
+
+def test_pd_adrc_inner_loop_places_velocity_pole_at_wc():
+    """Ideal plant v' = f + u/Dm with an unknown constant f: v follows v_d with pole -wc."""
+    dm, wc, f = 1.8, 40.0, -25.0
+    law = PdAdrc(PdAdrcGains(kp=0.0, kd=0.0, w0=800.0, wc=wc, dm_hat=dm, use_vff=True), H)
+    law.reset(inputs(v_m=0.0, u_applied=0.0))
+    v, u = 0.0, 0.0
+    velocity = []
+    for _ in range(400):
+        u = law.update(inputs(v_m=v, v_ff=1.0, u_applied=u, tau_d=0.0, tau_f=0.0, dtau_f=0.0))
+        v += H * (f + u / dm)
+        velocity.append(v)
+    velocity = np.array(velocity)
+    assert velocity[-1] == pytest.approx(1.0, abs=1e-6)  # disturbance rejected
+    t63 = (np.argmax(velocity > 1 - math.exp(-1)) + 1) * H
+    assert t63 == pytest.approx(1.0 / wc, rel=0.1)  # kAP = wc*Dm puts the pole at -wc
+
+
+def test_adrc_gives_a_double_pole_at_wc_on_a_double_integrator():
+    """tau'' = f + b0 u: step response 1 - (1 + wc t) exp(-wc t)."""
+    dm, km, wc = 1.8, 1.2e4, 50.0
+    law = Adrc(AdrcGains(w0=10 * wc, wc=wc, dm_hat=dm, km_hat=km), H)
+    law.reset(inputs(tau=0.0, dtau_f=0.0, u_applied=0.0))
+    b0 = km / dm
+    tau = dtau = u = 0.0
+    response = []
+    for _ in range(300):
+        u = law.update(inputs(tau=tau, tau_d=1.0, u_applied=u))
+        acc = 30.0 + b0 * u  # with a constant disturbance
+        tau += H * dtau + 0.5 * H * H * acc
+        dtau += H * acc
+        response.append(tau)
+    t = (np.arange(300) + 1) * H
+    ideal = 1 - (1 + wc * t) * np.exp(-wc * t)
+    assert np.max(np.abs(np.array(response) - ideal)) < 0.05
+    assert response[-1] == pytest.approx(1.0, abs=1e-3)
+
+
+def test_pid_integrates_and_freezes_when_saturated():
+    law = Pid(PidGains(kp=2.0, ki=100.0, kd=0.0, tau_limit=50.0), H)
+    law.reset(inputs())
+    u1 = law.update(inputs(tau=10.0, tau_d=12.0))
+    assert u1 == pytest.approx(12.0 + 2 * 2.0 + 100.0 * H * 2.0, rel=1e-12)
+    frozen = law.integral
+    for _ in range(1000):  # 40 + 2*40 > 50: saturated in the direction of the error
+        assert law.update(inputs(tau=0.0, tau_d=40.0)) > 50.0
+    assert law.integral == frozen  # unfrozen it would have grown by 1000*0.1*40
+    # Bumpless transfer goes into the integrator.
+    assert law.transfer(3.0) == 0.0
+    assert law.integral == pytest.approx(frozen + 3.0)
+    # Error reversed: integration resumes.
+    law.update(inputs(tau=60.0, tau_d=40.0))
+    assert law.integral == pytest.approx(frozen + 3.0 - 100.0 * H * 20.0)
+
+
+# -------------------------------------------------------------------------- closed loops
+def closed_loop(controller, overrides=None, *, braked=True, friction=True, noise=None,
+                levels=(5.0, 25.0), period=None, step_at=0.05, duration=1.0, seed=0):
+    rig = SingleJointRig(J4, braked=braked, friction=friction, sensor_noise=noise, seed=seed)
+    params = default_gains(PLANT)
+    params['controller'] = controller
+    params.update(overrides or {})
+    servo = TorqueServo(params, H)
+    lo, hi = levels
+    rig.reset(lo)
+    servo.reset(lo, 0.0, lo)
+    if period is None:
+        def reference(t):
+            return hi if t >= step_at else lo
+    else:
+        def reference(t):
+            return lo if t < step_at or ((t - step_at) % period) >= period / 2 else hi
+    return rig.run(lambda tau, vm, tau_d: servo.step(tau, vm, tau_d), reference, duration)
+
+
+def test_dlr_braked_natural_frequency_is_sqrt_km_one_plus_kt_over_dm():
+    k_t = 3.0
+    out = closed_loop('dlr', {'K_T': k_t, 'D_S': 0.0}, friction=False, noise=0.0,
+                      levels=(5.0, 6.0), duration=0.4)
+    y, t = out['tau'] - 6.0, out['t']
+    peaks = [k for k in range(60, len(y) - 1) if y[k] > y[k - 1] and y[k] >= y[k + 1] and y[k] > 0]
+    w_d = 2 * math.pi / np.mean(np.diff(t[peaks[:6]]))
+    decrement = math.log(y[peaks[0]] / y[peaks[5]]) / 5
+    zeta = decrement / math.hypot(2 * math.pi, decrement)
+    w_n = w_d / math.sqrt(1 - zeta ** 2)
+    assert w_n == pytest.approx(math.sqrt(J4.stiffness * (1 + k_t) / J4.rotor_inertia), rel=0.05)
+
+
+@pytest.mark.parametrize('fraction, stable', [(0.8, True), (1.2, False)])
+def test_tdc_is_stable_only_below_twice_dm_over_km(fraction, stable):
+    bound = 2 * J4.rotor_inertia / J4.stiffness
+    out = closed_loop('tdc', {'M': fraction * bound}, friction=False, noise=0.0,
+                      levels=(5.0, 6.0), duration=1.0)
+    tail_error = np.max(np.abs(out['tau'][-200:] - 6.0))
+    if stable:
+        assert tail_error < 1e-3
+    else:
+        assert tail_error > 1.0 and np.max(np.abs(out['u'])) == pytest.approx(J4.tau_max)
+
+
+def test_pd_adrc_braked_torque_bandwidth_matches_design():
+    """Design: the rigid loop's double pole at -w_r/2 (tuning); a critically damped pair of
+    natural frequency wn rises 10-90 % in 3.358/wn."""
+    g = pd_adrc_gains(PLANT)
+    poles = pd_adrc_rigid_poles(g['kp'], g['kd'], g['wc'], PLANT.km)
+    w_design = math.sqrt(abs(poles[0] * poles[1]))
+    assert w_design == pytest.approx(0.3 / H / 2, rel=0.02)
+    out = closed_loop('pd_adrc', friction=False, noise=0.0, duration=0.3)
+    y, t = out['tau'], out['t']
+    t10 = t[np.argmax(y > 5.0 + 2.0)]
+    t90 = t[np.argmax(y > 5.0 + 18.0)]
+    w_measured = 3.358 / (t90 - t10)
+    assert w_measured == pytest.approx(w_design, rel=0.2)
+
+
+def _tail_errors(out, step_at, period, steps):
+    """Mean |tau - tau_d| over the last 30 % of each half period (the settled tail)."""
+    t = out['t']
+    errors = []
+    for i in range(steps):
+        start = step_at + i * period / 2
+        tail = (t >= start + 0.7 * period / 2) & (t < start + period / 2)
+        errors.append(np.mean(np.abs(out['tau'][tail] - out['tau_d'][tail])))
+    return errors
+
+
+@pytest.mark.parametrize('braked', [True, False], ids=['braked', 'elastic'])
+def test_pd_adrc_steady_error_with_22nm_stiction_below_one_percent(braked):
+    period = 1.0
+    out = closed_loop('pd_adrc', braked=braked, period=period, step_at=0.05, duration=2.05)
+    errors = _tail_errors(out, 0.05, period, 4)
+    assert max(errors) < 0.01 * J4.static_friction  # 0.22 Nm
+    # ...with the friction really there: open loop (u = tau_d) the motor sticks far off.
+    rig = SingleJointRig(J4, braked=braked, sensor_noise=0.0)
+    rig.reset(5.0)
+    open_loop = rig.run(lambda tau, vm, tau_d: tau_d, lambda t: 25.0, 0.5)
+    assert abs(open_loop['tau'][-1] - 25.0) > 5.0

@@ -1,0 +1,224 @@
+"""ArmHardware: parameters, sensors at rest against the rigid-body gravity, long-run
+boundedness, determinism, brakes, bus faults and the sensor models."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from ecat_arm_core.arm_world import ToolSpec, default_urdf, urdf_with_tool
+from ecat_arm_core.hardware import (
+    HARDWARE_PARAMETERS,
+    JOINTS,
+    ArmHardware,
+    HardwareState,
+    resolve_parameters,
+)
+
+ALL = np.ones(7, dtype=bool)
+
+
+def _run(hw: ArmHardware, commands: np.ndarray, received: np.ndarray = ALL
+         ) -> list[HardwareState]:
+    states = []
+    for command in commands:
+        hw.step(command, received)
+        states.append(hw.state())
+    return states
+
+
+def test_parameters_carry_the_design_defaults_with_ranges():
+    specs = {s.name: s for s in HARDWARE_PARAMETERS}
+    for name in ('urdf', 'environment.type', 'environment.stiffness', 'environment.damping',
+                 'cycle_time', 'mode', 'seed', 'braked_joints', 'watchdog_timeout',
+                 'auto_enable', 'encoder_resolution', 'torque_sensor_resolution',
+                 'initial_positions', 'fault.frame_loss', 'fault.extra_sensor_noise',
+                 'fault.dropout_joint', 'fault.dropout_time'):
+        assert name in specs, name
+    for field in ('rotor_inertia', 'motor_damping', 'stiffness', 'coulomb_friction',
+                  'static_friction', 'stribeck_velocity', 'viscous_friction', 'torque_limit',
+                  'sensor_noise', 'joint_damping', 'sensor_bias', 'urdf_joint'):
+        assert all(f'{joint}.{field}' in specs for joint in JOINTS), field
+    assert specs['joint4.static_friction'].default == 22.0
+    assert specs['joint1.stiffness'].default == 2.0e4
+    assert specs['joint6.rotor_inertia'].default == 0.17
+    assert specs['joint5.sensor_noise'].default == 0.05
+    assert specs['cycle_time'].low == 0.00025 and specs['cycle_time'].high == 0.004
+    for spec in HARDWARE_PARAMETERS:
+        if spec.kind in (int, float):
+            assert spec.low is not None and spec.high is not None, spec.name
+
+
+@pytest.mark.parametrize('params, message', [
+    ({'joint4.static_fiction': 1.0}, 'unknown parameter'),
+    ({'joint4.stiffness': -5.0}, 'below its range'),
+    ({'joint4.static_friction': 10.0}, 'below joint4.coulomb_friction'),
+    ({'environment.type': 'sand'}, 'must be one of'),
+    ({'braked_joints': ['joint9']}, 'items must be among'),
+    ({'initial_positions': [0.0] * 6}, 'must have 7 values'),
+    ({'cycle_time': 0.004, 'watchdog_timeout': 0.005}, 'at least two cycles'),
+])
+def test_bad_parameters_are_refused_with_a_reason(params, message):
+    with pytest.raises(ValueError, match=message):
+        resolve_parameters(params)
+
+
+def test_sensed_torques_at_rest_are_the_gravity_torques():
+    """Drives enabled, commands = gravity + offsets below F_s: the rotors stick, friction takes
+    the offsets and the torque sensors read the gravity load, here checked against PyBullet's
+    inverse dynamics and Pinocchio's RNEA on the same URDF with the tool."""
+    hw = ArmHardware({'seed': 4})
+    gravity = hw.world.gravity_torques()
+    static = np.array([hw.parameters[f'{j}.static_friction'] for j in JOINTS])
+    offsets = 0.5 * static * np.array([1, -1, 1, -1, 1, -1, 1])
+    states = _run(hw, np.tile(gravity + offsets, (300, 1)))
+    tail = states[-100:]
+    q = tail[-1].q
+    sensed = np.mean([s.tau for s in tail], axis=0)
+    assert np.all([np.all(s.vm == 0.0) for s in tail])
+    np.testing.assert_allclose(sensed, hw.world.gravity_torques(q), rtol=0.01, atol=0.05)
+    model = pin.buildModelFromXML(urdf_with_tool(default_urdf(), ToolSpec())[0])
+    rnea = pin.rnea(model, model.createData(), q, np.zeros(7), np.zeros(7))
+    np.testing.assert_allclose(sensed, rnea, rtol=0.01, atol=0.05)
+    assert np.abs(gravity).max() > 30.0  # a real load: joint 2 carries the arm
+    # Friction reacts to exactly the offset the command adds (to the per-mille command step).
+    step = np.array([hw.parameters[f'{j}.torque_limit'] for j in JOINTS]) / 1000.0
+    assert np.all(np.abs(tail[-1].friction - offsets) <= step + 0.05)
+    hw.close()
+
+
+@pytest.mark.slow
+def test_zero_motor_torque_stays_bounded_for_60_simulated_seconds():
+    """Brakes open, zero torque, gravity on: the arm collapses onto its joint limits and comes
+    to rest; nothing diverges. Run at the longest bus cycle (4 ms) to keep it cheap; the link
+    step stays 0.5 ms."""
+    hw = ArmHardware({'cycle_time': 0.004, 'seed': 1})
+    lower = np.array([-2.967, -2.094, -2.967, -2.094, -2.967, -2.094, -3.054])
+    zero = np.zeros(7)
+    peak_speed = 0.0
+    peak_torque = 0.0
+    for _ in range(15000):  # 60 s
+        hw.step(zero, ALL)
+        state = hw.state()
+        peak_speed = max(peak_speed, float(np.abs(state.dq).max()))
+        peak_torque = max(peak_torque, float(np.abs(state.tau).max()))
+    assert state.t == pytest.approx(60.0)
+    assert all(d['state'] == 'Operation enabled' for d in hw.diagnostics())
+    assert np.all(np.isfinite(state.q)) and np.all(np.abs(state.q) <= -lower + 0.01)
+    assert peak_speed < 5.0
+    assert peak_torque < 2.0 * 320.0  # the spring's reaction when joint 2 hits its limit
+    assert np.abs(state.dq).max() < 1e-3  # at rest at the end
+    hw.close()
+
+
+def test_same_seed_gives_identical_state_streams_and_another_seed_differs():
+    params = {'seed': 11, 'fault.frame_loss': 0.05, 'environment.type': 'elastic'}
+    t = np.arange(300) * 1e-3
+    base = ArmHardware(params)
+    commands = base.world.gravity_torques() + 8.0 * np.sin(2 * np.pi * 3.0 * t)[:, None]
+    runs = []
+    for seed in (11, 11, 12):
+        hw = ArmHardware({**params, 'seed': seed})
+        runs.append([hw.state()] + _run(hw, commands))
+        runs[-1].append(hw.diagnostics())
+        hw.close()
+    base.close()
+    first, second, other = runs
+    for a, b in zip(first[:-1], second[:-1]):
+        for field in dataclasses.fields(HardwareState):
+            assert np.array_equal(getattr(a, field.name), getattr(b, field.name)), field.name
+    assert first[-1] == second[-1]
+    assert first[-1][0]['lost_frames'] > 0
+    assert any(not np.array_equal(a.tau, c.tau) for a, c in zip(first[:-1], other[:-1]))
+
+
+def test_braked_joints_hold_their_motors_and_are_not_waited_for():
+    braked = ['joint1', 'joint3', 'joint5', 'joint6', 'joint7']
+    hw = ArmHardware({'braked_joints': braked})
+    qm0 = hw.actuator.qm.copy()
+    mask = np.array([j in braked for j in JOINTS])
+    gravity = hw.world.gravity_torques()
+    states = _run(hw, np.tile(gravity, (300, 1)), received=~mask)  # braked ones never answer
+    np.testing.assert_array_equal(hw.actuator.qm[mask], qm0[mask])
+    np.testing.assert_array_equal(hw.commanded_joints(), ~mask)
+    diagnostics = hw.diagnostics()
+    assert [d['braked'] for d in diagnostics] == mask.tolist()
+    assert all(d['fault'] == '' and d['watchdog_trips'] == 0 for d in diagnostics)
+    assert np.all(states[-1].tau_m[mask] == 0.0)
+    hw.close()
+
+
+def test_enable_sequence_and_watchdog_fault_close_the_brake():
+    hw = ArmHardware({'auto_enable': False, 'watchdog_timeout': 0.02})
+    gravity = hw.world.gravity_torques()
+    _run(hw, np.tile(gravity, (5, 1)))
+    assert not hw.commanded_joints().any()
+    ok, _ = hw.enable()
+    assert ok
+    _run(hw, np.tile(gravity, (4, 1)))
+    assert hw.commanded_joints().all()
+    # Joint 3 goes silent: its watchdog trips after 20 ms and its brake locks the motor.
+    silent = ALL.copy()
+    silent[2] = False
+    _run(hw, np.tile(gravity, (30, 1)), received=silent)
+    joint3 = hw.diagnostics()[2]
+    assert joint3['fault'] == 'sync manager watchdog'
+    assert not hw.commanded_joints()[2]
+    held = hw.actuator.qm[2]
+    _run(hw, np.tile(gravity, (20, 1)))
+    assert hw.actuator.qm[2] == held
+    ok, _ = hw.enable()
+    assert not ok  # refused while faulted
+    assert hw.reset_faults()[0]
+    hw.close()
+
+
+def test_nan_command_faults_only_its_drive_and_limits_clamp():
+    hw = ArmHardware({})
+    gravity = hw.world.gravity_torques()
+    _run(hw, np.tile(gravity, (5, 1)))
+    command = gravity.copy()
+    command[4] = np.nan
+    command[5] = 1000.0  # joint 6 is rated 40 Nm
+    state = _run(hw, command[None, :])[-1]
+    diagnostics = hw.diagnostics()
+    assert diagnostics[4]['fault'] == 'non-finite target torque'
+    assert diagnostics[5]['clamped_commands'] == 1 and diagnostics[5]['fault'] == ''
+    assert state.tau_m[5] == pytest.approx(40.0)
+    assert all(d['fault'] == '' for i, d in enumerate(diagnostics) if i != 4)
+    hw.close()
+
+
+def test_sensor_noise_sigma_bias_and_encoder_quantisation():
+    hw = ArmHardware({'auto_enable': False, 'joint4.sensor_bias': 1.5,
+                      'fault.extra_sensor_noise': 0.05})
+    states = _run(hw, np.zeros((1500, 7)))
+    tau = np.array([s.tau for s in states])
+    truth = hw.actuator.tau_spring  # arm at rest on its springs, brakes closed
+    sigma = np.array([hw.parameters[f'{j}.sensor_noise'] for j in JOINTS])
+    np.testing.assert_allclose(tau.std(axis=0), np.hypot(sigma, 0.05), rtol=0.1)
+    assert tau[:, 3].mean() - truth[3] == pytest.approx(1.5, abs=0.01)
+    resolution = hw.parameters['torque_sensor_resolution']
+    np.testing.assert_allclose(tau / resolution, np.rint(tau / resolution), atol=1e-6)
+    # Motor velocity is the differenced encoder: whole increments per cycle.
+    hw.enable()
+    moving = _run(hw, np.tile(hw.world.gravity_torques() + 40.0, (50, 1)))
+    increment = 2 * np.pi / hw.parameters['encoder_resolution']
+    counts = np.array([s.vm for s in moving]) * hw.cycle_time / increment
+    np.testing.assert_allclose(counts, np.rint(counts), atol=1e-6)
+    assert np.abs(counts).max() > 100
+    hw.close()
+
+
+def test_dropout_drive_leaves_the_bus_at_its_time():
+    hw = ArmHardware({'fault.dropout_joint': 'joint2', 'fault.dropout_time': 0.05})
+    gravity = hw.world.gravity_torques()
+    _run(hw, np.tile(gravity, (40, 1)))
+    assert hw.diagnostics()[1]['fault'] == ''
+    _run(hw, np.tile(gravity, (20, 1)))
+    joint2 = hw.diagnostics()[1]
+    assert joint2['fault'] == 'drive dropped out' and joint2['working_counter'] == 0
+    assert not hw.reset_faults()[0]
+    hw.close()

@@ -8,17 +8,19 @@ from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 
 from ecat_arm.hardware_messages import HardwareEncoder
-from ecat_arm.joint_state_codec import JointStateCodec, LayoutMismatch, _padding
+from ecat_arm.joint_state_codec import JointStateCodec, LayoutMismatch, _layout
 
 NAMES = [f'joint{i}' for i in range(1, 8)]
 
 
 def _rclpy_bytes(msg) -> bytes:
-    """rclpy's serialization with its (uninitialised) alignment padding zeroed."""
+    """rclpy's serialization with its (uninitialised) alignment padding zeroed, stray bytes
+    after the message dropped."""
     blob = bytearray(serialize_message(msg))
-    for start, end in _padding(bytes(blob), len(msg.name)):
+    pads, length = _layout(bytes(blob), len(msg.name))
+    for start, end in pads:
         blob[start:end] = bytes(end - start)
-    return bytes(blob)
+    return bytes(blob[:length])
 
 
 def _msg(sec, nsec, names, position, velocity, effort, frame_id=''):
@@ -42,6 +44,7 @@ def test_one_joint_effort_only_layout() -> None:
     codec = JointStateCodec(['joint4'], with_position=False, with_velocity=False)
     data = codec.encode(3, 500, effort=[12.25])
     assert data == _rclpy_bytes(_msg(3, 500, ['joint4'], [], [], [12.25]))
+    assert len(data) == 60  # ... 4-byte effort count, 4 padding, one double
     assert deserialize_message(data, JointState).effort.tolist() == [12.25]
     sec, nsec, q, v, e = codec.decode_joint(data, 0)
     assert (sec, nsec, e) == (3, 500, 12.25) and math.isnan(q) and math.isnan(v)
@@ -98,7 +101,7 @@ def test_padding_is_ignored_when_reading_and_zero_when_writing() -> None:
     data = bytearray(serialize_message(_msg(1, 2, NAMES, [0.0] * 7, [1.0] * 7, [2.0] * 7)))
     # After the empty frame id (length at 12, one NUL at 16) bytes 17-19 are padding; joint1's
     # name (length at 24, 'joint1' NUL at 28-34) is followed by one padding byte, 35.
-    assert _padding(bytes(data), 7)[:2] == [(17, 20), (35, 36)]
+    assert _layout(bytes(data), 7)[0][:2] == [(17, 20), (35, 36)]
     for pad in (17, 18, 19, 35):
         data[pad] = 0x5A
     assert codec.decode_joint(bytes(data), 1)[3] == 1.0

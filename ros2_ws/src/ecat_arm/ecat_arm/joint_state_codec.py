@@ -28,10 +28,11 @@ class LayoutMismatch(ValueError):
     """A message whose names, frame id or array lengths differ from the codec's layout."""
 
 
-def _padding(blob: bytes, n_names: int) -> list[tuple[int, int]]:
+def _layout(blob: bytes, n_names: int) -> tuple[list[tuple[int, int]], int]:
     """(start, end) of the alignment padding in a serialized JointState (XCDR1: 4-byte strings
-    and counts, 8-byte doubles, aligned relative to the body after the 4-byte header). rclpy
-    leaves padding bytes uninitialised, so they are zeroed in templates and skipped in checks."""
+    and counts, 8-byte doubles, aligned relative to the body after the 4-byte header), and the
+    message's length. rclpy leaves padding bytes uninitialised and serialize_message may return
+    stray bytes after the message: templates zero the one and drop the other."""
     pads: list[tuple[int, int]] = []
     at = 4 + 8  # encapsulation header, stamp
 
@@ -60,9 +61,7 @@ def _padding(blob: bytes, n_names: int) -> list[tuple[int, int]]:
         if count:
             align(8)
             at += 8 * count
-    if at < len(blob):  # rclpy may hand out a buffer longer than the message
-        pads.append((at, len(blob)))
-    return pads
+    return pads, at
 
 
 def _find(blob: bytes, needle: bytes) -> int:
@@ -91,8 +90,9 @@ class JointStateCodec:
         msg.header.frame_id = frame_id
         msg.name = list(self.names)
         msg.position, msg.velocity, msg.effort = markers
-        template = bytearray(serialize_message(msg))
-        pads = _padding(bytes(template), n)
+        raw = serialize_message(msg)
+        pads, length = _layout(raw, n)
+        template = bytearray(raw[:length])
         for start, end in pads:
             template[start:end] = bytes(end - start)
         blob = bytes(template)

@@ -100,6 +100,8 @@ def test_torque_sensor_counts_at_configured_resolution():
 def test_quantize_generic_step_and_type():
     assert quantize([3.7, -3.7, 1e6], 2.0, np.int8).tolist() == [2, -2, 127]
     assert quantize([70000.0, -5.0], 1.0, np.uint16).tolist() == [65535, 0]
+    with pytest.raises(ValueError, match='process data integers'):
+        quantize([1.0], 1.0, np.int64)
 
 
 def test_image_layouts_are_packed_little_endian():

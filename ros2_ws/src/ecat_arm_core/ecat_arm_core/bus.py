@@ -95,7 +95,7 @@ _FAULTED = (State.FAULT_REACTION_ACTIVE, State.FAULT)
 
 
 def _check_array(name: str, value: ArrayLike, n: int, dtype: type = float) -> np.ndarray:
-    array = np.asarray(value, dtype=dtype)
+    array: np.ndarray = np.asarray(value, dtype=dtype)
     if array.shape != (n,):
         raise ValueError(f'{name} must have shape ({n},), got {array.shape}')
     return array

@@ -42,8 +42,9 @@ TXPDO_DTYPE: Final = np.dtype([
 
 PERMILLE: Final = 1000.0
 
-_INT_RANGE: Final = {dtype: (float(np.iinfo(dtype).min), float(np.iinfo(dtype).max))
-                     for dtype in (np.int8, np.int16, np.int32, np.uint16)}
+_INT_RANGE: Final[dict[type, tuple[float, float]]] = {
+    dtype: (float(np.iinfo(dtype).min), float(np.iinfo(dtype).max))
+    for dtype in (np.int8, np.int16, np.int32, np.uint16)}
 
 
 def quantize(value: ArrayLike, step: ArrayLike, dtype: type) -> np.ndarray:
@@ -51,6 +52,8 @@ def quantize(value: ArrayLike, step: ArrayLike, dtype: type) -> np.ndarray:
 
     ``+-inf`` saturate to the range ends; NaN has no integer value and raises ValueError.
     """
+    if dtype not in _INT_RANGE:
+        raise ValueError(f'process data integers are int8, int16, int32 or uint16, got {dtype}')
     step = np.asarray(step, dtype=float)
     low, high = _INT_RANGE[dtype]
     return _quantize(value, step, low * step, high * step, dtype)
@@ -121,10 +124,14 @@ class PdoScaling:
         self._torque_step.flags.writeable = False
         self._angle_step = 2.0 * math.pi / self.increments_per_rev
         # Saturation bounds in physical units, (low, high) per field.
-        self._torque_bounds = tuple(b * self._torque_step for b in _INT_RANGE[np.int16])
-        self._angle_bounds = tuple(b * self._angle_step for b in _INT_RANGE[np.int32])
-        self._sensor_bounds = tuple(b * self.torque_sensor_resolution
-                                    for b in _INT_RANGE[np.int32])
+        int16_low, int16_high = _INT_RANGE[np.int16]
+        int32_low, int32_high = _INT_RANGE[np.int32]
+        self._torque_low = int16_low * self._torque_step
+        self._torque_high = int16_high * self._torque_step
+        self._angle_low = int32_low * self._angle_step
+        self._angle_high = int32_high * self._angle_step
+        self._sensor_low = int32_low * self.torque_sensor_resolution
+        self._sensor_high = int32_high * self.torque_sensor_resolution
 
     @property
     def size(self) -> int:
@@ -143,7 +150,8 @@ class PdoScaling:
     def encode_torque(self, torque_nm: ArrayLike) -> np.ndarray:
         """Target torque 0x6071 / torque actual 0x6077: int16 per mille of rated torque
         (saturates at +-32767 = 32.767 x rated)."""
-        return _quantize(torque_nm, self._torque_step, *self._torque_bounds, np.int16)
+        return _quantize(torque_nm, self._torque_step, self._torque_low, self._torque_high,
+                         np.int16)
 
     def decode_torque(self, permille: ArrayLike) -> np.ndarray:
         """Torque in Nm from per mille (0x6071 or 0x6077)."""
@@ -151,7 +159,7 @@ class PdoScaling:
 
     def encode_angle(self, angle: ArrayLike) -> np.ndarray:
         """Position actual 0x6064 (rad) or velocity actual 0x606C (rad/s) to int32 increments."""
-        return _quantize(angle, self._angle_step, *self._angle_bounds, np.int32)
+        return _quantize(angle, self._angle_step, self._angle_low, self._angle_high, np.int32)
 
     def decode_angle(self, increments: ArrayLike) -> np.ndarray:
         """rad or rad/s from int32 increments."""
@@ -159,8 +167,8 @@ class PdoScaling:
 
     def encode_sensor_torque(self, torque_nm: ArrayLike) -> np.ndarray:
         """Joint torque sensor value, int32 counts of the sensor resolution."""
-        return _quantize(torque_nm, self.torque_sensor_resolution, *self._sensor_bounds,
-                         np.int32)
+        return _quantize(torque_nm, self.torque_sensor_resolution, self._sensor_low,
+                         self._sensor_high, np.int32)
 
     def decode_sensor_torque(self, counts: ArrayLike) -> np.ndarray:
         """Nm from joint torque sensor counts."""

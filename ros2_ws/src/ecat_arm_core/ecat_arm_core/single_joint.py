@@ -112,7 +112,7 @@ class SingleJointRig:
         self.actuator.reset(np.array([qm]))
         self._tau = tau
         self.t = 0.0
-        self._encoder = self._read_encoder()
+        self._encoder = self.encoder()
         self.v_m = 0.0
 
     @property
@@ -120,7 +120,8 @@ class SingleJointRig:
         """True joint (spring) torque at the end of the last cycle."""
         return self._tau
 
-    def _read_encoder(self) -> float:
+    def encoder(self) -> float:
+        """The motor encoder: motor position rounded to ``encoder_resolution``."""
         qm = float(self.actuator.qm[0])
         res = self.encoder_resolution
         return round(qm / res) * res if res > 0.0 else qm
@@ -147,7 +148,7 @@ class SingleJointRig:
                 self.q += dt * self.dq
         self._tau = float(self.actuator.tau_spring[0])
         self.t += self.h
-        encoder = self._read_encoder()
+        encoder = self.encoder()
         self.v_m = (encoder - self._encoder) / self.h
         self._encoder = encoder
 

@@ -1,0 +1,165 @@
+"""TorqueServo: its parameters, bumpless gain changes and switches, bad input, the config."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from ecat_arm_core.control.servo import (
+    CONTROLLERS,
+    SERVO_PARAMETERS,
+    TorqueServo,
+    servo_params_problem,
+)
+from ecat_arm_core.control.tuning import PlantKnowledge, default_gains
+from ecat_arm_core.parameters import spec_table
+from ecat_arm_core.single_joint import ACTUATORS, SingleJointRig
+
+H = 1e-3
+J4 = ACTUATORS['joint4']
+SPECS = spec_table(SERVO_PARAMETERS)
+CONFIG = Path(__file__).resolve().parents[2] / 'config' / 'servos.yaml'
+
+
+def params(controller='pd_adrc', **overrides):
+    p = default_gains(PlantKnowledge(J4.rotor_inertia, J4.stiffness, J4.tau_max, H))
+    p.update(joint='joint4', controller=controller, **overrides)
+    return p
+
+
+def test_every_gain_of_every_controller_is_a_parameter_with_a_valid_default():
+    for name in ('joint', 'controller', 'dm_hat', 'km_hat', 'tau_limit', 'kp', 'kd', 'w0', 'wc',
+                 'r0', 'h0', 'use_vff', 'adrc_w0', 'adrc_wc', 'K_T', 'D_S', 'M', 'K_P', 'K_D',
+                 'pid_kp', 'pid_ki', 'pid_kd', 'blend_time', 'use_dtau_d'):
+        assert name in SPECS
+        assert SPECS[name].check(SPECS[name].default) is None
+    assert SPECS['joint'].read_only
+    assert SPECS['controller'].choices == CONTROLLERS
+
+
+@pytest.mark.parametrize('name, value, reason', [
+    ('kp', float('nan'), 'finite'), ('w0', 0.0, 'below'), ('K_T', 1e3, 'above'),
+    ('controller', 'lqr', 'one of'), ('use_vff', 1, 'bool'), ('M', -1e-4, 'below')])
+def test_bad_values_are_refused_with_a_reason(name, value, reason):
+    assert reason in SPECS[name].check(value)
+    servo = TorqueServo(params(), H)
+    with pytest.raises(ValueError, match=reason):
+        servo.set_params({name: value})
+    assert servo.params[name] == params()[name]
+
+
+def test_filter_factor_below_cycle_time_is_refused():
+    assert 'h0' in servo_params_problem({'h0': 5e-4}, H)
+    with pytest.raises(ValueError, match='h0'):
+        TorqueServo(params(h0=5e-4), H)
+    servo = TorqueServo(params(), H)
+    with pytest.raises(ValueError, match='h0'):
+        servo.set_params({'h0': 5e-4})
+    with pytest.raises(ValueError, match='joint'):
+        servo.set_params({'joint': 'joint2'})
+
+
+def test_names_that_are_not_servo_parameters_are_ignored():
+    servo = TorqueServo({**params(), 'cycle_time': 0.001, 'state_timeout': 1.0}, H)
+    assert 'cycle_time' not in servo.params
+
+
+def rig_loop(servo, rig, reference, duration, on_step=None):
+    n = int(round(duration / H))
+    u = np.empty(n)
+    for k in range(n):
+        if on_step is not None:
+            on_step(k, servo)
+        tau_d = reference(rig.t)
+        u[k] = servo.step(rig.sensed_torque(), rig.v_m, tau_d)
+        rig.step(u[k])
+    return u
+
+
+def test_gain_change_takes_effect_at_the_next_step_without_a_bump():
+    rig = SingleJointRig(J4, braked=False)
+    servo = TorqueServo(params(), H)
+    rig.reset(5.0)
+    servo.reset(5.0, 0.0, 5.0)
+    change_at = 60  # in the middle of the rise, where the error is large
+
+    def change(k, s):
+        if k == change_at:
+            s.set_params({'kp': 3 * params()['kp'], 'w0': 600.0})
+    u = rig_loop(servo, rig, lambda t: 25.0 if t >= 0.01 else 5.0, 0.4, change)
+    steps = np.abs(np.diff(u))
+    before = np.max(steps[change_at - 20:change_at - 1])
+    assert steps[change_at - 1] <= before  # the change step repeats the output
+    assert np.max(steps[change_at:change_at + 20]) < 2.0 * before
+    assert servo.controller.gains.kp == pytest.approx(3 * params()['kp'])
+    assert servo.controller.eso.w0 == 600.0
+    # The new law is in charge once the blend is over.
+    assert abs(servo.offset) < 1e-6 * max(1.0, abs(u[-1]))
+    # Without the transfer the output would have jumped by Δkp*kap*e.
+    kap = params()['wc'] * J4.rotor_inertia
+    assert 2 * params()['kp'] * kap * 10.0 > 10 * before
+
+
+@pytest.mark.parametrize('target', [c for c in CONTROLLERS if c != 'pd_adrc'])
+def test_controller_switch_is_bumpless_and_the_new_law_tracks(target):
+    rig = SingleJointRig(J4, braked=False)
+    servo = TorqueServo(params(), H)
+    rig.reset(15.0)
+    servo.reset(15.0, 0.0, 15.0)
+    switch_at = 300
+
+    def switch(k, s):
+        if k == switch_at:
+            s.set_params({'controller': target})
+    u = rig_loop(servo, rig, lambda t: 15.0 + 2.0 * math.sin(2 * math.pi * t), 1.3, switch)
+    assert servo.controller.name == target
+    steps = np.abs(np.diff(u))
+    assert steps[switch_at - 1] < 0.5  # the switch step continues the previous output
+    # Afterwards no step beyond what the new law does anyway (its own noise ripple).
+    ordinary = np.max(steps[900:1250])
+    assert np.max(steps[switch_at:switch_at + 50]) < 1.5 * ordinary
+    tau_d = 15.0 + 2.0 * math.sin(2 * math.pi * rig.t)
+    assert abs(rig.tau - tau_d) < 1.5
+
+
+def test_non_finite_inputs_hold_the_last_output():
+    servo = TorqueServo(params(), H)
+    servo.reset(10.0, 0.0, 10.0)
+    u = [servo.step(10.0, 0.0, 12.0) for _ in range(5)]
+    for bad in (dict(tau=math.nan), dict(v_m=math.inf), dict(tau_d=-math.inf),
+                dict(v_ff=math.nan)):
+        args = dict(tau=10.0, v_m=0.0, tau_d=12.0, v_ff=0.0) | bad
+        assert servo.step(**args) == u[-1]
+    assert servo.rejected_samples == 4
+    assert math.isfinite(servo.step(10.0, 0.0, 12.0))
+
+
+def test_output_is_saturated_to_tau_limit():
+    servo = TorqueServo(params('dlr', tau_limit=30.0), H)
+    servo.reset(0.0, 0.0, 0.0)
+    outputs = [servo.step(0.0, 0.0, 100.0) for _ in range(50)]
+    assert max(outputs) == 30.0 and min(outputs) >= -30.0
+
+
+def test_first_step_without_reset_starts_from_the_sensed_torque():
+    servo = TorqueServo(params(), H)
+    assert servo.step(7.0, 0.0, 7.0) == 7.0
+
+
+def test_config_servos_yaml_holds_the_tuned_gains_for_every_joint():
+    config = yaml.safe_load(CONFIG.read_text())
+    assert sorted(config) == sorted(f'{j}_torque_servo' for j in ACTUATORS)
+    for joint, actuator in ACTUATORS.items():
+        values = config[f'{joint}_torque_servo']['ros__parameters']
+        assert values['joint'] == joint and values['controller'] == 'pd_adrc'
+        assert values['tau_limit'] == actuator.tau_max
+        expected = default_gains(PlantKnowledge(actuator.rotor_inertia, actuator.stiffness,
+                                                actuator.tau_max, H))
+        for name, value in expected.items():
+            assert values[name] == pytest.approx(value, rel=1e-5), (joint, name)
+        for name, value in values.items():
+            assert SPECS[name].check(value) is None
+        TorqueServo(values, H)

@@ -44,3 +44,30 @@ def write_torque_bag(bag_dir: Path, t: np.ndarray, reference: np.ndarray, sensed
             w.write(js, serialize_message(joint_state(ns, names, np.zeros(7), np.zeros(7), e_y)),
                     ns, ns)
     return bag_dir
+
+
+def write_polishing_bag(bag_dir: Path, t: np.ndarray, fz: np.ndarray, x: np.ndarray,
+                        x_ref: np.ndarray, experiment: dict,
+                        parameters: dict | None = None) -> Path:
+    """/ft_sensor/wrench force.z = fz, /impedance/pose x, /impedance/reference_pose x_r."""
+    from geometry_msgs.msg import PoseStamped, WrenchStamped
+    with Rosbag2McapWriter(bag_dir) as w:
+        ft = w.add_topic('/ft_sensor/wrench', 'geometry_msgs/msg/WrenchStamped')
+        pose = w.add_topic('/impedance/pose', 'geometry_msgs/msg/PoseStamped')
+        ref = w.add_topic('/impedance/reference_pose', 'geometry_msgs/msg/PoseStamped')
+        w.add_run_info(experiment=yaml.safe_dump(experiment),
+                       run_parameters=yaml.safe_dump(parameters or {}))
+        for tk, f, xk, xr in zip(t, fz, x, x_ref):
+            ns = int(round(tk * 1e9))
+            m = WrenchStamped()
+            m.header.stamp.sec, m.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+            m.wrench.force.z = float(f)
+            w.write(ft, serialize_message(m), ns, ns)
+            for channel, value in ((pose, xk), (ref, xr)):
+                p = PoseStamped()
+                p.header.stamp = m.header.stamp
+                p.pose.position.x = float(value)
+                p.pose.position.z = 0.3
+                p.pose.orientation.w = 1.0
+                w.write(channel, serialize_message(p), ns, ns)
+    return bag_dir

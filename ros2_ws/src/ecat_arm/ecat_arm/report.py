@@ -248,25 +248,27 @@ def metrics_document(runs: Sequence[RunReport]) -> dict[str, Any]:
                       **r.metrics} for r in runs]}
 
 
-def _cell(value: Any, digits: int = 2) -> str:
+def _cell(value: Any, digits: int, missing: str) -> str:
     if value is None:
-        return '∞'
+        return missing
     if isinstance(value, float):
         return f'{value:.{digits}f}'
     return str(value)
 
 
+# section: (title, [(key, column, digits, shown when missing)]); a step that never settles has
+# no settling time (∞, as in the paper's Table 1), a level never reached no rise time (–)
 _TABLES = {
     'step': ('Step response (Table 1)', [
-        ('rise_time_ms', 't_r [ms]', 1), ('overshoot_pct', 'M_p [%]', 1),
-        ('settling_time_ms', 't_s [ms]', 1), ('ess_nm', 'e_ss [Nm]', 3),
-        ('friction_reduction_pct', '1 - e_ss/F_s [%]', 2), ('n_steps', 'steps', 0)]),
+        ('rise_time_ms', 't_r [ms]', 1, '–'), ('overshoot_pct', 'M_p [%]', 1, '–'),
+        ('settling_time_ms', 't_s [ms]', 1, '∞'), ('ess_nm', 'e_ss [Nm]', 3, '–'),
+        ('friction_reduction_pct', '1 - e_ss/F_s [%]', 2, '–'), ('n_steps', 'steps', 0, '–')]),
     'tracking': ('Harmonic tracking (Fig. 11)', [
-        ('rms_nm', 'RMS error [Nm]', 3), ('lag_ms', 'lag [ms]', 1)]),
+        ('rms_nm', 'RMS error [Nm]', 3, '–'), ('lag_ms', 'lag [ms]', 1, '–')]),
     'polishing': ('Impedance control / polishing (Table 2)', [
-        ('fz_max_n', 'F_z max [N]', 2), ('fz_mean_n', 'F_z mean [N]', 2),
-        ('x_max_mm', 'x max [mm]', 2), ('x_mean_mm', 'x mean [mm]', 2),
-        ('vx_max_mms', 'v_x max [mm/s]', 2), ('vx_mean_mms', 'v_x mean [mm/s]', 2)]),
+        ('fz_max_n', 'F_z max [N]', 2, '–'), ('fz_mean_n', 'F_z mean [N]', 2, '–'),
+        ('x_max_mm', 'x max [mm]', 2, '–'), ('x_mean_mm', 'x mean [mm]', 2, '–'),
+        ('vx_max_mms', 'v_x max [mm/s]', 2, '–'), ('vx_mean_mms', 'v_x mean [mm/s]', 2, '–')]),
 }
 
 
@@ -285,7 +287,8 @@ def markdown(runs: Sequence[RunReport], figures: Sequence[str]) -> str:
                   '| experiment | controller | ' + ' | '.join(c[1] for c in columns) + ' |',
                   '|---|---|' + '---:|' * len(columns)]
         for r in rows:
-            cells = [_cell(r.metrics[section].get(key), digits) for key, _, digits in columns]
+            cells = [_cell(r.metrics[section].get(key), digits, missing)
+                     for key, _, digits, missing in columns]
             lines.append(f'| {r.name} | {r.label} | ' + ' | '.join(cells) + ' |')
     if figures:
         lines += ['', '## Figures', '']

@@ -68,6 +68,7 @@ class ExtendedStateObserver:
         self.b0 = b0
         h = self.h
         beta = math.exp(-w0 * h)
+        self.gains: tuple[float, ...]
         if self.order == 1:
             self.gains = (1.0 - beta ** 2, (1.0 - beta) ** 2 / h)
         else:
@@ -89,14 +90,14 @@ class ExtendedStateObserver:
         if self.order == 1:
             p0 = z[0] + h * (z[1] + bu)
             e = y - p0
-            l0, l1 = self.gains
+            l0, l1 = self.gains[0], self.gains[1]
             self.z = [p0 + l0 * e, z[1] + l1 * e]
         else:
             acc = z[2] + bu
             p0 = z[0] + h * z[1] + 0.5 * h * h * acc
             p1 = z[1] + h * acc
             e = y - p0
-            l0, l1, l2 = self.gains
+            l0, l1, l2 = self.gains[0], self.gains[1], self.gains[2]
             self.z = [p0 + l0 * e, p1 + l1 * e, z[2] + l2 * e]
         return self.z
 

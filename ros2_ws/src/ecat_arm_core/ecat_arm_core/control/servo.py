@@ -96,11 +96,18 @@ SERVO_PARAMETERS: tuple[ParamSpec, ...] = (
 _SPECS = spec_table(SERVO_PARAMETERS)
 
 
+def _num(values: Mapping[str, Value], name: str) -> float:
+    value = values[name]
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f'{name} must be a number, got {value!r}')
+    return float(value)
+
+
 def servo_params_problem(values: Mapping[str, Value], cycle_time: float) -> str | None:
     """What is wrong with a complete set of servo values as a whole (None: nothing):
     the checks one parameter at a time cannot make, e.g. ``h0 >= cycle_time``."""
-    h0 = values.get('h0', _SPECS['h0'].default)
-    if float(h0) < cycle_time * (1.0 - 1e-9):  # type: ignore[arg-type]
+    h0 = _num({'h0': _SPECS['h0'].default, **values}, 'h0')
+    if h0 < cycle_time * (1.0 - 1e-9):
         return f'h0={h0} must be at least the cycle time {cycle_time}'
     return None
 
@@ -121,26 +128,26 @@ def _build(name: str, p: Mapping[str, Value], h: float) -> TorqueController:
 
 
 def _pd_adrc_gains(p: Mapping[str, Value]) -> PdAdrcGains:
-    return PdAdrcGains(float(p['kp']), float(p['kd']), float(p['w0']), float(p['wc']),
-                       float(p['dm_hat']), bool(p['use_vff']))
+    return PdAdrcGains(_num(p, 'kp'), _num(p, 'kd'), _num(p, 'w0'), _num(p, 'wc'),
+                       _num(p, 'dm_hat'), bool(p['use_vff']))
 
 
 def _adrc_gains(p: Mapping[str, Value]) -> AdrcGains:
-    return AdrcGains(float(p['adrc_w0']), float(p['adrc_wc']), float(p['dm_hat']),
-                     float(p['km_hat']))
+    return AdrcGains(_num(p, 'adrc_w0'), _num(p, 'adrc_wc'), _num(p, 'dm_hat'),
+                     _num(p, 'km_hat'))
 
 
 def _dlr_gains(p: Mapping[str, Value]) -> DlrGains:
-    return DlrGains(float(p['K_T']), float(p['D_S']))
+    return DlrGains(_num(p, 'K_T'), _num(p, 'D_S'))
 
 
 def _tdc_gains(p: Mapping[str, Value]) -> TdcGains:
-    return TdcGains(float(p['M']), float(p['K_P']), float(p['K_D']))
+    return TdcGains(_num(p, 'M'), _num(p, 'K_P'), _num(p, 'K_D'))
 
 
 def _pid_gains(p: Mapping[str, Value]) -> PidGains:
-    return PidGains(float(p['pid_kp']), float(p['pid_ki']), float(p['pid_kd']),
-                    float(p['tau_limit']))
+    return PidGains(_num(p, 'pid_kp'), _num(p, 'pid_ki'), _num(p, 'pid_kd'),
+                    _num(p, 'tau_limit'))
 
 
 _GAINS = {'pd_adrc': _pd_adrc_gains, 'adrc': _adrc_gains, 'dlr': _dlr_gains,
@@ -163,9 +170,9 @@ class TorqueServo:
         values.update(self._checked(params))
         self._problem(values)
         self.params: dict[str, Value] = values
-        self.td = TrackingDifferentiator(cycle_time, float(values['r0']), float(values['h0']))
-        self.reference_td = TrackingDifferentiator(cycle_time, float(values['r0']),
-                                                   float(values['h0']))
+        self.td = TrackingDifferentiator(cycle_time, _num(values, 'r0'), _num(values, 'h0'))
+        self.reference_td = TrackingDifferentiator(cycle_time, _num(values, 'r0'),
+                                                   _num(values, 'h0'))
         self.controller = _build(str(values['controller']), values, cycle_time)
         self.u = 0.0
         self.offset = 0.0
@@ -194,10 +201,10 @@ class TorqueServo:
         reason = servo_params_problem(values, self.h)
         if reason:
             raise ValueError(reason)
-        _GAINS[str(values['controller'])](values).check()
+        _GAINS[str(values['controller'])](values).check()  # type: ignore[attr-defined]
 
     def _decay_factor(self, values: Mapping[str, Value]) -> float:
-        blend = float(values['blend_time'])  # type: ignore[arg-type]
+        blend = _num(values, 'blend_time')
         return math.exp(-self.h / blend) if blend > 0.0 else 0.0
 
     def set_params(self, changed: Mapping[str, Value]) -> None:
@@ -220,8 +227,8 @@ class TorqueServo:
         self.params.update(changed)
         p = self.params
         if 'r0' in changed or 'h0' in changed:
-            self.td.set_gains(float(p['r0']), float(p['h0']))
-            self.reference_td.set_gains(float(p['r0']), float(p['h0']))
+            self.td.set_gains(_num(p, 'r0'), _num(p, 'h0'))
+            self.reference_td.set_gains(_num(p, 'r0'), _num(p, 'h0'))
         if 'use_dtau_d' in changed:
             self._reference_started = False
         self._decay = self._decay_factor(p)
@@ -242,7 +249,7 @@ class TorqueServo:
         for name, value in (('tau', tau), ('v_m', v_m), ('u', u)):
             if not math.isfinite(value):
                 raise ValueError(f'reset: {name} must be finite, got {value}')
-        limit = float(self.params['tau_limit'])  # type: ignore[arg-type]
+        limit = _num(self.params, 'tau_limit')
         self.u = min(max(u, -limit), limit)
         self.offset = 0.0
         self.td.reset(tau)
@@ -292,6 +299,6 @@ class TorqueServo:
         else:
             self.offset *= self._decay
             u = u_law + self.offset
-        limit = float(p['tau_limit'])  # type: ignore[arg-type]
+        limit = _num(p, 'tau_limit')
         self.u = min(max(u, -limit), limit)
         return self.u

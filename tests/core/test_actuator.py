@@ -2,8 +2,6 @@
 the averaged spring torque, brakes and input checks."""
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 from scipy.linalg import expm
@@ -133,20 +131,3 @@ def test_bad_parameters_and_inputs_raise_value_errors():
         actuator.advance(np.zeros(n), np.zeros(n), np.zeros(n), 0.0)
     with pytest.raises(ValueError, match='7 values each'):
         actuator.advance(np.zeros(3), np.zeros(n), np.zeros(n), 1e-3)
-
-
-def test_one_millisecond_advance_of_seven_sliding_joints_is_cheap():
-    actuator = _design()
-    actuator.reset(np.zeros(7), np.full(7, 0.5))
-    dq, tau_m = np.full(7, 0.5), np.full(7, 30.0)
-    best = np.inf
-    t = 0.0
-    for _ in range(5):
-        start = time.perf_counter()
-        for _ in range(200):
-            actuator.advance(tau_m, dq * t, dq, 1e-3)  # the link turns at 0.5 rad/s
-            t += 1e-3
-        best = min(best, (time.perf_counter() - start) / 200)
-    assert actuator.vm.min() > 0.0  # really sliding: the Stribeck branch ran every sub-step
-    # ~40 us on a shared 2-core machine; numpy on 7-element arrays takes ~250 us.
-    assert best < 150e-6

@@ -38,6 +38,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.linalg import expm
 
 from ecat_arm_core.friction import StribeckFriction, _as_joint_array
@@ -82,7 +83,7 @@ class FlexibleJointActuator:
         self._step_key: tuple[float, int] | None = None
         self._constants: list[tuple[float, ...]] = []
 
-    def reset(self, qm: np.ndarray, vm: np.ndarray | None = None) -> None:
+    def reset(self, qm: ArrayLike, vm: ArrayLike | None = None) -> None:
         """Set the motor state (link-referred position, velocity); clears the torque outputs."""
         self.qm[:] = _as_joint_array('qm', qm, self.n)
         self.vm[:] = 0.0 if vm is None else _as_joint_array('vm', vm, self.n)
@@ -97,7 +98,7 @@ class FlexibleJointActuator:
         d = dt / count
         if self._step_key != (dt, count):
             friction = self.friction
-            constants = []
+            constants: list[tuple[float, ...]] = []
             for j in range(self.n):
                 dm = float(self.rotor_inertia[j])
                 km = float(self.stiffness[j])
@@ -119,8 +120,8 @@ class FlexibleJointActuator:
             self._step_key = (dt, count)
         return count, d, self._constants
 
-    def advance(self, tau_m: np.ndarray, q: np.ndarray, dq: np.ndarray, dt: float,
-                locked: np.ndarray | None = None) -> np.ndarray:
+    def advance(self, tau_m: ArrayLike, q: ArrayLike, dq: ArrayLike, dt: float,
+                locked: ArrayLike | None = None) -> np.ndarray:
         """Integrate the motor side over ``dt`` with the link moving as ``q + dq * t``.
 
         Returns the spring torque averaged over the interval (to apply to the link over it).

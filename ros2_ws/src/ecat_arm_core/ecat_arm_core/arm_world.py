@@ -12,8 +12,8 @@ Coupling. The joint springs are stiff against the light distal links (joint 7: K
 ``max_time_step`` (default 0.5 ms, 2 kHz) and, per link step, integrates the actuators over that
 step at >= 10 kHz with the link moving as ``q + dq t``, applying the spring torque averaged over
 the sub-steps. Measured against the same model at 20 kHz (PyBullet and actuators), 0.5 s after a
-5 Nm step on every joint of the free iiwa under gravity: ~1e-4 rad (1 kHz: unstable; 4 kHz:
-~5e-5 rad for twice the cost).
+5 Nm step on every joint of the free iiwa under gravity: 1.2e-4 rad with the design friction,
+1.2e-4 rad without (1 kHz: 0.06 and 0.56 rad; 4 kHz: 6e-5 rad for twice the cost).
 
 Tool and F/T sensor. The tool is appended to the URDF behind a fixed joint at the flange:
 ``flange_offset`` along the flange's z axis sits the sensor origin (sensor frame = flange axes),
@@ -40,6 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pybullet as p
+from numpy.typing import ArrayLike
 
 from ecat_arm_core.actuator import FlexibleJointActuator
 
@@ -272,19 +273,8 @@ class ArmWorld:
         q, dq = self._read_joints()
         return np.array(q), np.array(dq)
 
-    def step(self, tau: Sequence[float], time_step: float) -> None:
-        """Apply the joint torques ``tau`` (Nm) and integrate the links over ``time_step``."""
-        c = self._client
-        if time_step != self._time_step:
-            p.setTimeStep(time_step, physicsClientId=c)
-            self._time_step = time_step
-        p.setJointMotorControlArray(self._body, self._indices, p.TORQUE_CONTROL,
-                                    forces=tau, physicsClientId=c)
-        p.stepSimulation(physicsClientId=c)
-        self._joints_cache = None
-
-    def advance(self, actuator: FlexibleJointActuator, tau_m: np.ndarray, dt: float,
-                locked: np.ndarray | None = None) -> None:
+    def advance(self, actuator: FlexibleJointActuator, tau_m: ArrayLike, dt: float,
+                locked: ArrayLike | None = None) -> None:
         """Integrate actuators and links over ``dt`` under the motor torques ``tau_m``.
 
         ``ceil(dt / max_time_step)`` link steps; for each, the actuators advance with the link
@@ -310,47 +300,52 @@ class ArmWorld:
 
     # -- tool, contact, sensor ----------------------------------------------------------------
 
-    def _sensor_pose(self) -> tuple[np.ndarray, np.ndarray]:
+    def sensor_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """World position (3,) and rotation matrix (3, 3) of the F/T sensor frame."""
         state = p.getLinkState(self._body, self._tool_index, computeForwardKinematics=True,
                                physicsClientId=self._client)
         rotation = np.array(p.getMatrixFromQuaternion(state[5])).reshape(3, 3)
         return np.array(state[4]), rotation
 
-    def sensor_pose(self) -> tuple[np.ndarray, np.ndarray]:
-        """World position (3,) and rotation matrix (3, 3) of the F/T sensor frame."""
-        return self._sensor_pose()
-
     def tool_position(self) -> np.ndarray:
         """World position (3,) of the tool point: the wheel rim on the tool axis."""
-        origin, rotation = self._sensor_pose()
-        return origin + rotation[:, 2] * (self.tool.length + self.tool.wheel_radius)
-
-    def _contact_forces(self) -> list[tuple[np.ndarray, np.ndarray]]:
-        """(world point on the tool, force of the environment on the tool) per contact point."""
-        if self._surface < 0:
-            return []
-        points = p.getContactPoints(self._body, self._surface, self._tool_index, -1,
-                                    physicsClientId=self._client)
-        forces = []
-        for point in points:
-            # The normal on B points from the surface (B) to the tool (A); the friction
-            # directions are those of the friction on A (checked: it opposes the sliding).
-            force = (point[9] * np.asarray(point[7]) + point[10] * np.asarray(point[11])
-                     + point[12] * np.asarray(point[13]))
-            forces.append((np.asarray(point[5]), force))
-        return forces
+        return self.tool_readings()[1]
 
     def tool_readings(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(:meth:`wrench`, :meth:`tool_position`, :meth:`contact_force`) from one query."""
-        origin, rotation = self._sensor_pose()
-        force = np.zeros(3)
-        moment = np.zeros(3)
-        for point, f in self._contact_forces():
-            force += f
-            moment += np.cross(point - origin, f)
-        wrench = np.concatenate((rotation.T @ force, rotation.T @ moment))
-        tip = origin + rotation[:, 2] * (self.tool.length + self.tool.wheel_radius)
-        return wrench, tip, -force
+        """(:meth:`wrench`, :meth:`tool_position`, :meth:`contact_force`) from one query.
+
+        Plain-float arithmetic: it runs every bus cycle, and numpy on 3-vectors (np.cross in
+        particular) costs several times more than the PyBullet queries.
+        """
+        c = self._client
+        link = p.getLinkState(self._body, self._tool_index, computeForwardKinematics=True,
+                              physicsClientId=c)
+        ox, oy, oz = link[4]
+        r = p.getMatrixFromQuaternion(link[5])  # row-major 3x3, columns are the sensor axes
+        reach = self.tool.length + self.tool.wheel_radius
+        tip = np.array([ox + r[2] * reach, oy + r[5] * reach, oz + r[8] * reach])
+        fx = fy = fz = mx = my = mz = 0.0
+        if self._surface >= 0:
+            for point in p.getContactPoints(self._body, self._surface, self._tool_index, -1,
+                                            physicsClientId=c):
+                # Force of the surface (B) on the tool (A): the normal on B points to A, the
+                # friction directions are those of the friction on A (it opposes sliding).
+                normal, n_dir = point[9], point[7]
+                lat1, dir1, lat2, dir2 = point[10], point[11], point[12], point[13]
+                gx = normal * n_dir[0] + lat1 * dir1[0] + lat2 * dir2[0]
+                gy = normal * n_dir[1] + lat1 * dir1[1] + lat2 * dir2[1]
+                gz = normal * n_dir[2] + lat1 * dir1[2] + lat2 * dir2[2]
+                px, py, pz = point[5][0] - ox, point[5][1] - oy, point[5][2] - oz
+                fx += gx
+                fy += gy
+                fz += gz
+                mx += py * gz - pz * gy
+                my += pz * gx - px * gz
+                mz += px * gy - py * gx
+        wrench = np.array([r[0] * fx + r[3] * fy + r[6] * fz, r[1] * fx + r[4] * fy + r[7] * fz,
+                           r[2] * fx + r[5] * fy + r[8] * fz, r[0] * mx + r[3] * my + r[6] * mz,
+                           r[1] * mx + r[4] * my + r[7] * mz, r[2] * mx + r[5] * my + r[8] * mz])
+        return wrench, tip, np.array([-fx, -fy, -fz])
 
     def contact_force(self) -> np.ndarray:
         """Force (3,) the tool exerts on the environment, world frame (paper's F_e; pressing
@@ -370,12 +365,10 @@ class ArmWorld:
                                     physicsClientId=self._client)
         return max([0.0] + [-point[8] for point in points])
 
-    def gravity_torques(self, q: Sequence[float] | None = None) -> np.ndarray:
+    def gravity_torques(self, q: ArrayLike | None = None) -> np.ndarray:
         """g(q) of eq. (1) (Nm, shape (n,)) by PyBullet's inverse dynamics; q defaults to now."""
-        if q is None:
-            q = self.joint_state()[0]
         positions = np.zeros(self.n)
-        positions[self._dof_order] = np.asarray(q, dtype=float)
+        positions[self._dof_order] = self.joint_state()[0] if q is None else np.asarray(q, float)
         zero = [0.0] * self.n
         torques = p.calculateInverseDynamics(self._body, positions.tolist(), zero, zero,
                                              physicsClientId=self._client)

@@ -80,7 +80,7 @@ class FlexibleJointActuator:
         self.tau_spring = np.zeros(n)
         self.tau_friction = np.zeros(n)
         self._no_brakes = [False] * n
-        self._step_key: tuple[float, int] | None = None
+        self._step_key: tuple[float, int] | None = None  # (dt, sub-step count) cached
         self._constants: list[tuple[float, ...]] = []
 
     def reset(self, qm: ArrayLike, vm: ArrayLike | None = None) -> None:
@@ -94,30 +94,31 @@ class FlexibleJointActuator:
         """Sub-step count, sub-step d and per-joint constants for ``dt`` (cached for the last
         ``dt``): Km, Dj, F_c, F_s, F_s - F_c, 1/v_s, F_v, Dm, Bm + F_v and the exact sub-step
         ``Phi`` (p11, p12, p21, p22), ``Gamma`` (g1, g2)."""
+        if self._step_key is not None and self._step_key[0] == dt:
+            return self._step_key[1], dt / self._step_key[1], self._constants
         count = max(1, math.ceil(dt / self.substep - 1e-9))
         d = dt / count
-        if self._step_key != (dt, count):
-            friction = self.friction
-            constants: list[tuple[float, ...]] = []
-            for j in range(self.n):
-                dm = float(self.rotor_inertia[j])
-                km = float(self.stiffness[j])
-                dj = float(self.joint_damping[j])
-                fv = float(friction.viscous[j])
-                bm_fv = float(self.motor_damping[j]) + fv
-                augmented = np.array([[0.0, 1.0, 0.0],
-                                      [-km / dm, -(bm_fv + dj) / dm, 1.0 / dm],
-                                      [0.0, 0.0, 0.0]])
-                # Plain floats: numpy scalars would make the loop several times slower.
-                zoh = expm(augmented * d).tolist()
-                fc = float(friction.coulomb[j])
-                fs = float(friction.static[j])
-                constants.append((km, dj, fc, fs, fs - fc,
-                                  1.0 / float(friction.stribeck_velocity[j]), fv, dm, bm_fv,
-                                  zoh[0][0], zoh[0][1], zoh[1][0], zoh[1][1], zoh[0][2],
-                                  zoh[1][2]))
-            self._constants = constants
-            self._step_key = (dt, count)
+        friction = self.friction
+        constants: list[tuple[float, ...]] = []
+        for j in range(self.n):
+            dm = float(self.rotor_inertia[j])
+            km = float(self.stiffness[j])
+            dj = float(self.joint_damping[j])
+            fv = float(friction.viscous[j])
+            bm_fv = float(self.motor_damping[j]) + fv
+            augmented = np.array([[0.0, 1.0, 0.0],
+                                  [-km / dm, -(bm_fv + dj) / dm, 1.0 / dm],
+                                  [0.0, 0.0, 0.0]])
+            # Plain floats: numpy scalars would make the loop several times slower.
+            zoh = expm(augmented * d).tolist()
+            fc = float(friction.coulomb[j])
+            fs = float(friction.static[j])
+            constants.append((km, dj, fc, fs, fs - fc,
+                              1.0 / float(friction.stribeck_velocity[j]), fv, dm, bm_fv,
+                              zoh[0][0], zoh[0][1], zoh[1][0], zoh[1][1], zoh[0][2],
+                              zoh[1][2]))
+        self._constants = constants
+        self._step_key = (dt, count)
         return count, d, self._constants
 
     def advance(self, tau_m: ArrayLike, q: ArrayLike, dq: ArrayLike, dt: float,

@@ -343,9 +343,10 @@ class ArmHardware:
         # Encoder quantisation as the PDO scaling does it (rint of increments).
         q_link = np.rint(q_true / step) * step
         qm_true = actuator.qm
-        sensed = (actuator.tau_spring + self._sensor_bias
-                  + self._sensor_sigma * self._noise_rng.standard_normal(self.n))
-        ft_noise = self._ft_sigma * self._noise_rng.standard_normal(6)
+        # One draw per cycle: n joint torque sensors, then the six F/T channels.
+        noise = self._noise_rng.standard_normal(self.n + 6)
+        sensed = actuator.tau_spring + self._sensor_bias + self._sensor_sigma * noise[:self.n]
+        ft_noise = self._ft_sigma * noise[self.n:]
         # Differencing needs the previous quantised positions; at cycle 0 the arm is at rest.
         qm_q = np.rint(qm_true / step) * step
         previous_qm, previous_q = (qm_q, q_link) if self._previous is None else self._previous

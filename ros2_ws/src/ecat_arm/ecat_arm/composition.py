@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import signal
 import sys
+import time
 from typing import Any
 
 import rclpy
@@ -19,6 +20,9 @@ from ecat_arm import graph
 from ecat_arm.environment import apply_defaults
 from ecat_arm.lean_executor import LeanExecutor
 from ecat_arm_core.config import ConfigError, load_param_file
+
+
+DRAIN_TIME = 0.3
 
 
 def _interrupt(_signum: int, _frame: Any) -> None:
@@ -64,6 +68,10 @@ def main(argv: list[str] | None = None) -> int:
         else:
             executor.spin_until_future_complete(hardware.finished)
             code = int(hardware.finished.result() or 0) if hardware.finished.done() else 1
+            # Let the last cycle's messages reach the recorder before tearing down.
+            drain_until = time.monotonic() + DRAIN_TIME
+            while time.monotonic() < drain_until:
+                executor.spin_once(0.01)
     except ValueError as exc:
         print(f'error: {exc}', file=sys.stderr)
         code = 2

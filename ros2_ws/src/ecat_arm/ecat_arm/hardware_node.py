@@ -28,6 +28,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from rclpy.clock import Clock as RosClock
 from rclpy.clock_type import ClockType
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
@@ -224,7 +225,8 @@ class HardwareNode(Node):
                     self.latencies_us.append((time.monotonic() - self._published_at) * 1e6)
                 self._received[i] = True
                 return
-            if sec * 1_000_000_000 + nsec != self._t_ns or not self._started:
+            if sec * 1_000_000_000 + nsec != self._t_ns or not self._started \
+                    or self.finished.done():
                 return  # late answer to a frame already lost
             self._cmd[i] = effort
             self._received[i] = True
@@ -319,6 +321,10 @@ class HardwareNode(Node):
         return serve
 
     def close(self) -> None:
+        # Reliable delivery of the last cycle before the publishers go (recorders in other
+        # processes would otherwise miss it).
+        for pub in (*self._state_pubs, self._pub_diag):
+            pub.wait_for_all_acked(Duration(seconds=1.0))
         if self._hw is not None:
             self._hw.close()
 

@@ -144,8 +144,6 @@ def simulate(plan: RunPlan, *, progress: bool = False, record: bool = True) -> I
                            'deadline_misses': 0}
                     write(channels[DIAGNOSTICS], diagnostics_message(t_ns, drives, bus),
                           t_ns, t_ns)
-            if k == cycles:
-                break  # the graph's hardware publishes the last state, then stops
             sec, nsec = ns_to_stamp(t_ns)
             for s in servos:
                 u = s.step(float(state.tau[s.index]), float(state.vm[s.index]))
@@ -159,6 +157,8 @@ def simulate(plan: RunPlan, *, progress: bool = False, record: bool = True) -> I
                     for s in servos:
                         if s.joint in desired:
                             s.tau_d, s.v_ff = desired[s.joint]
+            if k == cycles:
+                break  # the graph answers the last state too, but the plant stops there
             hw.step(command, received)
             if progress and time.perf_counter() > next_report:
                 next_report += 1.0

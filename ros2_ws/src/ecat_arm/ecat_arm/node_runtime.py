@@ -1,7 +1,7 @@
 """What every ecat_arm node process shares: QoS of the graph's topics and the ``main`` loop.
 
-``run_node`` is the body of each node's ``main(args)``, as in demo_nodes_py: ``with
-rclpy.init(args=args):``, spin on the project's :class:`LeanExecutor` until the node says it is
+``run_node`` is the body of each node's ``main(args)``, as in demo_nodes_py: initialise rclpy
+with the node's arguments, spin on the project's :class:`LeanExecutor` until the node says it is
 finished (``node.finished``, a Future) or the process is stopped, and exit cleanly on Ctrl-C,
 SIGTERM and external shutdown. A bad parameter or config found at start-up is one line on stderr
 and exit code 2, never a traceback.
@@ -35,30 +35,33 @@ def run_node(factory: Callable[[], Any], args: list[str] | None = None) -> int:
     apply_defaults()
     signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
     code = 0
+    # Jazzy's rclpy.init is not a context manager yet (it is from Kilted on): try/finally.
+    rclpy.init(args=args)
     try:
-        with rclpy.init(args=args):
-            try:
-                node = factory()
-            except ValueError as exc:
-                print(f'error: {exc}', file=sys.stderr)
-                return 2
-            executor = LeanExecutor()
-            executor.add_node(node)
-            try:
-                finished = getattr(node, 'finished', None)
-                if finished is not None:
-                    executor.spin_until_future_complete(finished)
-                    code = int(finished.result() or 0) if finished.done() else 0
-                else:
-                    executor.spin()
-            except (KeyboardInterrupt, ExternalShutdownException):
-                pass
-            finally:
-                close = getattr(node, 'close', None)
-                if close is not None:
-                    close()
-                executor.shutdown()
-                node.destroy_node()
+        try:
+            node = factory()
+        except ValueError as exc:
+            print(f'error: {exc}', file=sys.stderr)
+            return 2
+        executor = LeanExecutor()
+        executor.add_node(node)
+        try:
+            finished = getattr(node, 'finished', None)
+            if finished is not None:
+                executor.spin_until_future_complete(finished)
+                code = int(finished.result() or 0) if finished.done() else 0
+            else:
+                executor.spin()
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        finally:
+            close = getattr(node, 'close', None)
+            if close is not None:
+                close()
+            executor.shutdown()
+            node.destroy_node()
     except KeyboardInterrupt:
         pass
+    finally:
+        rclpy.try_shutdown()
     return code

@@ -19,6 +19,7 @@ from typing import Any
 
 from rclpy.clock import Clock as RosClock
 from rclpy.clock_type import ClockType
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
@@ -26,7 +27,7 @@ from sensor_msgs.msg import JointState
 from ecat_arm.joint_state_codec import JointStateCodec, LayoutMismatch
 from ecat_arm.node_runtime import STATE_QOS, run_node
 from ecat_arm.parameter_binding import ParameterBinding
-from ecat_arm_core.control.servo import SERVO_PARAMETERS, TorqueServo
+from ecat_arm_core.control.servo import SERVO_PARAMETERS, TorqueServo, servo_params_problem
 from ecat_arm_core.parameters import ParamSpec, Value
 
 NODE_PARAMETERS: tuple[ParamSpec, ...] = (
@@ -77,7 +78,8 @@ class TorqueServoNode(Node):
     def __init__(self, node_name: str = 'torque_servo', **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
         self._servo: TorqueServo | None = None
-        self.params = ParameterBinding(self, PARAMETERS, on_change=self._on_params)
+        self.params = ParameterBinding(self, PARAMETERS, on_change=self._on_params,
+                                       validate_extra=self._refusal)
         p = self.params.values
         joint = str(p['joint'])
         if joint not in JOINTS:
@@ -107,6 +109,11 @@ class TorqueServoNode(Node):
         self._stale = False
         self.create_timer(0.1, self._check_stale,
                           clock=RosClock(clock_type=ClockType.STEADY_TIME))
+
+    @staticmethod
+    def _refusal(proposed: dict[str, Value]) -> str | None:
+        """Refuse combinations the servo cannot run (e.g. h0 below the cycle time)."""
+        return servo_params_problem(proposed, float(proposed['cycle_time']))
 
     def _on_params(self, changed: dict[str, Value]) -> None:
         if self._servo is not None:
@@ -164,6 +171,9 @@ class TorqueServoNode(Node):
         self._answered_t = t
         sec, nsec = divmod(t, 1_000_000_000)
         self._pub.publish(self._cmd_codec.encode(sec, nsec, effort=(u,)))
+
+    def close(self) -> None:
+        self._pub.wait_for_all_acked(Duration(seconds=1.0))
 
     def _use_desired(self, entry: tuple[float | None, float]) -> None:
         if entry[0] is not None:  # a message that does not name this joint: hold

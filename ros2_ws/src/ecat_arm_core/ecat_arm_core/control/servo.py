@@ -249,14 +249,21 @@ class TorqueServo:
         for name, value in (('tau', tau), ('v_m', v_m), ('u', u)):
             if not math.isfinite(value):
                 raise ValueError(f'reset: {name} must be finite, got {value}')
-        limit = _num(self.params, 'tau_limit')
-        self.u = min(max(u, -limit), limit)
+        self.u = u
+        self._held()
         self.offset = 0.0
         self.td.reset(tau)
         self._reference_started = False
         self.controller.reset(ServoInputs(tau, tau, 0.0, 0.0, v_m, tau, 0.0, 0.0, 0.0, self.u))
         self._started = True
         self._transfer = True
+
+    def _held(self) -> float:
+        """The last output, within the torque limit in force (a lowered limit, even one not
+        applied yet, holds)."""
+        limit = _num({**self.params, **self._pending}, 'tau_limit')
+        self.u = min(max(self.u, -limit), limit)
+        return self.u
 
     def step(self, tau: float, v_m: float, tau_d: float, v_ff: float = 0.0) -> float:
         """One cycle: sensed joint torque ``tau`` (torque sensor), motor velocity ``v_m``
@@ -266,7 +273,7 @@ class TorqueServo:
         if not (math.isfinite(tau) and math.isfinite(v_m) and math.isfinite(tau_d)
                 and math.isfinite(v_ff)):
             self.rejected_samples += 1
-            return self.u
+            return self._held()
         if not self._started:
             self.reset(tau, v_m, tau)
         p = self.params
@@ -290,7 +297,7 @@ class TorqueServo:
             self.rejected_samples += 1
             self.controller.reset(inputs)
             self._transfer = True
-            return self.u
+            return self._held()
         if self._transfer:
             delta = self.u - u_law
             self.offset = self.controller.transfer(delta)

@@ -26,8 +26,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--topics', nargs='+', metavar='T', help='replay only these topics')
     p.add_argument('--clock-rate', type=float, default=100.0,
                    help='Hz of bag time at which /clock is published when the bag has none')
-    p.add_argument('--delay', type=float, default=0.5,
-                   help='seconds to wait after creating the publishers (discovery)')
+    p.add_argument('--wait', type=float, default=0.5,
+                   help='seconds to wait for discovery: playing starts as soon as every topic '
+                        'has a subscriber, or when they are over (default 0.5)')
 
 
 def qos_from_offers(offers: list[dict[str, Any]]) -> Any:
@@ -74,8 +75,8 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f'--rate must be positive, got {args.rate}')
     if not args.clock_rate > 0:
         raise UsageError(f'--clock-rate must be positive, got {args.clock_rate}')
-    if args.delay < 0:
-        raise UsageError(f'--delay must not be negative, got {args.delay}')
+    if args.wait < 0:
+        raise UsageError(f'--wait must not be negative, got {args.wait}')
     from ecat_arm.bag import BagReader
     try:
         reader = BagReader(args.bag)
@@ -92,27 +93,35 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f'{args.bag}: no messages on {", ".join(selected)}')
 
     import rclpy
+    from rclpy.duration import Duration
     from rosgraph_msgs.msg import Clock
 
     from ecat_arm.recorder_node import message_class
 
-    with rclpy.init():
-        node = rclpy.create_node('replay')
-        try:
-            publishers = {t: node.create_publisher(message_class(topics[t].type), t,
-                                                   qos_from_offers(topics[t].offered_qos))
-                          for t in selected}
-            own_clock = None
-            if CLOCK_TOPIC not in selected:
-                own_clock = node.create_publisher(Clock, CLOCK_TOPIC, 10)
-            time.sleep(args.delay)
-            clock_step = int(1e9 / args.clock_rate)
-            while True:
-                _play(messages, publishers, own_clock, args.rate, clock_step)
-                if not args.loop:
-                    break
-        finally:
-            node.destroy_node()
+    rclpy.init()  # Jazzy's rclpy.init is no context manager
+    node = rclpy.create_node('replay')
+    try:
+        publishers = {t: node.create_publisher(message_class(topics[t].type), t,
+                                               qos_from_offers(topics[t].offered_qos))
+                      for t in selected}
+        own_clock = None
+        if CLOCK_TOPIC not in selected:
+            own_clock = node.create_publisher(Clock, CLOCK_TOPIC, 10)
+        waiting = [*publishers.values(), *([own_clock] if own_clock is not None else [])]
+        deadline = time.monotonic() + args.wait
+        while (time.monotonic() < deadline
+               and not all(p.get_subscription_count() for p in waiting)):
+            time.sleep(0.02)
+        clock_step = int(1e9 / args.clock_rate)
+        while True:
+            _play(messages, publishers, own_clock, args.rate, clock_step)
+            if not args.loop:
+                break
+        for publisher in publishers.values():  # let reliable readers get the tail before exit
+            publisher.wait_for_all_acked(Duration(seconds=2))
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
     return 0
 
 

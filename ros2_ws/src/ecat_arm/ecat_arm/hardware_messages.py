@@ -52,6 +52,11 @@ class _WrenchCodec:
         self._at = blob.find(_SIX.pack(*marks))
         if self._at < 0:
             raise RuntimeError('cannot locate the wrench in its serialization')
+        # Zero rclpy's uninitialised alignment padding before the numbers, drop stray bytes
+        # after them: equal wrenches are equal bytes in every process.
+        name_end = 16 + len(frame_id) + 1
+        self._buf[name_end:self._at] = bytes(self._at - name_end)
+        del self._buf[self._at + _SIX.size:]
 
     def encode(self, sec: int, nsec: int, wrench: Sequence[float]) -> bytes:
         struct.pack_into('<iI', self._buf, 4, sec, nsec)

@@ -14,19 +14,22 @@ the null-space posture. A task the active joints cannot perform from there (sing
 reference outside the workspace) is refused: the node logs why and ends with exit code 2.
 Gains, force and trajectory parameters are live (refused with a reason if they would make the
 reference unreachable); the URDF, tool, joint mask and task axes are fixed while running.
-``compute_us`` holds the time of the per-cycle computation of the last cycles.
+
+The work of one cycle is :class:`ImpedanceCycle`, free of ROS plumbing, so the in-process runner
+computes and serializes exactly what this node publishes.
 """
 from __future__ import annotations
 
 import time
 from collections import deque
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 import pinocchio as pin
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.task import Future
 from sensor_msgs.msg import JointState
 
@@ -46,6 +49,9 @@ from ecat_arm_core.parameters import ParamSpec, Value, joint_names
 
 PARAMETERS: tuple[ParamSpec, ...] = IMPEDANCE_PARAMETERS
 JOINTS = tuple(joint_names())
+DESIRED = '/desired_joint_torques'
+POSE = '/impedance/pose'
+REFERENCE_POSE = '/impedance/reference_pose'
 _WORLD = 'world'
 
 
@@ -59,75 +65,141 @@ def _set_pose(msg: PoseStamped, sec: int, nsec: int, position: np.ndarray,
     o.x, o.y, o.z, o.w = float(x), float(y), float(z), float(w)
 
 
-class ImpedanceNode(Node):
-    """The ``impedance`` node (see module docstring)."""
+class ImpedanceCycle:
+    """The impedance node's computation and messages for one cycle (see module docstring)."""
 
-    _pose_msg: PoseStamped
-    _ref_msg: PoseStamped
-    _pub_desired: Any
-    _pub_pose: Any
-    _pub_ref: Any
-
-    def __init__(self, **kwargs: Any) -> None:
-        super().__init__('impedance', **kwargs)
-        self._controller: CartesianImpedance | None = None
-        self._task: PolishingTask | None = None
-        self._origin: np.ndarray | None = None      # engage tool position
-        self._rotation0 = np.eye(3)
-        self._q0 = np.zeros(len(JOINTS))
-        self._t0_ns = 0
-        self._last_t: int | None = None
-        self.finished: Future = Future()
-        self.compute_us: deque[float] = deque(maxlen=10000)
-        self.params = ParameterBinding(self, PARAMETERS, on_change=self._on_params,
-                                       validate_extra=self._refusal)
-        values = self.params.values
-        assert self._controller is not None
-        self._active_names: list[str] = [JOINTS[i] for i in self._controller.active]
-        self._feedforward: bool = bool(values['velocity_feedforward'])
-        self._state_codec: JointStateCodec = JointStateCodec(JOINTS)
-        self._desired_codec: JointStateCodec = JointStateCodec(self._active_names,
-                                                               with_position=False)
-        self._zero_velocity: tuple[float, ...] = (0.0,) * len(self._active_names)
+    def __init__(self, values: Mapping[str, Value]) -> None:
+        self.values: dict[str, Value] = dict(values)
+        self.controller: CartesianImpedance = controller_from(self.values)
+        self.task: PolishingTask = task_from(self.values)
+        self.origin: np.ndarray | None = None      # engage tool position
+        self.rotation0 = np.eye(3)
+        self.q0 = np.zeros(len(JOINTS))
+        self.t0_ns = 0
+        self.active_names = [JOINTS[i] for i in self.controller.active]
+        self._feedforward = bool(self.values['velocity_feedforward'])
+        self._desired_codec = JointStateCodec(self.active_names, with_position=False)
+        self._zero_velocity = (0.0,) * len(self.active_names)
         self._pose_msg = PoseStamped()
         self._ref_msg = PoseStamped()
         self._pose_msg.header.frame_id = self._ref_msg.header.frame_id = _WORLD
-        self._pub_desired = self.create_publisher(JointState, '/desired_joint_torques', STATE_QOS)
-        self._pub_pose = self.create_publisher(PoseStamped, '/impedance/pose', STATE_QOS)
-        self._pub_ref = self.create_publisher(PoseStamped, '/impedance/reference_pose', STATE_QOS)
-        self.create_subscription(JointState, '/joint_states', self._on_joint_state, STATE_QOS,
-                                 raw=True)
+        self.compute_us: deque[float] = deque(maxlen=10000)
 
     # -- parameters ------------------------------------------------------------------------
-    def _refusal(self, proposed: dict[str, Value]) -> str | None:
+    def refusal(self, proposed: Mapping[str, Value]) -> str | None:
         """Reason to refuse a parameter set as a whole (mask, K, task, reachability)."""
         try:
-            if self._controller is None or \
-                    proposed['model_error'] != self._controller.model.model_error:
+            if proposed['model_error'] != self.controller.model.model_error:
                 controller = controller_from(proposed)
             else:
-                controller = self._controller
+                controller = self.controller
                 CartesianImpedance(controller.model, controller.active, controller.task_axes,
                                    gains_from(proposed))
             task = task_from(proposed)
-            if self._origin is not None:
-                check_reachable(controller.model, self._q0, controller.active,
-                                controller.task_axes, self._rotation0,
-                                task.waypoints(self._origin, float(proposed['stiffness'][2])))  # type: ignore[index]
+            if self.origin is not None:
+                stiffness_z = float(proposed['stiffness'][2])  # type: ignore[index]
+                check_reachable(controller.model, self.q0, controller.active,
+                                controller.task_axes, self.rotation0,
+                                task.waypoints(self.origin, stiffness_z))
         except ValueError as exc:
             return str(exc)
         return None
 
-    def _on_params(self, changed: dict[str, Value]) -> None:
-        values = self.params.values if self._controller is not None else changed
-        if self._controller is None or 'model_error' in changed:
-            controller = controller_from(values)
-            if self._controller is not None:
-                controller.set_posture(self._q0)
-            self._controller = controller
+    def apply(self, changed: Mapping[str, Value]) -> None:
+        """Take an accepted change (gains, force, trajectory) from the next cycle on."""
+        self.values.update(changed)
+        if 'model_error' in changed:
+            self.controller = controller_from(self.values)
+            self.controller.set_posture(self.q0)
         else:
-            self._controller.set_gains(gains_from(values))
-        self._task = task_from(values)
+            self.controller.set_gains(gains_from(self.values))
+        self.task = task_from(self.values)
+        self._feedforward = bool(self.values['velocity_feedforward'])
+
+    # -- the cycle ---------------------------------------------------------------------------
+    def engage(self, t_ns: int, q: np.ndarray) -> str:
+        """Start the task from this state; raises ValueError when it cannot be done from here.
+        Returns a line describing the engage pose."""
+        controller, task = self.controller, self.task
+        position, rotation = controller.model.tool_pose(q)
+        stiffness_z = float(self.values['stiffness'][2])  # type: ignore[index]
+        controller.check_controllable(q)
+        check_reachable(controller.model, q, controller.active, controller.task_axes,
+                        rotation, task.waypoints(position, stiffness_z))
+        self.origin, self.rotation0, self.q0, self.t0_ns = position, rotation, q.copy(), t_ns
+        controller.set_posture(q)
+        return (f'engaged at t={t_ns * 1e-9:.3f} s, tool at ({position[0]:.4f}, '
+                f'{position[1]:.4f}, {position[2]:.4f}) m, joints {", ".join(self.active_names)}')
+
+    def step(self, t_ns: int, q: np.ndarray, v: np.ndarray
+             ) -> list[tuple[str, bytes | PoseStamped, dict[str, tuple[float, float]]]]:
+        """This cycle's messages: (topic, serialized message or PoseStamped, {joint: (tau_d,
+        v_ff)} for the servos). The controller must be engaged."""
+        assert self.origin is not None
+        start = time.perf_counter()
+        controller = self.controller
+        stiffness_z = float(controller.gains.stiffness[2])
+        position_ref, twist_ref, accel_ref = self.task.reference(
+            (t_ns - self.t0_ns) * 1e-9, self.origin, stiffness_z)
+        state = controller.model.state(q, v)
+        tau = controller.torque(q, v, position_ref, self.rotation0, twist_ref, accel_ref, state)
+        self.compute_us.append((time.perf_counter() - start) * 1e6)
+        velocity = controller.velocity_reference if self._feedforward else self._zero_velocity
+        effort = tau[controller.active]
+        sec, nsec = divmod(t_ns, 1_000_000_000)
+        desired = self._desired_codec.encode(sec, nsec, velocity=velocity, effort=effort)
+        _set_pose(self._pose_msg, sec, nsec, state.position, state.rotation)
+        _set_pose(self._ref_msg, sec, nsec, position_ref, self.rotation0)
+        demand = {name: (float(effort[i]), float(velocity[i]))
+                  for i, name in enumerate(self.active_names)}
+        return [(DESIRED, desired, demand), (POSE, self._pose_msg, {}),
+                (REFERENCE_POSE, self._ref_msg, {})]
+
+    def serialized(self, t_ns: int, q: np.ndarray, v: np.ndarray
+                   ) -> list[tuple[str, bytes, dict[str, tuple[float, float]]]]:
+        """:meth:`step` with every message serialized (the in-process runner's form)."""
+        return [(topic, msg if isinstance(msg, bytes) else serialize_message(msg), demand)
+                for topic, msg, demand in self.step(t_ns, q, v)]
+
+
+class ImpedanceNode(Node):
+    """The ``impedance`` node (see module docstring)."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('impedance', **kwargs)
+        self._cycle: ImpedanceCycle | None = None
+        self._last_t: int | None = None
+        self.finished: Future = Future()
+        self.params = ParameterBinding(self, PARAMETERS, on_change=self._on_params,
+                                       validate_extra=self._refusal)
+        self._state_codec = JointStateCodec(JOINTS)
+        self._pubs = {DESIRED: self.create_publisher(JointState, DESIRED, STATE_QOS),
+                      POSE: self.create_publisher(PoseStamped, POSE, STATE_QOS),
+                      REFERENCE_POSE: self.create_publisher(PoseStamped, REFERENCE_POSE,
+                                                            STATE_QOS)}
+        self.create_subscription(JointState, '/joint_states', self._on_joint_state, STATE_QOS,
+                                 raw=True)
+
+    @property
+    def compute_us(self) -> deque[float]:
+        """Per-cycle computation times of the last cycles (µs)."""
+        return self._cycle.compute_us if self._cycle is not None else deque()
+
+    # -- parameters ------------------------------------------------------------------------
+    def _refusal(self, proposed: dict[str, Value]) -> str | None:
+        if self._cycle is None:
+            try:
+                ImpedanceCycle(proposed)
+            except ValueError as exc:
+                return str(exc)
+            return None
+        return self._cycle.refusal(proposed)
+
+    def _on_params(self, changed: dict[str, Value]) -> None:
+        if self._cycle is None:
+            self._cycle = ImpedanceCycle(changed)  # all values on the first call
+        else:
+            self._cycle.apply(changed)
 
     # -- the cycle ---------------------------------------------------------------------------
     def _read_state(self, data: bytes) -> tuple[int, int, np.ndarray, np.ndarray]:
@@ -145,26 +217,6 @@ class ImpedanceNode(Node):
             return (msg.header.stamp.sec, msg.header.stamp.nanosec,
                     np.array(msg.position)[idx], np.array(msg.velocity)[idx])
 
-    def _engage(self, t_ns: int, q: np.ndarray) -> bool:
-        controller, task = self._controller, self._task
-        assert controller is not None and task is not None
-        position, rotation = controller.model.tool_pose(q)
-        stiffness_z = float(self.params.values['stiffness'][2])  # type: ignore[index]
-        try:
-            controller.check_controllable(q)
-            check_reachable(controller.model, q, controller.active, controller.task_axes,
-                            rotation, task.waypoints(position, stiffness_z))
-        except ValueError as exc:
-            self.get_logger().error(f'refusing the task: {exc}')
-            self.finished.set_result(2)
-            return False
-        self._origin, self._rotation0, self._q0, self._t0_ns = position, rotation, q.copy(), t_ns
-        controller.set_posture(q)
-        self.get_logger().info(
-            f'engaged at t={t_ns * 1e-9:.3f} s, tool at ({position[0]:.4f}, {position[1]:.4f}, '
-            f'{position[2]:.4f}) m, joints {", ".join(self._active_names)}')
-        return True
-
     def _on_joint_state(self, data: bytes) -> None:
         if self.finished.done():
             return
@@ -177,25 +229,17 @@ class ImpedanceNode(Node):
         if t_ns == self._last_t:
             return  # one output per cycle
         self._last_t = t_ns
-        if self._origin is None and not self._engage(t_ns, q):
-            return
-        start = time.perf_counter()
-        controller, task = self._controller, self._task
-        assert controller is not None and task is not None and self._origin is not None
-        stiffness_z = float(controller.gains.stiffness[2])
-        position_ref, twist_ref, accel_ref = task.reference(
-            (t_ns - self._t0_ns) * 1e-9, self._origin, stiffness_z)
-        state = controller.model.state(q, v)
-        tau = controller.torque(q, v, position_ref, self._rotation0, twist_ref, accel_ref, state)
-        self.compute_us.append((time.perf_counter() - start) * 1e6)
-        velocity: Any = controller.velocity_reference if self._feedforward else \
-            self._zero_velocity
-        self._pub_desired.publish(self._desired_codec.encode(
-            sec, nsec, velocity=velocity, effort=tau[controller.active]))
-        _set_pose(self._pose_msg, sec, nsec, state.position, state.rotation)
-        _set_pose(self._ref_msg, sec, nsec, position_ref, self._rotation0)
-        self._pub_pose.publish(self._pose_msg)
-        self._pub_ref.publish(self._ref_msg)
+        cycle = self._cycle
+        assert cycle is not None
+        if cycle.origin is None:
+            try:
+                self.get_logger().info(cycle.engage(t_ns, q))
+            except ValueError as exc:
+                self.get_logger().error(f'refusing the task: {exc}')
+                self.finished.set_result(2)
+                return
+        for topic, msg, _demand in cycle.step(t_ns, q, v):
+            self._pubs[topic].publish(msg)
 
     def close(self) -> None:
         if self.compute_us:

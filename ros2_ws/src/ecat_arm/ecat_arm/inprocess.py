@@ -90,8 +90,15 @@ def _reference_source(params: dict[str, Any]) -> Source:
 
 
 def _impedance_source(params: dict[str, Any]) -> Source:
-    from ecat_arm.impedance_messages import ImpedanceCycle
-    return ImpedanceCycle(params).cycle
+    from ecat_arm.impedance_node import ImpedanceCycle
+    impedance = ImpedanceCycle(params)
+
+    def cycle(t_ns: int, state: Any) -> list[tuple[str, bytes, dict[str, tuple[float, float]]]]:
+        q, v = np.asarray(state.q, dtype=float), np.asarray(state.dq, dtype=float)
+        if impedance.origin is None:
+            impedance.engage(t_ns, q)  # ValueError: the task cannot be done from here
+        return impedance.serialized(t_ns, q, v)
+    return cycle
 
 
 SOURCES = {'reference': _reference_source, 'impedance': _impedance_source}

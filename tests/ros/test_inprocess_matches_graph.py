@@ -1,0 +1,47 @@
+"""The in-process runner gives bit-identical joint data to the lock-step graph (DESIGN.md §2):
+same plant, same controllers, same seed, same message bytes, no DDS."""
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from ecat_arm.bag.reader import BagReader
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+JOINT_TOPICS = ['/joint_states', '/motor_states', '/hardware/true_friction', '/ft_sensor/wrench']
+
+
+def _run(args: list[str], ros_env: dict[str, str], cwd: Path) -> None:
+    result = subprocess.run([sys.executable, '-m', 'ecat_arm.cli', 'run', *args], env=ros_env,
+                            cwd=cwd, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+
+
+def _by_stamp(reader: BagReader, topic: str) -> list[tuple[int, bytes]]:
+    _log, publish, data = reader.raw(topic)
+    return sorted(zip(publish.tolist(), data))
+
+
+@pytest.mark.parametrize('experiment, duration, servos', [
+    ('torque_step_elastic', '0.6', ['/joint4/motor_torque_command']),
+    ('polishing', '0.4', ['/joint2/motor_torque_command', '/joint4/motor_torque_command',
+                          '/joint6/motor_torque_command']),
+])
+def test_inprocess_bag_equals_graph_bag(experiment, duration, servos, ros_env, tmp_path) -> None:
+    common = [experiment, '--duration', duration, '--seed', '7']
+    _run([*common, '--bag', 'bags/graph'], ros_env, tmp_path)
+    _run([*common, '--bag', 'bags/inprocess', '--inprocess'], ros_env, tmp_path)
+    graph = BagReader(tmp_path / 'bags' / 'graph')
+    inproc = BagReader(tmp_path / 'bags' / 'inprocess')
+    cycles = round(float(duration) * 1000) + 1
+    for topic in [*JOINT_TOPICS, *servos, '/desired_joint_torques']:
+        a, b = _by_stamp(graph, topic), _by_stamp(inproc, topic)
+        assert len(a) == len(b) == cycles, topic
+        assert a == b, f'{topic}: first difference at cycle ' + str(
+            next(i for i, (x, y) in enumerate(zip(a, b)) if x != y))
+    # The plant really moved (the comparison is not of constant streams).
+    effort = graph.series('/joint_states')['effort']
+    assert abs(effort[-1] - effort[0]).max() > 1.0

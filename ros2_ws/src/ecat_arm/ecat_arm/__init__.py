@@ -1,1 +1,1 @@
-"""ecat_arm: ROS 2 nodes, launcher and command line of the emulated EtherCAT torque-controlled arm."""
+"""ecat_arm: ROS 2 nodes, launcher and CLI of the emulated EtherCAT torque-controlled arm."""

@@ -138,6 +138,20 @@ def test_polishing_reference_approaches_then_strokes_100mm():
     assert v[0] == pytest.approx(0.01)  # cruise 0.1 m / (12 s - 2 s)
 
 
+def _ideal_torques(world, tau, dt: float) -> None:
+    """Test double of perfect torque sources: tau straight onto the links of ArmWorld's arm
+    (no actuators), in link steps of the world's own length."""
+    import pybullet as p
+    steps = max(1, round(dt / world.max_time_step))
+    p.setTimeStep(dt / steps, physicsClientId=world._client)
+    world._time_step = dt / steps
+    for _ in range(steps):
+        p.setJointMotorControlArray(world._body, world._indices, p.TORQUE_CONTROL,
+                                    forces=list(map(float, tau)), physicsClientId=world._client)
+        p.stepSimulation(physicsClientId=world._client)
+    world._joints_cache = None
+
+
 def test_contact_force_on_elastic_surface_matches_fz_desired():
     arm_world = pytest.importorskip('ecat_arm_core.arm_world')
     world = arm_world.ArmWorld(environment='elastic', gap=0.002)
@@ -155,7 +169,7 @@ def test_contact_force_on_elastic_surface_matches_fz_desired():
         for k in range(2000):
             q, v = world.joint_state()
             p_r, twist, accel = task.reference(k * 1e-3, origin, 2000.0)
-            world.step(ctl.torque(q, v, p_r, r0, twist, accel), 1e-3)
+            _ideal_torques(world, ctl.torque(q, v, p_r, r0, twist, accel), 1e-3)
             forces.append(world.contact_force()[2])
     finally:
         world.close()

@@ -69,4 +69,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    # Run the imported module's main, not this __main__ copy's: the commands raise
+    # ecat_arm.cli.UsageError, which this copy's except clause would not catch.
+    from ecat_arm.cli import main as _package_main
+    sys.exit(_package_main())

@@ -92,6 +92,10 @@ def plan_run(experiment: str, *, controller: str | None = None, duration: float 
     params = resolve(exp, graph.specs_for, sets=sets, controller=controller, duration=duration,
                      seed=seed)
     hw = params['hardware']
+    urdf = str(hw.get('urdf', ''))
+    if urdf and not Path(urdf).is_file():
+        # Found here, not by the hardware process: nothing starts, no bag is created.
+        raise ConfigError(f'hardware.urdf: no such file: {urdf}')
     if realtime:
         hw['mode'] = 'realtime'
     lockstep = hw.get('mode', 'lockstep') == 'lockstep'

@@ -39,7 +39,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import pybullet as p
 from numpy.typing import ArrayLike
 
 from ecat_arm_core.actuator import FlexibleJointActuator
@@ -52,6 +51,31 @@ ENVIRONMENTS: dict[str, tuple[float, float] | None] = {
 }
 #: iiwa pose with the tool pointing straight down (q2 - q4 + q6 = -pi in the x-z plane); a
 #: positive joint-4 torque presses the tool onto a surface under it.
+
+def _import_pybullet():  # type: ignore[no-untyped-def]
+    """PyBullet prints its build time from C when imported: keep the command line's output
+    (one clear line on an error) free of it."""
+    import ctypes
+    import sys
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = os.dup(1), os.dup(2)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        os.dup2(devnull, 2)
+        import pybullet
+        ctypes.CDLL(None).fflush(None)
+    finally:
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for fd in (*saved, devnull):
+            os.close(fd)
+    return pybullet
+
+
+p = _import_pybullet()
+
 DEFAULT_INITIAL_POSITIONS = (0.0, -0.6, 0.0, 1.2, 0.0, -1.3416, 0.0)
 SENSOR_JOINT = 'ft_sensor_joint'
 TOOL_LINK = 'ft_tool'

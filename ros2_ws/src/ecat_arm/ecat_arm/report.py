@@ -16,7 +16,7 @@ stored with it (``node: ros__parameters: {...}``). Fields read from the experime
 ``tail_fraction``   torque_step: part of each step averaged for e_ss (default 0.5)
 ``frequency``       harmonic: reference frequency [Hz]; lag searched within ±0.5/frequency
                     (default ±1 s)
-``desired_force``   polishing: f_zd [N]; else ``impedance: force.fz_desired`` of the parameters
+``fz_desired``      polishing: f_zd [N]; else ``impedance: force.fz_desired`` of the parameters
 ``analysis_start``  s after the first sample from which metrics are taken (default: torque
                     kinds 0; polishing the start of the x stroke)
 ``analysis_end``    s after the first sample up to which metrics are taken (default: torque kinds
@@ -190,12 +190,12 @@ def _analyse_torque(reader: BagReader, run: RunReport, params: dict[str, Any],
 def _analyse_polishing(reader: BagReader, run: RunReport, params: dict[str, Any],
                        start: float | None, end: float | None, where: str) -> None:
     exp = run.experiment
-    desired = exp.get('desired_force')
+    desired = exp.get('fz_desired')
     if desired is None:
         desired = _parameter(params, 'impedance', 'force.fz_desired')
     if desired is None:
-        raise ValueError(f'{where}: polishing experiment needs desired_force (f_zd, N)')
-    fzd = _number(desired, 'desired_force', where)
+        raise ValueError(f'{where}: polishing experiment needs fz_desired (f_zd, N)')
+    fzd = _number(desired, 'fz_desired', where)
     wrench = reader.series(WRENCH)
     pose = reader.series(POSE)
     ref = reader.series(REFERENCE_POSE)

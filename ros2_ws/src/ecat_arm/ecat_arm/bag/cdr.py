@@ -18,9 +18,9 @@ that differ are parsed one by one. Decoding 10^5 JointStates takes well under a 
 from __future__ import annotations
 
 import struct
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from functools import cache
+from functools import cache, partial
 
 import numpy as np
 
@@ -145,13 +145,11 @@ def extract(data: Sequence[bytes],
     ``kind`` is 'joint_state', 'wrench' or 'pose'. An empty block in a message whose
     neighbours carry values (a JointState without velocity) reads as NaN. Raises ValueError when
     a message cannot be parsed, a block changes size or the joint names change."""
+    layout_of: Callable[[bytes], Layout]
     if kind == 'joint_state':
         layout_of = joint_state_layout
     elif kind in ('wrench', 'pose'):
-        width = 6 if kind == 'wrench' else 7
-
-        def layout_of(d: bytes) -> Layout:
-            return stamped_doubles_layout(d, width)
+        layout_of = partial(stamped_doubles_layout, count=6 if kind == 'wrench' else 7)
     else:
         raise ValueError(f'unknown message kind {kind!r}')
     n = len(data)
@@ -165,12 +163,10 @@ def extract(data: Sequence[bytes],
     lengths = np.fromiter((len(d) for d in data), dtype=np.int64, count=n)
     for length in np.unique(lengths):
         rows = np.flatnonzero(lengths == length)
-        head = data[rows[0]]
-        layout = layout_of(head)
-        matrix = np.frombuffer(b''.join(data[i] for i in rows), dtype=np.uint8).reshape(
+        layout = layout_of(data[int(rows[0])])
+        matrix = np.frombuffer(b''.join(data[int(i)] for i in rows), dtype=np.uint8).reshape(
             len(rows), int(length))
-        same = matrix[:, 0:2] == matrix[0, 0:2]
-        ok = same.all(axis=1)
+        ok = (matrix[:, 0:2] == matrix[0, 0:2]).all(axis=1)  # same encapsulation
         for a, b in layout.fixed:
             ok &= (matrix[:, a:b] == matrix[0, a:b]).all(axis=1)
         if not layout.little_endian:
@@ -183,7 +179,7 @@ def extract(data: Sequence[bytes],
                             + np.ascontiguousarray(sub[:, 8:12]).view('<u4')[:, 0])
             blocks_by_row.append((good, layout, sub))
         for i in rows[~ok]:
-            per_row[int(i)] = (layout_of(data[i]), data[i])
+            per_row[int(i)] = (layout_of(data[int(i)]), data[int(i)])
     # widths: the largest count seen per block; smaller non-empty counts are an error
     all_layouts = [lay for _, lay, _ in blocks_by_row] + [lay for lay, _ in per_row.values()]
     for lay in all_layouts:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import signal
 import sys
 import time
+from pathlib import Path
 from typing import Any
 
 import rclpy
@@ -20,7 +21,6 @@ from ecat_arm import graph
 from ecat_arm.environment import apply_defaults
 from ecat_arm.lean_executor import LeanExecutor
 from ecat_arm_core.config import ConfigError, load_param_file
-
 
 DRAIN_TIME = 0.3
 
@@ -49,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
     apply_defaults()
     signal.signal(signal.SIGTERM, _interrupt)
     try:
-        params = load_param_file(argv[0])
+        params = load_param_file(Path(argv[0]))
     except ConfigError as exc:
         print(f'error: {exc}', file=sys.stderr)
         return 2

@@ -9,7 +9,7 @@ force x, y, z in the world frame), ``/diagnostics`` (built on change / periodica
 from __future__ import annotations
 
 import struct
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -104,7 +104,7 @@ class DiagnosticsSchedule:
         return True
 
 
-def diagnostics_message(t_ns: int, drives: Sequence[dict], bus: dict[str, object]) -> bytes:
+def diagnostics_message(t_ns: int, drives: Sequence[dict], bus: Mapping[str, object]) -> bytes:
     """/diagnostics: one status per drive (ERROR with the cause when faulted) and the bus."""
     msg = DiagnosticArray()
     msg.header.stamp.sec, msg.header.stamp.nanosec = ns_to_stamp(t_ns)

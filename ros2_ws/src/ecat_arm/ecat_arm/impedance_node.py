@@ -147,7 +147,8 @@ class ImpedanceCycle:
         velocity = controller.velocity_reference if self._feedforward else self._zero_velocity
         effort = tau[controller.active]
         sec, nsec = divmod(t_ns, 1_000_000_000)
-        desired = self._desired_codec.encode(sec, nsec, velocity=velocity, effort=effort)
+        desired = self._desired_codec.encode(
+            sec, nsec, velocity=velocity, effort=effort)  # type: ignore[arg-type]
         _set_pose(self._pose_msg, sec, nsec, state.position, state.rotation)
         _set_pose(self._ref_msg, sec, nsec, position_ref, self.rotation0)
         demand = {name: (float(effort[i]), float(velocity[i]))

@@ -189,6 +189,7 @@ class _Bag:
 def _open_bag(plan: RunPlan, servos: list[_Servo]) -> _Bag:
     from ecat_arm.bag.writer import Rosbag2McapWriter
     rec = plan.params['recorder']
+    assert plan.bag_dir is not None
     writer = Rosbag2McapWriter(plan.bag_dir, flush_period=float(rec.get('flush_period', 1.0)))
     topics = dict(TOPIC_TYPES)
     for s in servos:

@@ -86,7 +86,7 @@ class LeanExecutor(Executor):
         self._timer_by_ptr = {t.handle.pointer: t for t in self._timers}
         self._srv_by_ptr = {s.handle.pointer: s for s in self._services}
         self._cli_by_ptr = {c.handle.pointer: c for c in self._clients}
-        with self._context.handle:
+        with self._context.handle:  # type: ignore[union-attr]
             self._fast_ws = _rclpy.WaitSet(len(self._subs), len(self._guards), len(self._timers),
                                            0, 0, 0, self._context.handle)
             n_events = sum(w.get_num_entities().num_events for w in self._waitables)

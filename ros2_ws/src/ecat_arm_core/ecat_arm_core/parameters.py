@@ -10,9 +10,12 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Union
+from typing import Any
 
-Value = Union[bool, int, float, str, list]
+# A parameter value: bool, int, float, str or a list of floats or strings. ParamSpec.check
+# guarantees the kind at run time; statically it is Any so that call sites can say
+# float(values['w0']) without a cast at every use.
+Value = Any
 
 
 @dataclass(frozen=True)

@@ -57,7 +57,8 @@ def run(args: argparse.Namespace) -> int:
     from rclpy.parameter_client import AsyncParameterClient
 
     node_name = args.node.lstrip('/')
-    with rclpy.init():
+    rclpy.init()  # Jazzy's init is not a context manager
+    try:
         node = rclpy.create_node('ecat_arm_param_client', start_parameter_services=False)
         try:
             client = AsyncParameterClient(node, node_name)
@@ -98,3 +99,5 @@ def run(args: argparse.Namespace) -> int:
             return 0
         finally:
             node.destroy_node()
+    finally:
+        rclpy.try_shutdown()

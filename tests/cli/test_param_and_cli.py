@@ -1,0 +1,77 @@
+"""`ecat-arm` argument handling and `ecat-arm param` against a running servo node."""
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+
+import pytest
+
+ECAT_ARM = [sys.executable, '-m', 'ecat_arm.cli']
+
+
+def _cli(args, env, timeout=60):
+    return subprocess.run([*ECAT_ARM, *args], env=env, capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def test_help_lists_every_subcommand(ros_env) -> None:
+    out = _cli(['--help'], ros_env)
+    assert out.returncode == 0
+    for name in ('run', 'bench', 'report', 'replay', 'param', 'perf', 'sweep'):
+        assert name in out.stdout
+
+
+@pytest.mark.parametrize('args, message', [
+    (['frobnicate'], 'invalid choice'),
+    (['run'], 'the following arguments are required'),
+    (['run', 'no_such_experiment'], 'unknown experiment'),
+    (['run', 'torque_step_rigid', '--set', 'hardware.joint4.static_friction=-3'], 'below'),
+    (['run', 'torque_step_rigid', '--set', 'joint9_torque_servo.w0=3'], 'not a node'),
+    (['run', 'torque_step_rigid', '--controller', 'lqr'], 'must be one of'),
+    (['run', 'torque_step_rigid', '--duration', '-1'], 'positive'),
+    (['param', 'get', 'joint4_torque_servo'], 'needs a parameter NAME'),
+])
+def test_bad_input_is_one_line_and_exit_2(args, message, ros_env, tmp_path) -> None:
+    out = subprocess.run([*ECAT_ARM, *args], env=ros_env, cwd=tmp_path, capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 2, out.stdout + out.stderr
+    assert message in out.stderr
+    assert 'Traceback' not in out.stderr and len(out.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / 'bags').exists()  # nothing half-written
+
+
+@pytest.mark.ros
+def test_param_list_get_set_and_refusals(ros_env, processes) -> None:
+    servo = subprocess.Popen(
+        [sys.executable, '-c', 'import sys; from ecat_arm.torque_servo_node import main; '
+         'sys.exit(main())', '--ros-args', '-r', '__node:=joint4_torque_servo',
+         '-p', 'joint:=joint4'], env=ros_env, stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    processes.append(servo)
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        out = _cli(['param', 'get', 'joint4_torque_servo', 'w0', '--timeout', '2'], ros_env)
+        if out.returncode == 0:
+            break
+    assert out.returncode == 0, out.stdout + out.stderr
+    default_w0 = float(out.stdout)
+    assert default_w0 > 0
+    listed = _cli(['param', 'list', 'joint4_torque_servo'], ros_env)
+    assert listed.returncode == 0 and 'controller:' in listed.stdout and 'kp:' in listed.stdout
+    ok = _cli(['param', 'set', 'joint4_torque_servo', 'w0', '400'], ros_env)  # int → double
+    assert ok.returncode == 0, ok.stdout + ok.stderr
+    assert float(_cli(['param', 'get', 'joint4_torque_servo', 'w0'], ros_env).stdout) == 400.0
+    for name, value, reason in (('w0', '-1', 'out of range'), ('w0', '.nan', 'value: nan'),
+                                ('controller', 'lqr', 'must be one of'),
+                                ('joint', 'joint2', 'read-only'),
+                                ('w0', 'fast', 'type')):
+        bad = _cli(['param', 'set', 'joint4_torque_servo', name, value], ros_env)
+        assert bad.returncode == 1, (name, value, bad.stdout)
+        assert 'refused' in bad.stdout and reason in bad.stdout.lower(), bad.stdout
+    assert float(_cli(['param', 'get', 'joint4_torque_servo', 'w0'], ros_env).stdout) == 400.0
+    assert servo.poll() is None  # the node keeps running
+    missing = _cli(['param', 'get', 'joint4_torque_servo', 'no_such'], ros_env)
+    assert missing.returncode == 1 and 'no parameter' in missing.stdout
+    absent = _cli(['param', 'list', 'ghost_node', '--timeout', '1'], ros_env)
+    assert absent.returncode == 1 and 'not running' in absent.stdout

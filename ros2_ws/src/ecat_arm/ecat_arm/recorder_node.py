@@ -23,6 +23,7 @@ from __future__ import annotations
 import collections
 import importlib
 import struct
+import sys
 import threading
 import time
 from typing import Any
@@ -262,11 +263,18 @@ class RecorderNode(Node):
             self._writer.close()
         except BagWriteError as exc:
             if not failed_before:
-                self.get_logger().error(str(exc))
+                self._say(str(exc), error=True)
             return
         counts = self._writer.topic_counts
-        self.get_logger().info(f'bag {self._writer.bag_dir}: {sum(counts.values())} messages '
-                               f'on {sum(1 for c in counts.values() if c)} topics')
+        self._say(f'bag {self._writer.bag_dir}: {sum(counts.values())} messages '
+                  f'on {sum(1 for c in counts.values() if c)} topics')
+
+    def _say(self, text: str, error: bool = False) -> None:
+        """Log, also after a shutdown of the context (when /rosout can no longer be used)."""
+        if self.context.ok():
+            (self.get_logger().error if error else self.get_logger().info)(text)
+        else:
+            print(f'[recorder] {text}', file=sys.stderr)
 
     def destroy_node(self) -> None:
         self.close()

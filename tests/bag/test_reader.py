@@ -75,6 +75,7 @@ def test_a_file_cut_anywhere_reads_a_prefix_of_the_messages(tmp_path):
     ('cut_in_header', 'cut off inside its header'),
     ('header_only', 'truncated MCAP file without one complete chunk'),
     ('empty_dir', r'not a bag directory \(0 .mcap files'),
+    ('damaged', 'unreadable MCAP file: McapError: message on unknown channel 7'),
 ])
 def test_bad_input_is_one_clear_line(tmp_path, case, message):
     path = tmp_path / case
@@ -88,6 +89,13 @@ def test_bad_input_is_one_clear_line(tmp_path, case, message):
         path.write_bytes(data[:40] if case == 'cut_in_header' else data[:200])
     elif case == 'empty_dir':
         path.mkdir()
+    elif case == 'damaged':
+        from mcap.writer import Writer
+        with path.open('wb') as f:
+            w = Writer(f)
+            w.start('ros2', 'test')
+            w.add_message(channel_id=7, log_time=0, data=b'', publish_time=0)
+            w.finish()
     with pytest.raises(ValueError, match=message) as info:
         BagReader(path)
     assert '\n' not in str(info.value) and str(path) in str(info.value)

@@ -7,7 +7,7 @@ Messages are kept raw; :meth:`BagReader.messages` yields them raw or decoded by 
 and :meth:`BagReader.series` turns JointState / WrenchStamped / PoseStamped topics into numpy
 arrays without decoding message by message (:mod:`ecat_arm.bag.cdr`).
 
-Every problem with the input (missing path, not MCAP, nothing readable, missing topic) is a
+Every problem with the input (missing path, not MCAP, damaged, nothing readable, missing topic) is a
 ValueError with one line that names the file and the problem.
 """
 from __future__ import annotations
@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 import yaml
-from mcap.exceptions import McapError
+from mcap.exceptions import EndOfFile, McapError, RecordLengthLimitExceeded
 from mcap.records import Attachment, Channel, Chunk, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap_ros2.decoder import DecoderFactory
@@ -123,11 +123,14 @@ class BagReader:
                     self.header = record
                 elif isinstance(record, Footer):
                     self.complete = True
-        except (McapError, struct.error, ValueError, IndexError) as exc:
-            # a cut-off record: everything before it was read
+        except (EndOfFile, RecordLengthLimitExceeded, struct.error) as exc:
+            # a cut-off record (the writer was killed or the disk filled): all before it was read
             if self.header is None:
                 raise ValueError(f'{self.mcap_path}: truncated or damaged MCAP file, cut off '
                                  f'inside its header ({type(exc).__name__})') from None
+        except (McapError, ValueError, IndexError, KeyError) as exc:  # damaged, not cut short
+            raise ValueError(f'{self.mcap_path}: unreadable MCAP file: '
+                             f'{type(exc).__name__}: {exc}'.splitlines()[0]) from None
         if not self.complete and not self.message_count:
             raise ValueError(f'{self.mcap_path}: truncated MCAP file without one complete chunk '
                              '(no message is readable)')

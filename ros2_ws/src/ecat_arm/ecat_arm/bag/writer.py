@@ -26,10 +26,10 @@ from __future__ import annotations
 import errno
 import threading
 import time
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from importlib.metadata import version
 from pathlib import Path
-from typing import BinaryIO
+from typing import BinaryIO, TypeVar
 
 import yaml
 from mcap.writer import CompressionType, Writer
@@ -63,6 +63,9 @@ _POLICY_NAMES = {
     'durability': ('system_default', 'transient_local', 'volatile', 'best_available', 'unknown'),
     'liveliness': ('system_default', 'automatic', 'manual_by_topic', 'best_available', 'unknown'),
 }
+
+
+_T = TypeVar('_T')
 
 
 class BagWriteError(OSError):
@@ -377,7 +380,8 @@ class Rosbag2McapWriter:
         if self._closed:
             raise ValueError(f'bag {self.bag_dir} is closed')
 
-    def _guard(self, action):  # type: ignore[no-untyped-def]
+    def _guard(self, action: Callable[[], _T]) -> _T:
+        """Run a write; an OSError stops the writer (see :class:`BagWriteError`)."""
         try:
             return action()
         except OSError as exc:

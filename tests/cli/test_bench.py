@@ -1,0 +1,247 @@
+"""``ecat-arm bench``: shortened experiments end to end (in-process and through the composed
+graph), the JSON tables against metrics recomputed from the bags, the report next to the
+paper's numbers, failed runs (exit 1) and bad input (exit 2, one line, nothing run)."""
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import control
+import numpy as np
+import pytest
+
+from ecat_arm import bench, paper
+from ecat_arm.bag import BagReader
+from ecat_arm.cli import main
+from ecat_arm.report import analyse_bag
+from ecat_arm_core import metrics
+
+STEP_DURATION = 3.0  # the square wave starts high: steps 25 -> 5 at 1 s and 5 -> 25 at 2 s
+JOINT = 3  # joint4
+
+
+def _torque_series(bag):
+    reader = BagReader(bag)
+    states = reader.series('/joint_states')
+    ref = reader.series('/desired_joint_torques')
+    t = states['t']
+    keep = t >= ref['t'][0]
+    r = metrics.hold_at(ref['t'], ref['effort'][:, 0], t[keep])
+    return t[keep], states['effort'][keep, JOINT], r
+
+
+@pytest.fixture(scope='module')
+def table1_inprocess(tmp_path_factory):
+    out = tmp_path_factory.mktemp('table1') / 'report'
+    code = main(['bench', 'table1', '--controllers', 'dlr,pd_adrc', '--inprocess',
+                 '--duration', str(STEP_DURATION), '--out', str(out)])
+    return code, out
+
+
+def test_table1_inprocess_writes_every_file_and_one_bag_per_run(table1_inprocess):
+    code, out = table1_inprocess
+    assert code == 0
+    for name in ('report.md', 'table1.json', 'metrics.json', 'torque_torque_step_rigid.png',
+                 'torque_torque_step_elastic.png'):
+        assert (out / name).stat().st_size > 0, name
+    assert not (out / 'table2.json').exists()
+    bags = sorted(p.name for p in (out / 'bags').iterdir())
+    assert bags == ['torque_step_elastic_dlr', 'torque_step_elastic_pd_adrc',
+                    'torque_step_rigid_dlr', 'torque_step_rigid_pd_adrc']
+    for env in ('rigid', 'elastic'):
+        for controller in ('dlr', 'pd_adrc'):
+            run = analyse_bag(out / 'bags' / f'torque_step_{env}_{controller}')
+            assert (run.controller, run.experiment['environment']) == (controller, env)
+
+
+def test_table1_json_equals_step_metrics_recomputed_from_each_bag(table1_inprocess):
+    _, out = table1_inprocess
+    table = json.loads((out / 'table1.json').read_text())
+    assert set(table) == {'dlr', 'pd_adrc'}
+    for controller, by_env in table.items():
+        assert set(by_env) == {'rigid', 'elastic'}
+        for env, row in by_env.items():
+            t, y, r = _torque_series(out / 'bags' / f'torque_step_{env}_{controller}')
+            m = metrics.step_metrics(t, y, r, static_friction=22.0)
+            assert len(m.steps) == 2
+            assert row['rise_time_ms'] == pytest.approx(1e3 * m.rise_time, rel=1e-12)
+            assert row['overshoot_pct'] == pytest.approx(m.overshoot_pct, rel=1e-12)
+            assert row['ess_nm'] == pytest.approx(m.ess, rel=1e-12)
+            assert row['friction_reduction_pct'] == pytest.approx(
+                100.0 * (1.0 - m.ess / 22.0), rel=1e-12)
+            if math.isfinite(m.settling_time):
+                assert row['settling_time_ms'] == pytest.approx(1e3 * m.settling_time)
+            else:
+                assert row['settling_time_ms'] is None
+    # the physics, not just the bookkeeping: PD-ADRC removes the 22 Nm stiction
+    for env in ('rigid', 'elastic'):
+        assert table['pd_adrc'][env]['ess_nm'] < 0.2
+        assert table['pd_adrc'][env]['friction_reduction_pct'] > 99.0
+
+
+def test_table1_report_prints_the_papers_numbers_next_to_ours(table1_inprocess):
+    _, out = table1_inprocess
+    text = (out / 'report.md').read_text()
+    table = json.loads((out / 'table1.json').read_text())
+    rows = [line for line in text.splitlines() if line.startswith('|  | e_ss [Nm] |')]
+    assert len(rows) == 2  # rigid, elastic
+    for row, env in zip(rows, ('rigid', 'elastic')):
+        cells = [c.strip() for c in row.strip('|').split('|')]
+        # columns: '', metric, DLR, paper, PD-ADRC, paper
+        assert cells[2] == f'{table["dlr"][env]["ess_nm"]:.3f}'
+        assert cells[3] == f'{paper.TABLE1["dlr"][env]["ess_nm"]:.3f}'
+        assert cells[4] == f'{table["pd_adrc"][env]["ess_nm"]:.3f}'
+        assert cells[5] == f'{paper.TABLE1["pd_adrc"][env]["ess_nm"]:.3f}'
+    assert 'Shortened runs' in text
+    assert '| e_ss rigid [Nm] | ≤ 0.1 |' in text  # the issue's targets
+    assert '![torque_torque_step_elastic](torque_torque_step_elastic.png)' in text
+    assert '| torque_step_rigid | pd_adrc | in-process | 3 |' in text  # per-run wall time
+
+
+def test_composed_graph_gives_the_inprocess_numbers(table1_inprocess, tmp_path, ros_env):
+    _, inprocess_out = table1_inprocess
+    out = tmp_path / 'composed'
+    proc = subprocess.run(
+        [sys.executable, '-m', 'ecat_arm.cli', 'bench', 'table1', '--controllers', 'pd_adrc',
+         '--duration', str(STEP_DURATION), '--out', str(out)],
+        env=ros_env, capture_output=True, text=True, timeout=150)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert '[2/2 |' in proc.stdout and 'e_ss' in proc.stdout  # progress per run
+    composed = json.loads((out / 'table1.json').read_text())
+    expected = json.loads((inprocess_out / 'table1.json').read_text())
+    assert composed == {'pd_adrc': expected['pd_adrc']}
+    assert '| composed |' in (out / 'report.md').read_text()
+
+
+def test_harmonic_json_equals_tracking_metrics_recomputed_from_each_bag(tmp_path):
+    out = tmp_path / 'harmonic'
+    assert main(['bench', 'harmonic', '--controllers', 'pid,pd_adrc', '--inprocess',
+                 '--duration', '1.2', '--out', str(out)]) == 0
+    table = json.loads((out / 'harmonic.json').read_text())
+    assert set(table) == {'pid', 'pd_adrc'}
+    for controller, by_f in table.items():
+        assert set(by_f) == {'0.1hz', '1hz'}
+        for key, frequency in (('0.1hz', 0.1), ('1hz', 1.0)):
+            t, y, r = _torque_series(out / 'bags' / f'torque_sine_{key}_{controller}')
+            m = metrics.tracking_metrics(t, y, r, max_lag=0.5 / frequency)
+            assert by_f[key]['rms_nm'] == pytest.approx(m.rms, rel=1e-12)
+            assert by_f[key]['lag_ms'] == pytest.approx(1e3 * m.lag, rel=1e-9, abs=1e-9)
+    # the response lags the reference, and by less than the loop's own time scale
+    assert 0.0 < table['pd_adrc']['1hz']['lag_ms'] < 200.0
+    text = (out / 'report.md').read_text()
+    assert '## Fig. 11' in text and "TDC's lag approaches a quarter period" in text
+
+
+def test_table2_through_the_composed_graph(tmp_path, ros_env):
+    out = tmp_path / 'table2'
+    proc = subprocess.run(
+        [sys.executable, '-m', 'ecat_arm.cli', 'bench', 'table2', '--controllers',
+         'dlr,pd_adrc', '--duration', '1.0', '--out', str(out)],
+        env=ros_env, capture_output=True, text=True, timeout=150)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    table = json.loads((out / 'table2.json').read_text())
+    assert set(table) == {'dlr', 'pd_adrc'}
+    for controller, row in table.items():
+        recomputed = analyse_bag(out / 'bags' / f'polishing_{controller}').metrics['polishing']
+        assert row == pytest.approx({k: recomputed[k] for k in bench.TABLE2_KEYS}, rel=1e-12)
+        assert row['fz_max_n'] >= row['fz_mean_n'] > 0.0
+    assert table['dlr'] != table['pd_adrc']
+    text = (out / 'report.md').read_text()
+    row = next(line for line in text.splitlines() if line.startswith('| mean \\|F_z error'))
+    assert f'| {table["pd_adrc"]["fz_mean_n"]:.2f} | 0.42 |' in row
+    assert (out / 'polishing_polishing.png').stat().st_size > 0
+
+
+def test_a_failed_run_exits_1_names_it_and_keeps_the_others(tmp_path, monkeypatch, capsys):
+    import ecat_arm.inprocess as inprocess
+    real = inprocess.simulate
+
+    def simulate(plan, **kwargs):
+        if plan.controller == 'dlr':
+            raise RuntimeError('drive 4 dropped out')
+        return real(plan, **kwargs)
+
+    monkeypatch.setattr(inprocess, 'simulate', simulate)
+    out = tmp_path / 'failed'
+    assert main(['bench', 'table1', '--controllers', 'dlr,pid', '--inprocess',
+                 '--duration', '1.5', '--out', str(out)]) == 1
+    err = capsys.readouterr().err
+    assert 'run torque_step_rigid_dlr failed: RuntimeError: drive 4 dropped out' in err
+    assert 'run torque_step_elastic_dlr failed' in err
+    table = json.loads((out / 'table1.json').read_text())
+    assert set(table) == {'pid'} and set(table['pid']) == {'rigid', 'elastic'}
+    assert '**Failed runs:** torque_step_rigid_dlr' in (out / 'report.md').read_text()
+
+
+def test_rerun_replaces_its_own_bags_but_not_foreign_directories(tmp_path, capsys):
+    out = tmp_path / 'again'
+    args = ['bench', 'harmonic', '--controllers', 'pid', '--inprocess', '--duration', '0.3',
+            '--out', str(out)]
+    assert main(args) == 0
+    assert main(args) == 0  # the previous bench's bags are replaced
+    foreign = out / 'bags' / 'torque_sine_1hz_pid' / 'notes.txt'
+    foreign.write_text('mine')
+    capsys.readouterr()
+    assert main(args) == 2
+    assert 'is not a bag directory' in capsys.readouterr().err
+    assert foreign.read_text() == 'mine'
+
+
+@pytest.mark.parametrize('args, message', [
+    (['table3'], "unknown bench 'table3'"),
+    (['table1', '--controllers', 'pd_adrc,lqr'], "unknown controller 'lqr'"),
+    (['table1', '--controllers', ''], 'expected names separated by commas'),
+    (['table1', '--controllers', 'dlr,,pid'], 'expected names separated by commas'),
+    (['table1', '--controllers', 'dlr,dlr'], 'named twice'),
+    (['table1', '--duration', '0'], '--duration must be a positive'),
+    (['table1', '--duration', 'nan'], '--duration must be a positive'),
+])
+def test_bad_input_exits_2_with_one_line_and_runs_nothing(args, message, tmp_path, capsys):
+    out = tmp_path / 'out'
+    assert main(['bench', *args, '--inprocess', '--out', str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count('\n') == 1 and message in err
+    assert not (out / 'bags').exists()
+
+
+def test_unwritable_or_file_output_exits_2(tmp_path, capsys):
+    blocker = tmp_path / 'a_file'
+    blocker.write_text('x')
+    for out in (blocker, blocker / 'sub'):
+        assert main(['bench', 'table1', '--inprocess', '--out', str(out)]) == 2
+        err = capsys.readouterr().err
+        assert err.count('\n') == 1 and f'--out {out}' in err
+
+
+def test_lowest_keeps_ties_and_never_picks_infinity():
+    assert bench.lowest({'tdc': 6.0, 'dlr': 22.0, 'pd_adrc': 6.0}) == ['tdc', 'pd_adrc']
+    assert bench.lowest({'tdc': math.inf, 'dlr': None, 'adrc': 302.0}) == ['adrc']
+    assert bench.lowest({'tdc': math.inf}) == []
+
+
+def test_disagreement_is_a_factor_of_two_or_settling_against_never():
+    assert not bench.disagrees(0.3, 0.17) and bench.disagrees(0.06, 0.17)
+    assert bench.disagrees(379.0, math.inf) and not bench.disagrees(math.inf, math.inf)
+    assert not bench.disagrees(None, 0.5)
+
+
+def test_pd_adrc_torque_loop_matches_the_closed_loop_poles():
+    servo = {'wc': 60.0, 'kp': 0.03125, 'kd': 0.000333333}
+    km, k_env = 12000.0, 600.0
+    wn, zeta = bench.pd_adrc_torque_loop(servo, k_env, km)
+    ks = km * k_env / (km + k_env)
+    poles = np.roots([1.0, 60.0 * (1 + ks * servo['kd']), ks * 60.0 * servo['kp']])
+    assert wn == pytest.approx(math.sqrt(np.prod(poles).real), rel=1e-12)
+    assert 2 * zeta * wn == pytest.approx(-np.sum(poles).real, rel=1e-12)
+
+
+@pytest.mark.parametrize('zeta', [0.3, 1.0, 2.5])
+def test_second_order_lag_is_the_phase_of_the_transfer_function(zeta):
+    wn, f = 30.0, 1.0
+    sys2 = control.tf([wn * wn], [1.0, 2 * zeta * wn, wn * wn])
+    response = control.frequency_response(sys2, [2 * math.pi * f])
+    phase = float(np.squeeze(response.phase))
+    assert bench.second_order_lag(wn, zeta, f) == pytest.approx(-phase / (2 * math.pi * f),
+                                                                rel=1e-9)

@@ -124,7 +124,8 @@ def parse_benches(name: str) -> tuple[str, ...]:
 
 def parse_controllers(text: str | None) -> tuple[str, ...]:
     """Comma-separated controller names (the servo's ``controller`` parameter values), in the
-    table order of :data:`DEFAULT_CONTROLLERS`; None → all five."""
+    table order of :data:`DEFAULT_CONTROLLERS` (other registered laws after them); None → the
+    five of :data:`DEFAULT_CONTROLLERS`."""
     if text is None:
         return DEFAULT_CONTROLLERS
     names = [n.strip() for n in text.split(',')]
@@ -135,7 +136,13 @@ def parse_controllers(text: str | None) -> tuple[str, ...]:
         raise ValueError(f'unknown controller {unknown[0]!r} (known: {", ".join(CONTROLLERS)})')
     if len(set(names)) != len(names):
         raise ValueError(f'--controllers {text!r}: a controller is named twice')
-    return tuple(sorted(names, key=DEFAULT_CONTROLLERS.index))
+    return tuple(sorted(names, key=_column))
+
+
+def _column(controller: str) -> int:
+    """Table position: the paper's order, then PID, then any other registered law."""
+    known = DEFAULT_CONTROLLERS.index(controller) if controller in DEFAULT_CONTROLLERS else None
+    return known if known is not None else len(DEFAULT_CONTROLLERS) + CONTROLLERS.index(controller)
 
 
 def plan_cases(benches: Sequence[str], controllers: Sequence[str], out: Path) -> list[BenchCase]:
@@ -551,13 +558,17 @@ def _figure_lines(figures: Sequence[str], experiments: Sequence[str], caption: s
 
 
 def _controllers(result: BenchResult) -> list[str]:
-    return [c for c in DEFAULT_CONTROLLERS if c in result.controllers]
+    return list(result.controllers)
+
+
+def _title(controller: str) -> str:
+    return paper.TITLES.get(controller, controller)
 
 
 def _header(controllers: Sequence[str], first: Sequence[str]) -> list[str]:
     cells = list(first)
     for c in controllers:
-        cells.append(paper.TITLES[c])
+        cells.append(_title(c))
         if c in paper.CONTROLLERS:
             cells.append('paper')
     return ['| ' + ' | '.join(cells) + ' |',
@@ -626,7 +637,7 @@ def _table1_comparison(result: BenchResult, doc: dict[str, Any]) -> list[str]:
             for c in ours:
                 if disagrees(ours[c], theirs[c]):
                     r = ratio(ours[c], theirs[c])
-                    off.append(f'{paper.TITLES[c]} {_fmt(ours[c], 3)} vs {_fmt(theirs[c], 3)}'
+                    off.append(f'{_title(c)} {_fmt(ours[c], 3)} vs {_fmt(theirs[c], 3)}'
                                + (f' (×{r:.2g})' if r is not None else ''))
             lines.append(f'| {env} | {name} | {_names(best_here, ours)} | '
                          f'{_names(best_paper, theirs)} | {"yes" if same else "**no**"} | '
@@ -642,7 +653,7 @@ def _table1_comparison(result: BenchResult, doc: dict[str, Any]) -> list[str]:
 def _names(controllers: Sequence[str], values: dict[str, float | None]) -> str:
     if not controllers:
         return '–'
-    return ', '.join(f'{paper.TITLES[c]} ({_fmt(values[c], 3)})' for c in controllers)
+    return ', '.join(f'{_title(c)} ({_fmt(values[c], 3)})' for c in controllers)
 
 
 def _table1_explanations(result: BenchResult, flagged: dict[str, list[str]]) -> list[str]:
@@ -751,7 +762,7 @@ def _harmonic_section(result: BenchResult, figures: Sequence[str]) -> list[str]:
             m = row.get(f)
             cells += ['n/a', 'n/a'] if m is None else [_fmt(m['rms_nm'], 3),
                                                       _fmt(m['lag_ms'], 1)]
-        lines.append(f'| {paper.TITLES[c]} | ' + ' | '.join(cells) + ' |')
+        lines.append(f'| {_title(c)} | ' + ' | '.join(cells) + ' |')
     lines += _figure_lines(figures, ('torque_sine_0.1hz', 'torque_sine_1hz'),
                            'Tracking, all controllers overlaid (paper Fig. 11, left 0.1 Hz, '
                            'right 1 Hz):')
@@ -803,7 +814,7 @@ def _harmonic_checks(result: BenchResult, doc: dict[str, Any]) -> list[str]:
                     holds &= 1.0 / 1.5 <= p / a <= 1.5 and len(better) == len(others)
                     parts.append(f'{f}: PD-ADRC/ADRC RMS = {p / a:.2f}' + (
                         f', worse than both by > {FACTOR:g}×: '
-                        f'{", ".join(paper.TITLES[c] for c in better) or "none"}'
+                        f'{", ".join(_title(c) for c in better) or "none"}'
                         if others else ''))
                 verdict = ('holds' if holds else '**does not hold**') + ': ' + '; '.join(parts)
         lines.append(f'- *{statement}* — {verdict}.')
@@ -883,7 +894,7 @@ def _table2_section(result: BenchResult, figures: Sequence[str]) -> list[str]:
         theirs = {c: paper.TABLE2[c][metric] for c in common}
         best_here, best_paper = lowest(ours), lowest(theirs)
         same = bool(set(best_here) & set(best_paper))
-        off = [f'{paper.TITLES[c]} ×{ratio(ours[c], theirs[c]):.2g}' for c in common
+        off = [f'{_title(c)} ×{ratio(ours[c], theirs[c]):.2g}' for c in common
                if disagrees(ours[c], theirs[c]) and ratio(ours[c], theirs[c]) is not None]
         any_off |= bool(off) or not same
         lines.append(f'| {label} | {_names(best_here, ours)} | {_names(best_paper, theirs)} | '

@@ -75,20 +75,47 @@ class FlexibleJointActuator:
             raise ValueError(f'substep must be a positive time, got {substep}')
         self.n = n
         self.substep = float(substep)
-        self.qm = np.zeros(n)
-        self.vm = np.zeros(n)
-        self.tau_spring = np.zeros(n)
-        self.tau_friction = np.zeros(n)
+        # The state lives in plain lists: the per-step loop reads and replaces them whole.
+        self._qm = [0.0] * n
+        self._vm = [0.0] * n
+        self._tau_spring = [0.0] * n
+        self._tau_friction = [0.0] * n
         self._no_brakes = [False] * n
         self._step_key: tuple[float, int] | None = None  # (dt, sub-step count) cached
         self._constants: list[tuple[float, ...]] = []
 
+    @property
+    def qm(self) -> np.ndarray:
+        """Motor position, link-referred (rad), (n,) (a copy)."""
+        return np.array(self._qm)
+
+    @property
+    def vm(self) -> np.ndarray:
+        """Motor velocity, link-referred (rad/s), (n,) (a copy)."""
+        return np.array(self._vm)
+
+    @property
+    def tau_spring(self) -> np.ndarray:
+        """Transmitted joint torque ``Km e + Dj (qm' - q')`` at the end of the last advance
+        (Nm), (n,) (a copy)."""
+        return np.array(self._tau_spring)
+
+    @property
+    def tau_friction(self) -> np.ndarray:
+        """Motor friction torque at the end of the last advance (Nm), (n,) (a copy)."""
+        return np.array(self._tau_friction)
+
+    def state_lists(self) -> tuple[list[float], list[float], list[float], list[float]]:
+        """``qm``, ``vm``, ``tau_spring``, ``tau_friction`` as the plain lists the actuator
+        holds (no copies: do not modify them)."""
+        return self._qm, self._vm, self._tau_spring, self._tau_friction
+
     def reset(self, qm: ArrayLike, vm: ArrayLike | None = None) -> None:
         """Set the motor state (link-referred position, velocity); clears the torque outputs."""
-        self.qm[:] = _as_joint_array('qm', qm, self.n)
-        self.vm[:] = 0.0 if vm is None else _as_joint_array('vm', vm, self.n)
-        self.tau_spring[:] = 0.0
-        self.tau_friction[:] = 0.0
+        self._qm = _as_joint_array('qm', qm, self.n).tolist()
+        self._vm = [0.0] * self.n if vm is None else _as_joint_array('vm', vm, self.n).tolist()
+        self._tau_spring = [0.0] * self.n
+        self._tau_friction = [0.0] * self.n
 
     def _joint_constants(self, dt: float) -> tuple[int, float, list[tuple[float, ...]]]:
         """Sub-step count, sub-step d and per-joint constants for ``dt`` (cached for the last
@@ -130,17 +157,24 @@ class FlexibleJointActuator:
         friction is 0 and their spring torque is the brake's reaction seen by the sensor.
         Updates ``qm``, ``vm``, ``tau_spring`` (end of interval) and ``tau_friction``.
         """
+        torques = np.asarray(tau_m, dtype=float).tolist()
+        positions = np.asarray(q, dtype=float).tolist()
+        velocities = np.asarray(dq, dtype=float).tolist()
+        brakes = None if locked is None else np.asarray(locked, dtype=bool).tolist()
+        return np.array(self.advance_lists(torques, positions, velocities, dt, brakes))
+
+    def advance_lists(self, tau_m: list[float], q: list[float], dq: list[float], dt: float,
+                      locked: list[bool] | None = None) -> list[float]:
+        """:meth:`advance` on plain lists of n floats (the per-link-step path of the arm)."""
         if not (dt > 0.0 and math.isfinite(dt)):
             raise ValueError(f'advance: dt must be a positive time, got {dt}')
-        torques = np.asarray(tau_m, dtype=float).tolist()
-        positions = q if type(q) is list else np.asarray(q, dtype=float).tolist()
-        velocities = dq if type(dq) is list else np.asarray(dq, dtype=float).tolist()
+        torques, positions, velocities = tau_m, q, dq
         n = self.n
         if len(torques) != n or len(positions) != n or len(velocities) != n:
             raise ValueError(f'advance: tau_m, q, dq must have {n} values each')
         if not math.isfinite(sum(torques) + sum(positions) + sum(velocities)):
             raise ValueError('advance: tau_m, q and dq must be finite')
-        brakes = self._no_brakes if locked is None else np.asarray(locked, dtype=bool).tolist()
+        brakes = self._no_brakes if locked is None else locked
         count, d, constants = self._joint_constants(dt)
         qm_out: list[float] = []
         vm_out: list[float] = []
@@ -150,7 +184,7 @@ class FlexibleJointActuator:
         exp = math.exp
         for (k, dj, fc, fs, dfs, inv_vs, fv, dm, bm_fv, p11, p12, p21, p22, g1, g2), tau, q0, \
                 dqj, qm, vm, brake in zip(constants, torques, positions, velocities,
-                                          self.qm.tolist(), self.vm.tolist(), brakes):
+                                          self._qm, self._vm, brakes):
             q_step = dqj * d
             e_end = qm - (q0 + dqj * dt)
             rest_drive = tau + dj * dqj  # net torque on a resting rotor: rest_drive - k * e
@@ -206,8 +240,8 @@ class FlexibleJointActuator:
             average.append(impulse / dt)
             end_spring.append(k * e + dj * (vm - dqj))
             end_friction.append(friction + fv * vm)
-        self.qm[:] = qm_out
-        self.vm[:] = vm_out
-        self.tau_spring[:] = end_spring
-        self.tau_friction[:] = end_friction
-        return np.array(average)
+        self._qm = qm_out
+        self._vm = vm_out
+        self._tau_spring = end_spring
+        self._tau_friction = end_friction
+        return average

@@ -182,6 +182,7 @@ class ArmWorld:
             raise ValueError(f'max_time_step must be in (0, 0.01] s, got {max_time_step}')
         tool.validate()
         self.tool = tool
+        self._reach = tool.length + tool.wheel_radius  # sensor origin to the tool point
         self.environment = environment
         self.max_time_step = float(max_time_step)
         text, self.flange_link = urdf_with_tool(urdf or default_urdf(), tool)
@@ -284,7 +285,8 @@ class ArmWorld:
             p.resetJointState(self._body, index, value, 0.0, physicsClientId=self._client)
         self._joints_cache = None
 
-    def _read_joints(self) -> tuple[list[float], list[float]]:
+    def joint_state_lists(self) -> tuple[list[float], list[float]]:
+        """:meth:`joint_state` as plain lists (shared: do not modify them)."""
         # Cached until the next physics step or reset: a cycle reads the links once for its
         # sensors and once per link step, and the first of those reads is the same state.
         if self._joints_cache is None:
@@ -294,7 +296,7 @@ class ArmWorld:
 
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Link positions q (rad) and velocities q' (rad/s), shape (n,)."""
-        q, dq = self._read_joints()
+        q, dq = self.joint_state_lists()
         return np.array(q), np.array(dq)
 
     def advance(self, actuator: FlexibleJointActuator, tau_m: ArrayLike, dt: float,
@@ -314,10 +316,14 @@ class ArmWorld:
         if h != self._time_step:
             p.setTimeStep(h, physicsClientId=c)
             self._time_step = h
+        torques = tau_m if type(tau_m) is list else np.asarray(tau_m, dtype=float).tolist()
+        brakes = locked if locked is None or type(locked) is list \
+            else np.asarray(locked, dtype=bool).tolist()
+        advance = actuator.advance_lists
         for _ in range(count):
-            q, dq = self._read_joints()
-            tau = actuator.advance(tau_m, q, dq, h, locked)
-            p.setJointMotorControlArray(body, indices, p.TORQUE_CONTROL, forces=tau.tolist(),
+            q, dq = self.joint_state_lists()
+            tau = advance(torques, q, dq, h, brakes)
+            p.setJointMotorControlArray(body, indices, p.TORQUE_CONTROL, forces=tau,
                                         physicsClientId=c)
             p.stepSimulation(physicsClientId=c)
             self._joints_cache = None
@@ -336,7 +342,12 @@ class ArmWorld:
         return self.tool_readings()[1]
 
     def tool_readings(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(:meth:`wrench`, :meth:`tool_position`, :meth:`contact_force`) from one query.
+        """(:meth:`wrench`, :meth:`tool_position`, :meth:`contact_force`) from one query."""
+        wrench, tip, force = self.tool_readings_lists()
+        return np.array(wrench), np.array(tip), np.array(force)
+
+    def tool_readings_lists(self) -> tuple[list[float], list[float], list[float]]:
+        """:meth:`tool_readings` as plain lists (6, 3, 3).
 
         Plain-float arithmetic: it runs every bus cycle, and numpy on 3-vectors (np.cross in
         particular) costs several times more than the PyBullet queries.
@@ -346,8 +357,8 @@ class ArmWorld:
                               physicsClientId=c)
         ox, oy, oz = link[4]
         r = p.getMatrixFromQuaternion(link[5])  # row-major 3x3, columns are the sensor axes
-        reach = self.tool.length + self.tool.wheel_radius
-        tip = np.array([ox + r[2] * reach, oy + r[5] * reach, oz + r[8] * reach])
+        reach = self._reach
+        tip = [ox + r[2] * reach, oy + r[5] * reach, oz + r[8] * reach]
         fx = fy = fz = mx = my = mz = 0.0
         if self._surface >= 0:
             for point in p.getContactPoints(self._body, self._surface, self._tool_index, -1,
@@ -366,10 +377,10 @@ class ArmWorld:
                 mx += py * gz - pz * gy
                 my += pz * gx - px * gz
                 mz += px * gy - py * gx
-        wrench = np.array([r[0] * fx + r[3] * fy + r[6] * fz, r[1] * fx + r[4] * fy + r[7] * fz,
-                           r[2] * fx + r[5] * fy + r[8] * fz, r[0] * mx + r[3] * my + r[6] * mz,
-                           r[1] * mx + r[4] * my + r[7] * mz, r[2] * mx + r[5] * my + r[8] * mz])
-        return wrench, tip, np.array([-fx, -fy, -fz])
+        wrench = [r[0] * fx + r[3] * fy + r[6] * fz, r[1] * fx + r[4] * fy + r[7] * fz,
+                  r[2] * fx + r[5] * fy + r[8] * fz, r[0] * mx + r[3] * my + r[6] * mz,
+                  r[1] * mx + r[4] * my + r[7] * mz, r[2] * mx + r[5] * my + r[8] * mz]
+        return wrench, tip, [-fx, -fy, -fz]
 
     def contact_force(self) -> np.ndarray:
         """Force (3,) the tool exerts on the environment, world frame (paper's F_e; pressing

@@ -39,6 +39,16 @@ Faults the bus raises (CiA 301 code in 0x603F, cause text):
 A fault takes the drive through Fault reaction active (``fault_reaction_cycles`` cycles) to
 Fault: torque zero and brake closed from the cycle the fault is raised.
 
+Stop-all policy (``stop_all_on_fault``): when the master sees a drive fault (its statusword
+reads Fault reaction active or Fault, or the drive dropped off the bus), it sends every other
+drive it is enabling or holding enabled the Quick stop command (0x02) from the next cycle on:
+Operation enabled -> Quick stop active [11] (torque zero, brake closed), Ready to switch on /
+Switched on -> Switch on disabled [7, 10]. The drives stay there, their diagnostics' ``cause``
+reading e.g. ``'quick stop: joint4 faulted'``, until :meth:`enable` (after
+:meth:`reset_faults` of the faulted drive): Quick stop active -0x00-> Switch on disabled, then
+the enable sequence. The one cycle between the fault and the others' stop is the master's
+reaction time (it reads the statusword in one frame and answers in the next).
+
 Frame loss: each cycle the whole frame is lost with probability ``frame_loss``, drawn from
 ``rng`` only (one uniform draw per cycle when ``frame_loss > 0``; same generator state, same
 loss pattern). A lost frame delivers nothing: no drive gets the new controlword or target (they
@@ -55,6 +65,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ecat_arm_core.cia402 import (
+    CONTROLWORD,
     CW_FAULT_RESET,
     FAULT_DRIVE_DROPPED_OUT,
     FAULT_NON_FINITE_FEEDBACK,
@@ -65,10 +76,11 @@ from ecat_arm_core.cia402 import (
     SW_INTERNAL_LIMIT_ACTIVE,
     SW_WARNING,
     Cia402Drive,
+    Command,
     State,
 )
 from ecat_arm_core.parameters import joint_names
-from ecat_arm_core.pdo import PdoScaling, rxpdo_image, txpdo_image
+from ecat_arm_core.pdo import ROUNDING_SHIFT, PdoScaling, rxpdo_image, txpdo_image
 
 #: Working counter of one drive that exchanged its process data (LRW: +1 read, +2 write).
 WKC_PER_DRIVE = 3
@@ -80,6 +92,14 @@ class _Goal(enum.Enum):
     DISABLED = 'disabled'
     ENABLED = 'enabled'
     RESET = 'reset'
+    QUICK_STOP = 'quick stop'
+
+
+# Module-level names of the members the cycle compares against (cheaper than attribute lookups).
+_ENABLED = _Goal.ENABLED
+_OPERATION_ENABLED = State.OPERATION_ENABLED
+_FAULT_REACTION_ACTIVE = State.FAULT_REACTION_ACTIVE
+_FAULT = State.FAULT
 
 
 # The controlword the master writes to bring a drive one step closer to Operation enabled.
@@ -110,7 +130,8 @@ class EthercatBus:
     probability per cycle, ``rng`` the generator of frame losses (default
     ``np.random.default_rng(0)``; pass a dedicated one so other random draws do not shift the
     loss pattern), ``dropout`` ``(drive index, time s)`` or None, ``names`` of the drives
-    (default joint1..jointN), ``fault_reaction_cycles`` per fault.
+    (default joint1..jointN), ``fault_reaction_cycles`` per fault, ``stop_all_on_fault`` the
+    master's stop-all policy (see the module docstring).
 
     ``drives`` are the :class:`Cia402Drive` objects (read their state; change it only through
     the bus). ``cycles``, ``lost_frames``, ``working_counter`` (last cycle) and
@@ -122,7 +143,7 @@ class EthercatBus:
                  watchdog_timeout: float = 0.1, frame_loss: float = 0.0,
                  rng: np.random.Generator | None = None,
                  dropout: tuple[int, float] | None = None, names: Sequence[str] | None = None,
-                 fault_reaction_cycles: int = 1) -> None:
+                 fault_reaction_cycles: int = 1, stop_all_on_fault: bool = False) -> None:
         self.scaling = PdoScaling(rated_torque, encoder_resolution, torque_sensor_resolution)
         n = self.scaling.size
         if isinstance(cycle_time, bool) or not isinstance(cycle_time, (int, float)) \
@@ -142,6 +163,9 @@ class EthercatBus:
                 raise ValueError(f'dropout must be (drive index in 0..{n - 1}, finite time), '
                                  f'got {dropout!r}')
             dropout = (int(index), float(at))
+        if not isinstance(stop_all_on_fault, bool):
+            raise ValueError(f'stop_all_on_fault must be a bool, got {stop_all_on_fault!r}')
+        self.stop_all_on_fault = stop_all_on_fault
         self.cycle_time = float(cycle_time)
         self.watchdog_timeout = float(watchdog_timeout)
         self.frame_loss = frame_loss
@@ -151,6 +175,7 @@ class EthercatBus:
         self._dropout = dropout
         self._trip_after = self.watchdog_timeout - 0.5 * self.cycle_time
         self._goal = [_Goal.DISABLED] * n
+        self._stop_cause = [''] * n  # why the master quick-stopped a drive (stop_all_on_fault)
         # Output image of the master and what each drive holds (mode is always CST).
         self._master_controlword = [0] * n
         self._master_target = [0] * n
@@ -159,8 +184,8 @@ class EthercatBus:
         # What the master last read back: state (from the statusword) and measurements.
         self._seen_state = [State.NOT_READY_TO_SWITCH_ON] * n
         self._seen_flags = [0] * n
-        self._inputs: list[np.ndarray] | None = None
-        self._inputs_fresh = np.ones(n, dtype=bool)
+        self._inputs: list[list[int]] | None = None  # position, velocity, torque, sensor
+        self._inputs_fresh = [True] * n
         self._on_bus = [True] * n
         self._last_command_t = [0.0] * n
         self._flags = [0] * n   # statusword bits 7 and 11 of the last cycle
@@ -201,6 +226,7 @@ class EthercatBus:
                                 for d in faulted)
             return False, f'not enabled: {listing}; reset faults first'
         self._goal = [_Goal.ENABLED] * self.size
+        self._stop_cause = [''] * self.size
         if all(d.state is State.OPERATION_ENABLED for d in self.drives):
             return True, f'all {self.size} drives already in Operation enabled'
         return True, f'enabling {self.size} drives: Operation enabled within 4 bus cycles'
@@ -208,6 +234,7 @@ class EthercatBus:
     def disable(self) -> tuple[bool, str]:
         """Request Switch on disabled (Disable voltage) for every drive; brakes close."""
         self._goal = [_Goal.RESET if g is _Goal.RESET else _Goal.DISABLED for g in self._goal]
+        self._stop_cause = [''] * self.size
         return True, f'disabling {self.size} drives: Switch on disabled at the next bus cycle'
 
     def reset_faults(self) -> tuple[bool, str]:
@@ -239,6 +266,8 @@ class EthercatBus:
                 self._goal[i] = _Goal.DISABLED
                 return 0x00
             return _ENABLE_STEP[seen]
+        if goal is _Goal.QUICK_STOP:
+            return CONTROLWORD[Command.QUICK_STOP]
         return 0x00
 
     # -- the cycle -------------------------------------------------------------------------
@@ -257,87 +286,122 @@ class EthercatBus:
         to 1 per mille of rated torque, and 0 unless the drive is in Operation enabled in CST
         mode. ``t`` must increase from call to call.
         """
+        n = self.size
+        command = _check_array('command_nm', command_nm, n).tolist()
+        fresh = None if received is None else \
+            _check_array('received', received, n, dtype=bool).tolist()
+        return np.array(self.exchange_lists(t, command, fresh))
+
+    def exchange_lists(self, t: float, command_nm: list[float],
+                       received: list[bool] | None = None) -> list[float]:
+        """:meth:`exchange` on plain lists of n values (the per-cycle path of the hardware)."""
         t = float(t)
         if not math.isfinite(t) or (self._t_last is not None and t <= self._t_last):
             raise ValueError(f'bus time must be finite and increasing, got t={t!r} after '
                              f'{self._t_last!r}')
         n = self.size
-        command = _check_array('command_nm', command_nm, n)
-        fresh = [True] * n if received is None else \
-            _check_array('received', received, n, dtype=bool).tolist()
+        if len(command_nm) != n or (received is not None and len(received) != n):
+            raise ValueError(f'command_nm and received must have {n} values each')
         self._t_last = t
         self.cycles += 1
         drives = self.drives
+        culprit = -1  # a drive the master sees faulted this cycle (stop_all_on_fault)
 
         if self._dropout is not None and self._on_bus[self._dropout[0]] \
                 and t >= self._dropout[1]:
             self._on_bus[self._dropout[0]] = False
             drives[self._dropout[0]].fault(FAULT_DRIVE_DROPPED_OUT, 'drive dropped out')
+            culprit = self._dropout[0]
 
         lost = self._frame_loss > 0.0 and bool(self._rng.random() < self._frame_loss)
         self.lost_frames += lost
-        finite_mask = np.isfinite(command)
-        finite = finite_mask.tolist()
-        if not all(finite):
-            command = np.where(finite_mask, command, 0.0)
-        encoded = self.scaling.encode_torque(command).tolist()
-
-        applied = [0] * n
+        goals = self._goal
+        seen_states = self._seen_state
+        master_target = self._master_target
+        drive_controlword = self._drive_controlword
+        drive_target = self._drive_target
+        last_command_t = self._last_command_t
+        flags = self._flags
+        on_bus = self._on_bus
+        torque_fields = self.scaling.torque_fields
+        isfinite = math.isfinite
+        shift = ROUNDING_SHIFT
+        applied = [0.0] * n
         wkc_total = 0
         for i, drive in enumerate(drives):
             # Master side: controlword from the last statusword read, target from the command.
-            seen = self._seen_state[i]
-            word = self._controlword(i, seen)
+            seen = seen_states[i]
+            word = 0x0F if goals[i] is _ENABLED and seen is _OPERATION_ENABLED \
+                else self._controlword(i, seen)
             self._master_controlword[i] = word
-            accepted = fresh[i] and finite[i]
+            fresh = True if received is None else received[i]
+            x = command_nm[i]
+            accepted = fresh and isfinite(x)
             if accepted:
-                self._master_target[i] = encoded[i]
-                if abs(encoded[i]) > MAX_TORQUE_PERMILLE:
+                step, low, high = torque_fields[i]
+                target = ((low if x < low else high if x > high else x) / step + shift) - shift
+                master_target[i] = target
+                if not -MAX_TORQUE_PERMILLE <= target <= MAX_TORQUE_PERMILLE:
                     self._clamped[i] += 1
-            elif fresh[i]:
+            elif fresh:
                 self._rejected[i] += 1
-                self._master_target[i] = 0
+                master_target[i] = 0
                 drive.fault(FAULT_NON_FINITE_TARGET, 'non-finite target torque')
-            elif seen is not State.OPERATION_ENABLED:
-                self._master_target[i] = 0
+            elif seen is not _OPERATION_ENABLED:
+                master_target[i] = 0
 
             # The frame reaches the drives on the bus unless it is lost.
-            delivered = self._on_bus[i] and not lost
+            delivered = on_bus[i] and not lost
             if delivered:
-                self._drive_controlword[i] = word
-                self._drive_target[i] = self._master_target[i]
+                drive_controlword[i] = word
+                drive_target[i] = master_target[i]
             new_command = accepted and delivered
 
             # Sync-manager watchdog of a drive that uses its target (Operation enabled).
-            was_enabled = drive.state is State.OPERATION_ENABLED
+            was_enabled = drive.state is _OPERATION_ENABLED
             starved = was_enabled and not new_command
             if new_command:
-                self._last_command_t[i] = t
+                last_command_t[i] = t
             elif starved:
                 self._missed[i] += 1
-                if t - self._last_command_t[i] >= self._trip_after:
+                if t - last_command_t[i] >= self._trip_after:
                     self._watchdog_trips[i] += 1
                     drive.fault(FAULT_SYNC_MANAGER_WATCHDOG, 'sync manager watchdog')
 
-            drive.step(self._drive_controlword[i], MODE_CST)
-            if not (was_enabled and drive.state is State.OPERATION_ENABLED):
-                self._last_command_t[i] = t  # the window opens on entering Operation enabled
+            state = drive.step(drive_controlword[i], MODE_CST)
+            enabled = state is _OPERATION_ENABLED
+            if not (was_enabled and enabled):
+                last_command_t[i] = t  # the window opens on entering Operation enabled
 
-            held = self._drive_target[i]
-            limited = max(-MAX_TORQUE_PERMILLE, min(MAX_TORQUE_PERMILLE, held))
-            torque_on = drive.torque_enabled
-            self._flags[i] = (SW_WARNING if starved else 0) \
+            held = drive_target[i]
+            limited = -MAX_TORQUE_PERMILLE if held < -MAX_TORQUE_PERMILLE else \
+                MAX_TORQUE_PERMILLE if held > MAX_TORQUE_PERMILLE else held
+            torque_on = enabled and drive.mode_display == MODE_CST
+            flags[i] = (SW_WARNING if starved else 0) \
                 | (SW_INTERNAL_LIMIT_ACTIVE if torque_on and limited != held else 0)
             if torque_on:
                 applied[i] = limited
             if delivered:
-                self._seen_state[i] = drive.state
-                self._seen_flags[i] = self._flags[i]
+                seen_states[i] = state
+                self._seen_flags[i] = flags[i]
                 wkc_total += WKC_PER_DRIVE
+                if culprit < 0 and (state is _FAULT_REACTION_ACTIVE or state is _FAULT):
+                    culprit = i
             self._wkc[i] = WKC_PER_DRIVE if delivered else 0
             self._inputs_fresh[i] = delivered
         self.working_counter = wkc_total
-        return self.scaling.decode_torque(applied)
+        if culprit >= 0 and self.stop_all_on_fault and _ENABLED in goals:
+            self._quick_stop_all(culprit)
+        return self.scaling.counts_to_torque(applied)
+
+    def _quick_stop_all(self, culprit: int) -> None:
+        """The stop-all policy: every drive the master is enabling or holding enabled gets the
+        Quick stop command from the next cycle on (brake closes, torque zero)."""
+        cause = f'quick stop: {self.names[culprit]} faulted'
+        for i, goal in enumerate(self._goal):
+            if goal is _ENABLED and not self.drives[i].faulted:
+                self._goal[i] = _Goal.QUICK_STOP
+                self._stop_cause[i] = cause
 
     def feedback(self, qm: ArrayLike, vm: ArrayLike, tau_m: ArrayLike, tau_sensor: ArrayLike
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -351,30 +415,43 @@ class EthercatBus:
         ('non-finite feedback') and keeps its previous values too (zeros before the first).
         """
         n = self.size
-        values = [_check_array(name, v, n) for name, v in
+        values = [_check_array(name, v, n).tolist() for name, v in
                   (('qm', qm), ('vm', vm), ('tau_m', tau_m), ('tau_sensor', tau_sensor))]
-        finite = np.isfinite(values[0]) & np.isfinite(values[1]) & np.isfinite(values[2]) \
-            & np.isfinite(values[3])
+        position, velocity, torque, sensor = self.feedback_lists(*values)
+        return np.array(position), np.array(velocity), np.array(torque), np.array(sensor)
+
+    def feedback_lists(self, qm: list[float], vm: list[float], tau_m: list[float],
+                       tau_sensor: list[float]
+                       ) -> tuple[list[float], list[float], list[float], list[float]]:
+        """:meth:`feedback` on plain lists of n values (the per-cycle path of the hardware)."""
+        n = self.size
+        if not len(qm) == len(vm) == len(tau_m) == len(tau_sensor) == n:
+            raise ValueError(f'qm, vm, tau_m and tau_sensor must have {n} values each')
         refresh = self._inputs_fresh
-        if not all(finite.tolist()):
-            for i in np.flatnonzero(~finite):
-                if self._on_bus[i]:
+        # One finiteness test for the common case; a non-finite (or overflowing) sum checks
+        # value by value.
+        if not math.isfinite(sum(qm) + sum(vm) + sum(tau_m) + sum(tau_sensor)):
+            finite = [math.isfinite(a) and math.isfinite(b) and math.isfinite(c)
+                      and math.isfinite(d) for a, b, c, d in zip(qm, vm, tau_m, tau_sensor)]
+            for i, ok in enumerate(finite):
+                if not ok and self._on_bus[i]:
                     self.drives[i].fault(FAULT_NON_FINITE_FEEDBACK, 'non-finite feedback')
-            values = [np.where(finite, v, 0.0) for v in values]
-            refresh = refresh & finite
+            qm, vm, tau_m, tau_sensor = ([x if ok else 0.0 for x, ok in zip(v, finite)]
+                                         for v in (qm, vm, tau_m, tau_sensor))
+            refresh = [r and ok for r, ok in zip(refresh, finite)]
         scaling = self.scaling
-        sampled = [scaling.encode_angle(values[0]), scaling.encode_angle(values[1]),
-                   scaling.encode_torque(values[2]), scaling.encode_sensor_torque(values[3])]
+        sampled = [scaling.angle_to_counts(qm), scaling.angle_to_counts(vm),
+                   scaling.torque_to_counts(tau_m), scaling.sensor_torque_to_counts(tau_sensor)]
         if self._inputs is None:
-            self._inputs = [np.where(refresh, s, 0).astype(s.dtype) for s in sampled]
-        elif all(refresh.tolist()):
+            self._inputs = [[k if r else 0 for k, r in zip(field, refresh)] for field in sampled]
+        elif all(refresh):
             self._inputs = sampled
         else:
-            self._inputs = [np.where(refresh, s, old).astype(s.dtype)
-                            for s, old in zip(sampled, self._inputs, strict=True)]
+            self._inputs = [[k if r else old_k for k, old_k, r in zip(field, old, refresh)]
+                            for field, old in zip(sampled, self._inputs)]
         position, velocity, torque, sensor = self._inputs
-        return (scaling.decode_angle(position), scaling.decode_angle(velocity),
-                scaling.decode_torque(torque), scaling.decode_sensor_torque(sensor))
+        return (scaling.counts_to_angle(position), scaling.counts_to_angle(velocity),
+                scaling.counts_to_torque(torque), scaling.counts_to_sensor_torque(sensor))
 
     # -- state, images and diagnostics -----------------------------------------------------
 
@@ -413,6 +490,8 @@ class EthercatBus:
 
     def diagnostics(self) -> list[dict]:
         """Per drive: name, state, statusword, mode_of_operation, fault_code, fault_cause,
+        cause (the fault cause, else why the master quick-stopped the drive, e.g.
+        'quick stop: joint4 faulted', else empty),
         on_bus, brake_engaged, working_counter (its share of the last cycle, 0 or 3),
         lost_frames (bus total), missed_commands (cycles in Operation enabled without a new
         command), clamped_commands, rejected_commands (non-finite), watchdog_trips."""
@@ -424,6 +503,7 @@ class EthercatBus:
             'mode_of_operation': d.mode_display,
             'fault_code': d.fault_code,
             'fault_cause': d.fault_cause,
+            'cause': d.fault_cause or self._stop_cause[i],
             'on_bus': self._on_bus[i],
             'brake_engaged': d.brake_engaged,
             'working_counter': self._wkc[i],

@@ -35,11 +35,13 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ecat_arm_core.actuator import FlexibleJointActuator
 from ecat_arm_core.arm_world import DEFAULT_INITIAL_POSITIONS, ENVIRONMENTS, ArmWorld, ToolSpec
 from ecat_arm_core.bus import EthercatBus
 from ecat_arm_core.parameters import ParamSpec, Value, defaults, joint_names, spec_table, validate
+from ecat_arm_core.pdo import ROUNDING_SHIFT
 
 JOINTS = tuple(joint_names(7))
 
@@ -148,6 +150,8 @@ HARDWARE_PARAMETERS: tuple[ParamSpec, ...] = tuple(
               choices=('',) + JOINTS, read_only=True),
     ParamSpec('fault.dropout_time', 0.0, 'when fault.dropout_joint drops out (s)', 0.0, 1e6,
               read_only=True),
+    ParamSpec('fault.stop_all_on_fault', True, 'when a drive faults, quick-stop every other '
+              'enabled drive (brakes close) until reset_faults + enable', read_only=True),
 )
 _SPECS = spec_table(HARDWARE_PARAMETERS)
 
@@ -258,20 +262,27 @@ class ArmHardware:
             watchdog_timeout=float(values['watchdog_timeout']),  # type: ignore[arg-type]
             frame_loss=float(values['fault.frame_loss']),  # type: ignore[arg-type]
             rng=bus_rng, names=JOINTS,
-            dropout=(JOINTS.index(dropout_joint), dropout_time) if dropout_joint else None)
+            dropout=(JOINTS.index(dropout_joint), dropout_time) if dropout_joint else None,
+            stop_all_on_fault=bool(values['fault.stop_all_on_fault']))
         self.world = world_from_parameters(values)
         q0, _ = self.world.joint_state()
         self.actuator.reset(q0 + self.world.gravity_torques(q0) / self.actuator.stiffness)
         self._braked = np.array([j in values['braked_joints'] for j in JOINTS])  # type: ignore
+        self._braked_list: list[bool] = self._braked.tolist()
+        self._any_braked = any(self._braked_list)
         extra = float(values['fault.extra_sensor_noise'])  # type: ignore[arg-type]
-        # Independent noise sources add in quadrature.
-        self._sensor_sigma = np.hypot(_per_joint(values, 'sensor_noise'), extra)
-        self._sensor_bias = _per_joint(values, 'sensor_bias')
-        self._ft_sigma = np.array([float(values['ft_sensor.force_noise'])] * 3  # type: ignore
-                                  + [float(values['ft_sensor.torque_noise'])] * 3)  # type: ignore
+        # Independent noise sources add in quadrature. The per-cycle path runs on plain floats
+        # (cheaper than numpy for 7 values, and the same IEEE arithmetic).
+        self._sensor_sigma: list[float] = np.hypot(_per_joint(values, 'sensor_noise'),
+                                                   extra).tolist()
+        self._sensor_bias: list[float] = _per_joint(values, 'sensor_bias').tolist()
+        self._ft_sigma = [float(values['ft_sensor.force_noise'])] * 3 \
+            + [float(values['ft_sensor.torque_noise'])] * 3  # type: ignore[arg-type]
         self._angle_step = self.bus.scaling.angle_step
-        self._tau_m = np.zeros(n)
-        self._previous: tuple[np.ndarray, np.ndarray] | None = None
+        self._tau_m = [0.0] * n
+        # The previous cycle's quantised motor and link positions (for the differenced
+        # velocities); None at cycle 0, where the arm is at rest.
+        self._previous: tuple[list[float], list[float]] | None = None
         if values['auto_enable']:
             self.bus.enable()
         self._state = self._measure()
@@ -314,21 +325,24 @@ class ArmHardware:
         """The sensors of the current cycle k (the same object until the next :meth:`step`)."""
         return self._state
 
-    def step(self, command: np.ndarray, received: np.ndarray) -> None:
+    def step(self, command: ArrayLike, received: ArrayLike) -> None:
         """Apply the motor torque commands (Nm) of the drives with ``received[i]`` through the
         bus (quantisation, clamp, NaN -> fault, frame loss, watchdog), then integrate the plant
         from t_k to t_{k+1}."""
-        command = np.array(command, dtype=float)
-        fresh = np.array(received, dtype=bool)
-        if command.shape != (self.n,) or fresh.shape != (self.n,):
+        commands = np.asarray(command, dtype=float)
+        fresh = np.asarray(received, dtype=bool)
+        if commands.shape != (self.n,) or fresh.shape != (self.n,):
             raise ValueError(f'step: command and received must have shape ({self.n},)')
-        braked = self._braked
-        if braked.any():
-            command[braked] = 0.0
-            fresh[braked] = True
+        command_list: list[float] = commands.tolist()
+        fresh_list: list[bool] = fresh.tolist()
+        braked = self._braked_list
+        if self._any_braked:
+            command_list = [0.0 if b else u for u, b in zip(command_list, braked)]
+            fresh_list = [b or r for r, b in zip(fresh_list, braked)]
         t = self.cycle * self.cycle_time
-        applied = self.bus.exchange(t, command, fresh)
-        locked = self.bus.brake_engaged() | braked
+        bus = self.bus
+        applied = bus.exchange_lists(t, command_list, fresh_list)
+        locked = [d.brake_engaged or b for d, b in zip(bus.drives, braked)]
         self.world.advance(self.actuator, applied, self.cycle_time, locked)
         self._tau_m = applied
         self.cycle += 1
@@ -337,27 +351,33 @@ class ArmHardware:
     def _measure(self) -> HardwareState:
         world = self.world
         actuator = self.actuator
+        n = self.n
         h = self.cycle_time
         step = self._angle_step
-        q_true, _ = world.joint_state()
+        q_true, _ = world.joint_state_lists()
         # Encoder quantisation as the PDO scaling does it (rint of increments).
-        q_link = np.rint(q_true / step) * step
-        qm_true = actuator.qm
+        shift = ROUNDING_SHIFT
+        q_link = [((x / step + shift) - shift) * step for x in q_true]
+        qm_true, _, tau_spring, tau_friction = actuator.state_lists()
         # One draw per cycle: n joint torque sensors, then the six F/T channels.
-        noise = self._noise_rng.standard_normal(self.n + 6)
-        sensed = actuator.tau_spring + self._sensor_bias + self._sensor_sigma * noise[:self.n]
-        ft_noise = self._ft_sigma * noise[self.n:]
+        noise = self._noise_rng.standard_normal(n + 6).tolist()
+        sensed = [tau + bias + sigma * z for tau, bias, sigma, z in
+                  zip(tau_spring, self._sensor_bias, self._sensor_sigma, noise)]
         # Differencing needs the previous quantised positions; at cycle 0 the arm is at rest.
-        qm_q = np.rint(qm_true / step) * step
+        qm_q = [((x / step + shift) - shift) * step for x in qm_true]
         previous_qm, previous_q = (qm_q, q_link) if self._previous is None else self._previous
         self._previous = (qm_q, q_link)
-        qm, vm, tau_m, tau = self.bus.feedback(qm_true, (qm_q - previous_qm) / h, self._tau_m,
-                                               sensed)
-        wrench, tool_position, contact_force = world.tool_readings()
+        qm, vm, tau_m, tau = self.bus.feedback_lists(
+            qm_true, [(a - b) / h for a, b in zip(qm_q, previous_qm)], self._tau_m, sensed)
+        wrench, tool_position, contact_force = world.tool_readings_lists()
         return HardwareState(
-            t=self.cycle * h, q=q_link, dq=(q_link - previous_q) / h, tau=tau, qm=qm, vm=vm,
-            tau_m=tau_m, wrench=wrench + ft_noise, tool_position=tool_position,
-            friction=actuator.tau_friction.copy(), contact_force=contact_force)
+            t=self.cycle * h, q=np.array(q_link),
+            dq=np.array([(a - b) / h for a, b in zip(q_link, previous_q)]), tau=np.array(tau),
+            qm=np.array(qm), vm=np.array(vm), tau_m=np.array(tau_m),
+            wrench=np.array([w + sigma * z for w, sigma, z in
+                             zip(wrench, self._ft_sigma, noise[n:])]),
+            tool_position=np.array(tool_position), friction=np.array(tau_friction),
+            contact_force=np.array(contact_force))
 
     def close(self) -> None:
         """Release the physics client."""

@@ -21,7 +21,11 @@ Scaling (round to nearest, ties to even, then saturation to the integer type's r
     torque sensor         k = rint(tau_s / r)                 tau_s = k * r
 
 with ``tau_rated`` the rated torque (0x6076, here the joint's torque limit), ``N`` the encoder
-increments per revolution and ``r`` the sensor resolution in Nm per count. The quantisation is
+increments per revolution and ``r`` the sensor resolution in Nm per count. :class:`PdoScaling`
+does it on numpy arrays (``encode_*``/``decode_*``) and, for the bus's per-cycle hot path, on
+plain lists (``*_to_counts``/``counts_to_*``, counts as integral floats; the same IEEE arithmetic
+and ties-to-even rounding, so both give identical numbers up to the sign of a zero; for 7 values
+the lists are several times cheaper). The quantisation is
 real: the command resolution of a drive is ``tau_rated / 1000`` (0.176 Nm for tau_rated = 176 Nm)
 and positions are resolved to ``2*pi / N`` (1.2e-5 rad for N = 2**19). Positions and velocities
 are link-referred here (N increments per link revolution).
@@ -29,6 +33,7 @@ are link-referred here (N increments per link revolution).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Final
 
 import numpy as np
@@ -132,6 +137,14 @@ class PdoScaling:
         self._angle_high = int32_high * self._angle_step
         self._sensor_low = int32_low * self.torque_sensor_resolution
         self._sensor_high = int32_high * self.torque_sensor_resolution
+        #: Torque (step, low, high) per drive as plain floats (Nm), for the list forms.
+        self.torque_fields = tuple(zip(self._torque_step.tolist(), self._torque_low.tolist(),
+                                        self._torque_high.tolist(), strict=True))
+        self._torque_steps = tuple(self._torque_step.tolist())
+        # Input ranges that cannot saturate, for the list forms' fast path.
+        self._torque_in_range = (float(np.max(self._torque_low)), float(np.min(self._torque_high)))
+        self._angle_in_range = (self._angle_low, self._angle_high)
+        self._sensor_in_range = (self._sensor_low, self._sensor_high)
 
     @property
     def size(self) -> int:
@@ -173,3 +186,63 @@ class PdoScaling:
     def decode_sensor_torque(self, counts: ArrayLike) -> np.ndarray:
         """Nm from joint torque sensor counts."""
         return np.asarray(counts, dtype=float) * self.torque_sensor_resolution
+
+    # -- the same on plain lists of n floats (see the module docstring) -----------------------
+
+    def torque_to_counts(self, torque_nm: Sequence[float]) -> list[float]:
+        """:meth:`encode_torque` on a list; the counts are integral floats."""
+        if _inside(torque_nm, self._torque_in_range):
+            shift = ROUNDING_SHIFT
+            return [(x / step + shift) - shift for x, step in zip(torque_nm, self._torque_steps)]
+        return [_saturated_count(x, step, low, high)
+                for x, (step, low, high) in zip(torque_nm, self.torque_fields, strict=True)]
+
+    def counts_to_torque(self, permille: Sequence[float]) -> list[float]:
+        """:meth:`decode_torque` on a list."""
+        return [k * step for k, step in zip(permille, self._torque_steps, strict=True)]
+
+    def angle_to_counts(self, angle: Sequence[float]) -> list[float]:
+        """:meth:`encode_angle` on a list; the counts are integral floats."""
+        step = self._angle_step
+        if _inside(angle, self._angle_in_range):
+            shift = ROUNDING_SHIFT
+            return [(x / step + shift) - shift for x in angle]
+        low, high = self._angle_low, self._angle_high
+        return [_saturated_count(x, step, low, high) for x in angle]
+
+    def counts_to_angle(self, increments: Sequence[float]) -> list[float]:
+        """:meth:`decode_angle` on a list."""
+        step = self._angle_step
+        return [k * step for k in increments]
+
+    def sensor_torque_to_counts(self, torque_nm: Sequence[float]) -> list[float]:
+        """:meth:`encode_sensor_torque` on a list; the counts are integral floats."""
+        step = self.torque_sensor_resolution
+        if _inside(torque_nm, self._sensor_in_range):
+            shift = ROUNDING_SHIFT
+            return [(x / step + shift) - shift for x in torque_nm]
+        low, high = self._sensor_low, self._sensor_high
+        return [_saturated_count(x, step, low, high) for x in torque_nm]
+
+    def counts_to_sensor_torque(self, counts: Sequence[float]) -> list[float]:
+        """:meth:`decode_sensor_torque` on a list."""
+        step = self.torque_sensor_resolution
+        return [k * step for k in counts]
+
+
+#: Adding and subtracting 1.5 * 2**52 rounds a double of magnitude below 2**51 to the nearest
+#: integer, ties to even (the IEEE default rounding, exactly what np.rint does): the result lands
+#: where the spacing of doubles is 1. Cheaper than round() per value (written out inline).
+ROUNDING_SHIFT: Final = 1.5 * 2.0**52
+
+
+def _inside(values: Sequence[float], bounds: tuple[float, float]) -> bool:
+    """Every value finite and within ``bounds``, where no saturation can occur (NaN: False)."""
+    return math.isfinite(sum(values)) and bounds[0] <= min(values) and max(values) <= bounds[1]
+
+
+def _saturated_count(x: float, step: float, low: float, high: float) -> float:
+    """``rint(clip(x, low, high) / step)`` of one value (+-inf saturate); NaN raises."""
+    if x != x:
+        raise ValueError('cannot encode NaN as process data')
+    return float(round((low if x < low else high if x > high else x) / step))

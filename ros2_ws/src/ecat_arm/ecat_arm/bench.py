@@ -26,7 +26,7 @@ import signal
 import tempfile
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -441,7 +441,7 @@ def _value(v: Any, metric: str) -> float | None:
     return float(v)
 
 
-def lowest(values: dict[str, float | None]) -> list[str]:
+def lowest(values: Mapping[str, float | None]) -> list[str]:
     """The controllers with the lowest value (ties kept; None ignored, ∞ never best)."""
     finite = {c: v for c, v in values.items() if v is not None and math.isfinite(v)}
     if not finite:
@@ -474,7 +474,7 @@ def target_status(result: BenchResult) -> list[tuple[Target, float | None, str]]
     table1 = table1_document(result).get('pd_adrc', {})
     polishing = table2_document(result).get('pd_adrc')
     table2 = {} if polishing is None else {'polishing': polishing}
-    rows = []
+    rows: list[tuple[Target, float | None, str]] = []
     for t in TARGETS:
         section = table1 if t.bench == 'table1' else table2
         if t.key not in section:
@@ -650,7 +650,7 @@ def _table1_comparison(result: BenchResult, doc: dict[str, Any]) -> list[str]:
     return lines + ['', 'Why they differ:'] + paragraphs
 
 
-def _names(controllers: Sequence[str], values: dict[str, float | None]) -> str:
+def _names(controllers: Sequence[str], values: Mapping[str, float | None]) -> str:
     if not controllers:
         return '–'
     return ', '.join(f'{_title(c)} ({_fmt(values[c], 3)})' for c in controllers)
@@ -684,9 +684,10 @@ def _table1_explanations(result: BenchResult, flagged: dict[str, list[str]]) -> 
             text += (f': white noise of σ = {sigma:g} Nm alone has a mean |error| of '
                      f'σ·√(2/π) = {floor:.3f} Nm')
             if pd:
+                shares = {env: ess / floor for env, v in pd.items()
+                          if (ess := v.get('ess_nm')) is not None}
                 text += ', and PD-ADRC\'s e_ss is ' + ', '.join(
-                    f'{v["ess_nm"] / floor:.2f}× that floor ({env})' for env, v in pd.items()
-                    if v.get('ess_nm') is not None)
+                    f'{share:.2f}× that floor ({env})' for env, share in shares.items())
         text += '.'
         dlr = _run(result, 'table1', 'rigid', 'dlr') or _run(result, 'table1', 'elastic', 'dlr')
         k_t = _param(dlr, 'servo', 'K_T')
@@ -712,14 +713,14 @@ def _table1_explanations(result: BenchResult, flagged: dict[str, list[str]]) -> 
                      'whose mean error stays large.')
         out.append(text)
     if 'rise_time_ms' in flagged or 'settling_time_ms' in flagged:
-        pd = _run(result, 'table1', 'rigid', 'pd_adrc')
+        pd_run = _run(result, 'table1', 'rigid', 'pd_adrc')
         text = ('- **t_r, t_s.** Every law\'s bandwidth here comes from one tuning rule '
                 '(docs/controllers.md): a fraction of the sample rate 1/h chosen on the '
                 'single-joint rig for the smallest settling time plus 1000 × e_ss in both '
                 'environments, not the paper\'s hand tuning; so the speeds differ from the '
                 'paper\'s wherever its gains were more cautious (PD-ADRC, whose torque-rate '
                 'loop is pushed to 0.3/h')
-        if pd is not None:
+        if pd_run is not None:
             text += f', rises in {_fmt(doc["pd_adrc"]["rigid"]["rise_time_ms"], 0)} ms rigid'
         text += (') or more aggressive. The 2 % band of a 20 Nm step is ±0.4 Nm')
         if sigma:
@@ -783,9 +784,12 @@ def _harmonic_checks(result: BenchResult, doc: dict[str, Any]) -> list[str]:
             if 'dlr' not in doc or not adrc_like:
                 verdict = 'not checked (needs DLR and ADRC or PD-ADRC)'
             else:
-                ratios = {f: _rms(doc, 'dlr', f) / min(_rms(doc, c, f) for c in adrc_like)
-                          for f in ('0.1hz', '1hz') if _rms(doc, 'dlr', f) is not None
-                          and all(_rms(doc, c, f) for c in adrc_like)}
+                ratios = {}
+                for f in ('0.1hz', '1hz'):
+                    dlr_rms = _rms(doc, 'dlr', f)
+                    best_rms = [v for c in adrc_like if (v := _rms(doc, c, f))]
+                    if dlr_rms is not None and len(best_rms) == len(adrc_like):
+                        ratios[f] = dlr_rms / min(best_rms)
                 holds = bool(ratios) and all(r > FACTOR for r in ratios.values())
                 verdict = (('holds' if holds else '**does not hold**') + ': DLR RMS / best of '
                            'ADRC, PD-ADRC = ' + ', '.join(f'{r:.2f} at {f}'

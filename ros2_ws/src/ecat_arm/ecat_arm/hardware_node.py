@@ -19,8 +19,10 @@ once on a drive state change. Services ``~/enable``, ``~/disable``, ``~/reset_fa
 """
 from __future__ import annotations
 
-import math
+import json
 import time
+from collections import deque
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -66,6 +68,8 @@ NODE_PARAMETERS: tuple[ParamSpec, ...] = (
               read_only=True),
     ParamSpec('diagnostics_period', 0.1, 'simulated time between /diagnostics messages (s)',
               0.001, 10.0),
+    ParamSpec('stats_file', '', 'write cycle count, wall time, lost frames, deadline misses '
+              'and latency percentiles here (JSON) when the run ends', read_only=True),
 )
 PARAMETERS: tuple[ParamSpec, ...] = tuple(HARDWARE_PARAMETERS) + NODE_PARAMETERS
 _PLANT_NAMES = frozenset(s.name for s in HARDWARE_PARAMETERS)
@@ -126,9 +130,10 @@ class HardwareNode(Node):
         self._diag_schedule = DiagnosticsSchedule(float(p['diagnostics_period']))
         self.lockstep_timeouts = 0
         self.deadline_misses = 0
-        self.latencies_us: list[float] = []
+        self.latencies_us: deque[float] = deque(maxlen=1_000_000)
         self._published_at = 0.0
         self._duration_ns = int(round(float(p['duration']) * 1e9))
+        self._run_started = time.monotonic()
         self._startup_timer = self.create_timer(0.02, self._startup_check, clock=self._wall)
 
     # -- parameters ------------------------------------------------------------------------
@@ -192,6 +197,7 @@ class HardwareNode(Node):
             f'{"real-time" if self._realtime else "lock-step"} at h = '
             f'{self._h_ns / 1e6:g} ms, commanded joints: '
             f'{[self._joint_names[i] for i in np.flatnonzero(self._commanded)]}')
+        self._run_started = time.monotonic()
         self._publish_state()
         if self._realtime:
             self._next_tick = time.monotonic() + self._h_ns * 1e-9
@@ -296,8 +302,15 @@ class HardwareNode(Node):
         self._advance()
 
     def _finish(self) -> None:
-        if not self.finished.done():
-            self.finished.set_result(self.exit_code)
+        if self.finished.done():
+            return
+        stats_file = str(self.params.values['stats_file'])
+        if stats_file and self._hw is not None:
+            stats = {'cycles': self._hw.cycle, 'wall_s': time.monotonic() - self._run_started,
+                     'cycle_time': self._h_ns * 1e-9, 'lockstep_timeouts': self.lockstep_timeouts,
+                     'deadline_misses': self.deadline_misses, **self.latency_summary()}
+            Path(stats_file).write_text(json.dumps(stats, indent=2))
+        self.finished.set_result(self.exit_code)
 
     # -- diagnostics and services --------------------------------------------------------------
     def _publish_diagnostics(self, t_ns: int) -> None:
@@ -328,10 +341,11 @@ class HardwareNode(Node):
         if self._hw is not None:
             self._hw.close()
 
-    def latency_summary(self) -> dict[str, float]:
+    def latency_summary(self) -> dict[str, float | None]:
+        """Real-time mode: percentiles of state publish → command arrival (µs)."""
         lat = np.asarray(self.latencies_us)
         if lat.size == 0:
-            return {'p50_us': math.nan, 'p99_us': math.nan}
+            return {'p50_us': None, 'p99_us': None}
         return {'p50_us': float(np.percentile(lat, 50)), 'p99_us': float(np.percentile(lat, 99))}
 
 

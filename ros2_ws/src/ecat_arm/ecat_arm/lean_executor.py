@@ -8,9 +8,12 @@ lock-step cycle to ~445 cycles/s. This executor keeps the same public interface 
 
 - waits on subscriptions, timers and guard conditions with one reused wait set and calls their
   callbacks directly, draining every queued message of a ready subscription;
-- serves services, clients and waitables (parameter services, QoS events) from a second wait
-  set polled without blocking every ``slow_period`` seconds: a parameter change still lands
-  within milliseconds, without 7 services per node on the 1 kHz path.
+- serves services and clients (parameter services) from a second wait set polled without
+  blocking every ``slow_period`` seconds (a parameter change still lands within milliseconds,
+  without 7 services per node on the 1 kHz path), and waitables (QoS event handlers: two per
+  publisher and subscription) every ``event_period``;
+- rebuilds its entity lists only when a node is added or removed or the executor is woken
+  (rclpy wakes it whenever a node creates or destroys an entity).
 
 Callbacks run in the calling thread, one at a time, in a fixed order for a given set of ready
 entities; coroutine callbacks are not supported (none of the project's nodes uses them).
@@ -41,11 +44,13 @@ def _run(coro_or_value: Any) -> None:
 class LeanExecutor(Executor):
     """Executor for many nodes in one process at a high message rate (see module docstring)."""
 
-    def __init__(self, *, context: Any = None, slow_period: float = 0.005) -> None:
+    def __init__(self, *, context: Any = None, slow_period: float = 0.005,
+                 event_period: float = 0.5) -> None:
         super().__init__(context=context)
         self._slow_period = slow_period
-        self._next_slow = 0.0
-        self._signature: tuple = ()
+        self._event_period = event_period
+        self._next_slow = self._next_events = 0.0
+        self._dirty = True
         self._fast_ws: Any = None
         self._slow_ws: Any = None
         # The handles waited on stay entered (in use) until the next rebuild or shutdown, so an
@@ -55,12 +60,6 @@ class LeanExecutor(Executor):
         self._in_wait = False
 
     # -- entity bookkeeping ---------------------------------------------------------------
-    def _current_signature(self) -> tuple:
-        # Node keeps its entities in lists behind generator properties; their lengths are cheap.
-        return tuple((id(n), len(n._subscriptions), len(n._timers), len(n._guards),
-                      len(n._services), len(n._clients), sum(1 for _ in n.waitables))
-                     for n in self.get_nodes())
-
     def _held(self, entities: list) -> list:
         kept = []
         for e in entities:
@@ -74,6 +73,7 @@ class LeanExecutor(Executor):
     def _rebuild(self) -> None:
         self._hold.close()
         self._hold = ExitStack()
+        self._dirty = False
         nodes = self.get_nodes()
         self._subs = self._held([s for n in nodes for s in n.subscriptions])
         self._timers = self._held([t for n in nodes for t in n.timers])
@@ -91,9 +91,9 @@ class LeanExecutor(Executor):
                                            0, 0, 0, self._context.handle)
             n_events = sum(w.get_num_entities().num_events for w in self._waitables)
             n_subs = sum(w.get_num_entities().num_subscriptions for w in self._waitables)
-            self._slow_ws = _rclpy.WaitSet(n_subs, 0, 0, len(self._clients), len(self._services),
-                                           n_events, self._context.handle)
-        self._signature = self._current_signature()
+            self._slow_ws = _rclpy.WaitSet(0, 0, 0, len(self._clients), len(self._services), 0,
+                                           self._context.handle)
+            self._event_ws = _rclpy.WaitSet(n_subs, 0, 0, 0, 0, n_events, self._context.handle)
 
     # -- spinning ---------------------------------------------------------------------------
     def spin_once(self, timeout_sec: float | None = None) -> None:
@@ -101,12 +101,15 @@ class LeanExecutor(Executor):
         if self._is_shutdown or not self._context.ok():
             self._release()
             raise ShutdownException() if self._is_shutdown else ExternalShutdownException()
-        if self._fast_ws is None or self._current_signature() != self._signature:
+        if self._fast_ws is None or self._dirty:
             self._rebuild()
         now = time.monotonic()
         if now >= self._next_slow:
             self._next_slow = now + self._slow_period
             self._serve_slow()
+            if now >= self._next_events:
+                self._next_events = now + self._event_period
+                self._serve_events()
         wait_ns = -1 if timeout_sec is None or timeout_sec < 0 else int(timeout_sec * 1e9)
         # Never block past the next slow poll, so services stay responsive.
         slow_ns = int((self._next_slow - now) * 1e9)
@@ -138,6 +141,8 @@ class LeanExecutor(Executor):
                 self._drain(sub)
         ready_guards = ws.get_ready_entities('guard_condition')
         if ready_guards:
+            if self._guard.handle.pointer in ready_guards:
+                self._dirty = True  # woken: a node added, removed or changed its entities
             for g in self._guards:
                 if g.handle.pointer in ready_guards and g.callback is not None:
                     g.callback()
@@ -157,8 +162,8 @@ class LeanExecutor(Executor):
                 callback(taken[0])
 
     def _serve_slow(self) -> None:
-        """Poll services, clients and waitables without blocking."""
-        if not (self._services or self._clients or self._waitables):
+        """Poll services and clients without blocking."""
+        if not (self._services or self._clients):
             return
         ws = self._slow_ws
         ws.clear_entities()
@@ -166,8 +171,6 @@ class LeanExecutor(Executor):
             ws.add_service(s.handle)
         for c in self._clients:
             ws.add_client(c.handle)
-        for w in self._waitables:
-            w.add_to_wait_set(ws)
         ws.wait(0)
         for ptr in ws.get_ready_entities('service'):
             srv = self._srv_by_ptr.get(ptr)
@@ -189,6 +192,16 @@ class LeanExecutor(Executor):
                     continue
                 future._set_executor(self)
                 future.set_result(response)
+
+    def _serve_events(self) -> None:
+        """Poll the waitables (QoS events such as incompatible-QoS warnings)."""
+        if not self._waitables:
+            return
+        ws = self._event_ws
+        ws.clear_entities()
+        for w in self._waitables:
+            w.add_to_wait_set(ws)
+        ws.wait(0)
         for w in self._waitables:
             if w.is_ready(ws):
                 _run(w.execute(w.take_data()))
@@ -211,7 +224,7 @@ class LeanExecutor(Executor):
     def _release(self) -> None:
         self._hold.close()
         self._fast_ws = None
-        self._signature = ()
+        self._dirty = True
 
     def shutdown(self, timeout_sec: float | None = None) -> bool:
         if self._in_wait:
@@ -226,5 +239,9 @@ class LeanExecutor(Executor):
 
     def add_node(self, node: Node) -> bool:
         added = super().add_node(node)
-        self._signature = ()
+        self._dirty = True
         return added
+
+    def remove_node(self, node: Node) -> None:
+        super().remove_node(node)
+        self._dirty = True

@@ -30,14 +30,25 @@ def _interrupt(_signum: int, _frame: Any) -> None:
 
 
 def build(nodes: list[str], params: dict[str, dict[str, object]], context: Any) -> dict[str, Any]:
-    """Create the nodes (the hardware last: it waits for the others), in ``context``."""
+    """Create the nodes (the hardware last: it waits for the others), in ``context``.
+
+    Every node but the hardware (which publishes /clock) runs on simulated time, through ONE
+    time source: the first node's subscribes /clock, the others' clocks are attached to it —
+    ten /clock subscriptions per cycle would cost more than the servos' control laws."""
     created: dict[str, Any] = {}
+    clock_source = None
     for name in sorted(nodes, key=lambda n: n == 'hardware'):
         overrides = [Parameter(k, value=v) for k, v in params.get(name, {}).items()
                      if v != []]
-        if name != 'hardware':  # the hardware publishes /clock
+        if name != 'hardware' and clock_source is None:
             overrides.append(Parameter('use_sim_time', value=True))
-        created[name] = graph.create_node(name, context=context, parameter_overrides=overrides)
+        node = graph.create_node(name, context=context, parameter_overrides=overrides)
+        if name != 'hardware':
+            if clock_source is None:
+                clock_source = node._time_source
+            else:
+                clock_source.attach_clock(node.get_clock())
+        created[name] = node
     return created
 
 

@@ -12,12 +12,12 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-_domains = itertools.count((os.getpid() % 50) * 4 + 20)
+_domains = itertools.count(os.getpid() % 80)
 
 
 def _next_domain() -> int:
-    # 20..232 avoids the default domain 0 and stays below Fast DDS's port limit (232).
-    return 20 + (next(_domains) - 20) % 212
+    # 20..99: clear of the default domain 0 and of the 100..199 that `ecat-arm run` picks.
+    return 20 + next(_domains) % 80
 
 
 @pytest.fixture

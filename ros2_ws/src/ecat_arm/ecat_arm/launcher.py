@@ -148,6 +148,12 @@ def _node_command(node: str, params_file: Path) -> list[str]:
             '--ros-args', '-r', f'__node:={node}', *sim_time, '--params-file', str(params_file)]
 
 
+def run_domain_id() -> int:
+    """A domain for a run, from the launcher's pid: 100..199 (clear of the default 0 and of
+    the ids tests use, 20..99; Fast DDS accepts up to 232)."""
+    return 100 + os.getpid() % 100
+
+
 class Supervisor:
     """Starts the graph's processes and decides, from who exits how, how the run ends."""
 
@@ -156,6 +162,13 @@ class Supervisor:
         self.plan = plan
         self.processes = processes
         self.env = apply_defaults(dict(os.environ if env is None else env))  # type: ignore[arg-type]
+        if not self.env.get('ROS_DOMAIN_ID'):
+            # Two runs on one machine must not hear each other (a servo of one run would
+            # answer the other's hardware): each run gets a domain of its own unless the user
+            # chose one, e.g. to watch the graph with their own tools.
+            self.env['ROS_DOMAIN_ID'] = str(run_domain_id())
+            self.log(f'ecat-arm run: graph on ROS_DOMAIN_ID={self.env["ROS_DOMAIN_ID"]} '
+                     '(export ROS_DOMAIN_ID to choose one)')
         self.children: dict[str, subprocess.Popen] = {}
         self.failed: list[str] = []
         self.log = log

@@ -106,6 +106,8 @@ class JointStateCodec:
         self._segments = [(edges[i], edges[i + 1], blob[edges[i]:edges[i + 1]])
                           for i in range(0, len(edges), 2) if edges[i + 1] > edges[i]]
         self._size = len(blob)
+        self._fixed_end = first
+        self._fixed = blob[12:first]  # with zero padding, as this codec writes it
 
     @property
     def size(self) -> int:
@@ -125,6 +127,8 @@ class JointStateCodec:
 
     # -- decoding --------------------------------------------------------------------------
     def _check(self, data: bytes) -> None:
+        if len(data) == self._size and data[12:self._fixed_end] == self._fixed:
+            return  # the common case: written by a codec like this one (zero padding)
         if len(data) != self._size or any(data[a:b] != ref for a, b, ref in self._segments):
             raise LayoutMismatch(
                 f'JointState layout differs from the expected joints {list(self.names)}')

@@ -354,3 +354,78 @@ def test_bad_exchange_inputs_raise_value_error():
         bus.exchange(0.0, np.zeros(N))
     with pytest.raises(ValueError, match='qm must have shape'):
         bus.feedback(np.zeros(2), np.zeros(N), np.zeros(N), np.zeros(N))
+
+
+def test_stop_all_on_fault_quick_stops_the_other_drives_one_cycle_later():
+    bus, t = _enabled_bus(stop_all_on_fault=True)
+    command = np.full(N, 10.0)
+    command[3] = math.nan
+    torque = bus.exchange(t, command)  # joint4 faults; the master reads it in this frame
+    assert torque[3] == 0.0 and np.count_nonzero(torque) == N - 1
+    torque = bus.exchange(t + 1e-3, np.full(N, 10.0))  # ... and quick-stops the rest now
+    assert torque.tolist() == [0.0] * N
+    states = bus.states()
+    assert states[3] is State.FAULT
+    assert all(s is State.QUICK_STOP_ACTIVE for i, s in enumerate(states) if i != 3)
+    assert bus.rxpdo['controlword'].tolist() == [0x02, 0x02, 0x02, 0x00, 0x02, 0x02, 0x02]
+    assert bus.brake_engaged().all()
+    assert (bus.statuswords() & 0x6F).tolist() == [0x07, 0x07, 0x07, 0x08, 0x07, 0x07, 0x07]
+    diag = bus.diagnostics()
+    assert [d['cause'] for d in diag] == ['quick stop: joint4 faulted'] * 3 + [
+        'non-finite target torque'] + ['quick stop: joint4 faulted'] * 3
+    assert all(d['fault_cause'] == '' for i, d in enumerate(diag) if i != 3)
+    # Held in Quick stop active (no watchdog: the target is unused), enable is refused.
+    for k in range(2, 200):
+        assert not bus.exchange(t + k * 1e-3, np.full(N, 10.0)).any()
+    assert bus.states()[0] is State.QUICK_STOP_ACTIVE
+    assert [d['watchdog_trips'] for d in bus.diagnostics()] == [0] * N
+    assert not bus.enable()[0]
+
+
+def test_reset_faults_and_enable_bring_every_drive_back_after_a_stop_all():
+    bus, t = _enabled_bus(stop_all_on_fault=True, watchdog_timeout=0.01)
+    silent = np.ones(N, dtype=bool)
+    silent[5] = False
+    k = 0
+    while bus.states()[5] is not State.FAULT:
+        bus.exchange(t + k * 1e-3, np.full(N, 5.0), silent)
+        k += 1
+    assert bus.diagnostics()[5]['fault_cause'] == 'sync manager watchdog'
+    assert bus.diagnostics()[0]['cause'] == 'quick stop: joint6 faulted'
+    assert bus.reset_faults()[0]
+    for _ in range(3):
+        bus.exchange(t + k * 1e-3, np.full(N, 5.0))
+        k += 1
+    assert bus.states()[5] is State.SWITCH_ON_DISABLED
+    assert bus.enable()[0]
+    # Quick stop active -0x00-> Switch on disabled -> Ready -> Switched on -> enabled.
+    for _ in range(5):
+        torque = bus.exchange(t + k * 1e-3, np.full(N, 5.0))
+        k += 1
+    assert bus.operation_enabled().all()
+    assert torque == pytest.approx(np.rint(5.0 / RATED * 1000) * RATED / 1000)
+    assert [d['cause'] for d in bus.diagnostics()] == [''] * N
+
+
+def test_drives_being_enabled_are_stopped_too_and_dropout_triggers_the_policy():
+    bus = EthercatBus(RATED, 1e-3, stop_all_on_fault=True, dropout=(1, 0.0015))
+    bus.enable()
+    for k in range(6):
+        bus.exchange(k * 1e-3, np.zeros(N))
+    # joint2 left the bus at cycle 2 (Switched on at that time); the others got Quick stop
+    # from Ready / Switched on, which is Switch on disabled (transitions 7 and 10).
+    states = bus.states()
+    assert states[1] is State.FAULT
+    assert all(s is State.SWITCH_ON_DISABLED for i, s in enumerate(states) if i != 1)
+    assert bus.diagnostics()[6]['cause'] == 'quick stop: joint2 faulted'
+
+
+def test_without_stop_all_the_other_drives_keep_their_torque():
+    bus, t = _enabled_bus()  # the bus's default: the policy is off
+    command = np.full(N, 10.0)
+    command[3] = math.nan
+    for k in range(5):
+        torque = bus.exchange(t + k * 1e-3, command)
+    assert torque[3] == 0.0 and np.count_nonzero(torque) == N - 1
+    assert [d['cause'] for d in bus.diagnostics()] == [''] * 3 + [
+        'non-finite target torque'] + [''] * 3

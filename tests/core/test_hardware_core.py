@@ -222,3 +222,45 @@ def test_dropout_drive_leaves_the_bus_at_its_time():
     assert joint2['fault'] == 'drive dropped out' and joint2['working_counter'] == 0
     assert not hw.reset_faults()[0]
     hw.close()
+
+
+def test_a_fault_quick_stops_every_drive_and_reset_enable_recovers_them():
+    hw = ArmHardware({})  # fault.stop_all_on_fault defaults to true
+    assert hw.parameters['fault.stop_all_on_fault'] is True
+    gravity = hw.world.gravity_torques()
+    _run(hw, np.tile(gravity, (5, 1)))
+    bad = gravity.copy()
+    bad[3] = np.nan
+    _run(hw, bad[None, :])
+    qm_stopped = _run(hw, np.tile(gravity, (1, 1)))[-1].qm
+    states = _run(hw, np.tile(gravity + 30.0, (50, 1)))  # pushes that must not move anything
+    assert not hw.commanded_joints().any()
+    assert all(np.all(s.tau_m == 0.0) for s in states)
+    np.testing.assert_array_equal(states[-1].qm, qm_stopped)  # every brake holds its motor
+    diagnostics = hw.diagnostics()
+    assert [d['state'] for d in diagnostics] == ['Quick stop active'] * 3 + ['Fault'] + [
+        'Quick stop active'] * 3
+    assert all(d['cause'] == 'quick stop: joint4 faulted' and d['fault'] == ''
+               for i, d in enumerate(diagnostics) if i != 3)
+    assert diagnostics[3]['fault'] == 'non-finite target torque'
+    assert hw.reset_faults()[0]
+    _run(hw, np.tile(gravity, (3, 1)))
+    assert hw.enable()[0]
+    states = _run(hw, np.tile(gravity, (5, 1)))
+    assert hw.commanded_joints().all()
+    assert np.all(np.abs(states[-1].tau_m - gravity) <= 0.5 * hw.bus.scaling.torque_step + 1e-12)
+    assert all(d['cause'] == '' for d in hw.diagnostics())
+    hw.close()
+
+
+def test_stop_all_off_leaves_the_other_drives_running():
+    hw = ArmHardware({'fault.stop_all_on_fault': False, 'watchdog_timeout': 0.02})
+    gravity = hw.world.gravity_torques() + 2.0  # the 2 Nm stay inside every stick band
+    silent = ALL.copy()
+    silent[1] = False
+    _run(hw, np.tile(gravity, (5, 1)))
+    states = _run(hw, np.tile(gravity, (40, 1)), received=silent)
+    assert hw.diagnostics()[1]['fault'] == 'sync manager watchdog'
+    np.testing.assert_array_equal(hw.commanded_joints(), silent)
+    assert np.all(states[-1].tau_m[silent] != 0.0) and states[-1].tau_m[1] == 0.0
+    hw.close()

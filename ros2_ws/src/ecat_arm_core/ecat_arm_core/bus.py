@@ -322,7 +322,12 @@ class EthercatBus:
         drive_target = self._drive_target
         last_command_t = self._last_command_t
         flags = self._flags
+        seen_flags = self._seen_flags
+        master_controlword = self._master_controlword
         on_bus = self._on_bus
+        wkc = self._wkc
+        inputs_fresh = self._inputs_fresh
+        fresh_all = [True] * n if received is None else received
         torque_fields = self.scaling.torque_fields
         isfinite = math.isfinite
         shift = ROUNDING_SHIFT
@@ -333,8 +338,8 @@ class EthercatBus:
             seen = seen_states[i]
             word = 0x0F if goals[i] is _ENABLED and seen is _OPERATION_ENABLED \
                 else self._controlword(i, seen)
-            self._master_controlword[i] = word
-            fresh = True if received is None else received[i]
+            master_controlword[i] = word
+            fresh = fresh_all[i]
             x = command_nm[i]
             accepted = fresh and isfinite(x)
             if accepted:
@@ -383,12 +388,12 @@ class EthercatBus:
                 applied[i] = limited
             if delivered:
                 seen_states[i] = state
-                self._seen_flags[i] = flags[i]
+                seen_flags[i] = flags[i]
                 wkc_total += WKC_PER_DRIVE
                 if culprit < 0 and (state is _FAULT_REACTION_ACTIVE or state is _FAULT):
                     culprit = i
-            self._wkc[i] = WKC_PER_DRIVE if delivered else 0
-            self._inputs_fresh[i] = delivered
+            wkc[i] = WKC_PER_DRIVE if delivered else 0
+            inputs_fresh[i] = delivered
         self.working_counter = wkc_total
         if culprit >= 0 and self.stop_all_on_fault and _ENABLED in goals:
             self._quick_stop_all(culprit)

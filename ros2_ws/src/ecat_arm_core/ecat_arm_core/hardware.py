@@ -158,7 +158,8 @@ _SPECS = spec_table(HARDWARE_PARAMETERS)
 
 @dataclass
 class HardwareState:
-    """One cycle's published data (fresh arrays every cycle; shape (n,) unless noted).
+    """One cycle's published data (fresh arrays every cycle, views of one buffer; shape (n,)
+    unless noted).
 
     ``q``, ``dq``: link position (rad) and velocity (rad/s); ``tau``: sensed joint torque (Nm);
     ``qm``, ``vm``: motor position (link-referred, quantised encoder) and velocity (differenced
@@ -280,6 +281,10 @@ class ArmHardware:
             + [float(values['ft_sensor.torque_noise'])] * 3  # type: ignore[arg-type]
         self._angle_step = self.bus.scaling.angle_step
         self._tau_m = [0.0] * n
+        # Slices of one cycle's data array: q, dq, tau, qm, vm, tau_m, wrench, tool_position,
+        # friction, contact_force.
+        ends = np.cumsum([0, n, n, n, n, n, n, 6, 3, n, 3]).tolist()
+        self._state_layout = tuple(slice(a, b) for a, b in zip(ends[:-1], ends[1:]))
         # The previous cycle's quantised motor and link positions (for the differenced
         # velocities); None at cycle 0, where the arm is at rest.
         self._previous: tuple[list[float], list[float]] | None = None
@@ -370,14 +375,13 @@ class ArmHardware:
         qm, vm, tau_m, tau = self.bus.feedback_lists(
             qm_true, [(a - b) / h for a, b in zip(qm_q, previous_qm)], self._tau_m, sensed)
         wrench, tool_position, contact_force = world.tool_readings_lists()
-        return HardwareState(
-            t=self.cycle * h, q=np.array(q_link),
-            dq=np.array([(a - b) / h for a, b in zip(q_link, previous_q)]), tau=np.array(tau),
-            qm=np.array(qm), vm=np.array(vm), tau_m=np.array(tau_m),
-            wrench=np.array([w + sigma * z for w, sigma, z in
-                             zip(wrench, self._ft_sigma, noise[n:])]),
-            tool_position=np.array(tool_position), friction=np.array(tau_friction),
-            contact_force=np.array(contact_force))
+        # One array for the cycle, the fields (in HardwareState's order) are views of it: one
+        # allocation instead of ten.
+        data = np.array([
+            *q_link, *[(a - b) / h for a, b in zip(q_link, previous_q)], *tau, *qm, *vm, *tau_m,
+            *[w + sigma * z for w, sigma, z in zip(wrench, self._ft_sigma, noise[n:])],
+            *tool_position, *tau_friction, *contact_force])
+        return HardwareState(self.cycle * h, *[data[cut] for cut in self._state_layout])
 
     def close(self) -> None:
         """Release the physics client."""

@@ -7,7 +7,8 @@ of cycle k and the desired torque stamped t_{k-1}, so the impedance/reference no
 servos compute in parallel and the result does not depend on message arrival order. With
 ``wait_for_desired`` (lock-step runs with a desired-torque source) the servo waits for that
 message; at cycle 0, and for a joint the desired message does not name, it holds the last
-desired torque (initially the sensed torque of the first cycle: no jump at start-up).
+desired torque (initially the sensed torque of the first cycle: no jump at start-up). A servo
+started into a running graph holds it too for a stamp whose desired torque it missed.
 
 If no state arrives for ``state_timeout`` seconds (wall clock) the servo stops commanding and
 says so: the hardware has stopped or died.
@@ -152,9 +153,12 @@ class TorqueServoNode(Node):
         if self._wait:
             if self._answered_t >= 0:
                 entry = self._desired.get(self._answered_t)
-                if entry is None:
+                if entry is not None:
+                    self._use_desired(entry)
+                elif not any(s > self._answered_t for s in self._desired):
                     return  # tau_d stamped t_{k-1} not here yet
-                self._use_desired(entry)
+                # else it was missed (published before this servo joined a running graph;
+                # later stamps arrive in order after it): hold the last desired torque.
                 for old in [s for s in self._desired if s <= self._answered_t]:
                     del self._desired[old]
         elif self._desired_latest is not None:

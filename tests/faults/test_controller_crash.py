@@ -1,0 +1,225 @@
+"""Controller crash: SIGKILL of one servo process in the middle of the polishing graph
+(``--processes``; joints 2, 4, 6 under impedance control on the foam).
+
+Expected, in numbers: the killed joint's drive trips its sync-manager watchdog 100 ms
+(simulated) +- 1 cycle after its last command, with quick stop and closed brake; with
+``fault.stop_all_on_fault`` (default) the other drives go to Quick stop active at the next
+cycle; the tool moves less than 5 mm from the kill until the faults are reset; /diagnostics
+names the drive and the cause; the recorder goes on and the bag holds every cycle. After the
+servo is started again by hand with the run's parameters, ``/hardware/reset_faults`` and
+``/hardware/enable`` bring every drive back to Operation enabled and the servo commands again.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from ecat_arm.bag.reader import BagReader
+from ecat_arm.node_runtime import STATE_QOS
+from ecat_arm_core.arm_model import ArmModel
+from ecat_arm_core.config import config_dir
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+H = 0.001
+WATCHDOG = 0.1
+ACTIVE = ('joint2', 'joint4', 'joint6')
+SERVO = 'joint4_torque_servo'
+
+
+def _children(pid: int) -> list[int]:
+    parents: dict[int, int] = {}
+    for entry in Path('/proc').iterdir():
+        if entry.name.isdigit():
+            try:
+                fields = (entry / 'stat').read_text().rsplit(')', 1)[1].split()
+            except OSError:
+                continue
+            parents[int(entry.name)] = int(fields[1])
+    found, frontier = [], [pid]
+    while frontier:
+        parent = frontier.pop()
+        kids = [c for c, pp in parents.items() if pp == parent]
+        found += kids
+        frontier += kids
+    return found
+
+
+def _cmdline(pid: int) -> list[str]:
+    try:
+        return Path(f'/proc/{pid}/cmdline').read_bytes().decode().split('\0')
+    except OSError:
+        return []
+
+
+class Probe:
+    """Watches /diagnostics (drive states, simulated time) and the servo's commands, and calls
+    the hardware's services."""
+
+    def __init__(self, context) -> None:
+        self.node = Node('fault_probe', context=context)
+        self.t = -1.0
+        self.states: dict[str, str] = {}
+        self.commands = 0
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, STATE_QOS)
+        self.node.create_subscription(JointState, f'/{SERVO[:6]}/motor_torque_command',
+                                      self._on_command, STATE_QOS)
+        self.clients = {name: self.node.create_client(Trigger, f'/hardware/{name}')
+                        for name in ('reset_faults', 'enable')}
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+
+    def _on_diag(self, msg: DiagnosticArray) -> None:
+        self.t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        for status in msg.status:
+            values = {kv.key: kv.value for kv in status.values}
+            if 'state' in values:
+                self.states[status.hardware_id] = values['state']
+
+    def _on_command(self, _msg: JointState) -> None:
+        self.commands += 1
+
+    def wait(self, condition, timeout: float, what: str) -> None:
+        deadline = time.monotonic() + timeout
+        while not condition():
+            assert time.monotonic() < deadline, f'timed out waiting for {what}: {self.states}'
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def call(self, service: str) -> Trigger.Response:
+        client = self.clients[service]
+        assert client.wait_for_service(timeout_sec=10.0)
+        future = client.call_async(Trigger.Request())
+        self.executor.spin_until_future_complete(future, timeout_sec=10.0)
+        assert future.done(), f'/hardware/{service} did not answer'
+        return future.result()
+
+
+def _diagnostics(reader: BagReader) -> list[tuple[float, dict[str, dict[str, str]]]]:
+    """(stamp s, {drive: {key: value}}) of every recorded /diagnostics message."""
+    out = []
+    for m in reader.messages(['/diagnostics'], raw=False):
+        stamp = m.data.header.stamp.sec + m.data.header.stamp.nanosec * 1e-9
+        drives = {s.hardware_id: {kv.key: kv.value for kv in s.values} | {'_msg': s.message,
+                  '_name': s.name} for s in m.data.status}
+        out.append((stamp, drives))
+    return out
+
+
+def test_killed_servo_trips_its_watchdog_stops_the_arm_and_recovers_after_restart(
+        ros_env, rclpy_context, processes, tmp_path) -> None:
+    log = (tmp_path / 'run.log').open('w')
+    run = subprocess.Popen([sys.executable, '-m', 'ecat_arm.cli', 'run', 'polishing',
+                            '--processes', '--duration', '600', '--bag', 'bags/run'],
+                           env=ros_env, cwd=tmp_path, stdout=log, stderr=subprocess.STDOUT,
+                           start_new_session=True)
+    processes.append(run)
+    probe = Probe(rclpy_context)
+    probe.wait(lambda: probe.t >= 0.5, 120, 'the graph to run 0.5 s')
+    assert all(probe.states[j] == 'Operation enabled' for j in ACTIVE), probe.states
+
+    servo = [k for k in _children(run.pid) if f'__node:={SERVO}' in _cmdline(k)]
+    assert len(servo) == 1
+    cmd = _cmdline(servo[0])
+    params = tmp_path / 'servo_parameters.yaml'  # the launcher's file goes with the run
+    shutil.copy(cmd[cmd.index('--params-file') + 1], params)
+    os.kill(servo[0], signal.SIGKILL)
+    probe.wait(lambda: probe.states['joint4'] == 'Fault' and all(
+        probe.states[j] == 'Quick stop active' for j in ('joint2', 'joint6')), 60,
+        'the watchdog trip and the quick stop of the others')
+
+    restarted = subprocess.Popen(
+        [sys.executable, '-c', 'import sys; from ecat_arm.torque_servo_node import main; '
+         'sys.exit(main())', '--ros-args', '-r', f'__node:={SERVO}', '-p', 'use_sim_time:=true',
+         '--params-file', str(params)],
+        env=ros_env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    processes.append(restarted)
+    before = probe.commands
+    probe.wait(lambda: probe.commands >= before + 100, 60, 'the restarted servo to command')
+    reset = probe.call('reset_faults')
+    assert reset.success and 'joint4' in reset.message
+    probe.wait(lambda: probe.states['joint4'] == 'Switch on disabled', 30, 'the fault reset')
+    enabled = probe.call('enable')
+    assert enabled.success, enabled.message
+    probe.wait(lambda: all(probe.states[j] == 'Operation enabled' for j in ACTIVE), 30,
+               'Operation enabled again')
+    t_enabled = probe.t
+    # The restarted servo keeps its drive alive well past a watchdog period.
+    probe.wait(lambda: probe.t >= t_enabled + 3 * WATCHDOG, 60, 'the run to go on')
+    assert all(probe.states[j] == 'Operation enabled' for j in ACTIVE)
+
+    os.killpg(run.pid, signal.SIGINT)
+    assert run.wait(timeout=60) == 1  # a node died during the run: reported failed
+    restarted.send_signal(signal.SIGINT)
+    restarted.wait(timeout=20)
+    probe.node.destroy_node()
+    log.close()
+    output = (tmp_path / 'run.log').read_text()
+    assert f'node {SERVO} died' in output
+
+    reader = BagReader(tmp_path / 'bags' / 'run')
+    counts = {t: i.count for t, i in reader.topics.items()}
+    cycles = counts['/joint_states']
+    assert cycles > 1000
+    for topic in ('/motor_states', '/ft_sensor/wrench', '/hardware/true_friction'):
+        assert counts[topic] == cycles, topic
+    # /clock goes out first: the stop may come between it and the rest of the last cycle.
+    assert cycles <= counts['/clock'] <= cycles + 1
+    states = reader.series('/joint_states')
+    np.testing.assert_allclose(np.diff(states['t']), H, atol=1e-9)  # no cycle missing
+    t_cmd = reader.series(f'/{SERVO[:6]}/motor_torque_command')['t']
+    t_last = t_cmd[int(np.argmax(np.diff(t_cmd)))]  # the killed servo's last command
+    # From the kill on, the recorder has every cycle of the living servos and the impedance
+    # node (the stop may cut the last one).
+    for topic in ('/joint2/motor_torque_command', '/joint6/motor_torque_command',
+                  '/desired_joint_torques'):
+        t = reader.series(topic)['t']
+        after = t[t >= t_last]
+        assert after[0] == pytest.approx(t_last, abs=1e-9), topic
+        assert after[-1] >= states['t'][-1] - 2 * H, topic
+        np.testing.assert_allclose(np.diff(after), H, atol=1e-9, err_msg=topic)
+
+    # The watchdog: 100 ms +- 1 cycle after the last command of the killed servo.
+    diags = _diagnostics(reader)
+    trip_t, trip = next((t, d) for t, d in diags if d['joint4']['state'] in (
+        'Fault reaction active', 'Fault'))
+    # A state published at t_k shows the drives after the exchange of cycle k-1.
+    assert abs((trip_t - H) - t_last - WATCHDOG) <= H + 1e-9
+    j4 = trip['joint4']
+    assert j4['fault_cause'] == 'sync manager watchdog' and j4['brake_engaged'] == 'True'
+    assert j4['_name'] == 'hardware: drive joint4' and j4['_msg'] == 'sync manager watchdog'
+    stop_t, stopped = next((t, d) for t, d in diags if t >= trip_t and all(
+        d[j]['state'] == 'Quick stop active' for j in ('joint2', 'joint6')))
+    assert stop_t - trip_t <= 2 * H  # the master's one-cycle reaction
+    assert stopped['joint2']['cause'] == 'quick stop: joint4 faulted'
+    assert stopped['joint2']['brake_engaged'] == 'True'
+
+    # The tool from the kill to the reset: still, within 5 mm.
+    reset_t = next(t for t, d in diags if t > trip_t and d['joint4']['state'] ==
+                   'Switch on disabled')
+    tool_offset = yaml.safe_load((config_dir() / 'impedance.yaml').read_text())[
+        'impedance']['ros__parameters']['tool_offset']
+    model = ArmModel(tool_offset=tool_offset)
+    window = (states['t'] >= t_last) & (states['t'] <= reset_t)
+    tool = np.array([model.tool_pose(q)[0] for q in states['position'][window]])
+    moved = np.linalg.norm(tool - tool[0], axis=1).max()
+    assert moved < 0.005, f'tool moved {moved * 1e3:.2f} mm'
+
+    # Back: every active drive enabled and the restarted servo answering to the end.
+    assert all(diags[-1][1][j]['state'] == 'Operation enabled' for j in ACTIVE)
+    assert t_cmd[-1] >= states['t'][-1] - 2 * H
+    print(f'watchdog trip {1e3 * (trip_t - H - t_last):.1f} ms after the last command, '
+          f'tool moved {moved * 1e3:.3f} mm, {cycles} cycles recorded')

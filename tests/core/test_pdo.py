@@ -126,3 +126,38 @@ def test_image_layouts_are_packed_little_endian():
 def test_bad_scaling_parameters_raise_value_error(kwargs, message):
     with pytest.raises(ValueError, match=message):
         PdoScaling(**kwargs)
+
+
+def test_list_forms_give_the_numpy_forms_numbers_including_ties_and_saturation(scaling):
+    rng = np.random.default_rng(11)
+    torque = np.concatenate([rng.uniform(-2.0, 2.0, (300, 7)) * RATED,
+                             (rng.integers(-2000, 2000, (100, 7)) + 0.5) * scaling.torque_step,
+                             np.tile([1e9, -1e9, math.inf, -math.inf, 1e308, -1e308, 0.0],
+                                     (1, 1))])
+    for row in torque:
+        counts = scaling.torque_to_counts(row.tolist())
+        assert counts == scaling.encode_torque(row).tolist()
+        assert scaling.counts_to_torque(counts) == scaling.decode_torque(counts).tolist()
+    angles = np.concatenate([rng.uniform(-7.0, 7.0, 500),
+                             (rng.integers(-10**6, 10**6, 200) + 0.5) * scaling.angle_step,
+                             [1e12, -1e12, math.inf, -math.inf]])
+    for chunk in angles.reshape(-1, 4):
+        counts = scaling.angle_to_counts(chunk.tolist())
+        assert counts == scaling.encode_angle(chunk).tolist()
+        assert scaling.counts_to_angle(counts) == scaling.decode_angle(counts).tolist()
+        sensed = (chunk * 50.0).tolist()
+        counts = scaling.sensor_torque_to_counts(sensed)
+        assert counts == scaling.encode_sensor_torque(np.array(sensed)).tolist()
+        assert scaling.counts_to_sensor_torque(counts) == \
+            scaling.decode_sensor_torque(counts).tolist()
+    assert scaling.angle_to_counts([2.5 * scaling.angle_step, -3.5 * scaling.angle_step]) == \
+        [2.0, -4.0]
+
+
+def test_list_forms_refuse_nan(scaling):
+    with pytest.raises(ValueError, match='NaN'):
+        scaling.angle_to_counts([0.0, math.nan])
+    with pytest.raises(ValueError, match='NaN'):
+        scaling.torque_to_counts([0.0] * 6 + [math.nan])
+    with pytest.raises(ValueError, match='NaN'):
+        scaling.sensor_torque_to_counts([math.nan, math.inf])

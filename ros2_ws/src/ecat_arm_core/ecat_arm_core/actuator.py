@@ -26,8 +26,10 @@ the stick band sticks the rotor.
 
 The torque handed to the link is the spring torque averaged over the interval, computed exactly
 from the momentum balance of the rotor, ``int tau dt = d f - Dm dw - (Bm + F_v) de`` per
-sub-step: applied constant over one link step it transfers the impulse the spring transmitted,
-which is what keeps the stiff coupling accurate at a coarse link step.
+sub-step, which sums over the sliding sub-steps to ``d sum(f) - Dm (w_end - w_0) - (Bm + F_v)
+(e_end - e_0)`` (a sticking sub-step contributes the integral of its linear deflection instead):
+applied constant over one link step it transfers the impulse the spring transmitted, which is
+what keeps the stiff coupling accurate at a coarse link step.
 
 The sub-step loop runs on plain floats: for 7 joints and a handful of sub-steps that is several
 times faster than numpy on 7-element arrays (measured: ~30 us versus ~250 us for a 1 ms advance
@@ -199,42 +201,54 @@ class FlexibleJointActuator:
                 end_spring.append(k * e_end - dj * dqj)
                 end_friction.append(0.0 if brake else rest_drive - k * e_end)
                 continue
-            e = qm - q0
-            w = vm - dqj
+            e = e0 = qm - q0
+            w = w0 = vm - dqj
             base = tau - bm_fv * dqj
-            impulse = 0.0  # integral of the spring torque over the interval
+            # The impulse of the spring over sliding sub-steps telescopes to
+            # d * sum(f) - Dm * (w_end - w0) - (Bm + F_v) * (e_end - e0); a stick sub-step
+            # adds its own impulse and takes back what its jump of e and w adds to that sum.
+            sum_f = 0.0
+            stuck_impulse = 0.0
             friction = 0.0
             for _ in range(count):
-                e_rest = e - q_step  # deflection at the sub-step end if the rotor rests
                 if vm == 0.0:
+                    e_rest = e - q_step  # deflection at the sub-step end if the rotor rests
                     applied = rest_drive - k * e_rest
-                    if -fs <= applied <= fs:
-                        impulse += d * (k * (e + e_rest) * 0.5 - dj * dqj)
+                    if -fs <= applied <= fs:  # stiction reacts, the rotor stays put exactly
+                        stuck_impulse += d * (k * (e + e_rest) * 0.5 - dj * dqj) \
+                            - bm_fv * q_step
                         e = e_rest
-                        friction = applied  # stiction reacts, the rotor stays put exactly
+                        friction = applied
                         continue
                     friction = fs if applied > 0.0 else -fs  # break-away
+                    f = base - friction
+                    e_new = p11 * e + p12 * w + g1 * f
+                    w_new = p21 * e + p22 * w + g2 * f
+                    v_new = w_new + dqj
                 else:
                     x = vm * inv_vs
                     level = fc + dfs * exp(-x * x)
                     friction = level if vm > 0.0 else -level
-                f = base - friction
-                e_new = p11 * e + p12 * w + g1 * f
-                w_new = p21 * e + p22 * w + g2 * f
-                v_new = w_new + dqj
-                if vm != 0.0 and v_new * vm <= 0.0:
-                    applied = rest_drive - k * e_rest
-                    if -fs <= applied <= fs:  # reversal inside the stick band: the rotor sticks
-                        impulse += d * (k * (e + e_rest) * 0.5 - dj * dqj)
-                        e = e_rest
-                        w = -dqj
-                        vm = 0.0
-                        friction = applied
-                        continue
-                impulse += d * f - dm * (w_new - w) - bm_fv * (e_new - e)
+                    f = base - friction
+                    e_new = p11 * e + p12 * w + g1 * f
+                    w_new = p21 * e + p22 * w + g2 * f
+                    v_new = w_new + dqj
+                    if v_new * vm <= 0.0:
+                        e_rest = e - q_step
+                        applied = rest_drive - k * e_rest
+                        if -fs <= applied <= fs:  # reversal inside the stick band: it sticks
+                            stuck_impulse += d * (k * (e + e_rest) * 0.5 - dj * dqj) \
+                                + dm * (-dqj - w) - bm_fv * q_step
+                            e = e_rest
+                            w = -dqj
+                            vm = 0.0
+                            friction = applied
+                            continue
+                sum_f += f
                 e = e_new
                 w = w_new
                 vm = v_new
+            impulse = d * sum_f - dm * (w - w0) - bm_fv * (e - e0) + stuck_impulse
             qm_out.append(e + q0 + dqj * dt)
             vm_out.append(vm)
             average.append(impulse / dt)

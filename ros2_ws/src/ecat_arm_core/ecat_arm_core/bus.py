@@ -463,8 +463,10 @@ class EthercatBus:
     def statuswords(self) -> np.ndarray:
         """Each drive's statusword (uint16): state bits, bit 7 warning (no new command in the
         last cycle while enabled), bit 11 internal limit active (target limited to rated)."""
-        return np.array([d.statusword | f for d, f in zip(self.drives, self._flags, strict=True)],
-                        dtype=np.uint16)
+        return np.array(self._statusword_list(), dtype=np.uint16)
+
+    def _statusword_list(self) -> list[int]:
+        return [d.statusword | f for d, f in zip(self.drives, self._flags, strict=True)]
 
     def states(self) -> list[State]:
         """Each drive's CiA 402 state."""
@@ -472,11 +474,12 @@ class EthercatBus:
 
     def operation_enabled(self) -> np.ndarray:
         """bool (n,): the drive applies torque (Operation enabled, CST)."""
-        return np.array([d.torque_enabled for d in self.drives])
+        return np.array([d.state is _OPERATION_ENABLED and d.mode_display == MODE_CST
+                         for d in self.drives])
 
     def brake_engaged(self) -> np.ndarray:
         """bool (n,): the holding brake is closed (every state but Operation enabled)."""
-        return np.array([d.brake_engaged for d in self.drives])
+        return np.array([d.state is not _OPERATION_ENABLED for d in self.drives])
 
     @property
     def rxpdo(self) -> np.ndarray:
@@ -500,21 +503,23 @@ class EthercatBus:
         on_bus, brake_engaged, working_counter (its share of the last cycle, 0 or 3),
         lost_frames (bus total), missed_commands (cycles in Operation enabled without a new
         command), clamped_commands, rejected_commands (non-finite), watchdog_trips."""
-        words = self.statuswords()
+        lost = self.lost_frames
         return [{
             'name': d.name,
             'state': d.state.value,
-            'statusword': int(words[i]),
+            'statusword': word,
             'mode_of_operation': d.mode_display,
             'fault_code': d.fault_code,
             'fault_cause': d.fault_cause,
-            'cause': d.fault_cause or self._stop_cause[i],
-            'on_bus': self._on_bus[i],
-            'brake_engaged': d.brake_engaged,
-            'working_counter': self._wkc[i],
-            'lost_frames': self.lost_frames,
-            'missed_commands': self._missed[i],
-            'clamped_commands': self._clamped[i],
-            'rejected_commands': self._rejected[i],
-            'watchdog_trips': self._watchdog_trips[i],
-        } for i, d in enumerate(self.drives)]
+            'cause': d.fault_cause or stop_cause,
+            'on_bus': on_bus,
+            'brake_engaged': d.state is not _OPERATION_ENABLED,
+            'working_counter': wkc,
+            'lost_frames': lost,
+            'missed_commands': missed,
+            'clamped_commands': clamped,
+            'rejected_commands': rejected,
+            'watchdog_trips': trips,
+        } for d, word, stop_cause, on_bus, wkc, missed, clamped, rejected, trips in zip(
+            self.drives, self._statusword_list(), self._stop_cause, self._on_bus, self._wkc,
+            self._missed, self._clamped, self._rejected, self._watchdog_trips)]

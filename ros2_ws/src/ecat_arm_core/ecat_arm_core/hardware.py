@@ -308,7 +308,8 @@ class ArmHardware:
 
     def commanded_joints(self) -> np.ndarray:
         """bool (n,): joints whose command the lock-step waits for (not braked, enabled)."""
-        return self.bus.operation_enabled() & ~self._braked
+        return np.array([d.torque_enabled and not b
+                         for d, b in zip(self.bus.drives, self._braked_list)])
 
     def braked_joints(self) -> np.ndarray:
         """bool (n,): joints held by their brake for the whole run (``braked_joints``)."""

@@ -259,9 +259,10 @@ class TorqueServo:
         self._transfer = True
 
     def _held(self) -> float:
-        """The last output, within the torque limit in force (a lowered limit, even one not
-        applied yet, holds)."""
-        limit = _num({**self.params, **self._pending}, 'tau_limit')
+        """The last output, within the torque limit in force and a lower one accepted but not
+        applied yet (a lowered limit holds at once, a raised one from the next step)."""
+        limit = min(_num(self.params, 'tau_limit'), _num({**self.params, **self._pending},
+                                                         'tau_limit'))
         self.u = min(max(self.u, -limit), limit)
         return self.u
 

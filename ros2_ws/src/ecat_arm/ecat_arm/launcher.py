@@ -161,6 +161,7 @@ class Supervisor:
                  log=print) -> None:
         self.plan = plan
         self.processes = processes
+        self.log = log
         self.env = apply_defaults(dict(os.environ if env is None else env))  # type: ignore[arg-type]
         if not self.env.get('ROS_DOMAIN_ID'):
             # Two runs on one machine must not hear each other (a servo of one run would
@@ -171,7 +172,6 @@ class Supervisor:
                      '(export ROS_DOMAIN_ID to choose one)')
         self.children: dict[str, subprocess.Popen] = {}
         self.failed: list[str] = []
-        self.log = log
         self._tmp = tempfile.TemporaryDirectory(prefix='ecat_arm_run_')
         self.params_file = Path(self._tmp.name) / 'parameters.yaml'
         self.params_file.write_text(dump_parameters(plan.params))

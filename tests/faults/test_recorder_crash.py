@@ -91,10 +91,6 @@ def test_disk_full_stops_the_recorder_node_with_exit_1_and_a_readable_prefix(
                                   np.arange(count))
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "rclpy's SIGINT handler shuts the context down before RecorderNode.close(), whose "
-    '_offered_qos() for a topic without messages then raises RCLError: the bag is never '
-    'finalised (fix in recorder_node.py / node_runtime.py)'))
 def test_sigint_finalises_the_bag_also_when_a_listed_topic_got_no_message(
         tmp_path, ros_env, processes) -> None:
     params = tmp_path / 'recorder.yaml'

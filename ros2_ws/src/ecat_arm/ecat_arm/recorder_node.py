@@ -198,7 +198,13 @@ class RecorderNode(Node):
     # -- writing -------------------------------------------------------------------------------
 
     def _offered_qos(self, topic: str) -> list[dict[str, object]]:
-        return [qos_to_dict(o.qos_profile) for o in self.get_publishers_info_by_topic(topic)]
+        """The publishers' offered QoS; none known once the context is shut down (SIGINT
+        shuts it down before close() adds the topics that never got a message)."""
+        try:
+            infos = self.get_publishers_info_by_topic(topic)
+        except Exception:  # rclpy's RCLError: the graph can no longer be asked
+            return []
+        return [qos_to_dict(o.qos_profile) for o in infos]
 
     def _write_loop(self) -> None:
         queue = self._queue

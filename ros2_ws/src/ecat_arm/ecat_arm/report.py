@@ -42,8 +42,8 @@ from typing import Any
 
 import numpy as np
 
+import ecat_arm_core.metrics as metrics
 from ecat_arm.bag import BagReader
-from ecat_arm_core import metrics
 
 DESIRED_TORQUES = '/desired_joint_torques'
 JOINT_STATES = '/joint_states'

@@ -8,13 +8,14 @@ the launch file only turns the plan into Node actions, one process per node.
 """
 import tempfile
 
-from ecat_arm import graph
-from ecat_arm.launcher import plan_run
-from ecat_arm_core.config import dump_parameters
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
+
+from ecat_arm import graph
+from ecat_arm.launcher import plan_run
+from ecat_arm_core.config import dump_parameters
 
 
 def _graph(context):
@@ -35,6 +36,7 @@ def generate_launch_description():
         DeclareLaunchArgument('experiment', default_value='torque_step_rigid',
                               description='a name under config/experiments/ or a YAML file'),
         DeclareLaunchArgument('controller', default_value='',
-                              description='pd_adrc, adrc, dlr, tdc or pid (default: the experiment)'),
+                              description='pd_adrc, adrc, dlr, tdc or pid '
+                                          '(default: the experiment)'),
         OpaqueFunction(function=_graph),
     ])

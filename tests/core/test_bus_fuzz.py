@@ -139,3 +139,60 @@ def test_drive_follows_the_table_for_any_controlword_sequence(words, faults, rea
         assert drive.torque_enabled == (after is State.OPERATION_ENABLED)
         assert drive.brake_engaged == (after is not State.OPERATION_ENABLED)
         assert (drive.fault_code != 0) == drive.faulted
+
+
+class _GenericBus(EthercatBus):
+    """The bus without its steady-state shortcut: every cycle through the per-drive loop."""
+
+    def exchange_lists(self, t, command_nm, received=None):  # type: ignore[no-untyped-def]
+        self._steady = False
+        return super().exchange_lists(t, command_nm, received)
+
+
+_FINITE_SPECIAL = [x for x in _SPECIAL if math.isfinite(x)]
+steady_commands = st.lists(st.one_of(st.floats(-400.0, 400.0), st.sampled_from(_FINITE_SPECIAL)),
+                           min_size=N, max_size=N).map(np.array)
+
+
+@settings(max_examples=100, deadline=None)
+@given(ops=st.lists(st.one_of(
+    st.tuples(st.just('exchange'), steady_commands, st.just(np.ones(N, dtype=bool))),
+    st.tuples(st.just('exchange'), steady_commands, st.just(np.ones(N, dtype=bool))),
+    st.tuples(st.just('exchange'), steady_commands, masks),
+    st.tuples(st.just('exchange'), command_arrays, st.just(np.ones(N, dtype=bool))),
+    st.tuples(st.just('idle'), st.integers(1, 8)),
+    st.tuples(st.just('feedback'), measurements),
+    st.tuples(st.just('loss'), st.sampled_from([0.0, 0.3])),
+    st.tuples(st.sampled_from(['enable', 'disable', 'reset'])),
+), min_size=1, max_size=60), seed=st.integers(0, 2**32 - 1), stop_all=st.booleans(),
+       dropout=st.one_of(st.none(), st.tuples(st.integers(0, N - 1), st.floats(0.0, 0.05))))
+def test_steady_state_shortcut_gives_the_per_drive_loop_results(ops, seed, stop_all, dropout):
+    h = 1e-3
+    buses = [cls(RATED, h, rng=np.random.default_rng(seed), dropout=dropout,
+                 stop_all_on_fault=stop_all, watchdog_timeout=0.005)
+             for cls in (EthercatBus, _GenericBus)]
+    for bus in buses:
+        bus.enable()
+    k = 0
+    for op in [('exchange', np.zeros(N), np.ones(N, dtype=bool))] * 5 + ops:
+        kind = op[0]
+        if kind in ('exchange', 'idle'):
+            for command, received in [op[1:]] if kind == 'exchange' else \
+                    [(np.zeros(N), np.zeros(N, dtype=bool))] * op[1]:
+                torques = [bus.exchange(k * h, command, received) for bus in buses]
+                k += 1
+                assert np.array_equal(torques[0], torques[1])
+        elif kind == 'feedback':
+            for bus in buses:
+                bus.feedback(*op[1])
+        elif kind == 'loss':
+            for bus in buses:
+                bus.frame_loss = op[1]
+        else:
+            for bus in buses:
+                getattr(bus, {'reset': 'reset_faults'}.get(kind, kind))()
+        fast, generic = buses
+        assert fast.rxpdo.tobytes() == generic.rxpdo.tobytes()
+        assert fast.txpdo.tobytes() == generic.txpdo.tobytes()
+        assert fast.diagnostics() == generic.diagnostics()
+        assert fast.working_counter == generic.working_counter

@@ -129,6 +129,8 @@ def test_bad_scaling_parameters_raise_value_error(kwargs, message):
 
 
 def test_list_forms_give_the_numpy_forms_numbers_including_ties_and_saturation(scaling):
+    """torque/angle/sensor_torque_to_counts, counts_to_*, round_*: the numbers of encode_* and
+    decode_*, in range, on ties (x.5 counts) and saturated."""
     rng = np.random.default_rng(11)
     torque = np.concatenate([rng.uniform(-2.0, 2.0, (300, 7)) * RATED,
                              (rng.integers(-2000, 2000, (100, 7)) + 0.5) * scaling.torque_step,
@@ -138,6 +140,7 @@ def test_list_forms_give_the_numpy_forms_numbers_including_ties_and_saturation(s
         counts = scaling.torque_to_counts(row.tolist())
         assert counts == scaling.encode_torque(row).tolist()
         assert scaling.counts_to_torque(counts) == scaling.decode_torque(counts).tolist()
+        assert scaling.round_torque(row.tolist()) == scaling.counts_to_torque(counts)
     angles = np.concatenate([rng.uniform(-7.0, 7.0, 500),
                              (rng.integers(-10**6, 10**6, 200) + 0.5) * scaling.angle_step,
                              [1e12, -1e12, math.inf, -math.inf]])
@@ -145,11 +148,13 @@ def test_list_forms_give_the_numpy_forms_numbers_including_ties_and_saturation(s
         counts = scaling.angle_to_counts(chunk.tolist())
         assert counts == scaling.encode_angle(chunk).tolist()
         assert scaling.counts_to_angle(counts) == scaling.decode_angle(counts).tolist()
+        assert scaling.round_angle(chunk.tolist()) == scaling.counts_to_angle(counts)
         sensed = (chunk * 50.0).tolist()
         counts = scaling.sensor_torque_to_counts(sensed)
         assert counts == scaling.encode_sensor_torque(np.array(sensed)).tolist()
         assert scaling.counts_to_sensor_torque(counts) == \
             scaling.decode_sensor_torque(counts).tolist()
+        assert scaling.round_sensor_torque(sensed) == scaling.counts_to_sensor_torque(counts)
     assert scaling.angle_to_counts([2.5 * scaling.angle_step, -3.5 * scaling.angle_step]) == \
         [2.0, -4.0]
 
@@ -161,3 +166,5 @@ def test_list_forms_refuse_nan(scaling):
         scaling.torque_to_counts([0.0] * 6 + [math.nan])
     with pytest.raises(ValueError, match='NaN'):
         scaling.sensor_torque_to_counts([math.nan, math.inf])
+    with pytest.raises(ValueError, match='NaN'):
+        scaling.round_angle([math.nan])

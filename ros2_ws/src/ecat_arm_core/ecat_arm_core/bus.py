@@ -175,6 +175,8 @@ class EthercatBus:
         self._dropout = dropout
         self._trip_after = self.watchdog_timeout - 0.5 * self.cycle_time
         self._goal = [_Goal.DISABLED] * n
+        # Set after a cycle in which every drive stayed enabled and delivered (see _steady_cycle).
+        self._steady = False
         self._stop_cause = [''] * n  # why the master quick-stopped a drive (stop_all_on_fault)
         # Output image of the master and what each drive holds (mode is always CST).
         self._master_controlword = [0] * n
@@ -184,7 +186,9 @@ class EthercatBus:
         # What the master last read back: state (from the statusword) and measurements.
         self._seen_state = [State.NOT_READY_TO_SWITCH_ON] * n
         self._seen_flags = [0] * n
-        self._inputs: list[list[int]] | None = None  # position, velocity, torque, sensor
+        # The master's input image, decoded: position, velocity, torque, sensor (None before the
+        # first feedback).
+        self._inputs: list[list[float]] | None = None
         self._inputs_fresh = [True] * n
         self._on_bus = [True] * n
         self._last_command_t = [0.0] * n
@@ -226,6 +230,7 @@ class EthercatBus:
                                 for d in faulted)
             return False, f'not enabled: {listing}; reset faults first'
         self._goal = [_Goal.ENABLED] * self.size
+        self._steady = False
         self._stop_cause = [''] * self.size
         if all(d.state is State.OPERATION_ENABLED for d in self.drives):
             return True, f'all {self.size} drives already in Operation enabled'
@@ -234,6 +239,7 @@ class EthercatBus:
     def disable(self) -> tuple[bool, str]:
         """Request Switch on disabled (Disable voltage) for every drive; brakes close."""
         self._goal = [_Goal.RESET if g is _Goal.RESET else _Goal.DISABLED for g in self._goal]
+        self._steady = False
         self._stop_cause = [''] * self.size
         return True, f'disabling {self.size} drives: Switch on disabled at the next bus cycle'
 
@@ -243,6 +249,7 @@ class EthercatBus:
         resetting = [i for i, d in enumerate(self.drives) if d.faulted and self._on_bus[i]]
         for i in resetting:
             self._goal[i] = _Goal.RESET
+        self._steady = False
         names = ', '.join(self.names[i] for i in resetting)
         if unreachable:
             return False, (f'{", ".join(unreachable)}: drive dropped out (not on the bus), '
@@ -315,6 +322,10 @@ class EthercatBus:
 
         lost = self._frame_loss > 0.0 and bool(self._rng.random() < self._frame_loss)
         self.lost_frames += lost
+        if self._steady and not lost and culprit < 0 \
+                and (received is None or all(received)) and math.isfinite(sum(command_nm)) \
+                and all(d.state is _OPERATION_ENABLED for d in drives):
+            return self._steady_cycle(t, command_nm)
         goals = self._goal
         seen_states = self._seen_state
         master_target = self._master_target
@@ -397,7 +408,31 @@ class EthercatBus:
         self.working_counter = wkc_total
         if culprit >= 0 and self.stop_all_on_fault and _ENABLED in goals:
             self._quick_stop_all(culprit)
+        self._steady = not lost and all(g is _ENABLED for g in goals) and all(on_bus) \
+            and all(d.state is _OPERATION_ENABLED and d.holds(0x0F, MODE_CST) for d in drives)
         return self.scaling.counts_to_torque(applied)
+
+    def _steady_cycle(self, t: float, command_nm: list[float]) -> list[float]:
+        """The cycle of the loop above when nothing but the targets changes: every drive on
+        the bus, enabled and held there by the master (its 0x0F changes nothing), every
+        command received and finite, the frame delivered. Same effect, list-wise."""
+        n = self.size
+        targets = self.scaling.torque_to_counts(command_nm)
+        self._master_target = targets
+        self._drive_target = list(targets)
+        self._last_command_t = [t] * n
+        self._inputs_fresh = [True] * n
+        if -MAX_TORQUE_PERMILLE <= min(targets) and max(targets) <= MAX_TORQUE_PERMILLE:
+            self._flags = [0] * n
+            self._seen_flags = [0] * n
+            return self.scaling.counts_to_torque(targets)
+        limited = [-MAX_TORQUE_PERMILLE if k < -MAX_TORQUE_PERMILLE else
+                   MAX_TORQUE_PERMILLE if k > MAX_TORQUE_PERMILLE else k for k in targets]
+        self._flags = [SW_INTERNAL_LIMIT_ACTIVE if a != k else 0
+                       for a, k in zip(limited, targets)]
+        self._seen_flags = list(self._flags)
+        self._clamped = [c + (a != k) for c, a, k in zip(self._clamped, limited, targets)]
+        return self.scaling.counts_to_torque(limited)
 
     def _quick_stop_all(self, culprit: int) -> None:
         """The stop-all policy: every drive the master is enabling or holding enabled gets the
@@ -428,7 +463,8 @@ class EthercatBus:
     def feedback_lists(self, qm: list[float], vm: list[float], tau_m: list[float],
                        tau_sensor: list[float]
                        ) -> tuple[list[float], list[float], list[float], list[float]]:
-        """:meth:`feedback` on plain lists of n values (the per-cycle path of the hardware)."""
+        """:meth:`feedback` on plain lists of n values (the per-cycle path of the hardware); the
+        lists returned are the master's input image (do not modify them)."""
         n = self.size
         if not len(qm) == len(vm) == len(tau_m) == len(tau_sensor) == n:
             raise ValueError(f'qm, vm, tau_m and tau_sensor must have {n} values each')
@@ -445,18 +481,18 @@ class EthercatBus:
                                          for v in (qm, vm, tau_m, tau_sensor))
             refresh = [r and ok for r, ok in zip(refresh, finite)]
         scaling = self.scaling
-        sampled = [scaling.angle_to_counts(qm), scaling.angle_to_counts(vm),
-                   scaling.torque_to_counts(tau_m), scaling.sensor_torque_to_counts(tau_sensor)]
+        sampled = [scaling.round_angle(qm), scaling.round_angle(vm), scaling.round_torque(tau_m),
+                   scaling.round_sensor_torque(tau_sensor)]
         if self._inputs is None:
-            self._inputs = [[k if r else 0 for k, r in zip(field, refresh)] for field in sampled]
+            self._inputs = [[v if r else 0.0 for v, r in zip(field, refresh)]
+                            for field in sampled]
         elif all(refresh):
             self._inputs = sampled
         else:
-            self._inputs = [[k if r else old_k for k, old_k, r in zip(field, old, refresh)]
+            self._inputs = [[v if r else old_v for v, old_v, r in zip(field, old, refresh)]
                             for field, old in zip(sampled, self._inputs)]
         position, velocity, torque, sensor = self._inputs
-        return (scaling.counts_to_angle(position), scaling.counts_to_angle(velocity),
-                scaling.counts_to_torque(torque), scaling.counts_to_sensor_torque(sensor))
+        return position, velocity, torque, sensor
 
     # -- state, images and diagnostics -----------------------------------------------------
 
@@ -492,9 +528,13 @@ class EthercatBus:
         measurements of the last :meth:`feedback` (zeros before)."""
         words = [STATUSWORD_VALUE[s] | f
                  for s, f in zip(self._seen_state, self._seen_flags, strict=True)]
-        zeros = [0] * self.size
-        inputs = self._inputs if self._inputs is not None else [zeros] * 4
-        return txpdo_image(words, *inputs)
+        if self._inputs is None:
+            return txpdo_image(words, *[[0] * self.size] * 4)
+        position, velocity, torque, sensor = self._inputs
+        scaling = self.scaling
+        return txpdo_image(words, scaling.angle_to_counts(position),
+                           scaling.angle_to_counts(velocity), scaling.torque_to_counts(torque),
+                           scaling.sensor_torque_to_counts(sensor))
 
     def diagnostics(self) -> list[dict]:
         """Per drive: name, state, statusword, mode_of_operation, fault_code, fault_cause,

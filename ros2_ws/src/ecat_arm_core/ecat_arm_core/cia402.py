@@ -234,6 +234,12 @@ class Cia402Drive:
         self._settled_controlword = int(controlword) if settles else None
         return self.state
 
+    def holds(self, controlword: int, mode_of_operation: int) -> bool:
+        """True when :meth:`step` with this buffer would change nothing: the drive already
+        evaluated it in its current state without effect."""
+        return controlword == self._settled_controlword \
+            and mode_of_operation == self.mode_display
+
     def fault(self, code: int, cause: str) -> None:
         """Raise a fault [13]: Fault reaction active (torque off, brake closing), then Fault.
 

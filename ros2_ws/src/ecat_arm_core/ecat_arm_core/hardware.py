@@ -28,6 +28,11 @@ At construction the links rest at ``initial_positions`` and the motors are wound
 springs carry gravity (``qm = q + g(q)/Km``): the arm starts in static equilibrium, brakes closed.
 Noise and frame losses come from ``np.random.default_rng(seed)`` only (two spawned streams), so
 the same parameters and commands give bit-identical state streams.
+
+The per-cycle path (``step`` + ``state``, 1 kHz) runs on plain Python floats and lists, which for 7
+joints is several times cheaper than numpy on 7-element arrays: the bus, the PDO scaling, the
+actuators and the F/T sensor all have list forms of their numpy methods, and the state is one
+array per cycle whose fields are views of it.
 """
 from __future__ import annotations
 
@@ -58,6 +63,8 @@ _JOINT_TABLE = {
     'joint6': (40.0, 0.17, 3.0e3, 4.5, 4.0, 6.0, 0.02, 0.5),
     'joint7': (40.0, 0.17, 3.0e3, 4.5, 4.0, 6.0, 0.02, 0.5),
 }
+#: Cycles of sensor noise drawn at once.
+_NOISE_BLOCK = 1000
 #: Link-referred encoder: a 19-bit motor encoder behind a 100:1 harmonic drive.
 DEFAULT_ENCODER_RESOLUTION = 2**19 * 100
 
@@ -253,6 +260,7 @@ class ArmHardware:
         self.cycle = 0
         root = np.random.default_rng(int(values['seed']))  # type: ignore[arg-type]
         bus_rng, self._noise_rng = root.spawn(2)
+        self._noise_rows: list[list[float]] = []
         dropout_joint = str(values['fault.dropout_joint'])
         dropout_time = float(values['fault.dropout_time'])  # type: ignore[arg-type]
         self.actuator = actuator_from_parameters(values)
@@ -365,8 +373,13 @@ class ArmHardware:
         shift = ROUNDING_SHIFT
         q_link = [((x / step + shift) - shift) * step for x in q_true]
         qm_true, _, tau_spring, tau_friction = actuator.state_lists()
-        # One draw per cycle: n joint torque sensors, then the six F/T channels.
-        noise = self._noise_rng.standard_normal(n + 6).tolist()
+        # One row of draws per cycle: n joint torque sensors, then the six F/T channels.
+        if not self._noise_rows:
+            # Drawn for many cycles at once: the same numbers as one draw per cycle (the
+            # generator fills an array in order), a fraction of the cost.
+            self._noise_rows = self._noise_rng.standard_normal((_NOISE_BLOCK, n + 6)).tolist()
+            self._noise_rows.reverse()
+        noise = self._noise_rows.pop()
         sensed = [tau + bias + sigma * z for tau, bias, sigma, z in
                   zip(tau_spring, self._sensor_bias, self._sensor_sigma, noise)]
         # Differencing needs the previous quantised positions; at cycle 0 the arm is at rest.

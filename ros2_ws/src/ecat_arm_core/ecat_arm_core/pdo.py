@@ -229,6 +229,30 @@ class PdoScaling:
         step = self.torque_sensor_resolution
         return [k * step for k in counts]
 
+    # Encoded and decoded in one pass: the values as the process data carries them.
+
+    def round_torque(self, torque_nm: Sequence[float]) -> list[float]:
+        """``counts_to_torque(torque_to_counts(torque_nm))``."""
+        if _inside(torque_nm, self._torque_in_range):
+            shift = ROUNDING_SHIFT
+            return [((x / step + shift) - shift) * step
+                    for x, step in zip(torque_nm, self._torque_steps)]
+        return self.counts_to_torque(self.torque_to_counts(torque_nm))
+
+    def round_angle(self, angle: Sequence[float]) -> list[float]:
+        """``counts_to_angle(angle_to_counts(angle))``."""
+        if _inside(angle, self._angle_in_range):
+            step, shift = self._angle_step, ROUNDING_SHIFT
+            return [((x / step + shift) - shift) * step for x in angle]
+        return self.counts_to_angle(self.angle_to_counts(angle))
+
+    def round_sensor_torque(self, torque_nm: Sequence[float]) -> list[float]:
+        """``counts_to_sensor_torque(sensor_torque_to_counts(torque_nm))``."""
+        if _inside(torque_nm, self._sensor_in_range):
+            step, shift = self.torque_sensor_resolution, ROUNDING_SHIFT
+            return [((x / step + shift) - shift) * step for x in torque_nm]
+        return self.counts_to_sensor_torque(self.sensor_torque_to_counts(torque_nm))
+
 
 #: Adding and subtracting 1.5 * 2**52 rounds a double of magnitude below 2**51 to the nearest
 #: integer, ties to even (the IEEE default rounding, exactly what np.rint does): the result lands

@@ -16,6 +16,7 @@ from typing import Any
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
 
 from ecat_arm import graph
 from ecat_arm.environment import apply_defaults
@@ -66,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     code = 0
     context = rclpy.Context()
-    rclpy.init(context=context)
+    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)  # see run_node
     executor = LeanExecutor(context=context)
     created: dict[str, Any] = {}
     try:

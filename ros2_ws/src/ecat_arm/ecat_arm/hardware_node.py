@@ -66,6 +66,9 @@ NODE_PARAMETERS: tuple[ParamSpec, ...] = (
               item_type=str, read_only=True),
     ParamSpec('startup_timeout', 30.0, 'how long to wait for wait_for_nodes (s)', 0.1, 600.0,
               read_only=True),
+    ParamSpec('startup_settle', 0.5, 'once the graph is matched to the hardware, wait this '
+              'long (s) for the other nodes to match each other (the recorder above all)',
+              0.0, 30.0, read_only=True),
     ParamSpec('diagnostics_period', 0.1, 'simulated time between /diagnostics messages (s)',
               0.001, 10.0),
     ParamSpec('stats_file', '', 'write cycle count, wall time, lost frames, deadline misses '
@@ -160,7 +163,7 @@ class HardwareNode(Node):
             return
         # Matching is asynchronous on both sides: give the readers a moment more.
         if self._settle_until is None:
-            self._settle_until = now + 0.2
+            self._settle_until = now + float(self.params.values['startup_settle'])
         if now >= self._settle_until:
             self._started = True
             self._startup_timer.cancel()

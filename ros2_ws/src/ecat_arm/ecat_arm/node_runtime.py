@@ -16,6 +16,7 @@ from typing import Any
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 
 from ecat_arm.environment import apply_defaults
 from ecat_arm.lean_executor import LeanExecutor
@@ -36,7 +37,10 @@ def run_node(factory: Callable[[], Any], args: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
     code = 0
     # Jazzy's rclpy.init is not a context manager yet (it is from Kilted on): try/finally.
-    rclpy.init(args=args)
+    # rclpy's own SIGINT handler would shut the context down before close() runs (a recorder
+    # could not finalise its bag, a publisher not wait for its acks): Ctrl-C is Python's
+    # KeyboardInterrupt instead, SIGTERM the same, and the context goes down last.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     try:
         try:
             node = factory()

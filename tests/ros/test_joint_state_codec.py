@@ -4,6 +4,8 @@ from __future__ import annotations
 import math
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 
@@ -110,3 +112,23 @@ def test_padding_is_ignored_when_reading_and_zero_when_writing() -> None:
         codec.decode(bytes(data))
     out = codec.encode(1, 2, [0.0] * 7, [1.0] * 7, [2.0] * 7)
     assert out[17:20] == b'\x00\x00\x00' and out[35:36] == b'\x00'
+
+
+@settings(max_examples=300, deadline=None)
+@given(data=st.one_of(st.binary(max_size=400),
+                      st.builds(lambda cut, junk: bytes(_TEMPLATE[:cut]) + junk,
+                                st.integers(0, 300), st.binary(max_size=64))),
+       flip=st.integers(0, 299))
+def test_arbitrary_bytes_decode_or_raise_layout_mismatch(data, flip) -> None:
+    """The hardware's command path: whatever arrives, decoding returns numbers or raises
+    LayoutMismatch (dropped with a warning), never anything else."""
+    codec = JointStateCodec(NAMES)
+    for blob in (data, bytes(b ^ 0xFF if i == flip else b for i, b in enumerate(_TEMPLATE))):
+        try:
+            sec, nsec, q, v, e = codec.decode_joint(blob, 3)
+        except LayoutMismatch:
+            continue
+        assert isinstance(sec, int) and isinstance(q, float) and isinstance(e, float)
+
+
+_TEMPLATE = JointStateCodec(NAMES).encode(1, 2, [0.0] * 7, [0.0] * 7, [0.0] * 7)

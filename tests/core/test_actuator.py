@@ -131,3 +131,47 @@ def test_bad_parameters_and_inputs_raise_value_errors():
         actuator.advance(np.zeros(n), np.zeros(n), np.zeros(n), 0.0)
     with pytest.raises(ValueError, match='7 values each'):
         actuator.advance(np.zeros(3), np.zeros(n), np.zeros(n), 1e-3)
+
+
+def test_interval_average_is_the_mean_of_its_sub_steps_through_stick_and_slip():
+    """One advance over 5 sub-steps (the impulse summed in closed form) hands the link the mean
+    of the spring torques of 5 one-sub-step advances, with friction sticking and breaking away."""
+    d = 1e-4
+    whole, steps = _design(), _design()
+    rng = np.random.default_rng(2)
+    qm = rng.normal(0.0, 2e-3, 7)
+    for actuator in (whole, steps):
+        actuator.reset(qm, np.where(np.arange(7) % 2 == 0, 0.0, 0.02))
+    dq = np.linspace(-0.05, 0.05, 7)
+    stuck = moving = 0
+    for k in range(400):
+        tau_m = 30.0 * np.sin(0.05 * k + np.arange(7)) * whole.friction.static / 22.0
+        q = 1e-4 * np.sin(0.01 * k) + np.zeros(7)
+        average = whole.advance(tau_m, q, dq, 5 * d)
+        parts = [steps.advance(tau_m, q + dq * (i * d), dq, d) for i in range(5)]
+        np.testing.assert_allclose(average, np.mean(parts, axis=0), rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(whole.vm, steps.vm, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(whole.qm, steps.qm, rtol=0.0, atol=1e-13)
+        stuck += int(np.count_nonzero(whole.vm == 0.0))
+        moving += int(np.count_nonzero(whole.vm != 0.0))
+        steps.reset(whole.qm, whole.vm)  # keep both on exactly the same state
+    assert stuck > 50 and moving > 1000  # both regimes (and the switches between) were there
+
+
+def test_list_form_equals_the_array_form_and_state_reads_are_copies():
+    arrays, lists = _design(), _design()
+    qm = np.linspace(-1e-3, 2e-3, 7)
+    for actuator in (arrays, lists):
+        actuator.reset(qm, np.linspace(0.0, 0.1, 7))
+    locked = [False, True, False, False, True, False, False]
+    for k in range(50):
+        tau_m = 40.0 * np.cos(0.2 * k + np.arange(7))
+        q, dq = np.full(7, 1e-4 * k), np.full(7, 0.01)
+        expected = arrays.advance(tau_m, q, dq, 5e-4, np.array(locked))
+        got = lists.advance_lists(tau_m.tolist(), q.tolist(), dq.tolist(), 5e-4, locked)
+        assert isinstance(got, list) and got == expected.tolist()
+    assert [a.tolist() for a in (arrays.qm, arrays.vm, arrays.tau_spring, arrays.tau_friction)] \
+        == [list(x) for x in lists.state_lists()]
+    reading = lists.qm
+    reading[0] = 99.0
+    assert lists.qm[0] != 99.0 and lists.state_lists()[0][0] != 99.0

@@ -264,3 +264,24 @@ def test_stop_all_off_leaves_the_other_drives_running():
     np.testing.assert_array_equal(hw.commanded_joints(), silent)
     assert np.all(states[-1].tau_m[silent] != 0.0) and states[-1].tau_m[1] == 0.0
     hw.close()
+
+
+def test_each_cycle_publishes_its_own_arrays():
+    hw = ArmHardware({'environment.type': 'rigid'})
+    gravity = hw.world.gravity_torques()
+    first = hw.state()
+    kept = {f.name: np.copy(getattr(first, f.name)) for f in dataclasses.fields(HardwareState)}
+    second = _run(hw, gravity[None, :])[0]
+    for field in dataclasses.fields(HardwareState):
+        value = getattr(second, field.name)
+        if field.name != 't':
+            assert value.dtype == np.float64 and value.shape == kept[field.name].shape
+            value[...] = 1e9  # a consumer scribbling on its copy
+    third = _run(hw, gravity[None, :])[0]
+    for field in dataclasses.fields(HardwareState):
+        assert np.array_equal(getattr(first, field.name), kept[field.name]), field.name
+        if field.name != 't':
+            assert np.all(getattr(third, field.name) != 1e9), field.name
+    assert second.q.shape == (7,) and second.wrench.shape == (6,)
+    assert second.tool_position.shape == (3,) and second.contact_force.shape == (3,)
+    hw.close()

@@ -49,8 +49,7 @@ ENVIRONMENTS: dict[str, tuple[float, float] | None] = {
     'rigid': (1.0e6, 2.0e3),
     'elastic': (5.0e3, 50.0),
 }
-#: iiwa pose with the tool pointing straight down (q2 - q4 + q6 = -pi in the x-z plane); a
-#: positive joint-4 torque presses the tool onto a surface under it.
+
 
 def _import_pybullet():  # type: ignore[no-untyped-def]
     """PyBullet prints its build time from C when imported: keep the command line's output
@@ -76,6 +75,8 @@ def _import_pybullet():  # type: ignore[no-untyped-def]
 
 p = _import_pybullet()
 
+#: iiwa pose with the tool pointing straight down (q2 - q4 + q6 = -pi in the x-z plane); a
+#: positive joint-4 torque presses the tool onto a surface under it.
 DEFAULT_INITIAL_POSITIONS = (0.0, -0.6, 0.0, 1.2, 0.0, -1.3416, 0.0)
 SENSOR_JOINT = 'ft_sensor_joint'
 TOOL_LINK = 'ft_tool'

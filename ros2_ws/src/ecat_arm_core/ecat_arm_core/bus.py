@@ -180,9 +180,9 @@ class EthercatBus:
         self._stop_cause = [''] * n  # why the master quick-stopped a drive (stop_all_on_fault)
         # Output image of the master and what each drive holds (mode is always CST).
         self._master_controlword = [0] * n
-        self._master_target = [0] * n
+        self._master_target: list[float] = [0.0] * n  # per mille (integral)
         self._drive_controlword = [0] * n
-        self._drive_target = [0] * n
+        self._drive_target: list[float] = [0.0] * n
         # What the master last read back: state (from the statusword) and measurements.
         self._seen_state = [State.NOT_READY_TO_SWITCH_ON] * n
         self._seen_flags = [0] * n

@@ -129,8 +129,8 @@ def test_bad_scaling_parameters_raise_value_error(kwargs, message):
 
 
 def test_list_forms_give_the_numpy_forms_numbers_including_ties_and_saturation(scaling):
-    """torque/angle/sensor_torque_to_counts, counts_to_*, round_*: the numbers of encode_* and
-    decode_*, in range, on ties (x.5 counts) and saturated."""
+    """torque/angle/sensor_torque_to_counts, counts_to_*, round_*, round_measurements: the
+    numbers of encode_* and decode_*, in range, on ties (x.5 counts) and saturated."""
     rng = np.random.default_rng(11)
     torque = np.concatenate([rng.uniform(-2.0, 2.0, (300, 7)) * RATED,
                              (rng.integers(-2000, 2000, (100, 7)) + 0.5) * scaling.torque_step,
@@ -155,6 +155,11 @@ def test_list_forms_give_the_numpy_forms_numbers_including_ties_and_saturation(s
         assert scaling.counts_to_sensor_torque(counts) == \
             scaling.decode_sensor_torque(counts).tolist()
         assert scaling.round_sensor_torque(sensed) == scaling.counts_to_sensor_torque(counts)
+        angle = (chunk.tolist() * 2)[:7]
+        torque = (chunk * 100.0).tolist() + [3.0] * 3
+        assert scaling.round_measurements(angle, angle[::-1], torque, sensed + [1.0] * 3) == (
+            scaling.round_angle(angle), scaling.round_angle(angle[::-1]),
+            scaling.round_torque(torque), scaling.round_sensor_torque(sensed + [1.0] * 3))
     assert scaling.angle_to_counts([2.5 * scaling.angle_step, -3.5 * scaling.angle_step]) == \
         [2.0, -4.0]
 

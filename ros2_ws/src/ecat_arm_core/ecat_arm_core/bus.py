@@ -481,13 +481,12 @@ class EthercatBus:
                                          for v in (qm, vm, tau_m, tau_sensor))
             refresh = [r and ok for r, ok in zip(refresh, finite)]
         scaling = self.scaling
-        sampled = [scaling.round_angle(qm), scaling.round_angle(vm), scaling.round_torque(tau_m),
-                   scaling.round_sensor_torque(tau_sensor)]
+        sampled = scaling.round_measurements(qm, vm, tau_m, tau_sensor)
         if self._inputs is None:
             self._inputs = [[v if r else 0.0 for v, r in zip(field, refresh)]
                             for field in sampled]
         elif all(refresh):
-            self._inputs = sampled
+            self._inputs = list(sampled)
         else:
             self._inputs = [[v if r else old_v for v, old_v, r in zip(field, old, refresh)]
                             for field, old in zip(sampled, self._inputs)]

@@ -253,6 +253,29 @@ class PdoScaling:
             return [((x / step + shift) - shift) * step for x in torque_nm]
         return self.counts_to_sensor_torque(self.sensor_torque_to_counts(torque_nm))
 
+    def round_measurements(self, position: Sequence[float], velocity: Sequence[float],
+                           torque_nm: Sequence[float], sensor_nm: Sequence[float]
+                           ) -> tuple[list[float], list[float], list[float], list[float]]:
+        """The four TxPDO measurements rounded as the process data carries them: ``round_angle``
+        of position and velocity, ``round_torque``, ``round_sensor_torque`` (one call, one
+        range check, for the bus's per-cycle feedback)."""
+        low, high = self._angle_in_range
+        t_low, t_high = self._torque_in_range
+        s_low, s_high = self._sensor_in_range
+        if not (math.isfinite(sum(position) + sum(velocity) + sum(torque_nm) + sum(sensor_nm))
+                and low <= min(position) and max(position) <= high
+                and low <= min(velocity) and max(velocity) <= high
+                and t_low <= min(torque_nm) and max(torque_nm) <= t_high
+                and s_low <= min(sensor_nm) and max(sensor_nm) <= s_high):
+            return (self.round_angle(position), self.round_angle(velocity),
+                    self.round_torque(torque_nm), self.round_sensor_torque(sensor_nm))
+        shift, step, resolution = ROUNDING_SHIFT, self._angle_step, self.torque_sensor_resolution
+        return ([((x / step + shift) - shift) * step for x in position],
+                [((x / step + shift) - shift) * step for x in velocity],
+                [((x / t_step + shift) - shift) * t_step
+                 for x, t_step in zip(torque_nm, self._torque_steps)],
+                [((x / resolution + shift) - shift) * resolution for x in sensor_nm])
+
 
 #: Adding and subtracting 1.5 * 2**52 rounds a double of magnitude below 2**51 to the nearest
 #: integer, ties to even (the IEEE default rounding, exactly what np.rint does): the result lands

@@ -175,3 +175,23 @@ def test_list_form_equals_the_array_form_and_state_reads_are_copies():
     reading = lists.qm
     reading[0] = 99.0
     assert lists.qm[0] != 99.0 and lists.state_lists()[0][0] != 99.0
+
+
+def test_matrix_exponential_matches_scipy_over_the_parameter_ranges():
+    from ecat_arm_core.actuator import matrix_exponential
+    worst = 0.0
+    for dm in (1e-3, 0.17, 1.8, 100.0):
+        for km in (10.0, 3e3, 2e4, 1e7):
+            for damping in (0.0, 5.0, 1e3):
+                for d in (1e-6, 1e-4):
+                    a = np.array([[0.0, 1.0, 0.0], [-km / dm, -damping / dm, 1.0 / dm],
+                                  [0.0, 0.0, 0.0]]) * d
+                    exact = expm(a)
+                    worst = max(worst, np.abs(matrix_exponential(a) - exact).max()
+                                / np.abs(exact).max())
+    assert worst < 1e-9
+    np.testing.assert_array_equal(matrix_exponential(np.zeros((3, 3))), np.eye(3))
+    with pytest.raises(ValueError, match='finite square matrix'):
+        matrix_exponential(np.ones((2, 3)))
+    with pytest.raises(ValueError, match='finite square matrix'):
+        matrix_exponential(np.full((2, 2), np.nan))

@@ -41,9 +41,29 @@ import math
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.linalg import expm
 
 from ecat_arm_core.friction import StribeckFriction, _as_joint_array
+
+
+def matrix_exponential(a: np.ndarray) -> np.ndarray:
+    """``exp(a)`` of a small square matrix: scaling and squaring of its Taylor series,
+    ``exp(a) = (sum_k (a / 2^s)^k / k!)^(2^s)`` with ``||a / 2^s|| <= 1/4`` and 18 terms
+    (truncation below 1e-25). numpy only: scipy.linalg costs a few tenths of a second of import
+    in every process that builds an actuator."""
+    a = np.asarray(a, dtype=float)
+    if a.ndim != 2 or a.shape[0] != a.shape[1] or not np.all(np.isfinite(a)):
+        raise ValueError(f'matrix_exponential needs a finite square matrix, got shape {a.shape}')
+    norm = float(np.abs(a).sum(axis=1).max())
+    squarings = max(0, math.ceil(math.log2(norm / 0.25))) if norm > 0.0 else 0
+    x = a / 2.0**squarings
+    term = np.eye(a.shape[0])
+    result = term.copy()
+    for k in range(1, 19):
+        term = term @ x / k
+        result += term
+    for _ in range(squarings):
+        result = result @ result
+    return result
 
 
 class FlexibleJointActuator:
@@ -139,7 +159,7 @@ class FlexibleJointActuator:
                                   [-km / dm, -(bm_fv + dj) / dm, 1.0 / dm],
                                   [0.0, 0.0, 0.0]])
             # Plain floats: numpy scalars would make the loop several times slower.
-            zoh = expm(augmented * d).tolist()
+            zoh = matrix_exponential(augmented * d).tolist()
             fc = float(friction.coulomb[j])
             fs = float(friction.static[j])
             constants.append((km, dj, fc, fs, fs - fc,

@@ -104,7 +104,7 @@ class FlexibleJointActuator:
         self._tau_friction = [0.0] * n
         self._no_brakes = [False] * n
         self._step_key: tuple[float, int] | None = None  # (dt, sub-step count) cached
-        self._constants: list[tuple[float, ...]] = []
+        self._constants: list[tuple] = []
 
     @property
     def qm(self) -> np.ndarray:
@@ -139,16 +139,16 @@ class FlexibleJointActuator:
         self._tau_spring = [0.0] * self.n
         self._tau_friction = [0.0] * self.n
 
-    def _joint_constants(self, dt: float) -> tuple[int, float, list[tuple[float, ...]]]:
+    def _joint_constants(self, dt: float) -> tuple[int, float, list[tuple]]:
         """Sub-step count, sub-step d and per-joint constants for ``dt`` (cached for the last
-        ``dt``): Km, Dj, F_c, F_s, F_s - F_c, 1/v_s, F_v, Dm, Bm + F_v and the exact sub-step
-        ``Phi`` (p11, p12, p21, p22), ``Gamma`` (g1, g2)."""
+        ``dt``): Km, Dj, F_s and (F_c, F_s - F_c, 1/v_s, F_v, Dm, Bm + F_v and the exact sub-step
+        ``Phi`` (p11, p12, p21, p22), ``Gamma`` (g1, g2))."""
         if self._step_key is not None and self._step_key[0] == dt:
             return self._step_key[1], dt / self._step_key[1], self._constants
         count = max(1, math.ceil(dt / self.substep - 1e-9))
         d = dt / count
         friction = self.friction
-        constants: list[tuple[float, ...]] = []
+        constants: list[tuple] = []
         for j in range(self.n):
             dm = float(self.rotor_inertia[j])
             km = float(self.stiffness[j])
@@ -162,10 +162,10 @@ class FlexibleJointActuator:
             zoh = matrix_exponential(augmented * d).tolist()
             fc = float(friction.coulomb[j])
             fs = float(friction.static[j])
-            constants.append((km, dj, fc, fs, fs - fc,
-                              1.0 / float(friction.stribeck_velocity[j]), fv, dm, bm_fv,
-                              zoh[0][0], zoh[0][1], zoh[1][0], zoh[1][1], zoh[0][2],
-                              zoh[1][2]))
+            # What every joint needs, then what only a moving rotor's sub-steps need.
+            constants.append((km, dj, fs, (fc, fs - fc, 1.0 / float(friction.stribeck_velocity[j]),
+                                           fv, dm, bm_fv, zoh[0][0], zoh[0][1], zoh[1][0],
+                                           zoh[1][1], zoh[0][2], zoh[1][2])))
         self._constants = constants
         self._step_key = (dt, count)
         return count, d, self._constants
@@ -204,9 +204,8 @@ class FlexibleJointActuator:
         end_spring: list[float] = []
         end_friction: list[float] = []
         exp = math.exp
-        for (k, dj, fc, fs, dfs, inv_vs, fv, dm, bm_fv, p11, p12, p21, p22, g1, g2), tau, q0, \
-                dqj, qm, vm, brake in zip(constants, torques, positions, velocities,
-                                          self._qm, self._vm, brakes):
+        for (k, dj, fs, moving), tau, q0, dqj, qm, vm, brake in zip(
+                constants, torques, positions, velocities, self._qm, self._vm, brakes):
             q_step = dqj * d
             e_end = qm - (q0 + dqj * dt)
             rest_drive = tau + dj * dqj  # net torque on a resting rotor: rest_drive - k * e
@@ -221,6 +220,7 @@ class FlexibleJointActuator:
                 end_spring.append(k * e_end - dj * dqj)
                 end_friction.append(0.0 if brake else rest_drive - k * e_end)
                 continue
+            fc, dfs, inv_vs, fv, dm, bm_fv, p11, p12, p21, p22, g1, g2 = moving
             e = e0 = qm - q0
             w = w0 = vm - dqj
             base = tau - bm_fv * dqj

@@ -45,6 +45,7 @@ from numpy.typing import ArrayLike
 from ecat_arm_core.actuator import FlexibleJointActuator
 from ecat_arm_core.arm_world import DEFAULT_INITIAL_POSITIONS, ENVIRONMENTS, ArmWorld, ToolSpec
 from ecat_arm_core.bus import EthercatBus
+from ecat_arm_core.cia402 import State
 from ecat_arm_core.parameters import ParamSpec, Value, defaults, joint_names, spec_table, validate
 from ecat_arm_core.pdo import ROUNDING_SHIFT
 
@@ -161,6 +162,7 @@ HARDWARE_PARAMETERS: tuple[ParamSpec, ...] = tuple(
               'enabled drive (brakes close) until reset_faults + enable', read_only=True),
 )
 _SPECS = spec_table(HARDWARE_PARAMETERS)
+OPERATION_ENABLED = State.OPERATION_ENABLED
 
 
 @dataclass
@@ -356,7 +358,8 @@ class ArmHardware:
         t = self.cycle * self.cycle_time
         bus = self.bus
         applied = bus.exchange_lists(t, command_list, fresh_list)
-        locked = [d.brake_engaged or b for d, b in zip(bus.drives, braked)]
+        # The brake is closed in every state but Operation enabled.
+        locked = [d.state is not OPERATION_ENABLED or b for d, b in zip(bus.drives, braked)]
         self.world.advance(self.actuator, applied, self.cycle_time, locked)
         self._tau_m = applied
         self.cycle += 1

@@ -162,7 +162,7 @@ HARDWARE_PARAMETERS: tuple[ParamSpec, ...] = tuple(
               'enabled drive (brakes close) until reset_faults + enable', read_only=True),
 )
 _SPECS = spec_table(HARDWARE_PARAMETERS)
-OPERATION_ENABLED = State.OPERATION_ENABLED
+_OPERATION_ENABLED = State.OPERATION_ENABLED
 
 
 @dataclass
@@ -359,7 +359,7 @@ class ArmHardware:
         bus = self.bus
         applied = bus.exchange_lists(t, command_list, fresh_list)
         # The brake is closed in every state but Operation enabled.
-        locked = [d.state is not OPERATION_ENABLED or b for d, b in zip(bus.drives, braked)]
+        locked = [d.state is not _OPERATION_ENABLED or b for d, b in zip(bus.drives, braked)]
         self.world.advance(self.actuator, applied, self.cycle_time, locked)
         self._tau_m = applied
         self.cycle += 1

@@ -126,6 +126,8 @@ class HardwareNode(Node):
         self._t_ns = 0
         self._cycle_started = 0.0
         self._dropped_warned = 0.0
+        self.dropped_commands = 0   # malformed commands (wrong joint name or length)
+        self.dropped_warnings = 0   # warnings about them (throttled to one a second)
         self.create_service(Trigger, '~/reset_faults', self._service(hw.reset_faults))
         self._started = False
         self._startup_deadline = time.monotonic() + float(p['startup_timeout'])
@@ -246,9 +248,11 @@ class HardwareNode(Node):
         return on_command
 
     def _warn_dropped(self, text: str) -> None:
+        self.dropped_commands += 1
         now = time.monotonic()
         if now - self._dropped_warned > 1.0:
             self._dropped_warned = now
+            self.dropped_warnings += 1
             self.get_logger().warning(text)
 
     def _advance(self) -> None:
@@ -325,7 +329,8 @@ class HardwareNode(Node):
             return
         bus = {'mode': 'real-time' if self._realtime else 'lock-step', 'cycle': hw.cycle,
                'lockstep_timeouts': self.lockstep_timeouts,
-               'deadline_misses': self.deadline_misses}
+               'deadline_misses': self.deadline_misses,
+               'dropped_commands': self.dropped_commands}
         self._pub_diag.publish(diagnostics_message(t_ns, drives, bus))
 
     def _service(self, action):

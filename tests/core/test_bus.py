@@ -429,3 +429,17 @@ def test_without_stop_all_the_other_drives_keep_their_torque():
     assert torque[3] == 0.0 and np.count_nonzero(torque) == N - 1
     assert [d['cause'] for d in bus.diagnostics()] == [''] * 3 + [
         'non-finite target torque'] + [''] * 3
+
+
+def test_diagnostics_are_fresh_dicts_that_follow_every_change():
+    bus, t = _enabled_bus()
+    first = bus.diagnostics()
+    first[0]['state'] = 'scribbled'
+    assert bus.diagnostics()[0]['state'] == 'Operation enabled'
+    bus.exchange(t, np.full(N, 200.0))  # beyond the rated torque of joints 3..7
+    assert [d['clamped_commands'] for d in bus.diagnostics()] == [0, 0, 1, 1, 1, 1, 1]
+    assert bus.diagnostics()[6]['statusword'] & 0x800
+    bus.exchange(t + 1e-3, np.zeros(N))
+    assert not bus.diagnostics()[6]['statusword'] & 0x800
+    bus.feedback(np.zeros(N), np.zeros(N), np.zeros(N), np.full(N, math.nan))
+    assert [d['fault_cause'] for d in bus.diagnostics()] == ['non-finite feedback'] * N

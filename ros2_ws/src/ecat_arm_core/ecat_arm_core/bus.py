@@ -177,6 +177,8 @@ class EthercatBus:
         self._goal = [_Goal.DISABLED] * n
         # Set after a cycle in which every drive stayed enabled and delivered (see _steady_cycle).
         self._steady = False
+        # The last diagnostics, valid until something they show may change (None: rebuild).
+        self._diagnostics: list[dict] | None = None
         self._stop_cause = [''] * n  # why the master quick-stopped a drive (stop_all_on_fault)
         # Output image of the master and what each drive holds (mode is always CST).
         self._master_controlword = [0] * n
@@ -231,6 +233,7 @@ class EthercatBus:
             return False, f'not enabled: {listing}; reset faults first'
         self._goal = [_Goal.ENABLED] * self.size
         self._steady = False
+        self._diagnostics = None
         self._stop_cause = [''] * self.size
         if all(d.state is State.OPERATION_ENABLED for d in self.drives):
             return True, f'all {self.size} drives already in Operation enabled'
@@ -240,6 +243,7 @@ class EthercatBus:
         """Request Switch on disabled (Disable voltage) for every drive; brakes close."""
         self._goal = [_Goal.RESET if g is _Goal.RESET else _Goal.DISABLED for g in self._goal]
         self._steady = False
+        self._diagnostics = None
         self._stop_cause = [''] * self.size
         return True, f'disabling {self.size} drives: Switch on disabled at the next bus cycle'
 
@@ -250,6 +254,7 @@ class EthercatBus:
         for i in resetting:
             self._goal[i] = _Goal.RESET
         self._steady = False
+        self._diagnostics = None
         names = ', '.join(self.names[i] for i in resetting)
         if unreachable:
             return False, (f'{", ".join(unreachable)}: drive dropped out (not on the bus), '
@@ -326,6 +331,7 @@ class EthercatBus:
                 and (received is None or all(received)) and math.isfinite(sum(command_nm)) \
                 and all(d.state is _OPERATION_ENABLED for d in drives):
             return self._steady_cycle(t, command_nm)
+        self._diagnostics = None
         goals = self._goal
         seen_states = self._seen_state
         master_target = self._master_target
@@ -423,9 +429,12 @@ class EthercatBus:
         self._last_command_t = [t] * n
         self._inputs_fresh = [True] * n
         if -MAX_TORQUE_PERMILLE <= min(targets) and max(targets) <= MAX_TORQUE_PERMILLE:
+            if any(self._flags):
+                self._diagnostics = None  # the limit bits clear
             self._flags = [0] * n
             self._seen_flags = [0] * n
             return self.scaling.counts_to_torque(targets)
+        self._diagnostics = None  # clamped counts and limit bits change
         limited = [-MAX_TORQUE_PERMILLE if k < -MAX_TORQUE_PERMILLE else
                    MAX_TORQUE_PERMILLE if k > MAX_TORQUE_PERMILLE else k for k in targets]
         self._flags = [SW_INTERNAL_LIMIT_ACTIVE if a != k else 0
@@ -477,6 +486,7 @@ class EthercatBus:
             for i, ok in enumerate(finite):
                 if not ok and self._on_bus[i]:
                     self.drives[i].fault(FAULT_NON_FINITE_FEEDBACK, 'non-finite feedback')
+            self._diagnostics = None
             qm, vm, tau_m, tau_sensor = ([x if ok else 0.0 for x, ok in zip(v, finite)]
                                          for v in (qm, vm, tau_m, tau_sensor))
             refresh = [r and ok for r, ok in zip(refresh, finite)]
@@ -542,8 +552,10 @@ class EthercatBus:
         on_bus, brake_engaged, working_counter (its share of the last cycle, 0 or 3),
         lost_frames (bus total), missed_commands (cycles in Operation enabled without a new
         command), clamped_commands, rejected_commands (non-finite), watchdog_trips."""
+        if self._diagnostics is not None:
+            return [dict(entry) for entry in self._diagnostics]
         lost = self.lost_frames
-        return [{
+        self._diagnostics = [{
             'name': d.name,
             'state': d.state.value,
             'statusword': word,
@@ -562,3 +574,4 @@ class EthercatBus:
         } for d, word, stop_cause, on_bus, wkc, missed, clamped, rejected, trips in zip(
             self.drives, self._statusword_list(), self._stop_cause, self._on_bus, self._wkc,
             self._missed, self._clamped, self._rejected, self._watchdog_trips)]
+        return [dict(entry) for entry in self._diagnostics]

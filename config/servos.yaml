@@ -12,20 +12,20 @@ joint1_torque_servo:
     h0: 0.0015
     r0: 3878790.0
     w0: 1000.0
-    wc: 60.0
-    kd: 0.0002
-    kp: 0.01875
+    wc: 60.883
+    kd: 0.000344296
+    kp: 0.0179787
     use_vff: true
-    adrc_wc: 130.0
-    adrc_w0: 390.0
+    adrc_wc: 30.0
+    adrc_w0: 180.0
     K_T: 25.4
-    D_S: 0.0924
-    M: 4.125e-05
+    D_S: 0.132
+    M: 1.65e-05
     K_P: 900.0
     K_D: 60.0
     pid_kp: 13.85
-    pid_kd: 0.0693
-    pid_ki: 222.75
+    pid_kd: 0.1386
+    pid_ki: 89.1
 joint2_torque_servo:
   ros__parameters:
     joint: joint2
@@ -36,20 +36,20 @@ joint2_torque_servo:
     h0: 0.0015
     r0: 3878790.0
     w0: 1000.0
-    wc: 60.0
-    kd: 0.0002
-    kp: 0.01875
+    wc: 60.883
+    kd: 0.000344296
+    kp: 0.0179787
     use_vff: true
-    adrc_wc: 130.0
-    adrc_w0: 390.0
+    adrc_wc: 30.0
+    adrc_w0: 180.0
     K_T: 25.4
-    D_S: 0.0924
-    M: 4.125e-05
+    D_S: 0.132
+    M: 1.65e-05
     K_P: 900.0
     K_D: 60.0
     pid_kp: 13.85
-    pid_kd: 0.0693
-    pid_ki: 222.75
+    pid_kd: 0.1386
+    pid_ki: 89.1
 joint3_torque_servo:
   ros__parameters:
     joint: joint3
@@ -60,20 +60,20 @@ joint3_torque_servo:
     h0: 0.0015
     r0: 2346670.0
     w0: 1000.0
-    wc: 60.0
-    kd: 0.000333333
-    kp: 0.03125
+    wc: 60.883
+    kd: 0.000573826
+    kp: 0.0299644
     use_vff: true
-    adrc_wc: 130.0
-    adrc_w0: 390.0
+    adrc_wc: 30.0
+    adrc_w0: 180.0
     K_T: 23.0
-    D_S: 0.084
-    M: 3.75e-05
+    D_S: 0.12
+    M: 1.5e-05
     K_P: 900.0
     K_D: 60.0
     pid_kp: 12.5
-    pid_kd: 0.063
-    pid_ki: 202.5
+    pid_kd: 0.126
+    pid_ki: 81.0
 joint4_torque_servo:
   ros__parameters:
     joint: joint4
@@ -84,20 +84,20 @@ joint4_torque_servo:
     h0: 0.0015
     r0: 2346670.0
     w0: 1000.0
-    wc: 60.0
-    kd: 0.000333333
-    kp: 0.03125
+    wc: 60.883
+    kd: 0.000573826
+    kp: 0.0299644
     use_vff: true
-    adrc_wc: 130.0
-    adrc_w0: 390.0
+    adrc_wc: 30.0
+    adrc_w0: 180.0
     K_T: 23.0
-    D_S: 0.084
-    M: 3.75e-05
+    D_S: 0.12
+    M: 1.5e-05
     K_P: 900.0
     K_D: 60.0
     pid_kp: 12.5
-    pid_kd: 0.063
-    pid_ki: 202.5
+    pid_kd: 0.126
+    pid_ki: 81.0
 joint5_torque_servo:
   ros__parameters:
     joint: joint5
@@ -108,20 +108,20 @@ joint5_torque_servo:
     h0: 0.0015
     r0: 1313430.0
     w0: 1000.0
-    wc: 60.0
-    kd: 0.0005
-    kp: 0.046875
+    wc: 60.883
+    kd: 0.000860739
+    kp: 0.0449466
     use_vff: true
-    adrc_wc: 130.0
-    adrc_w0: 390.0
+    adrc_wc: 30.0
+    adrc_w0: 180.0
     K_T: 25.8
-    D_S: 0.0938
-    M: 4.1875e-05
+    D_S: 0.134
+    M: 1.675e-05
     K_P: 900.0
     K_D: 60.0
     pid_kp: 14.075
-    pid_kd: 0.07035
-    pid_ki: 226.125
+    pid_kd: 0.1407
+    pid_ki: 90.45
 joint6_torque_servo:
   ros__parameters:
     joint: joint6
@@ -132,20 +132,20 @@ joint6_torque_servo:
     h0: 0.0015
     r0: 1411760.0
     w0: 1000.0
-    wc: 60.0
-    kd: 0.00133333
-    kp: 0.125
+    wc: 60.883
+    kd: 0.00229531
+    kp: 0.119858
     use_vff: true
-    adrc_wc: 130.0
-    adrc_w0: 390.0
+    adrc_wc: 30.0
+    adrc_w0: 180.0
     K_T: 8.06667
-    D_S: 0.0317333
-    M: 1.41667e-05
+    D_S: 0.0453333
+    M: 5.66667e-06
     K_P: 900.0
     K_D: 60.0
     pid_kp: 4.1
-    pid_kd: 0.0238
-    pid_ki: 76.5
+    pid_kd: 0.0476
+    pid_ki: 30.6
 joint7_torque_servo:
   ros__parameters:
     joint: joint7
@@ -156,17 +156,17 @@ joint7_torque_servo:
     h0: 0.0015
     r0: 1411760.0
     w0: 1000.0
-    wc: 60.0
-    kd: 0.00133333
-    kp: 0.125
+    wc: 60.883
+    kd: 0.00229531
+    kp: 0.119858
     use_vff: true
-    adrc_wc: 130.0
-    adrc_w0: 390.0
+    adrc_wc: 30.0
+    adrc_w0: 180.0
     K_T: 8.06667
-    D_S: 0.0317333
-    M: 1.41667e-05
+    D_S: 0.0453333
+    M: 5.66667e-06
     K_P: 900.0
     K_D: 60.0
     pid_kp: 4.1
-    pid_kd: 0.0238
-    pid_ki: 76.5
+    pid_kd: 0.0476
+    pid_ki: 30.6

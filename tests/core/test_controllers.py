@@ -21,10 +21,14 @@ from ecat_arm_core.control.controllers import (
 )
 from ecat_arm_core.control.servo import TorqueServo
 from ecat_arm_core.control.tuning import (
+    ALPHA_ELASTIC,
+    ALPHA_RIGID,
+    PD_ADRC_BANDWIDTH,
+    PD_ADRC_DAMPING,
     PlantKnowledge,
     default_gains,
     pd_adrc_gains,
-    pd_adrc_rigid_poles,
+    pd_adrc_loop_poles,
 )
 from ecat_arm_core.single_joint import ACTUATORS, SingleJointRig
 
@@ -156,19 +160,56 @@ def test_tdc_is_stable_only_below_twice_dm_over_km(fraction, stable):
         assert tail_error > 1.0 and np.max(np.abs(out['u'])) == pytest.approx(J4.tau_max)
 
 
-def test_pd_adrc_braked_torque_bandwidth_matches_design():
-    """Design: the rigid loop's double pole at -w_r/2 (tuning); a critically damped pair of
-    natural frequency wn rises 10-90 % in 3.358/wn."""
+def _natural_frequency_and_damping(poles: tuple[complex, complex]) -> tuple[float, float]:
+    wn = math.sqrt(abs(poles[0] * poles[1]))
+    return wn, -(poles[0] + poles[1]).real / (2.0 * wn)
+
+
+def test_pd_adrc_rule_gives_the_same_damping_at_both_ends_of_the_stiffness_range():
     g = pd_adrc_gains(PLANT)
-    poles = pd_adrc_rigid_poles(g['kp'], g['kd'], g['wc'], PLANT.km)
-    w_design = math.sqrt(abs(poles[0] * poles[1]))
-    assert w_design == pytest.approx(0.3 / H / 2, rel=0.02)
-    out = closed_loop('pd_adrc', friction=False, noise=0.0, duration=0.3)
-    y, t = out['tau'], out['t']
-    t10 = t[np.argmax(y > 5.0 + 2.0)]
-    t90 = t[np.argmax(y > 5.0 + 18.0)]
-    w_measured = 3.358 / (t90 - t10)
-    assert w_measured == pytest.approx(w_design, rel=0.2)
+    wn_r, zeta_r = _natural_frequency_and_damping(
+        pd_adrc_loop_poles(g['kp'], g['kd'], g['wc'], ALPHA_RIGID * PLANT.km))
+    wn_e, zeta_e = _natural_frequency_and_damping(
+        pd_adrc_loop_poles(g['kp'], g['kd'], g['wc'], ALPHA_ELASTIC * PLANT.km))
+    assert wn_r == pytest.approx(PD_ADRC_BANDWIDTH / H, rel=1e-9)
+    assert zeta_r == pytest.approx(PD_ADRC_DAMPING, rel=1e-9)
+    assert zeta_e == pytest.approx(PD_ADRC_DAMPING, rel=1e-9)
+    assert wn_e == pytest.approx(wn_r * math.sqrt(ALPHA_ELASTIC / ALPHA_RIGID), rel=1e-9)
+    # In between the damping dips, but stays above 0.85 zeta.
+    for alpha in np.linspace(ALPHA_ELASTIC, ALPHA_RIGID, 20):
+        _, zeta = _natural_frequency_and_damping(
+            pd_adrc_loop_poles(g['kp'], g['kd'], g['wc'], alpha * PLANT.km))
+        assert zeta > 0.85 * PD_ADRC_DAMPING
+    with pytest.raises(ValueError, match='alpha_e < alpha_r'):
+        pd_adrc_gains(PLANT, alpha_r=0.05, alpha_e=0.1)
+
+
+def _rise_time(t: np.ndarray, y: np.ndarray, y0: float, y1: float) -> float:
+    return float(t[np.argmax(y > y0 + 0.9 * (y1 - y0))] - t[np.argmax(y > y0 + 0.1 * (y1 - y0))])
+
+
+@pytest.mark.parametrize('alpha', [ALPHA_RIGID, ALPHA_ELASTIC], ids=['rigid', 'elastic'])
+def test_pd_adrc_rise_time_on_the_rig_matches_the_quasi_static_design(alpha):
+    """The rig's link on a spring of K_e = alpha/(1 - alpha) Km (series stiffness alpha*Km:
+    the arm's fixture and its foam), frictionless and noise-free: the 10-90 % rise time is the
+    continuous design's, lengthened by less than 60 % by the sampled loop's delays (ZOH, TD,
+    ESO: about 2.5 h; measured 1.44x rigid, 1.25x elastic)."""
+    g = pd_adrc_gains(PLANT)
+    k_e = alpha / (1.0 - alpha) * PLANT.km
+    rig = SingleJointRig(J4, braked=False, friction=False, sensor_noise=0.0,
+                         link_inertia=0.05, env_stiffness=k_e, env_damping=0.0)
+    servo = TorqueServo({**default_gains(PLANT), 'controller': 'pd_adrc'}, H)
+    rig.reset(5.0)
+    servo.reset(5.0, 0.0, 5.0)
+    out = rig.run(lambda tau, vm, tau_d: servo.step(tau, vm, tau_d), lambda t: 25.0, 0.5)
+    measured = _rise_time(out['t'], out['tau'], 5.0, 25.0)
+    p1, p2 = pd_adrc_loop_poles(g['kp'], g['kd'], g['wc'], alpha * PLANT.km)
+    t = np.arange(0.0, 0.5, 1e-5)
+    a, b = p1.real, p2.real  # overdamped by design: two real poles
+    ideal = 1.0 - (b * np.exp(a * t) - a * np.exp(b * t)) / (b - a)
+    design = _rise_time(t, ideal, 0.0, 1.0)
+    assert design < measured < 1.6 * design
+    assert np.max(out['tau']) < 25.0 * 1.01  # overdamped: no overshoot
 
 
 def _tail_errors(out, step_at, period, steps):

@@ -1,27 +1,40 @@
 """Default gains of the five torque controllers from the plant knowledge ``Dm``, ``Km``, ``h``.
 
-Every rule is a bandwidth rule in units of the sample rate ``1/h``; the fractions were chosen on
-:class:`~ecat_arm_core.single_joint.SingleJointRig` (joint 4, 22 Nm stiction, sensor noise
-0.07 Nm) by the same criterion for every law: the smallest sum of 2 % settling times plus
-1000 x steady-state error over four 5 <-> 25 Nm steps in BOTH the braked and the elastic rig,
-subject to overshoot < 10 % and a motor-torque ripple (std at rest) below 5 Nm where the law
-can meet it. The same gains serve both environments. docs/controllers.md has the derivations
-and the resulting step metrics.
+Every gain follows from ``Dm``, ``Km``, ``tau_max``, ``h`` through a formula with one or two
+dimensionless knobs per law (a bandwidth in units of ``1/h``, a damping or a ratio). The knobs
+were chosen on the emulated arm itself (experiments ``torque_step_rigid`` and
+``torque_step_elastic``: joint 4 presses the tool on the fixture or the foam, 5 <-> 25 Nm
+steps), by ONE rule for every law, with the same gains in both environments:
+
+    minimise  J = sum over both environments of
+                  t_s + 1000 ms/Nm * e_ss + 200 ms/% * max(0, M_p,max - 2 %)
+    subject to  motor-torque ripple at rest (std, detrended) <= 5 % of tau_max,
+
+with ``t_s`` the mean 2 % settling time (a step that never settles counts its whole 1000 ms
+segment), ``e_ss`` the mean steady-state error and ``M_p,max`` the largest overshoot of any
+step. 1 % overshoot of a 20 Nm step is 0.2 Nm, priced like 0.2 Nm of steady-state error; the
+2 % allowance is the noise floor (the sensed torque's 0.07 Nm noise alone reads about 1.1 %).
+docs/controllers.md has the grids, the derivations and the measured metrics.
 
 PD-ADRC (eqs. 9-17). With the inner loop closed (``v_m' = wc*(v_d - v_m)``) and the
-quasi-static series stiffness ``K_s = alpha*Km`` (rigid: ``alpha = 1``; link on foam:
-``alpha = K_e/(Km + K_e)``) the torque loop is::
+quasi-static series stiffness ``K_s = alpha*Km`` of actuator spring and environment, the
+torque loop is::
 
     s**2 + wc*(1 + alpha*Km*kd)*s + alpha*Km*wc*kp
 
-``w_r = wc*(1 + Km*kd)`` (rigid) is the crossover of the torque-rate loop ``kd*tau'``, the
-fastest loop, set by the delays: ``w_r = 0.3/h``. The rigid loop is made critically damped,
-``s**2 + w_r*s + w_tau*w_r`` with ``w_tau = w_r/4`` (double pole at ``-w_r/2``). ``wc`` is the
-remaining freedom: it sets the damping of the elastic loop at the design softness
-``alpha_e`` (joint 4 on the foam: 800/(1.2e4 + 800) ~ 1/16) to ``zeta_e = 1``::
+On the arm ``alpha`` is well below 1 even on the fixture: the braked joints' springs and the
+link chain behind it leave ``alpha_r = 0.37`` (rigid), the foam ``alpha_e = 0.057`` (both
+measured as ``delta tau / (Km*delta qm)`` between the 5 and 25 Nm levels). The rule puts the
+same damping ``zeta`` at both ends of that range and the rigid natural frequency at
+``w_r = PD_ADRC_BANDWIDTH/h``. With ``A = wc``, ``B = wc*Km*kd``, ``C = wc*Km*kp``::
 
-    wc = (2*zeta_e*sqrt(alpha_e*w_tau*w_r) - alpha_e*w_r) / (1 - alpha_e)
-    kd = (w_r/wc - 1)/Km,    kp = w_tau*w_r/(wc*Km),    w0 = 1/h
+    C = w_r**2/alpha_r
+    B = 2*zeta*w_r*(1 - sqrt(alpha_e/alpha_r))/(alpha_r - alpha_e)
+    A = 2*zeta*w_r - alpha_r*B          (> 0 for any 0 < alpha_e < alpha_r)
+    wc = A,   kd = B/(A*Km),   kp = C/(A*Km),   w0 = 1/h
+
+The elastic natural frequency is ``w_r*sqrt(alpha_e/alpha_r)``; in between the damping dips to
+about ``0.9*zeta``.
 """
 from __future__ import annotations
 
@@ -30,31 +43,31 @@ from dataclasses import dataclass
 
 from ecat_arm_core.parameters import Value
 
-#: Torque-rate loop crossover of PD-ADRC, x 1/h (ZOH + TD + ESO delays ~ 2.5 h).
-PD_ADRC_RATE_LOOP = 0.3
-#: Rigid PD-ADRC loop: w_r/w_tau (4: critically damped double pole at -w_r/2).
-PD_ADRC_RATE_TO_TORQUE = 4.0
-#: Design softness K_s/Km of the elastic environment and its damping ratio.
-ALPHA_ELASTIC = 1.0 / 16.0
-ZETA_ELASTIC = 1.0
+#: PD-ADRC: rigid torque-loop natural frequency x 1/h, and its damping at both ends of the
+#: environment range.
+PD_ADRC_BANDWIDTH = 0.09
+PD_ADRC_DAMPING = 1.2
+#: Series stiffness K_s/Km of the stiffest and the softest environment (measured at joint 4).
+ALPHA_RIGID = 0.37
+ALPHA_ELASTIC = 0.057
 #: Velocity ESO bandwidth x 1/h (the motor velocity is clean; the ZOH ESO is stable anyway).
 VELOCITY_ESO = 1.0
 #: Tracking differentiator filter factor h0, in samples (small-signal double pole at -1/h0).
 TD_FILTER_SAMPLES = 1.5
 #: Torque ADRC: controller bandwidth x 1/h and ESO bandwidth / controller bandwidth.
-ADRC_BANDWIDTH = 0.13
-ADRC_OBSERVER_RATIO = 3.0
+ADRC_BANDWIDTH = 0.03
+ADRC_OBSERVER_RATIO = 6.0
 #: DLR and PID: rigid natural frequency x 1/h and damping ratio; PID integral corner / wn.
 DLR_BANDWIDTH = 0.4
-DLR_DAMPING = 0.7
+DLR_DAMPING = 1.0
 PID_BANDWIDTH = 0.3
-PID_DAMPING = 0.7
-PID_INTEGRAL_RATIO = 0.05
+PID_DAMPING = 1.4
+PID_INTEGRAL_RATIO = 0.02
 #: TDC error dynamics natural frequency x 1/h (critically damped) and M in units of Dm/Km
-#: (1/8 of the stability bound 2*Dm/Km: the second difference of the sensed torque that M
-#: multiplies puts ~16 Nm of ripple on the motor at M = Dm/Km with 0.07 Nm sensor noise).
+#: (the second difference of the sensed torque that M multiplies turns sensor noise into motor
+#: torque ripple: ~16 Nm at M = Dm/Km with 0.07 Nm noise).
 TDC_BANDWIDTH = 0.03
-TDC_INERTIA_FRACTION = 0.25
+TDC_INERTIA_FRACTION = 0.1
 
 
 @dataclass(frozen=True)
@@ -80,30 +93,36 @@ def td_gains(plant: PlantKnowledge) -> dict[str, Value]:
     return {'h0': TD_FILTER_SAMPLES * plant.h, 'r0': 2.0 * plant.tau_max * plant.km / plant.dm}
 
 
-def pd_adrc_gains(plant: PlantKnowledge, alpha_e: float = ALPHA_ELASTIC,
-                  zeta_e: float = ZETA_ELASTIC) -> dict[str, Value]:
-    """PD-ADRC gains by the rule of the module docstring."""
-    if not 0.0 < alpha_e < 1.0:
-        raise ValueError(f'alpha_e must be in (0, 1), got {alpha_e}')
-    w_r = PD_ADRC_RATE_LOOP / plant.h
-    w_tau = w_r / PD_ADRC_RATE_TO_TORQUE
-    wc = (2.0 * zeta_e * math.sqrt(alpha_e * w_tau * w_r) - alpha_e * w_r) / (1.0 - alpha_e)
-    if wc <= 0.0:
-        raise ValueError(f'zeta_e={zeta_e} is below what the rate loop alone gives')
-    return {'w0': VELOCITY_ESO / plant.h, 'wc': wc, 'kd': (w_r / wc - 1.0) / plant.km,
-            'kp': w_tau * w_r / (wc * plant.km), 'use_vff': True}
+def pd_adrc_gains(plant: PlantKnowledge, alpha_r: float = ALPHA_RIGID,
+                  alpha_e: float = ALPHA_ELASTIC,
+                  zeta: float = PD_ADRC_DAMPING) -> dict[str, Value]:
+    """PD-ADRC gains by the rule of the module docstring: damping ``zeta`` at the series
+    stiffnesses ``alpha_r*Km`` and ``alpha_e*Km``, natural frequency ``PD_ADRC_BANDWIDTH/h``
+    at ``alpha_r``."""
+    if not 0.0 < alpha_e < alpha_r <= 1.0:
+        raise ValueError(f'need 0 < alpha_e < alpha_r <= 1, got alpha_e={alpha_e}, '
+                         f'alpha_r={alpha_r}')
+    if not (math.isfinite(zeta) and zeta > 0.0):
+        raise ValueError(f'zeta must be positive, got {zeta}')
+    w_r = PD_ADRC_BANDWIDTH / plant.h
+    rate = 2.0 * zeta * w_r * (1.0 - math.sqrt(alpha_e / alpha_r)) / (alpha_r - alpha_e)
+    wc = 2.0 * zeta * w_r - alpha_r * rate
+    return {'w0': VELOCITY_ESO / plant.h, 'wc': wc, 'kd': rate / (wc * plant.km),
+            'kp': w_r * w_r / (alpha_r * wc * plant.km), 'use_vff': True}
 
 
-def pd_adrc_rigid_poles(kp: float, kd: float, wc: float, km: float) -> tuple[complex, complex]:
-    """Roots of the rigid quasi-static PD-ADRC loop ``s**2 + wc*(1 + km*kd)*s + km*wc*kp``."""
-    b = wc * (1.0 + km * kd)
-    c = km * wc * kp
+def pd_adrc_loop_poles(kp: float, kd: float, wc: float,
+                       series_stiffness: float) -> tuple[complex, complex]:
+    """Roots of the quasi-static PD-ADRC torque loop
+    ``s**2 + wc*(1 + K_s*kd)*s + K_s*wc*kp`` at series stiffness ``K_s`` (Nm/rad)."""
+    b = wc * (1.0 + series_stiffness * kd)
+    c = series_stiffness * wc * kp
     root = complex(b * b - 4.0 * c) ** 0.5
     return ((-b + root) / 2.0, (-b - root) / 2.0)
 
 
 def adrc_gains(plant: PlantKnowledge) -> dict[str, Value]:
-    """Double closed-loop pole at ``-wc``, ESO poles at ``-3*wc``."""
+    """Double closed-loop pole at ``-wc``, ESO poles at ``-ADRC_OBSERVER_RATIO*wc``."""
     wc = ADRC_BANDWIDTH / plant.h
     return {'adrc_wc': wc, 'adrc_w0': ADRC_OBSERVER_RATIO * wc}
 
@@ -116,13 +135,14 @@ def dlr_gains(plant: PlantKnowledge) -> dict[str, Value]:
 
 
 def tdc_gains(plant: PlantKnowledge) -> dict[str, Value]:
-    """``M = 0.25*Dm/Km``, error dynamics critically damped at ``wn``."""
+    """``M = TDC_INERTIA_FRACTION*Dm/Km``, error dynamics critically damped at ``wn``."""
     wn = TDC_BANDWIDTH / plant.h
     return {'M': TDC_INERTIA_FRACTION * plant.dm / plant.km, 'K_P': wn * wn, 'K_D': 2.0 * wn}
 
 
 def pid_gains(plant: PlantKnowledge) -> dict[str, Value]:
-    """P and D as DLR's rule at ``wn``, ``zeta``; integral corner at ``0.05*wn``."""
+    """P and D as DLR's rule at ``wn``, ``zeta``; integral corner at
+    ``PID_INTEGRAL_RATIO*wn``."""
     wn = PID_BANDWIDTH / plant.h
     kp = max(0.0, wn * wn * plant.dm / plant.km - 1.0)
     return {'pid_kp': kp, 'pid_kd': 2.0 * PID_DAMPING * wn * plant.dm / plant.km,

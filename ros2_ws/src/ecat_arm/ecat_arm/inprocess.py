@@ -20,6 +20,7 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -135,7 +136,8 @@ def simulate(plan: RunPlan, *, progress: bool = False, record: bool = True) -> I
     if record and plan.bag_dir is not None:
         writer = _open_bag(plan, servos)
     channels = writer.channels if writer is not None else {}
-    write = writer.writer.write if writer is not None else None
+    # Every payload here is exact CDR: the codecs' own, or types without 8-byte sequences.
+    write = partial(writer.writer.write, exact=True) if writer is not None else None
     start = time.perf_counter()
     next_report = start + 1.0
     try:

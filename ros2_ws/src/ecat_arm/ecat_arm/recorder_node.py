@@ -232,7 +232,7 @@ class RecorderNode(Node):
                     sec, nsec = struct.unpack_from(order + 'iI', data, 4)
                     if sec or nsec:
                         publish_ns = sec * 1_000_000_000 + nsec
-                writer.write(topic.channel, data, log_ns, publish_ns)
+                writer.write(topic.channel, data, log_ns, publish_ns, exact=True)  # from DDS
             except BagWriteError as exc:
                 self._fail(exc)
                 return

@@ -183,15 +183,17 @@ class Rosbag2McapWriter:
             self._counts[topic] = 0
             return channel_id
 
-    def write(self, channel_id: int, data: bytes, log_time_ns: int, publish_time_ns: int) -> None:
+    def write(self, channel_id: int, data: bytes, log_time_ns: int, publish_time_ns: int,
+              *, exact: bool = False) -> None:
         """Append one serialized message; log time = receive time, publish time = its stamp.
 
         Payloads of types with 8-byte sequences (JointState, ParameterEvent ...) are cut to their
         CDR length: for an empty such sequence ``serialize_message`` counts alignment it does not
         write and returns that many stray bytes at the end, which strict readers (rosbags)
-        refuse. What arrives over DDS is exact already."""
+        refuse. ``exact=True`` skips that parse for bytes known to be exact: what arrives over
+        DDS, and what the project's fixed-layout codecs write."""
         self._check_open()
-        type_name = self._trimmed_channels.get(channel_id)
+        type_name = None if exact else self._trimmed_channels.get(channel_id)
         if type_name is not None:
             try:
                 length = cdr_length(type_name, data)

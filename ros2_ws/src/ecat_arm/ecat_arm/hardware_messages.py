@@ -16,7 +16,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from rclpy.serialization import serialize_message
 
-from ecat_arm.joint_state_codec import JointStateCodec, ns_to_stamp
+from ecat_arm.joint_state_codec import JointStateCodec, StampedDoublesCodec, ns_to_stamp
 
 CLOCK = '/clock'
 JOINT_STATES = '/joint_states'
@@ -38,30 +38,16 @@ _CDR_LE = b'\x00\x01\x00\x00'
 _SIX = struct.Struct('<6d')
 
 
-class _WrenchCodec:
-    """WrenchStamped with a fixed frame id: stamp and the six numbers at learned offsets."""
+def wrench_codec(frame_id: str) -> StampedDoublesCodec:
+    """WrenchStamped with this frame id: force x y z, torque x y z."""
+    msg = WrenchStamped()
+    msg.header.frame_id = frame_id
 
-    def __init__(self, frame_id: str) -> None:
-        msg = WrenchStamped()
-        msg.header.frame_id = frame_id
-        marks = [1001.5, 1002.5, 1003.5, 1004.5, 1005.5, 1006.5]
-        f, m = msg.wrench.force, msg.wrench.torque
-        f.x, f.y, f.z, m.x, m.y, m.z = marks
-        blob = serialize_message(msg)
-        self._buf = bytearray(blob)
-        self._at = blob.find(_SIX.pack(*marks))
-        if self._at < 0:
-            raise RuntimeError('cannot locate the wrench in its serialization')
-        # Zero rclpy's uninitialised alignment padding before the numbers, drop stray bytes
-        # after them: equal wrenches are equal bytes in every process.
-        name_end = 16 + len(frame_id) + 1
-        self._buf[name_end:self._at] = bytes(self._at - name_end)
-        del self._buf[self._at + _SIX.size:]
+    def assign(m: WrenchStamped, x: Sequence[float]) -> None:
+        f, t = m.wrench.force, m.wrench.torque
+        f.x, f.y, f.z, t.x, t.y, t.z = x
 
-    def encode(self, sec: int, nsec: int, wrench: Sequence[float]) -> bytes:
-        struct.pack_into('<iI', self._buf, 4, sec, nsec)
-        _SIX.pack_into(self._buf, self._at, *wrench)
-        return bytes(self._buf)
+    return StampedDoublesCodec(msg, assign, 6)  # type: ignore[arg-type]
 
 
 class HardwareEncoder:
@@ -72,7 +58,7 @@ class HardwareEncoder:
         self.state = JointStateCodec(names)
         self.truth = JointStateCodec(names + list(CONTACT_NAMES), with_position=False,
                                      with_velocity=False)
-        self.wrench = _WrenchCodec('ft_sensor')
+        self.wrench = wrench_codec('ft_sensor')
 
     def cycle(self, t_ns: int, s: Any) -> list[tuple[str, bytes]]:
         """(topic, serialized message) of one cycle's state, in publishing order."""

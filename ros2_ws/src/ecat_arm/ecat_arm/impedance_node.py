@@ -22,18 +22,18 @@ from __future__ import annotations
 
 import time
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 import pinocchio as pin
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 from sensor_msgs.msg import JointState
 
-from ecat_arm.joint_state_codec import JointStateCodec, LayoutMismatch
+from ecat_arm.joint_state_codec import JointStateCodec, LayoutMismatch, StampedDoublesCodec
 from ecat_arm.node_runtime import STATE_QOS, run_node
 from ecat_arm.parameter_binding import ParameterBinding
 from ecat_arm_core.impedance import (
@@ -55,14 +55,20 @@ REFERENCE_POSE = '/impedance/reference_pose'
 _WORLD = 'world'
 
 
-def _set_pose(msg: PoseStamped, sec: int, nsec: int, position: np.ndarray,
-              rotation: np.ndarray) -> None:
-    msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nsec
-    p = msg.pose.position
-    p.x, p.y, p.z = float(position[0]), float(position[1]), float(position[2])
-    x, y, z, w = pin.Quaternion(rotation).coeffs()
-    o = msg.pose.orientation
-    o.x, o.y, o.z, o.w = float(x), float(y), float(z), float(w)
+def pose_codec(frame_id: str) -> StampedDoublesCodec:
+    """PoseStamped with this frame id: position x y z, orientation x y z w."""
+    msg = PoseStamped()
+    msg.header.frame_id = frame_id
+
+    def assign(m: PoseStamped, x: Sequence[float]) -> None:
+        p, o = m.pose.position, m.pose.orientation
+        p.x, p.y, p.z, o.x, o.y, o.z, o.w = x
+
+    return StampedDoublesCodec(msg, assign, 7)  # type: ignore[arg-type]
+
+
+def _pose(position: np.ndarray, rotation: np.ndarray) -> list[float]:
+    return [*position.tolist(), *pin.Quaternion(rotation).coeffs().tolist()]
 
 
 class ImpedanceCycle:
@@ -80,9 +86,7 @@ class ImpedanceCycle:
         self._feedforward = bool(self.values['velocity_feedforward'])
         self._desired_codec = JointStateCodec(self.active_names, with_position=False)
         self._zero_velocity = (0.0,) * len(self.active_names)
-        self._pose_msg = PoseStamped()
-        self._ref_msg = PoseStamped()
-        self._pose_msg.header.frame_id = self._ref_msg.header.frame_id = _WORLD
+        self._pose_codec = pose_codec(_WORLD)
         self.compute_us: deque[float] = deque(maxlen=10000)
 
     # -- parameters ------------------------------------------------------------------------
@@ -132,9 +136,9 @@ class ImpedanceCycle:
                 f'{position[1]:.4f}, {position[2]:.4f}) m, joints {", ".join(self.active_names)}')
 
     def step(self, t_ns: int, q: np.ndarray, v: np.ndarray
-             ) -> list[tuple[str, bytes | PoseStamped, dict[str, tuple[float, float]]]]:
-        """This cycle's messages: (topic, serialized message or PoseStamped, {joint: (tau_d,
-        v_ff)} for the servos). The controller must be engaged."""
+             ) -> list[tuple[str, bytes, dict[str, tuple[float, float]]]]:
+        """This cycle's messages: (topic, serialized message, {joint: (tau_d, v_ff)} for the
+        servos). The controller must be engaged."""
         assert self.origin is not None
         start = time.perf_counter()
         controller = self.controller
@@ -149,18 +153,11 @@ class ImpedanceCycle:
         sec, nsec = divmod(t_ns, 1_000_000_000)
         desired = self._desired_codec.encode(
             sec, nsec, velocity=velocity, effort=effort)  # type: ignore[arg-type]
-        _set_pose(self._pose_msg, sec, nsec, state.position, state.rotation)
-        _set_pose(self._ref_msg, sec, nsec, position_ref, self.rotation0)
+        pose = self._pose_codec.encode(sec, nsec, _pose(state.position, state.rotation))
+        reference = self._pose_codec.encode(sec, nsec, _pose(position_ref, self.rotation0))
         demand = {name: (float(effort[i]), float(velocity[i]))
                   for i, name in enumerate(self.active_names)}
-        return [(DESIRED, desired, demand), (POSE, self._pose_msg, {}),
-                (REFERENCE_POSE, self._ref_msg, {})]
-
-    def serialized(self, t_ns: int, q: np.ndarray, v: np.ndarray
-                   ) -> list[tuple[str, bytes, dict[str, tuple[float, float]]]]:
-        """:meth:`step` with every message serialized (the in-process runner's form)."""
-        return [(topic, msg if isinstance(msg, bytes) else serialize_message(msg), demand)
-                for topic, msg, demand in self.step(t_ns, q, v)]
+        return [(DESIRED, desired, demand), (POSE, pose, {}), (REFERENCE_POSE, reference, {})]
 
 
 class ImpedanceNode(Node):

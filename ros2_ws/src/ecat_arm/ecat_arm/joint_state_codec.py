@@ -16,7 +16,7 @@ uninitialised) zeroed, so equal messages are equal bytes in every process (teste
 from __future__ import annotations
 
 import struct
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
@@ -153,6 +153,30 @@ class JointStateCodec:
         vals = [struct.unpack_from('<d', data, off + 8 * index)[0] if off is not None
                 else float('nan') for off in self._offsets]
         return sec, nsec, vals[0], vals[1], vals[2]
+
+
+class StampedDoublesCodec:
+    """A stamped message whose payload is ``n`` contiguous doubles after a fixed frame id —
+    WrenchStamped (force, torque), PoseStamped (position, orientation x y z w) — written by
+    packing stamp and numbers into a template learned from rclpy's serializer (padding zeroed,
+    stray bytes dropped, as :class:`JointStateCodec` does)."""
+
+    def __init__(self, msg: object, assign: Callable[[object, Sequence[float]], None],
+                 n: int) -> None:
+        marks = [2000.5 + i for i in range(n)]
+        assign(msg, marks)
+        self._numbers = struct.Struct(f'<{n}d')
+        blob = serialize_message(msg)
+        self._at = _find(blob, self._numbers.pack(*marks))
+        frame_id = msg.header.frame_id  # type: ignore[attr-defined]
+        name_end = 16 + len(frame_id.encode()) + 1
+        self._buf = bytearray(blob[:self._at + self._numbers.size])
+        self._buf[name_end:self._at] = bytes(self._at - name_end)
+
+    def encode(self, sec: int, nsec: int, numbers: Sequence[float]) -> bytes:
+        _STAMP.pack_into(self._buf, 4, sec, nsec)
+        self._numbers.pack_into(self._buf, self._at, *numbers)
+        return bytes(self._buf)
 
 
 def stamp_to_ns(sec: int, nanosec: int) -> int:

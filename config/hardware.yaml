@@ -22,6 +22,7 @@ hardware:
     lockstep_timeout: 0.5    # wall-clock wait for a cycle's commands before the frame is lost
     diagnostics_period: 0.1
     fault:
+      stop_all_on_fault: true  # one drive faults -> every other drive quick-stops (brakes)
       frame_loss: 0.0
       extra_sensor_noise: 0.0
       dropout_joint: ''

@@ -714,12 +714,13 @@ def _table1_explanations(result: BenchResult, flagged: dict[str, list[str]]) -> 
         out.append(text)
     if 'rise_time_ms' in flagged or 'settling_time_ms' in flagged:
         pd_run = _run(result, 'table1', 'rigid', 'pd_adrc')
-        text = ('- **t_r, t_s.** Every law\'s bandwidth here comes from one tuning rule '
-                '(docs/controllers.md): a fraction of the sample rate 1/h chosen on the '
-                'single-joint rig for the smallest settling time plus 1000 × e_ss in both '
-                'environments, not the paper\'s hand tuning; so the speeds differ from the '
-                'paper\'s wherever its gains were more cautious (PD-ADRC, whose torque-rate '
-                'loop is pushed to 0.3/h')
+        text = ('- **t_r, t_s.** Every law\'s gains here come from one tuning rule '
+                '(docs/controllers.md): one or two knobs per law (a bandwidth in units of '
+                '1/h, a damping or a ratio) chosen on these two experiments for the smallest '
+                'sum of settling time, 1000 ms/Nm × e_ss and 200 ms/% × overshoot beyond 2 % '
+                'in both environments with the same gains, not the paper\'s hand tuning; so '
+                'the speeds differ from the paper\'s wherever its gains were more cautious '
+                '(PD-ADRC')
         if pd_run is not None:
             text += f', rises in {_fmt(doc["pd_adrc"]["rigid"]["rise_time_ms"], 0)} ms rigid'
         text += (') or more aggressive. The 2 % band of a 20 Nm step is ±0.4 Nm')
@@ -730,8 +731,7 @@ def _table1_explanations(result: BenchResult, flagged: dict[str, list[str]]) -> 
                  'into a long or infinite t_s.')
         out.append(text)
     if 'overshoot_pct' in flagged:
-        text = ('- **M_p.** The tuning rule made the loops well damped on the rig with the '
-                'link braked (Km alone in the loop). In the arm, joint 4 sees its environment '
+        text = ('- **M_p.** In the arm, joint 4 sees its environment '
                 'through the tool, the contact and the braked joints: the slope of sensed '
                 'torque over link angle in the bags is ' + ', '.join(
                     f'{k:.0f} Nm/rad {env}' + (f' ({k / km:.2f}·Km)' if km else '')
@@ -739,10 +739,13 @@ def _table1_explanations(result: BenchResult, flagged: dict[str, list[str]]) -> 
                 ', so even the "rigid" fixture lets the link move and its inertia joins the '
                 'motor\'s as a second mass, and the motor stops (its friction switching from '
                 f'sliding {f_c:g} Nm to stiction up to {f_s:g} Nm) right at the torque peak. '
-                'None of the laws models that second mass, so they overshoot more than on the '
-                'rig, where PD-ADRC stayed below 1 %.' if km and f_c and f_s else
-                '- **M_p.** The loops were tuned with the link braked; in the arm the link '
-                'moves against a finite environment stiffness.')
+                'The tuning rule prices overshoot beyond 2 % (the sensed torque\'s noise alone '
+                'reads about 1 %): the laws that cannot be damped at both stiffnesses with one '
+                'set of gains either keep some overshoot (DLR, PID) or were slowed until they '
+                'have none, at the cost of their steady-state error (ADRC, TDC).'
+                if km and f_c and f_s else
+                '- **M_p.** In the arm the link moves against a finite environment stiffness '
+                'that no law models.')
         out.append(text)
     return out
 

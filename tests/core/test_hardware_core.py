@@ -285,3 +285,17 @@ def test_each_cycle_publishes_its_own_arrays():
     assert second.q.shape == (7,) and second.wrench.shape == (6,)
     assert second.tool_position.shape == (3,) and second.contact_force.shape == (3,)
     hw.close()
+
+
+def test_first_state_already_reads_the_gravity_load() -> None:
+    """The motors start pre-wound (qm = q + g/Km): cycle 0's torque sensors read the gravity
+    torques, not zero, so a servo starting from the first state sees no jump."""
+    hw = ArmHardware({'braked_joints': ['joint1', 'joint3', 'joint5', 'joint7'], 'seed': 3})
+    try:
+        gravity = hw.world.gravity_torques()
+        first = hw.state().tau
+        loaded = np.abs(gravity) > 5.0
+        assert loaded.sum() >= 2
+        assert np.allclose(first[loaded], gravity[loaded], rtol=0.02)
+    finally:
+        hw.close()

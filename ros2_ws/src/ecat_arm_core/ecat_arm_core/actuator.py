@@ -132,11 +132,20 @@ class FlexibleJointActuator:
         holds (no copies: do not modify them)."""
         return self._qm, self._vm, self._tau_spring, self._tau_friction
 
-    def reset(self, qm: ArrayLike, vm: ArrayLike | None = None) -> None:
-        """Set the motor state (link-referred position, velocity); clears the torque outputs."""
+    def reset(self, qm: ArrayLike, vm: ArrayLike | None = None,
+              q: ArrayLike | None = None) -> None:
+        """Set the motor state (link-referred position, velocity). With the link position
+        ``q`` (link at rest) the spring torque is that of the state, Km (qm - q) + Dj vm, as the
+        torque sensor reads it before the first advance; without it, zero."""
         self._qm = _as_joint_array('qm', qm, self.n).tolist()
         self._vm = [0.0] * self.n if vm is None else _as_joint_array('vm', vm, self.n).tolist()
-        self._tau_spring = [0.0] * self.n
+        if q is None:
+            self._tau_spring = [0.0] * self.n
+        else:
+            link = _as_joint_array('q', q, self.n).tolist()
+            self._tau_spring = [float(k * (a - b) + d * v) for k, d, a, b, v in zip(
+                np.asarray(self.stiffness).tolist(), np.asarray(self.joint_damping).tolist(),
+                self._qm, link, self._vm)]
         self._tau_friction = [0.0] * self.n
 
     def _joint_constants(self, dt: float) -> tuple[int, float, list[tuple]]:

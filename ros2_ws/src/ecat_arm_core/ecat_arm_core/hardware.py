@@ -277,7 +277,7 @@ class ArmHardware:
             stop_all_on_fault=bool(values['fault.stop_all_on_fault']))
         self.world = world_from_parameters(values)
         q0, _ = self.world.joint_state()
-        self.actuator.reset(q0 + self.world.gravity_torques(q0) / self.actuator.stiffness)
+        self.actuator.reset(q0 + self.world.gravity_torques(q0) / self.actuator.stiffness, q=q0)
         self._braked = np.array([j in values['braked_joints'] for j in JOINTS])  # type: ignore
         self._braked_list: list[bool] = self._braked.tolist()
         self._any_braked = any(self._braked_list)

@@ -925,9 +925,13 @@ def _table2_explanation(result: BenchResult) -> str:
             'Table 1: the paper\'s DLR spikes at 0 s and 14 s, joint 6 sticking for 2.5 s at '
             'its reversal, need a stiction that DLR\'s proportional action cannot overcome '
             + (f'(joint 6 here: F_s = {f_s6:g} Nm)' if f_s6 else '') + '; and the F/T '
-            'sensor here is noise-free, the paper\'s ATI sensor measured through a rubber '
-            'wheel that rolls and bounces on the foam. Rankings follow from the same torque '
-            'loop properties as in Table 1.')
+            'sensor here has only white noise and a wheel modelled as a low-friction sphere, '
+            'the paper\'s ATI sensor measured through a rubber wheel that rolls and bounces '
+            'on the foam. Rankings follow from the same torque loop properties as in Table 1; '
+            'a law whose F_z error exceeds |f_zd| itself did not hold the contact: with the '
+            'gains the rule chose on joint 4\'s steps, its loops on joints 2 and 6 (other '
+            'Dm, Km and a far softer environment through the arm) drift or saturate — see '
+            'its curves in the figure.')
 
 
 def _targets_section(result: BenchResult) -> list[str]:

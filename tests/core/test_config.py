@@ -119,3 +119,12 @@ def test_param_file_round_trip(tmp_path: Path) -> None:
 def test_parse_set_reads_yaml_values() -> None:
     assert parse_set(['hardware.braked_joints=[joint1, joint2]', 'a.b=true', 'a.c=28']) == {
         'hardware': {'braked_joints': ['joint1', 'joint2']}, 'a': {'b': True, 'c': 28}}
+
+
+def test_dump_quotes_strings_that_yaml_1_1_reads_as_booleans() -> None:
+    """rcl's parameter-file parser is YAML 1.1: a bare y/n/on/off is a bool there."""
+    text = dump_parameters({'impedance': {'task_axes': ['x', 'y', 'z'], 'mode': 'on',
+                                          'note': 'n'}})
+    for word in ('y', 'on', 'n'):
+        assert f"'{word}'" in text
+    assert "- y\n" not in text

@@ -254,4 +254,13 @@ def dump_parameters(resolved: Mapping[str, Mapping[str, Value]]) -> str:
     declared default (an empty list) is the same value."""
     tree = {node: {'ros__parameters': {k: v for k, v in params.items() if v != []}}
             for node, params in resolved.items()}
-    return yaml.safe_dump(tree, sort_keys=True)
+    return yaml.dump(tree, Dumper=_QuotingDumper, sort_keys=True)
+
+
+class _QuotingDumper(yaml.SafeDumper):
+    """Quotes every string: rcl's parser reads YAML 1.1, where a bare ``y`` or ``n`` (the
+    impedance node's task axis ``y``) is a boolean."""
+
+
+_QuotingDumper.add_representer(
+    str, lambda dumper, value: dumper.represent_scalar('tag:yaml.org,2002:str', value, style="'"))

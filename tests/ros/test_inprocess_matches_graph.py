@@ -42,6 +42,8 @@ def test_inprocess_bag_equals_graph_bag(experiment, duration, servos, ros_env, t
         assert len(a) == len(b) == cycles, topic
         assert a == b, f'{topic}: first difference at cycle ' + str(
             next(i for i, (x, y) in enumerate(zip(a, b)) if x != y))
-    # The plant really moved (the comparison is not of constant streams).
-    effort = graph.series('/joint_states')['effort']
-    assert abs(effort[-1] - effort[0]).max() > 1.0
+    # The arm really moved and the loops really acted (not a comparison of still streams).
+    states = graph.series('/joint_states')
+    assert abs(states['position'][-1] - states['position'][0]).max() > 1e-4
+    commands = graph.series(servos[0])['effort'][:, 0]
+    assert commands.max() - commands.min() > 1.0

@@ -7,7 +7,6 @@ SIGINT/SIGTERM after tearing every node down (the recorder last, so its bag is f
 """
 from __future__ import annotations
 
-import signal
 import sys
 import time
 from pathlib import Path
@@ -21,13 +20,10 @@ from rclpy.signals import SignalHandlerOptions
 from ecat_arm import graph
 from ecat_arm.environment import apply_defaults
 from ecat_arm.lean_executor import LeanExecutor
+from ecat_arm.node_runtime import StopRequest, spin_until_stopped
 from ecat_arm_core.config import ConfigError, load_param_file
 
 DRAIN_TIME = 0.3
-
-
-def _interrupt(_signum: int, _frame: Any) -> None:
-    raise KeyboardInterrupt
 
 
 def build(nodes: list[str], params: dict[str, dict[str, object]], context: Any) -> dict[str, Any]:
@@ -59,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
         print('usage: python -m ecat_arm.composition PARAMS_FILE NODE...', file=sys.stderr)
         return 2
     apply_defaults()
-    signal.signal(signal.SIGTERM, _interrupt)
+    stop = StopRequest()
     try:
         params = load_param_file(Path(argv[0]))
     except ConfigError as exc:
@@ -75,11 +71,9 @@ def main(argv: list[str] | None = None) -> int:
         for node in created.values():
             executor.add_node(node)
         hardware = created.get('hardware')
-        if hardware is None:
-            executor.spin()
-        else:
-            executor.spin_until_future_complete(hardware.finished)
-            code = int(hardware.finished.result() or 0) if hardware.finished.done() else 1
+        spin_until_stopped(executor, stop, None if hardware is None else hardware.finished)
+        if hardware is not None and hardware.finished.done():
+            code = int(hardware.finished.result() or 0)
             # Let the last cycle's messages reach the recorder before tearing down.
             drain_until = time.monotonic() + DRAIN_TIME
             while time.monotonic() < drain_until:
@@ -97,6 +91,7 @@ def main(argv: list[str] | None = None) -> int:
                 close()
             node.destroy_node()
         executor.shutdown()
+        stop.restore()
         if context.ok():
             rclpy.shutdown(context=context)
     return code

@@ -27,19 +27,41 @@ STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                        durability=DurabilityPolicy.VOLATILE)
 
 
-def _sigterm_as_interrupt(_signum: int, _frame: Any) -> None:
-    raise KeyboardInterrupt
+class StopRequest:
+    """SIGINT/SIGTERM as a request: the handler only sets a flag, so a cycle in progress
+    (a state half published, a command half handled) always completes; the spin loop sees
+    the flag between callbacks and the node is torn down with a live context."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._previous = {s: signal.signal(s, self._handle) for s in (signal.SIGINT,
+                                                                      signal.SIGTERM)}
+
+    def _handle(self, _signum: int, _frame: Any) -> None:
+        if self.requested:  # a second Ctrl-C: stop now
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def restore(self) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+
+def spin_until_stopped(executor: LeanExecutor, stop: StopRequest, finished: Any = None) -> None:
+    """Spin until ``finished`` (a Future) is done, the stop is requested or ROS shuts down."""
+    while not stop.requested and executor.context.ok() and not (
+            finished is not None and finished.done()):
+        executor.spin_once(0.05)
 
 
 def run_node(factory: Callable[[], Any], args: list[str] | None = None) -> int:
     """Create the node, spin it, tear it down; returns the process exit code."""
     apply_defaults()
-    signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
+    stop = StopRequest()
     code = 0
     # Jazzy's rclpy.init is not a context manager yet (it is from Kilted on): try/finally.
-    # rclpy's own SIGINT handler would shut the context down before close() runs (a recorder
-    # could not finalise its bag, a publisher not wait for its acks): Ctrl-C is Python's
-    # KeyboardInterrupt instead, SIGTERM the same, and the context goes down last.
+    # rclpy's own signal handler would shut the context down before close() runs (a recorder
+    # could not finalise its bag, a publisher not wait for its acks): StopRequest instead.
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     try:
         try:
@@ -51,11 +73,9 @@ def run_node(factory: Callable[[], Any], args: list[str] | None = None) -> int:
         executor.add_node(node)
         try:
             finished = getattr(node, 'finished', None)
-            if finished is not None:
-                executor.spin_until_future_complete(finished)
-                code = int(finished.result() or 0) if finished.done() else 0
-            else:
-                executor.spin()
+            spin_until_stopped(executor, stop, finished)
+            if finished is not None and finished.done():
+                code = int(finished.result() or 0)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         finally:
@@ -67,5 +87,6 @@ def run_node(factory: Callable[[], Any], args: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         pass
     finally:
+        stop.restore()
         rclpy.try_shutdown()
     return code

@@ -19,7 +19,7 @@ hardware:
       damping: 0.0
       gap: 0.001             # surface below the tool at the initial pose (m)
     initial_positions: [0.0, -0.6, 0.0, 1.2, 0.0, -1.3416, 0.0]
-    lockstep_timeout: 0.5    # wall-clock wait for a cycle's commands before the frame is lost
+    lockstep_timeout: 1.0    # wall-clock wait for a cycle's commands before the frame is lost
     diagnostics_period: 0.1
     fault:
       stop_all_on_fault: true  # one drive faults -> every other drive quick-stops (brakes)

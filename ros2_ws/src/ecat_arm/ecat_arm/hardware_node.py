@@ -58,7 +58,7 @@ from ecat_arm_core.parameters import ParamSpec, Value
 NODE_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('duration', 0.0, 'stop after this much simulated time (s); 0 runs until stopped',
               0.0, 1e6, read_only=True),
-    ParamSpec('lockstep_timeout', 0.5, 'wall-clock wait for a cycle\'s commands before the frame '
+    ParamSpec('lockstep_timeout', 1.0, 'wall-clock wait for a cycle\'s commands before the frame '
               'is counted lost (s)', 0.001, 60.0),
     ParamSpec('lockstep_max_misses', 3, 'consecutive lost frames after which a drive is no longer '
               'waited for', 1, 1000),

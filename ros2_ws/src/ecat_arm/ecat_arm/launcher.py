@@ -178,7 +178,7 @@ class Supervisor:
             # Across processes the other nodes match each other (and the recorder) later
             # than they match the hardware: settle longer before cycle 0, lose nothing.
             plan.params['hardware']['startup_settle'] = max(
-                1.5, float(plan.params['hardware'].get('startup_settle', 0.5)))
+                3.0, float(plan.params['hardware'].get('startup_settle', 0.5)))
         self.params_file.write_text(dump_parameters(plan.params))
 
     def start(self) -> None:

@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from ecat_arm_core.actuator import ACTUATORS
 from ecat_arm_core.control.controllers import (
     Adrc,
     AdrcGains,
@@ -30,7 +31,7 @@ from ecat_arm_core.control.tuning import (
     pd_adrc_gains,
     pd_adrc_loop_poles,
 )
-from ecat_arm_core.single_joint import ACTUATORS, SingleJointRig
+from ecat_arm_core.single_joint import SingleJointRig
 
 H = 1e-3
 J4 = ACTUATORS['joint4']

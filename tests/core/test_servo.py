@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import yaml
 
+from ecat_arm_core.actuator import ACTUATORS
 from ecat_arm_core.control.servo import (
     CONTROLLERS,
     SERVO_PARAMETERS,
@@ -16,7 +17,7 @@ from ecat_arm_core.control.servo import (
 )
 from ecat_arm_core.control.tuning import PlantKnowledge, default_gains
 from ecat_arm_core.parameters import spec_table
-from ecat_arm_core.single_joint import ACTUATORS, SingleJointRig
+from ecat_arm_core.single_joint import SingleJointRig
 
 H = 1e-3
 J4 = ACTUATORS['joint4']

@@ -6,7 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from ecat_arm_core.single_joint import ACTUATORS, SingleJointRig
+from ecat_arm_core.actuator import ACTUATORS
+from ecat_arm_core.single_joint import SingleJointRig
 
 J4 = ACTUATORS['joint4']
 

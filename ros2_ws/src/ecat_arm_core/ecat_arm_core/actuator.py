@@ -38,6 +38,7 @@ with 10 sub-steps).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -288,3 +289,31 @@ class FlexibleJointActuator:
         self._tau_spring = end_spring
         self._tau_friction = end_friction
         return average
+
+
+@dataclass(frozen=True)
+class ActuatorData:
+    """One actuator type of the design table (link-referred SI units)."""
+
+    tau_max: float
+    rotor_inertia: float
+    stiffness: float
+    motor_damping: float
+    coulomb_friction: float
+    static_friction: float
+    stribeck_velocity: float
+    sensor_noise: float
+    joint_damping: float  # Dj: a few per cent of damping on the link-side resonance
+
+
+_LARGE = ActuatorData(320.0, 3.3, 2.0e4, 20.0, 18.0, 25.0, 0.01, 0.10, 10.0)
+_MEDIUM = ActuatorData(176.0, 1.8, 1.2e4, 15.0, 15.0, 22.0, 0.01, 0.07, 5.0)
+_SMALL = ActuatorData(110.0, 1.34, 8.0e3, 12.0, 10.0, 14.0, 0.01, 0.05, 2.0)
+_WRIST = ActuatorData(40.0, 0.17, 3.0e3, 4.5, 4.0, 6.0, 0.01, 0.02, 0.5)
+
+#: The default actuators per joint (DESIGN §3; joint 4's 22 Nm stiction is the paper's figure):
+#: the hardware's parameter defaults and the servos' plant knowledge both come from here.
+ACTUATORS: dict[str, ActuatorData] = {
+    'joint1': _LARGE, 'joint2': _LARGE, 'joint3': _MEDIUM, 'joint4': _MEDIUM,
+    'joint5': _SMALL, 'joint6': _WRIST, 'joint7': _WRIST,
+}

@@ -42,7 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ecat_arm_core.actuator import FlexibleJointActuator
+from ecat_arm_core.actuator import ACTUATORS, FlexibleJointActuator
 from ecat_arm_core.arm_world import DEFAULT_INITIAL_POSITIONS, ENVIRONMENTS, ArmWorld, ToolSpec
 from ecat_arm_core.bus import EthercatBus
 from ecat_arm_core.cia402 import State
@@ -51,19 +51,8 @@ from ecat_arm_core.pdo import ROUNDING_SHIFT
 
 JOINTS = tuple(joint_names(7))
 
-# DESIGN §3 table (link side): tau_max, Dm, Km, Bm, F_c, F_s, sensor sigma per joint. Dj gives
-# the link-side resonance a few per cent of damping (joint 4: ~4 %, joint 7: ~10 %). The viscous
+# Per-joint defaults: DESIGN §3's table (ecat_arm_core.actuator.ACTUATORS). The viscous
 # friction defaults to 0 because Bm already is the viscous term of eq. (2).
-_JOINT_TABLE = {
-    # joint: (torque_limit, rotor_inertia, stiffness, motor_damping, F_c, F_s, sigma, Dj)
-    'joint1': (320.0, 3.3, 2.0e4, 20.0, 18.0, 25.0, 0.10, 10.0),
-    'joint2': (320.0, 3.3, 2.0e4, 20.0, 18.0, 25.0, 0.10, 10.0),
-    'joint3': (176.0, 1.8, 1.2e4, 15.0, 15.0, 22.0, 0.07, 5.0),
-    'joint4': (176.0, 1.8, 1.2e4, 15.0, 15.0, 22.0, 0.07, 5.0),
-    'joint5': (110.0, 1.34, 8.0e3, 12.0, 10.0, 14.0, 0.05, 2.0),
-    'joint6': (40.0, 0.17, 3.0e3, 4.5, 4.0, 6.0, 0.02, 0.5),
-    'joint7': (40.0, 0.17, 3.0e3, 4.5, 4.0, 6.0, 0.02, 0.5),
-}
 #: Cycles of sensor noise drawn at once.
 _NOISE_BLOCK = 1000
 #: Link-referred encoder: a 19-bit motor encoder behind a 100:1 harmonic drive.
@@ -71,7 +60,9 @@ DEFAULT_ENCODER_RESOLUTION = 2**19 * 100
 
 
 def _joint_specs(joint: str) -> tuple[ParamSpec, ...]:
-    limit, dm, km, bm, fc, fs, sigma, dj = _JOINT_TABLE[joint]
+    a = ACTUATORS[joint]
+    limit, dm, km, bm = a.tau_max, a.rotor_inertia, a.stiffness, a.motor_damping
+    fc, fs, sigma, dj = a.coulomb_friction, a.static_friction, a.sensor_noise, a.joint_damping
     return (
         ParamSpec(f'{joint}.rotor_inertia', dm, 'Dm: link-referred rotor inertia (kg m^2)',
                   1e-3, 100.0, read_only=True),
@@ -83,7 +74,8 @@ def _joint_specs(joint: str) -> tuple[ParamSpec, ...]:
                   read_only=True),
         ParamSpec(f'{joint}.static_friction', fs, 'F_s: static (break-away) friction (Nm), >= F_c',
                   0.0, 500.0, read_only=True),
-        ParamSpec(f'{joint}.stribeck_velocity', 0.01, 'v_s: Stribeck velocity (rad/s)',
+        ParamSpec(f'{joint}.stribeck_velocity', a.stribeck_velocity,
+                  'v_s: Stribeck velocity (rad/s)',
                   1e-4, 10.0, read_only=True),
         ParamSpec(f'{joint}.viscous_friction', 0.0,
                   'F_v: viscous friction on top of Bm (Nm s/rad)', 0.0, 1e3, read_only=True),

@@ -18,40 +18,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 
-from ecat_arm_core.actuator import FlexibleJointActuator
+from ecat_arm_core.actuator import ActuatorData, FlexibleJointActuator
 
 # 2^17 counts per motor revolution behind a 100:1 harmonic drive, referred to the link.
 DEFAULT_ENCODER_RESOLUTION = 2.0 * math.pi / (2 ** 17 * 100)
 
-
-@dataclass(frozen=True)
-class ActuatorData:
-    """One actuator type of the design table (link-referred SI units)."""
-
-    tau_max: float
-    rotor_inertia: float
-    stiffness: float
-    motor_damping: float
-    coulomb_friction: float
-    static_friction: float
-    stribeck_velocity: float
-    sensor_noise: float
-
-
-_LARGE = ActuatorData(320.0, 3.3, 2.0e4, 20.0, 18.0, 25.0, 0.01, 0.10)
-_MEDIUM = ActuatorData(176.0, 1.8, 1.2e4, 15.0, 15.0, 22.0, 0.01, 0.07)
-_SMALL = ActuatorData(110.0, 1.34, 8.0e3, 12.0, 10.0, 14.0, 0.01, 0.05)
-_WRIST = ActuatorData(40.0, 0.17, 3.0e3, 4.5, 4.0, 6.0, 0.01, 0.02)
-
-#: The default actuators per joint (DESIGN §3; joint 4's 22 Nm stiction is the paper's figure).
-ACTUATORS: dict[str, ActuatorData] = {
-    'joint1': _LARGE, 'joint2': _LARGE, 'joint3': _MEDIUM, 'joint4': _MEDIUM,
-    'joint5': _SMALL, 'joint6': _WRIST, 'joint7': _WRIST,
-}
 
 #: The elastic bench of the paper's Fig. 8b at joint 4: link inertia (kg m^2), foam stiffness
 #: (5e3 N/m at about 0.4 m: Nm/rad) and damping (Nm s/rad, about 0.3 of critical).

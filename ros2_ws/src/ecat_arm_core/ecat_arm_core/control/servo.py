@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 
+from ecat_arm_core.actuator import ACTUATORS
 from ecat_arm_core.control.controllers import (
     Adrc,
     AdrcGains,
@@ -37,7 +38,6 @@ from ecat_arm_core.control.controllers import (
 from ecat_arm_core.control.tracking_differentiator import TrackingDifferentiator
 from ecat_arm_core.control.tuning import PlantKnowledge, default_gains
 from ecat_arm_core.parameters import ParamSpec, Value, defaults, joint_names, spec_table
-from ecat_arm_core.single_joint import ACTUATORS
 
 CONTROLLERS = ('pd_adrc', 'adrc', 'dlr', 'tdc', 'pid')
 

@@ -77,16 +77,11 @@ Source = Callable[[int, Any], list[tuple[str, bytes, dict[str, tuple[float, floa
 
 
 def _reference_source(params: dict[str, Any]) -> Source:
-    from ecat_arm_core.signals import torque_reference
-    signal = torque_reference(params)
-    joint = str(params['joint'])
-    codec = JointStateCodec([joint], with_position=False, with_velocity=False)
+    from ecat_arm.reference_node import ReferenceCycle
+    reference = ReferenceCycle(params)
 
     def cycle(t_ns: int, _state: Any) -> list[tuple[str, bytes, dict[str, tuple[float, float]]]]:
-        sec, nsec = ns_to_stamp(t_ns)
-        tau_d = float(signal(t_ns * 1e-9))
-        return [('/desired_joint_torques', codec.encode(sec, nsec, effort=(tau_d,)),
-                 {joint: (tau_d, 0.0)})]
+        return [('/desired_joint_torques', *reference.step(t_ns))]
     return cycle
 
 

@@ -10,7 +10,6 @@ live (a change applies from the next cycle).
 from __future__ import annotations
 
 import struct
-from collections.abc import Callable
 from typing import Any
 
 from rclpy.node import Node
@@ -28,13 +27,27 @@ PARAMETERS: tuple[ParamSpec, ...] = REFERENCE_PARAMETERS
 _CLOCK = struct.Struct('<4xiI')
 
 
+class ReferenceCycle:
+    """The reference's output for one cycle, free of ROS plumbing (the node and the in-process
+    runner share it): /desired_joint_torques at t_k, serialized, and the demand per joint."""
+
+    def __init__(self, values: dict[str, Value]) -> None:
+        self.joint = str(values['joint'])
+        self._signal = torque_reference(values)
+        self._codec = JointStateCodec([self.joint], with_position=False, with_velocity=False)
+
+    def step(self, t_ns: int) -> tuple[bytes, dict[str, tuple[float, float]]]:
+        sec, nsec = divmod(t_ns, 1_000_000_000)
+        tau_d = float(self._signal(t_ns * 1e-9))
+        return self._codec.encode(sec, nsec, effort=(tau_d,)), {self.joint: (tau_d, 0.0)}
+
+
 class ReferenceNode(Node):
     """The ``reference`` node (see module docstring)."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('reference', **kwargs)
-        self._signal: Callable[[float], Any] | None = None
-        self._codec: JointStateCodec | None = None
+        self._cycle: ReferenceCycle | None = None
         self._last_t: int | None = None
         self._values: dict[str, Value] = {}
         self.params = ParameterBinding(self, PARAMETERS, on_change=self._on_params,
@@ -44,9 +57,7 @@ class ReferenceNode(Node):
 
     def _on_params(self, changed: dict[str, Value]) -> None:
         self._values.update(changed)  # all values on the first call, then what changed
-        self._signal = torque_reference(self._values)
-        self._codec = JointStateCodec([str(self._values['joint'])], with_position=False,
-                                      with_velocity=False)
+        self._cycle = ReferenceCycle(self._values)
 
     def _on_clock(self, data: bytes) -> None:
         sec, nsec = _CLOCK.unpack_from(data)
@@ -54,9 +65,8 @@ class ReferenceNode(Node):
         if t_ns == self._last_t:
             return  # one output per cycle
         self._last_t = t_ns
-        assert self._signal is not None and self._codec is not None
-        tau_d = float(self._signal(t_ns * 1e-9))
-        self._pub.publish(self._codec.encode(sec, nsec, effort=(tau_d,)))
+        assert self._cycle is not None
+        self._pub.publish(self._cycle.step(t_ns)[0])
 
 
 def _refusal(values: dict[str, Value]) -> str | None:

@@ -50,6 +50,10 @@ def wrench_codec(frame_id: str) -> StampedDoublesCodec:
     return StampedDoublesCodec(msg, assign, 6)  # type: ignore[arg-type]
 
 
+def _floats(values: Any) -> list[float]:
+    return values.tolist() if hasattr(values, 'tolist') else list(values)
+
+
 class HardwareEncoder:
     """Serializes a HardwareState (ecat_arm_core.hardware) into the cycle's messages."""
 
@@ -63,13 +67,16 @@ class HardwareEncoder:
     def cycle(self, t_ns: int, s: Any) -> list[tuple[str, bytes]]:
         """(topic, serialized message) of one cycle's state, in publishing order."""
         sec, nsec = ns_to_stamp(t_ns)
+        # Plain floats: struct packs them several times faster than numpy scalars.
+        q, dq, tau, qm, vm, tau_m = (_floats(a) for a in (s.q, s.dq, s.tau, s.qm, s.vm,
+                                                          s.tau_m))
         return [
             (CLOCK, _CLOCK.pack(_CDR_LE, sec, nsec)),
-            (JOINT_STATES, self.state.encode(sec, nsec, s.q, s.dq, s.tau)),
-            (MOTOR_STATES, self.state.encode(sec, nsec, s.qm, s.vm, s.tau_m)),
-            (WRENCH, self.wrench.encode(sec, nsec, s.wrench)),
-            (TRUE_FRICTION, self.truth.encode(sec, nsec,
-                                              effort=[*s.friction, *s.contact_force])),
+            (JOINT_STATES, self.state.encode(sec, nsec, q, dq, tau)),
+            (MOTOR_STATES, self.state.encode(sec, nsec, qm, vm, tau_m)),
+            (WRENCH, self.wrench.encode(sec, nsec, _floats(s.wrench))),
+            (TRUE_FRICTION, self.truth.encode(
+                sec, nsec, effort=_floats(s.friction) + _floats(s.contact_force))),
         ]
 
 

@@ -62,3 +62,32 @@ def processes() -> Iterator[list[subprocess.Popen]]:
             except (ProcessLookupError, PermissionError):
                 p.kill()
         p.wait(timeout=10)
+
+
+def descendants(pid: int) -> list[int]:
+    """Every live (not zombie) descendant of ``pid``, from /proc."""
+    parents: dict[int, int] = {}
+    for entry in Path('/proc').iterdir():
+        if entry.name.isdigit():
+            try:
+                fields = (entry / 'stat').read_text().rsplit(')', 1)[1].split()
+            except OSError:
+                continue
+            if fields[0] != 'Z':
+                parents[int(entry.name)] = int(fields[1])
+    found, frontier = [], [pid]
+    while frontier:
+        parent = frontier.pop()
+        kids = [c for c, pp in parents.items() if pp == parent]
+        found += kids
+        frontier += kids
+    return found
+
+
+def cmdline(pid: int) -> list[str]:
+    """The arguments a process was started with ([] once it is gone)."""
+    try:
+        return Path(f'/proc/{pid}/cmdline').read_bytes().decode().split('\0')
+    except OSError:
+        return []
+

@@ -17,7 +17,6 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -28,6 +27,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
+from conftest import cmdline, descendants
 from ecat_arm.bag.reader import BagReader
 from ecat_arm.node_runtime import STATE_QOS
 from ecat_arm_core.arm_model import ArmModel
@@ -39,31 +39,6 @@ H = 0.001
 WATCHDOG = 0.1
 ACTIVE = ('joint2', 'joint4', 'joint6')
 SERVO = 'joint4_torque_servo'
-
-
-def _children(pid: int) -> list[int]:
-    parents: dict[int, int] = {}
-    for entry in Path('/proc').iterdir():
-        if entry.name.isdigit():
-            try:
-                fields = (entry / 'stat').read_text().rsplit(')', 1)[1].split()
-            except OSError:
-                continue
-            parents[int(entry.name)] = int(fields[1])
-    found, frontier = [], [pid]
-    while frontier:
-        parent = frontier.pop()
-        kids = [c for c, pp in parents.items() if pp == parent]
-        found += kids
-        frontier += kids
-    return found
-
-
-def _cmdline(pid: int) -> list[str]:
-    try:
-        return Path(f'/proc/{pid}/cmdline').read_bytes().decode().split('\0')
-    except OSError:
-        return []
 
 
 class Probe:
@@ -131,9 +106,9 @@ def test_killed_servo_trips_its_watchdog_stops_the_arm_and_recovers_after_restar
     probe.wait(lambda: probe.t >= 0.5, 120, 'the graph to run 0.5 s')
     assert all(probe.states[j] == 'Operation enabled' for j in ACTIVE), probe.states
 
-    servo = [k for k in _children(run.pid) if f'__node:={SERVO}' in _cmdline(k)]
+    servo = [k for k in descendants(run.pid) if f'__node:={SERVO}' in cmdline(k)]
     assert len(servo) == 1
-    cmd = _cmdline(servo[0])
+    cmd = cmdline(servo[0])
     params = tmp_path / 'servo_parameters.yaml'  # the launcher's file goes with the run
     shutil.copy(cmd[cmd.index('--params-file') + 1], params)
     os.kill(servo[0], signal.SIGKILL)

@@ -11,38 +11,11 @@ from pathlib import Path
 
 import pytest
 
+from conftest import cmdline, descendants
 from ecat_arm.bag.reader import BagReader
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 ECAT_ARM = [sys.executable, '-m', 'ecat_arm.cli']
-
-
-def _children(pid: int) -> list[int]:
-    """Every live descendant of pid (from /proc)."""
-    parents: dict[int, int] = {}
-    for entry in Path('/proc').iterdir():
-        if entry.name.isdigit():
-            try:
-                stat = (entry / 'stat').read_text()
-            except OSError:
-                continue
-            fields = stat.rsplit(')', 1)[1].split()
-            if fields[0] != 'Z':
-                parents[int(entry.name)] = int(fields[1])
-    found, frontier = [], [pid]
-    while frontier:
-        p = frontier.pop()
-        kids = [c for c, pp in parents.items() if pp == p]
-        found += kids
-        frontier += kids
-    return found
-
-
-def _cmdline(pid: int) -> str:
-    try:
-        return Path(f'/proc/{pid}/cmdline').read_bytes().replace(b'\0', b' ').decode()
-    except OSError:
-        return ''
 
 
 def _start(args, ros_env, processes, tmp_path):
@@ -73,7 +46,7 @@ def test_run_to_duration_records_and_exits_clean(mode, ros_env, processes, tmp_p
                ros_env, processes, tmp_path)
     out, _ = p.communicate(timeout=120)
     assert p.returncode == 0, out
-    assert not _children(p.pid)
+    assert not descendants(p.pid)
     reader = BagReader(tmp_path / 'bags' / 'run')
     counts = {t: i.count for t, i in reader.topics.items()}
     assert counts['/joint_states'] == 301  # states of cycles 0..300
@@ -87,8 +60,8 @@ def test_killed_servo_keeps_run_safe_and_ctrl_c_leaves_no_orphans(ros_env, proce
                ros_env, processes, tmp_path)
     bag = tmp_path / 'bags' / 'run'
     assert _wait_for(lambda: _mcap_bytes(bag) > 50_000, 90), 'the graph did not start'
-    kids = _children(p.pid)
-    servo = [k for k in kids if 'torque_servo_node' in _cmdline(k)]
+    kids = descendants(p.pid)
+    servo = [k for k in kids if 'torque_servo_node' in ' '.join(cmdline(k))]
     assert len(servo) == 1 and len(kids) >= 4
     os.kill(servo[0], signal.SIGKILL)
     time.sleep(2.0)
@@ -107,12 +80,12 @@ def test_killed_hardware_ends_the_run_with_its_name(ros_env, processes, tmp_path
                ros_env, processes, tmp_path)
     bag = tmp_path / 'bags' / 'run'
     assert _wait_for(lambda: _mcap_bytes(bag) > 50_000, 90), 'the graph did not start'
-    kids = _children(p.pid)
-    hardware = [k for k in kids if 'hardware_node' in _cmdline(k)]
+    kids = descendants(p.pid)
+    hardware = [k for k in kids if 'hardware_node' in ' '.join(cmdline(k))]
     os.kill(hardware[0], signal.SIGKILL)
     out, _ = p.communicate(timeout=60)
     assert p.returncode == 1
     assert 'hardware exited with code -9' in out
-    assert not _children(p.pid)
+    assert not descendants(p.pid)
     # The recorder was stopped cleanly: the bag is complete and readable.
     assert BagReader(bag).topics['/joint_states'].count > 10

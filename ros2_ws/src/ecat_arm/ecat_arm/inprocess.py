@@ -20,7 +20,6 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from functools import partial
 from typing import Any
 
 import numpy as np
@@ -132,7 +131,7 @@ def simulate(plan: RunPlan, *, progress: bool = False, record: bool = True) -> I
         writer = _open_bag(plan, servos)
     channels = writer.channels if writer is not None else {}
     # Every payload here is exact CDR: the codecs' own, or types without 8-byte sequences.
-    write = partial(writer.writer.write, exact=True) if writer is not None else None
+    write = writer.writer.write if writer is not None else None
     start = time.perf_counter()
     next_report = start + 1.0
     try:
@@ -184,10 +183,11 @@ class _Bag:
 
 
 def _open_bag(plan: RunPlan, servos: list[_Servo]) -> _Bag:
-    from ecat_arm.bag.writer import Rosbag2McapWriter
+    from ecat_arm.bag.writer_process import WriterProcess
     rec = plan.params['recorder']
     assert plan.bag_dir is not None
-    writer = Rosbag2McapWriter(plan.bag_dir, flush_period=float(rec.get('flush_period', 1.0)))
+    # The writing runs in a child process, on the other core (as the graph's recorder does).
+    writer = WriterProcess(plan.bag_dir, flush_period=float(rec.get('flush_period', 1.0)))
     topics = dict(TOPIC_TYPES)
     for s in servos:
         topics[s.topic] = 'sensor_msgs/msg/JointState'

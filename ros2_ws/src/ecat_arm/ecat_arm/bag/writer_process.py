@@ -1,0 +1,172 @@
+"""A :class:`~ecat_arm.bag.writer.Rosbag2McapWriter` in a child process, for a producer that
+must not pay for the writing on its own core.
+
+The in-process runner makes ~15 messages per simulated millisecond; writing each through the
+mcap library costs ~12 µs of the loop. :class:`WriterProcess` takes the same calls, but
+:meth:`write` only appends to a batch; every ``batch`` messages the batch goes to the child as
+one pickled list over a pipe, and the child owns the writer. So the writing runs on the other
+core, in the same order, giving the same file.
+
+- Backpressure, not loss: when the child falls behind, the pipe fills and ``send`` blocks.
+- A write error in the child (disk full) is raised here as
+  :class:`~ecat_arm.bag.writer.BagWriteError` at the next batch or at :meth:`close`.
+- If the producer dies, the child reads end-of-file and finalises the bag. The batch not yet
+  sent is lost, so at most ``batch`` messages go.
+"""
+from __future__ import annotations
+
+import multiprocessing
+import subprocess
+import sys
+from collections.abc import Iterable, Mapping
+from multiprocessing.connection import Connection
+from pathlib import Path
+from typing import Any
+
+from ecat_arm.bag.writer import BagWriteError, Rosbag2McapWriter
+
+BATCH = 256
+_CLOSE_TIMEOUT = 60.0
+
+
+def _serve(conn: Connection, bag_dir: str, flush_period: float) -> None:
+    """The child: apply the parent's calls to one writer until 'close' or end-of-file."""
+    try:
+        writer = Rosbag2McapWriter(bag_dir, flush_period=flush_period)
+    except (OSError, ValueError) as exc:
+        conn.send(('error', f'{type(exc).__name__}: {exc}'))
+        return
+    conn.send(('ok', None))
+    failed = False
+    while True:
+        if not conn.poll(flush_period):
+            if not failed:
+                writer.flush_if_due()  # the producer is stalled: keep the file current
+            continue
+        try:
+            request = conn.recv()
+        except EOFError:  # the producer died: finalise what we have
+            break
+        kind = request[0]
+        if kind == 'close':
+            break
+        if failed:
+            continue  # the error has been reported; drain until close
+        try:
+            if kind == 'messages':
+                write = writer.write
+                for channel, data, log_ns, publish_ns in request[1]:
+                    write(channel, data, log_ns, publish_ns, exact=True)
+            elif kind == 'topic':
+                conn.send(('ok', writer.add_topic(*request[1])))
+            elif kind == 'call':
+                getattr(writer, request[1])(**request[2])
+        except BagWriteError as exc:
+            failed = True
+            conn.send(('error', str(exc)))
+        except ValueError as exc:
+            conn.send(('error', f'ValueError: {exc}'))
+    try:
+        writer.close()
+    except BagWriteError as exc:
+        if not failed:
+            conn.send(('error', str(exc)))
+            failed = True
+    if not failed:
+        conn.send(('ok', writer.message_count))
+
+
+class WriterProcess:
+    """:class:`Rosbag2McapWriter`'s producer calls, served by a child process (see module
+    docstring). Not thread-safe: one producer."""
+
+    def __init__(self, bag_dir: Path | str, *, flush_period: float = 1.0,
+                 batch: int = BATCH) -> None:
+        # A fresh interpreter, not a fork of one holding PyBullet and BLAS threads, nor
+        # multiprocessing's spawn, which re-imports the caller's main script.
+        self._conn, child = multiprocessing.Pipe()
+        self._process = subprocess.Popen(
+            [sys.executable, '-m', 'ecat_arm.bag.writer_process', str(child.fileno()),
+             str(bag_dir), repr(float(flush_period))], pass_fds=(child.fileno(),))
+        child.close()
+        self.bag_dir = Path(bag_dir)
+        self._batch_size = batch
+        self._batch: list[tuple[int, bytes, int, int]] = []
+        self._error: BagWriteError | None = None
+        self._closed = False
+        self._reply()
+
+    def _reply(self) -> Any:
+        try:
+            kind, value = self._conn.recv()
+        except EOFError:
+            self._error = BagWriteError('the bag writer process died')
+            raise self._error from None
+        if kind == 'error':
+            if value.startswith('ValueError: '):
+                raise ValueError(value.removeprefix('ValueError: '))
+            self._error = BagWriteError(value)
+            raise self._error
+        return value
+
+    def _send(self, request: tuple) -> None:
+        if self._error is not None:
+            raise self._error
+        if self._conn.poll():  # only errors arrive unasked
+            self._reply()
+        try:
+            self._conn.send(request)
+        except (BrokenPipeError, ConnectionResetError):
+            self._error = BagWriteError('the bag writer process died')
+            raise self._error from None
+
+    def add_topic(self, topic: str, type_name: str,
+                  qos: Mapping[str, object] | Iterable[Mapping[str, object]] | None = None) -> int:
+        """As :meth:`Rosbag2McapWriter.add_topic` (waits for the channel id)."""
+        self._flush_batch()
+        qos_arg = None if qos is None else (dict(qos) if isinstance(qos, Mapping)
+                                             else [dict(p) for p in qos])
+        self._send(('topic', (topic, type_name, qos_arg)))
+        return int(self._reply())
+
+    def add_run_info(self, **texts: str) -> None:
+        """As :meth:`Rosbag2McapWriter.add_run_info`."""
+        self._flush_batch()
+        self._send(('call', 'add_run_info', texts))
+
+    def write(self, channel_id: int, data: bytes, log_time_ns: int, publish_time_ns: int,
+              *, exact: bool = True) -> None:
+        """Queue one exact CDR message (see :meth:`Rosbag2McapWriter.write`; the bytes must be
+        exact, as the codecs' and DDS's are)."""
+        self._batch.append((channel_id, data, log_time_ns, publish_time_ns))
+        if len(self._batch) >= self._batch_size:
+            self._flush_batch()
+
+    def _flush_batch(self) -> None:
+        if self._batch:
+            batch, self._batch = self._batch, []
+            self._send(('messages', batch))
+
+    def close(self) -> int:
+        """Send what is queued, finalise the bag, wait for the child; returns the message
+        count. Raises BagWriteError if the writing failed at any point."""
+        if self._closed:
+            return 0
+        self._closed = True
+        try:
+            self._flush_batch()
+            self._send(('close',))
+            if not self._conn.poll(_CLOSE_TIMEOUT):
+                raise BagWriteError('the bag writer process did not finish')
+            return int(self._reply())
+        finally:
+            self._conn.close()
+            try:
+                self._process.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                self._process.kill()
+                self._process.wait()
+
+
+if __name__ == '__main__':
+    _serve(Connection(int(sys.argv[1])), sys.argv[2], float(sys.argv[3]))

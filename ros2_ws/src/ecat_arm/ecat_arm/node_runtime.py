@@ -8,6 +8,7 @@ and exit code 2, never a traceback.
 """
 from __future__ import annotations
 
+import gc
 import signal
 import sys
 from collections.abc import Callable
@@ -48,9 +49,15 @@ class StopRequest:
 
 
 def spin_until_stopped(executor: LeanExecutor, stop: StopRequest, finished: Any = None) -> None:
-    """Spin until ``finished`` (a Future) is done, the stop is requested or ROS shuts down."""
-    while not stop.requested and executor.context.ok() and not (
-            finished is not None and finished.done()):
+    """Spin until ``finished`` (a Future) is done, the stop is requested or ROS shuts down
+    (``spin_once`` raises ExternalShutdownException then).
+
+    What start-up allocated (nodes, models, the physics) lives until the end: frozen out of
+    the garbage collector's reach, so its full collections stop walking it every few seconds
+    in the middle of a 1 ms cycle."""
+    gc.collect()
+    gc.freeze()
+    while not stop.requested and not (finished is not None and finished.done()):
         executor.spin_once(0.05)
 
 

@@ -12,14 +12,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 from ecat_arm_core.control.observers import ExtendedStateObserver
 
 
-@dataclass(frozen=True, slots=True)
-class ServoInputs:
-    """What a law may use at sample k.
+class ServoInputs(NamedTuple):
+    """What a law may use at sample k (a tuple: made every sample, a frozen dataclass would
+    cost several times more).
 
     ``tau`` sensed joint torque; ``tau_f``, ``dtau_f``, ``ddtau_f`` the tracking differentiator's
     filtered torque, derivative and acceleration (paper eq. 14: tau_bar, its rate, fh);

@@ -178,6 +178,8 @@ class TorqueServo:
         self.offset = 0.0
         self.rejected_samples = 0
         self._decay = self._decay_factor(values)
+        self._limit = _num(values, 'tau_limit')
+        self._use_dtau_d = bool(values['use_dtau_d'])
         self._pending: dict[str, Value] = {}
         self._started = False
         self._transfer = False
@@ -232,6 +234,8 @@ class TorqueServo:
         if 'use_dtau_d' in changed:
             self._reference_started = False
         self._decay = self._decay_factor(p)
+        self._limit = _num(p, 'tau_limit')
+        self._use_dtau_d = bool(p['use_dtau_d'])
         name = str(p['controller'])
         if name != self.controller.name:
             self.controller = _build(name, p, self.h)
@@ -277,11 +281,10 @@ class TorqueServo:
             return self._held()
         if not self._started:
             self.reset(tau, v_m, tau)
-        p = self.params
         td = self.td
         td.update(tau)
         dtau_d = ddtau_d = 0.0
-        if p['use_dtau_d']:
+        if self._use_dtau_d:
             ref = self.reference_td
             if not self._reference_started:
                 ref.reset(tau_d)
@@ -307,6 +310,6 @@ class TorqueServo:
         else:
             self.offset *= self._decay
             u = u_law + self.offset
-        limit = _num(p, 'tau_limit')
+        limit = self._limit
         self.u = min(max(u, -limit), limit)
         return self.u

@@ -123,6 +123,8 @@ class HardwareNode(Node):
         self._expected = (np.array([f'{j}_torque_servo' in expected for j in names])
                           if self._servo_listed else self._commanded.copy())
         self._gone = np.zeros(n, dtype=bool)
+        self._waited: list[bool] = [False] * n
+        self._outstanding = 0
         self._t_ns = 0
         self._cycle_started = 0.0
         self._dropped_warned = 0.0
@@ -219,6 +221,10 @@ class HardwareNode(Node):
             pub.publish(data)
         self._publish_diagnostics(t_ns)
         self._received[:] = False
+        # The joints this cycle waits for, as plain bools and a count: each command then
+        # costs a decrement, not three array operations.
+        self._waited = (self._expected & ~self._gone).tolist()
+        self._outstanding = sum(self._waited)
         self._cycle_started = self._published_at = time.monotonic()
 
     def _command_callback(self, i: int):
@@ -240,10 +246,13 @@ class HardwareNode(Node):
                     or self.finished.done():
                 return  # late answer to a frame already lost
             self._cmd[i] = effort
-            self._received[i] = True
+            if not self._received[i]:
+                self._received[i] = True
+                if self._waited[i]:
+                    self._outstanding -= 1
             self._misses[i] = 0
             self._gone[i] = False
-            if not np.any(self._expected & ~self._gone & ~self._received):
+            if self._outstanding <= 0:
                 self._advance()
         return on_command
 

@@ -228,10 +228,10 @@ class RecorderNode(Node):
                                                      self._offered_qos(topic.name))
                 publish_ns = log_ns
                 if topic.stamped and len(data) >= 12:
+                    # A zero stamp too: in simulated time it is cycle 0, not "unstamped".
                     order = '<' if data[1] == 1 else '>'
                     sec, nsec = struct.unpack_from(order + 'iI', data, 4)
-                    if sec or nsec:
-                        publish_ns = sec * 1_000_000_000 + nsec
+                    publish_ns = sec * 1_000_000_000 + nsec
                 writer.write(topic.channel, data, log_ns, publish_ns, exact=True)  # from DDS
             except BagWriteError as exc:
                 self._fail(exc)

@@ -17,6 +17,7 @@ from ecat_arm.cli import UsageError
 
 CLOCK_TOPIC = '/clock'
 REPLAY_DEPTH = 100
+_MATCH_SETTLE = 0.25  # s after the readers are matched, before the first message
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -112,6 +113,10 @@ def run(args: argparse.Namespace) -> int:
         while (time.monotonic() < deadline
                and not all(p.get_subscription_count() for p in waiting)):
             time.sleep(0.02)
+        if all(p.get_subscription_count() for p in waiting):
+            # Matching is asynchronous on both sides: a reader that our writer has matched may
+            # not have matched the writer yet, and would drop the first messages.
+            time.sleep(_MATCH_SETTLE)
         clock_step = int(1e9 / args.clock_rate)
         while True:
             _play(messages, publishers, own_clock, args.rate, clock_step)

@@ -6,7 +6,7 @@ import pinocchio as pin
 import pybullet as pb
 import pytest
 
-from ecat_arm_core.arm_model import ArmModel, default_urdf
+from ecat_arm_core.arm_model import ArmModel, default_urdf, quaternion_xyzw
 
 TOOL = (0.0, 0.0, 0.1)
 
@@ -116,3 +116,34 @@ def test_model_error_scales_masses_and_inertias():
 def test_refuses_bad_construction(kwargs, message):
     with pytest.raises(ValueError, match=message):
         ArmModel(**kwargs)
+
+
+def test_state_matches_the_single_quantities_and_survives_the_next_call(model):
+    states = list(_states(3, seed=8))
+    kept = [(model.state(q, v), q, v) for q, v, _ in states]
+    for state, q, v in kept:  # every state checked after all were computed
+        p, r = model.tool_pose(q)
+        assert np.allclose(state.position, p, rtol=0.0, atol=1e-12)
+        assert np.allclose(state.rotation, r, rtol=0.0, atol=1e-12)
+        assert np.allclose(state.jacobian, model.jacobian(q), rtol=0.0, atol=1e-12)
+        assert np.allclose(state.jacobian_dot_v, model.jacobian_dot_v(q, v), rtol=0.0,
+                           atol=1e-12)
+        d = model.mass_matrix(q)
+        assert np.array_equal(d, d.T) and np.array_equal(state.mass_matrix, state.mass_matrix.T)
+        assert np.allclose(state.mass_matrix, d, rtol=0.0, atol=1e-12)
+        assert np.allclose(state.nonlinear, model.inverse_dynamics(q, v, np.zeros(7)),
+                           rtol=0.0, atol=1e-10)
+
+
+def test_quaternion_xyzw_equals_pinocchio_on_every_branch():
+    rng = np.random.default_rng(9)
+    axes = [rng.normal(size=3) for _ in range(200)] + list(np.eye(3))
+    angles = [rng.uniform(-np.pi, np.pi) for _ in range(200)] + [np.pi - 1e-3] * 3
+    branches = set()
+    for axis, angle in zip(axes, angles):
+        r = pin.exp3(axis / np.linalg.norm(axis) * angle)
+        q = quaternion_xyzw(r)
+        expected = pin.Quaternion(r).coeffs()
+        assert np.max(np.abs(np.array(q) - expected)) < 1e-14
+        branches.add(-1 if np.trace(r) > 0.0 else int(np.argmax(np.diag(r))))
+    assert branches == {-1, 0, 1, 2}  # the trace branch and each largest-diagonal branch

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 import pybullet as pb
 import pytest
 
@@ -115,6 +116,73 @@ def test_planar_task_with_joints_2_4_6_braked_others():
     p, _ = model.tool_pose(q)
     assert force[0] / (p[0] - p_r[0]) == pytest.approx(2000.0, rel=0.02)
     assert force[2] / (p[2] - p_r[2]) == pytest.approx(1000.0, rel=0.02)
+
+
+def _straightforward_torque(ctl, model, q, v, p_r, r_r, twist, accel, posture):
+    """Eqs. (25-26) as written, term by term, with explicit inverses: the reference for the
+    factored implementation."""
+    a, s = list(ctl.active), [ALL_AXES.index(x) for x in ctl.task_axes]
+    j_full = model.jacobian(q)
+    j = j_full[np.ix_(s, a)]
+    d_aa = model.mass_matrix(q)[np.ix_(a, a)]
+    nonlinear = model.inverse_dynamics(q, v, np.zeros(7))[a]      # C q' + g
+    jdv = model.jacobian_dot_v(q, v)[s]
+    p, r = model.tool_pose(q)
+    lam = np.linalg.inv(j @ np.linalg.inv(d_aa) @ j.T)
+    j_pinv = np.linalg.inv(d_aa) @ j.T @ lam
+    w, vec = np.linalg.eigh(lam)
+    lam_sqrt = vec @ np.diag(np.sqrt(w)) @ vec.T
+    k = np.array(ctl.gains.stiffness)[s]
+    if ctl.gains.damping is not None:
+        b = np.diag(np.array(ctl.gains.damping)[s])
+    else:
+        zk = np.diag(np.array(ctl.gains.damping_ratio)[s] * np.sqrt(k))
+        b = lam_sqrt @ zk + zk @ lam_sqrt
+    error = np.concatenate((p_r - p, pin.log3(r_r @ r.T)))[s]
+    force = np.diag(k) @ error + b @ (twist[s] - j @ v[a])
+    qdd_ff = j_pinv @ (accel[s] - jdv)
+    tau_a = j.T @ force + d_aa @ qdd_ff + nonlinear
+    if len(a) > len(s):
+        k_ns, zeta_ns = ctl.gains.nullspace_stiffness, ctl.gains.nullspace_damping_ratio
+        d_ns = 2.0 * zeta_ns * np.sqrt(k_ns * np.diag(d_aa))
+        tau_0 = k_ns * (posture[a] - q[a]) - d_ns * v[a]
+        tau_a += (np.eye(len(a)) - j.T @ j_pinv.T) @ tau_0
+    tau = np.zeros(7)
+    tau[a] = tau_a
+    return tau, j_pinv @ twist[s]
+
+
+@pytest.mark.parametrize('active, axes, damping', [
+    (range(7), ALL_AXES, None),
+    (range(7), ALL_AXES, (300.0, 200.0, 250.0, 10.0, 12.0, 8.0)),
+    ((1, 3, 5), ('x', 'z', 'ry'), None),
+    ((0, 1, 3, 5), ('x', 'z', 'ry'), None),
+])
+def test_torque_equals_eqs_25_26_term_by_term_at_random_states(active, axes, damping):
+    model = ArmModel(tool_offset=TOOL, tool_mass=0.3, tool_com=(0.0, 0.0, 0.075),
+                     tool_inertia=(1.6e-4, 1.6e-4, 1.4e-4))
+    gains = ImpedanceGains(stiffness=(1500.0, 2500.0, 2000.0, 100.0, 80.0, 120.0),
+                           damping_ratio=(0.7, 0.8, 0.6, 0.7, 0.9, 0.5), damping=damping,
+                           nullspace_stiffness=12.0, nullspace_damping_ratio=0.6)
+    ctl = CartesianImpedance(model, active, axes, gains)
+    rng = np.random.default_rng(3)
+    q0 = np.array(PLANAR)
+    posture = q0 + rng.normal(0.0, 0.2, 7)
+    ctl.set_posture(posture)
+    p0, r0 = model.tool_pose(q0)
+    for _ in range(20):
+        q = q0 + rng.normal(0.0, 0.15, 7)
+        v = rng.normal(0.0, 1.0, 7)
+        p_r = p0 + rng.normal(0.0, 0.02, 3)
+        r_r = r0 @ pin.exp3(rng.normal(0.0, 0.05, 3))
+        twist, accel = rng.normal(0.0, 0.2, 6), rng.normal(0.0, 2.0, 6)
+        expected, v_ff = _straightforward_torque(ctl, model, q, v, p_r, r_r, twist, accel,
+                                                 posture)
+        tau = ctl.torque(q, v, p_r, r_r, twist, accel)
+        scale = np.max(np.abs(expected))
+        assert np.max(np.abs(tau - expected)) < 1e-9 * scale
+        assert np.all(tau[[i for i in range(7) if i not in ctl.active]] == 0.0)
+        assert np.max(np.abs(ctl.velocity_reference - v_ff)) < 1e-9 * np.max(np.abs(v_ff))
 
 
 def test_effective_stiffness_and_contact_reference_eqs_30_31():

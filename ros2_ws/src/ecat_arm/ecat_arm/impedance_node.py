@@ -26,7 +26,6 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
-import pinocchio as pin
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
@@ -36,6 +35,7 @@ from sensor_msgs.msg import JointState
 from ecat_arm.joint_state_codec import JointStateCodec, LayoutMismatch, StampedDoublesCodec
 from ecat_arm.node_runtime import STATE_QOS, run_node
 from ecat_arm.parameter_binding import ParameterBinding
+from ecat_arm_core.arm_model import quaternion_xyzw
 from ecat_arm_core.impedance import (
     IMPEDANCE_PARAMETERS,
     CartesianImpedance,
@@ -67,10 +67,6 @@ def pose_codec(frame_id: str) -> StampedDoublesCodec:
     return StampedDoublesCodec(msg, assign, 7)  # type: ignore[arg-type]
 
 
-def _pose(position: np.ndarray, rotation: np.ndarray) -> list[float]:
-    return [*position.tolist(), *pin.Quaternion(rotation).coeffs().tolist()]
-
-
 class ImpedanceCycle:
     """The impedance node's computation and messages for one cycle (see module docstring)."""
 
@@ -80,6 +76,7 @@ class ImpedanceCycle:
         self.task: PolishingTask = task_from(self.values)
         self.origin: np.ndarray | None = None      # engage tool position
         self.rotation0 = np.eye(3)
+        self._quaternion0 = quaternion_xyzw(self.rotation0)   # of the engage orientation
         self.q0 = np.zeros(len(JOINTS))
         self.t0_ns = 0
         self.active_names = [JOINTS[i] for i in self.controller.active]
@@ -131,6 +128,7 @@ class ImpedanceCycle:
         check_reachable(controller.model, q, controller.active, controller.task_axes,
                         rotation, task.waypoints(position, stiffness_z))
         self.origin, self.rotation0, self.q0, self.t0_ns = position, rotation, q.copy(), t_ns
+        self._quaternion0 = quaternion_xyzw(rotation)
         controller.set_posture(q)
         return (f'engaged at t={t_ns * 1e-9:.3f} s, tool at ({position[0]:.4f}, '
                 f'{position[1]:.4f}, {position[2]:.4f}) m, joints {", ".join(self.active_names)}')
@@ -148,15 +146,17 @@ class ImpedanceCycle:
         state = controller.model.state(q, v)
         tau = controller.torque(q, v, position_ref, self.rotation0, twist_ref, accel_ref, state)
         self.compute_us.append((time.perf_counter() - start) * 1e6)
-        velocity = controller.velocity_reference if self._feedforward else self._zero_velocity
-        effort = tau[controller.active]
+        # Plain floats from here: the codecs and the demand take them faster than numpy.
+        effort = tau.take(controller.active).tolist()
+        velocity = (controller.velocity_reference.tolist() if self._feedforward
+                    else self._zero_velocity)
         sec, nsec = divmod(t_ns, 1_000_000_000)
-        desired = self._desired_codec.encode(
-            sec, nsec, velocity=velocity, effort=effort)  # type: ignore[arg-type]
-        pose = self._pose_codec.encode(sec, nsec, _pose(state.position, state.rotation))
-        reference = self._pose_codec.encode(sec, nsec, _pose(position_ref, self.rotation0))
-        demand = {name: (float(effort[i]), float(velocity[i]))
-                  for i, name in enumerate(self.active_names)}
+        desired = self._desired_codec.encode(sec, nsec, velocity=velocity, effort=effort)
+        pose = self._pose_codec.encode(
+            sec, nsec, state.position.tolist() + quaternion_xyzw(state.rotation))
+        reference = self._pose_codec.encode(sec, nsec,
+                                            position_ref.tolist() + self._quaternion0)
+        demand = dict(zip(self.active_names, zip(effort, velocity)))
         return [(DESIRED, desired, demand), (POSE, pose, {}), (REFERENCE_POSE, reference, {})]
 
 

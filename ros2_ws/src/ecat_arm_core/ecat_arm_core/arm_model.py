@@ -14,6 +14,7 @@ world-frame velocity of the tool point and ``X'' = J q'' + J' q'`` (eq. 20).
 """
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -101,12 +102,13 @@ class ArmModel:
         self.joint_names = tuple(model.names[1:])
         self.lower = model.lowerPositionLimit.copy()
         self.upper = model.upperPositionLimit.copy()
-        # CRBA fills only the upper triangle of D; this mask mirrors it.
-        self._upper = np.triu(np.ones((self.n, self.n), dtype=bool))
+        self._shape = (self.n,)
         if model.nq != model.nv:
             raise ValueError(f'{path}: only revolute/prismatic joints are supported')
 
     def _check(self, q: np.ndarray) -> np.ndarray:
+        if type(q) is np.ndarray and q.dtype == np.float64 and q.shape == self._shape:
+            return q  # the common case, checked cheaply
         q = np.asarray(q, dtype=float)
         if q.shape != (self.n,):
             raise ValueError(f'expected {self.n} joint values, got shape {q.shape}')
@@ -143,9 +145,9 @@ class ArmModel:
         return pin.computeGeneralizedGravity(self.model, self.data, self._check(q)).copy()
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
-        """D(q), symmetric (CRBA fills only the upper triangle)."""
-        m = pin.crba(self.model, self.data, self._check(q))
-        return np.where(self._upper, m, m.T)
+        """D(q), symmetric (the C++ CRBA fills only the upper triangle; the Python binding
+        mirrors it into the lower one)."""
+        return pin.crba(self.model, self.data, self._check(q)).copy()
 
     def coriolis(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """The Coriolis/centrifugal matrix C(q, v) (Pinocchio's, with D' - 2C skew)."""
@@ -153,17 +155,49 @@ class ArmModel:
                                          self._check(v)).copy()
 
     def state(self, q: np.ndarray, v: np.ndarray) -> KinematicState:
-        """Pose, J, J'q', D and C q' + g at (q, v) from one pass of Pinocchio's algorithms."""
+        """Pose, J, J'q', D and C q' + g at (q, v) from one pass of Pinocchio's algorithms.
+
+        Every array is the caller's own: none is a view into ``data``, so a kept state survives
+        the next call."""
         q, v = self._check(q), self._check(v)
-        model, data = self.model, self.data
-        pin.computeAllTerms(model, data, q, v)  # kinematics with q'' = 0, J, D (upper), C q' + g
-        pin.updateFramePlacement(model, data, self.tool_id)
-        pose = data.oMf[self.tool_id]
-        return KinematicState(
-            position=pose.translation.copy(),
-            rotation=pose.rotation.copy(),
-            jacobian=pin.getFrameJacobian(model, data, self.tool_id, LWA).copy(),
-            jacobian_dot_v=pin.getFrameClassicalAcceleration(model, data, self.tool_id,
-                                                             LWA).vector.copy(),
-            mass_matrix=np.where(self._upper, data.M, data.M.T),
-            nonlinear=data.nle.copy())
+        model, data, tool = self.model, self.data, self.tool_id
+        # Kinematics with q'' = 0, J, D (the binding fills both triangles), C q' + g.
+        pin.computeAllTerms(model, data, q, v)
+        # updateFramePlacement returns the placement by value; its 4x4 matrix is a fresh array.
+        pose = pin.updateFramePlacement(model, data, tool).homogeneous
+        return KinematicState(  # positional: cheaper than keywords, in field order
+            pose[:3, 3],
+            pose[:3, :3],
+            pin.getFrameJacobian(model, data, tool, LWA),  # returned by value
+            pin.getFrameClassicalAcceleration(model, data, tool, LWA).vector.copy(),
+            data.M.copy(),
+            data.nle.copy())
+
+
+def quaternion_xyzw(rotation: np.ndarray) -> list[float]:
+    """Unit quaternion [x, y, z, w] of the rotation matrix R, on plain floats: the algorithm of
+    Eigen's (and so ``pin.Quaternion``'s) matrix constructor, with its sign convention —
+    from the trace when tr R > 0 (w = sqrt(1 + tr R) / 2 > 0), else from the largest diagonal
+    entry R_ii (that component positive)."""
+    m = rotation.tolist()
+    trace = m[0][0] + m[1][1] + m[2][2]
+    if trace > 0.0:
+        t = math.sqrt(trace + 1.0)
+        w = 0.5 * t
+        t = 0.5 / t
+        return [(m[2][1] - m[1][2]) * t, (m[0][2] - m[2][0]) * t, (m[1][0] - m[0][1]) * t, w]
+    i = 0
+    if m[1][1] > m[0][0]:
+        i = 1
+    if m[2][2] > m[i][i]:
+        i = 2
+    j = (i + 1) % 3
+    k = (j + 1) % 3
+    t = math.sqrt(m[i][i] - m[j][j] - m[k][k] + 1.0)
+    xyzw = [0.0, 0.0, 0.0, 0.0]
+    xyzw[i] = 0.5 * t
+    t = 0.5 / t
+    xyzw[3] = (m[k][j] - m[j][k]) * t
+    xyzw[j] = (m[j][i] + m[i][j]) * t
+    xyzw[k] = (m[k][i] + m[i][k]) * t
+    return xyzw

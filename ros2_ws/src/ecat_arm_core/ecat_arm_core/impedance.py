@@ -11,7 +11,8 @@ Control law (eqs. 25-26), restricted to the task axes S and the active joints A:
 - Pose error: translation p_r - p; orientation log3(R_r R^T), the rotation vector (world axes)
   that turns R into R_r; the rows S of the stacked 6-vector are used.
 - q_ff'' = J_S^# (X_r''[S] - (J' q')[S]), J_S^# = D_AA^-1 J_S^T Lambda the dynamically consistent
-  inverse and Lambda = (J_S D_AA^-1 J_S^T)^-1 the task inertia. The *reference* acceleration is
+  inverse and Lambda = (J_S D_AA^-1 J_S^T)^-1 the task inertia (so D_AA q_ff'' = J_S^T Lambda
+  (X_r''[S] - (J' q')[S]), computed so, without forming J^#). The *reference* acceleration is
   used for q'' in eq. (26) rather than the measured one (no differentiation of noisy velocities,
   no algebraic loop); with an exact model the closed loop is then
   Lambda (X'' - X_r'') + B (X' - X_r') + K (X - X_r) = F_e on S, the target impedance of eq. (29)
@@ -22,6 +23,9 @@ Control law (eqs. 25-26), restricted to the task axes S and the active joints A:
 - tau_ns = (I - J_S^T J_S^#T) (k_ns (q0 - q) - d_ns q')[A], the posture of the redundant joints
   projected into the dynamically consistent null space (it exerts no task force); d_ns =
   2 zeta_ns sqrt(k_ns D_ii). Present only when there are more active joints than task axes.
+  With J^#T tau_0 = Lambda J_S D_AA^-1 tau_0 the whole law is one product with J_S^T:
+  tau_d[A] = J_S^T (F + Lambda (X_r''[S] - (J' q')[S] - (D_AA^-1 J_S^T)^T tau_0)) + tau_0
+             + (C_hat q' + g_hat)[A],      F = K (X_r - X) + B (X_r' - X')[S].
 
 Task selection: with joints 2, 4, 6 of the iiwa (the paper's polishing setup) and 1, 3, 5, 7
 braked at zero, all three active axes are parallel to world y: the arm is planar and only x, z
@@ -97,7 +101,13 @@ class CartesianImpedance:
         self.axes = np.array([AXES.index(a) for a in task_axes])
         self.task_axes = tuple(task_axes)
         self._ix_sa = np.ix_(self.axes, self.active)
+        self._ix_aa = np.ix_(self.active, self.active)
+        self._all_joints = len(self.active) == n
+        self._all_axes = len(self.axes) == len(AXES)
         self._redundant = len(self.active) > len(self.axes)
+        # Eigenvalues are ascending: w_0 >= this * w_max guarantees w_0 >= the floor
+        # _REGULARISATION * sum(w), so the clamp can be skipped.
+        self._no_clamp_ratio = _REGULARISATION * len(self.axes)
         self.gains = gains
         self.set_gains(gains)
         self.posture = np.zeros(len(self.active))
@@ -127,8 +137,17 @@ class CartesianImpedance:
             raise ValueError('null-space stiffness and damping ratio must be >= 0')
         self.gains = gains
         self._k = k[self.axes]
-        self._k_sqrt = np.sqrt(self._k)
-        self._zeta = z[self.axes]
+        # B = Lambda^1/2 Z K^1/2 + K^1/2 Z Lambda^1/2 is Lambda^1/2 (elementwise) times
+        # (zk_i + zk_j), zk = Z K^1/2 (diagonal).
+        zk = z[self.axes] * np.sqrt(self._k)
+        self._damping_weights = zk[:, None] + zk[None, :]
+        k_ns = float(gains.nullspace_stiffness)
+        self._nullspace = self._redundant and k_ns > 0.0
+        # Per-joint arrays: numpy multiplies arrays faster than by a Python float.
+        # d_ns = 2 zeta_ns sqrt(k_ns D_ii) = (2 zeta_ns sqrt(k_ns)) sqrt(D_ii).
+        self._k_ns = np.full(len(self.active), k_ns)
+        self._d_ns_gain = np.full(len(self.active),
+                                  2.0 * float(gains.nullspace_damping_ratio) * np.sqrt(k_ns))
 
     def set_posture(self, q: np.ndarray) -> None:
         """The posture q0 the null-space term pulls the active joints towards."""
@@ -159,40 +178,58 @@ class CartesianImpedance:
         ``velocity_reference`` = J_S^# X_r'[S] (active joints)."""
         if state is None:
             state = self.model.state(q, v)
-        a, s = self.active, self.axes
-        j = state.jacobian.take(s, 0).take(a, 1)
-        d_aa = state.mass_matrix.take(a, 0).take(a, 1)
-        v_a = v[a]
+        # Rows S and columns A; the selections are skipped when they keep everything.
+        if self._all_joints:
+            j, d_aa, v_a, q_a, nonlinear_a = (state.jacobian, state.mass_matrix, v, q,
+                                               state.nonlinear)
+        else:
+            a = self.active
+            j = state.jacobian.take(a, 1)
+            d_aa = state.mass_matrix[self._ix_aa]
+            v_a, q_a, nonlinear_a = v.take(a), q.take(a), state.nonlinear.take(a)
+        error = np.concatenate((position_ref - state.position,
+                                pin.log3(rotation_ref.dot(state.rotation.T))))
+        if self._all_axes:
+            twist_s, accel_s, jdv_s = twist_ref, accel_ref, state.jacobian_dot_v
+        else:
+            s = self.axes
+            j = j.take(s, 0)
+            error = error.take(s)
+            twist_s, accel_s, jdv_s = (twist_ref.take(s), accel_ref.take(s),
+                                       state.jacobian_dot_v.take(s))
+        j_t = j.T
         # D_AA^-1 J_S^T by Cholesky (D is symmetric positive definite).
-        _, d_inv_jt, info = _posv(d_aa, j.T.copy())
+        _, d_inv_jt, info = _posv(d_aa, j_t)
         if info != 0:
             raise ValueError('the model inertia matrix is not positive definite')
-        # One eigendecomposition of Lambda^-1 = J D^-1 J^T gives Lambda and Lambda^1/2.
-        w, vec, _ = _syevd(j @ d_inv_jt)
-        w = np.maximum(w, _REGULARISATION * w.sum())
-        lam = (vec / w) @ vec.T
-        error = np.concatenate((position_ref - state.position,
-                                pin.log3(rotation_ref @ state.rotation.T)))[s]
-        error_dot = twist_ref[s] - j @ v_a
+        # One eigendecomposition of Lambda^-1 = J D^-1 J^T = V W V^T gives Lambda = V W^-1 V^T
+        # and Lambda^1/2 = V W^-1/2 V^T.
+        w, vec, _ = _syevd(j.dot(d_inv_jt))
+        if w[0] < self._no_clamp_ratio * w[-1]:
+            w = np.maximum(w, _REGULARISATION * w.sum())
+        vec_w = vec / np.sqrt(w)                           # V W^-1/2
+        lam = vec_w.dot(vec_w.T)
+        error_dot = twist_s - j.dot(v_a)
         if self._b_diag is not None:
             damping_force = self._b_diag * error_dot
         else:
-            lam_sqrt = (vec / np.sqrt(w)) @ vec.T
-            zk = self._zeta * self._k_sqrt
-            damping_force = lam_sqrt @ (zk * error_dot) + zk * (lam_sqrt @ error_dot)
-        force = self._k * error + damping_force
-        j_pinv = d_inv_jt @ lam                          # J^# = D^-1 J^T Lambda
-        qdd_ff = j_pinv @ (accel_ref[s] - state.jacobian_dot_v[s])
-        tau_a = j.T @ force + d_aa @ qdd_ff + state.nonlinear[a]
-        if self._redundant and self.gains.nullspace_stiffness > 0.0:
-            k_ns = self.gains.nullspace_stiffness
-            d_ns = 2.0 * self.gains.nullspace_damping_ratio * np.sqrt(k_ns * np.diag(d_aa))
-            tau_0 = k_ns * (self.posture - q[a]) - d_ns * v_a
-            tau_a += tau_0 - j.T @ (j_pinv.T @ tau_0)
+            damping_force = (vec_w.dot(vec.T) * self._damping_weights).dot(error_dot)
+        # D_AA q_ff'' = D_AA J^# (X_r'' - J'q') = J^T Lambda (X_r'' - J'q'): no J^# needed.
+        task_accel = accel_s - jdv_s
+        tau_a = nonlinear_a
+        if self._nullspace:
+            tau_0 = (self._k_ns * (self.posture - q_a)
+                     - self._d_ns_gain * np.sqrt(d_aa.diagonal()) * v_a)
+            # (I - J^T J^#T) tau_0 with J^#T tau_0 = Lambda (D^-1 J^T)^T tau_0.
+            task_accel = task_accel - d_inv_jt.T.dot(tau_0)
+            tau_a = tau_a + tau_0
+        tau_a = j_t.dot(self._k * error + damping_force + lam.dot(task_accel)) + tau_a
         # q_r' = J^# X_r' of the active joints: the velocity feed-forward v_ff of the servos.
-        self.velocity_reference = j_pinv @ twist_ref[s]
+        self.velocity_reference = d_inv_jt.dot(lam.dot(twist_s))
+        if self._all_joints:
+            return tau_a
         tau = np.zeros(self.model.n)
-        tau[a] = tau_a
+        tau[self.active] = tau_a
         return tau
 
 

@@ -443,3 +443,51 @@ def test_diagnostics_are_fresh_dicts_that_follow_every_change():
     assert not bus.diagnostics()[6]['statusword'] & 0x800
     bus.feedback(np.zeros(N), np.zeros(N), np.zeros(N), np.full(N, math.nan))
     assert [d['fault_cause'] for d in bus.diagnostics()] == ['non-finite feedback'] * N
+
+
+def test_on_grid_feedback_reads_the_same_input_image():
+    buses = [_enabled_bus()[0] for _ in range(2)]
+    step = buses[0].scaling.angle_step
+    qm = (np.rint(np.linspace(-2.0, 2.0, N) / step) * step).tolist()
+    tau_m = (np.arange(-3, N - 3) * 37 * buses[0].scaling.torque_step).tolist()  # applied
+    vm = np.linspace(-1.0, 1.0, N).tolist()
+    sensed = np.linspace(-50.0, 50.0, N).tolist()
+    plain = buses[0].feedback_lists(qm, vm, tau_m, sensed)
+    fast = buses[1].feedback_lists(qm, vm, tau_m, sensed, on_grid=True)
+    assert fast == plain
+    assert buses[0].txpdo.tobytes() == buses[1].txpdo.tobytes()
+
+
+def test_diagnostics_version_moves_exactly_when_the_diagnostics_change():
+    bus = EthercatBus(RATED, 1e-3, frame_loss=0.0, watchdog_timeout=0.004)
+    versions, snapshots = [bus.diagnostics_version], [bus.diagnostics()]
+
+    def cycle(k: int, command: float = 1.0, received: bool = True) -> None:
+        bus.exchange(k * 1e-3, np.full(N, command), np.full(N, received))
+        versions.append(bus.diagnostics_version)
+        snapshots.append(bus.diagnostics())
+
+    bus.enable()
+    for k in range(10):  # enable sequence, then steady
+        cycle(k)
+    steady = versions[-1]
+    for k in range(10, 20):
+        cycle(k)
+    assert versions[-10:] == [steady] * 10  # steady: nothing to rebuild
+    cycle(20, command=500.0)  # clamped on every drive
+    cycle(21, command=500.0)  # the clamp counters count again
+    cycle(22)  # the limit bits clear
+    assert versions[-3:] == [steady + 1, steady + 2, steady + 3]
+    for k in range(23, 30):  # starved: missed commands count, the watchdog trips
+        cycle(k, received=False)
+    bus.frame_loss = 1.0
+    cycle(30)
+    assert [d['watchdog_trips'] for d in bus.diagnostics()] == [1] * N
+    assert bus.diagnostics()[0]['lost_frames'] == 1
+    bus.frame_loss = 0.0
+    for k in range(31, 35):  # faulted: every cycle takes the per-drive loop, nothing changes
+        cycle(k, received=False)
+    assert versions[-3:] == [versions[-4]] * 3
+    for before, after, v0, v1 in zip(snapshots, snapshots[1:], versions, versions[1:]):
+        assert (before != after) == (v1 == v0 + 1) and v1 - v0 in (0, 1)
+    assert versions[-1] == versions[0] + sum(a != b for a, b in zip(snapshots, snapshots[1:]))

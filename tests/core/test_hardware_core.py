@@ -299,3 +299,40 @@ def test_first_state_already_reads_the_gravity_load() -> None:
         assert np.allclose(first[loaded], gravity[loaded], rtol=0.02)
     finally:
         hw.close()
+
+
+def test_diagnostics_version_and_commanded_joints_follow_the_drives():
+    """diagnostics_version moves exactly when diagnostics() changes (over an enable sequence, a
+    steady stretch, a watchdog trip with the stop-all and a frame loss); commanded_joints()
+    reads the drive states at every version, as a fresh array."""
+    hw = ArmHardware({'auto_enable': False, 'watchdog_timeout': 0.005, 'braked_joints':
+                      ['joint7']})
+    gravity = hw.world.gravity_torques()
+    versions, snapshots, commanded = [], [], []
+    silent = ALL.copy()
+    silent[2] = False
+    for k in range(40):
+        if k == 2:
+            hw.enable()
+        if k == 30:
+            hw.bus.frame_loss = 1.0
+        if k == 31:
+            hw.bus.frame_loss = 0.0
+        hw.step(gravity, silent if 20 <= k < 27 else ALL)
+        versions.append(hw.diagnostics_version)
+        snapshots.append(hw.diagnostics())
+        commanded.append(hw.commanded_joints())
+    for before, after, v0, v1 in zip(snapshots, snapshots[1:], versions, versions[1:]):
+        assert (before != after) == (v1 == v0 + 1) and v1 - v0 in (0, 1)
+    assert versions[10:20] == [versions[10]] * 10  # enabled and steady
+    assert commanded[5].tolist() == [True] * 6 + [False]  # joint7 is braked
+    # Joint 3's watchdog trips and the stop-all quick-stops the others: nobody is waited for.
+    assert snapshots[-1][2]['fault'] == 'sync manager watchdog'
+    assert [d['state'] for d in snapshots[-1]] == ['Quick stop active'] * 2 + ['Fault'] \
+        + ['Quick stop active'] * 4
+    assert not commanded[-1].any()
+    assert snapshots[-1][0]['lost_frames'] == 1
+    first = hw.commanded_joints()
+    first[:] = True
+    assert not hw.commanded_joints().any()
+    hw.close()

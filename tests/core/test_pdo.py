@@ -173,3 +173,23 @@ def test_list_forms_refuse_nan(scaling):
         scaling.sensor_torque_to_counts([math.nan, math.inf])
     with pytest.raises(ValueError, match='NaN'):
         scaling.round_angle([math.nan])
+
+
+def test_on_grid_measurements_pass_unchanged_and_equal_the_full_rounding(scaling):
+    """round_measurements(on_grid=True) skips rounding position and torque that already are
+    process-data values: bit for bit the numbers of the full rounding, saturation included."""
+    rng = np.random.default_rng(5)
+    step = scaling.angle_step
+    for _ in range(200):
+        position = (np.rint(rng.uniform(-7.0, 7.0, 7) / step) * step).tolist()
+        torque = (rng.integers(-1000, 1001, 7) * scaling.torque_step).tolist()
+        velocity = rng.uniform(-3.0, 3.0, 7).tolist()
+        sensor = rng.uniform(-300.0, 300.0, 7).tolist()
+        full = scaling.round_measurements(position, velocity, torque, sensor)
+        fast = scaling.round_measurements(position, velocity, torque, sensor, on_grid=True)
+        assert [np.array(f).tobytes() for f in fast] == [np.array(f).tobytes() for f in full]
+        assert fast[0] == position and fast[2] == torque
+    # Beyond the int32 range a grid position still saturates.
+    far = [2.0**33 * step] + [0.0] * 6
+    fast = scaling.round_measurements(far, [0.0] * 7, [0.0] * 7, [0.0] * 7, on_grid=True)
+    assert fast[0][0] == (2**31 - 1) * step

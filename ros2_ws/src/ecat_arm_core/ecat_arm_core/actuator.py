@@ -104,8 +104,9 @@ class FlexibleJointActuator:
         self._tau_spring = [0.0] * n
         self._tau_friction = [0.0] * n
         self._no_brakes = [False] * n
-        self._step_key: tuple[float, int] | None = None  # (dt, sub-step count) cached
-        self._constants: list[tuple] = []
+        # The last dt and its (sub-step count, sub-step, per-joint constants).
+        self._steps_dt = math.nan
+        self._steps: tuple[int, float, list[tuple]] = (0, 0.0, [])
 
     @property
     def qm(self) -> np.ndarray:
@@ -153,8 +154,8 @@ class FlexibleJointActuator:
         """Sub-step count, sub-step d and per-joint constants for ``dt`` (cached for the last
         ``dt``): Km, Dj, F_s and (F_c, F_s - F_c, 1/v_s, F_v, Dm, Bm + F_v and the exact sub-step
         ``Phi`` (p11, p12, p21, p22), ``Gamma`` (g1, g2))."""
-        if self._step_key is not None and self._step_key[0] == dt:
-            return self._step_key[1], dt / self._step_key[1], self._constants
+        if dt == self._steps_dt:
+            return self._steps
         count = max(1, math.ceil(dt / self.substep - 1e-9))
         d = dt / count
         friction = self.friction
@@ -176,9 +177,9 @@ class FlexibleJointActuator:
             constants.append((km, dj, fs, (fc, fs - fc, 1.0 / float(friction.stribeck_velocity[j]),
                                            fv, dm, bm_fv, zoh[0][0], zoh[0][1], zoh[1][0],
                                            zoh[1][1], zoh[0][2], zoh[1][2])))
-        self._constants = constants
-        self._step_key = (dt, count)
-        return count, d, self._constants
+        self._steps_dt = dt
+        self._steps = (count, d, constants)
+        return self._steps
 
     def advance(self, tau_m: ArrayLike, q: ArrayLike, dq: ArrayLike, dt: float,
                 locked: ArrayLike | None = None) -> np.ndarray:
@@ -207,7 +208,7 @@ class FlexibleJointActuator:
         if not math.isfinite(sum(torques) + sum(positions) + sum(velocities)):
             raise ValueError('advance: tau_m, q and dq must be finite')
         brakes = self._no_brakes if locked is None else locked
-        count, d, constants = self._joint_constants(dt)
+        count, d, constants = self._steps if dt == self._steps_dt else self._joint_constants(dt)
         qm_out: list[float] = []
         vm_out: list[float] = []
         average: list[float] = []
@@ -217,21 +218,24 @@ class FlexibleJointActuator:
         for (k, dj, fs, moving), tau, q0, dqj, qm, vm, brake in zip(
                 constants, torques, positions, velocities, self._qm, self._vm, brakes):
             q_step = dqj * d
+            damping = dj * dqj
+            e0 = qm - q0
             e_end = qm - (q0 + dqj * dt)
-            rest_drive = tau + dj * dqj  # net torque on a resting rotor: rest_drive - k * e
-            if brake or (vm == 0.0 and -fs <= rest_drive - k * (qm - q0 - q_step) <= fs
-                         and -fs <= rest_drive - k * e_end <= fs):
+            rest_drive = tau + damping  # net torque on a resting rotor: rest_drive - k * e
+            rest_end = rest_drive - k * e_end
+            if brake or (vm == 0.0 and -fs <= rest_drive - k * (e0 - q_step) <= fs
+                         and -fs <= rest_end <= fs):
                 # Held by the brake, or at rest with the net torque (linear in t) inside the
                 # stick band at the first and the last sub-step, hence throughout: e falls
                 # linearly, its mean over the interval is e0 - dq dt / 2.
                 qm_out.append(qm)
                 vm_out.append(0.0)
-                average.append(k * (qm - q0 - 0.5 * dqj * dt) - dj * dqj)
-                end_spring.append(k * e_end - dj * dqj)
-                end_friction.append(0.0 if brake else rest_drive - k * e_end)
+                average.append(k * (e0 - 0.5 * dqj * dt) - damping)
+                end_spring.append(k * e_end - damping)
+                end_friction.append(0.0 if brake else rest_end)
                 continue
             fc, dfs, inv_vs, fv, dm, bm_fv, p11, p12, p21, p22, g1, g2 = moving
-            e = e0 = qm - q0
+            e = e0
             w = w0 = vm - dqj
             base = tau - bm_fv * dqj
             # The impulse of the spring over sliding sub-steps telescopes to

@@ -74,6 +74,7 @@ def _import_pybullet():  # type: ignore[no-untyped-def]
 
 
 p = _import_pybullet()
+_TORQUE_CONTROL = p.TORQUE_CONTROL
 
 #: iiwa pose with the tool pointing straight down (q2 - q4 + q6 = -pi in the x-z plane); a
 #: positive joint-4 torque presses the tool onto a surface under it.
@@ -257,6 +258,9 @@ class ArmWorld:
         self._time_step = self.max_time_step
         p.setTimeStep(self._time_step, physicsClientId=c)
         self._joints_cache: tuple[list[float], list[float]] | None = None
+        # The last advance interval and its (link step count, link step).
+        self._advance_dt = math.nan
+        self._advance_steps = (1, self._time_step)
 
     def _checked_positions(self, positions: Sequence[float]) -> np.ndarray:
         q = np.array(positions, dtype=float, ndmin=1)
@@ -309,8 +313,11 @@ class ArmWorld:
         """
         if actuator.n != self.n:
             raise ValueError(f'actuator has {actuator.n} joints, the arm {self.n}')
-        count = max(1, math.ceil(dt / self.max_time_step - 1e-9))
-        h = dt / count
+        if dt != self._advance_dt:
+            count = max(1, math.ceil(dt / self.max_time_step - 1e-9))
+            self._advance_steps = (count, dt / count)
+            self._advance_dt = dt
+        count, h = self._advance_steps
         c = self._client
         body = self._body
         indices = self._indices
@@ -321,12 +328,13 @@ class ArmWorld:
         brakes = locked if locked is None or type(locked) is list \
             else np.asarray(locked, dtype=bool).tolist()
         advance = actuator.advance_lists
+        set_torques = p.setJointMotorControlArray
+        step = p.stepSimulation
         for _ in range(count):
             q, dq = self.joint_state_lists()
             tau = advance(torques, q, dq, h, brakes)
-            p.setJointMotorControlArray(body, indices, p.TORQUE_CONTROL, forces=tau,
-                                        physicsClientId=c)
-            p.stepSimulation(physicsClientId=c)
+            set_torques(body, indices, _TORQUE_CONTROL, forces=tau, physicsClientId=c)
+            step(physicsClientId=c)
             self._joints_cache = None
 
     # -- tool, contact, sensor ----------------------------------------------------------------

@@ -179,6 +179,10 @@ class EthercatBus:
         self._steady = False
         # The last diagnostics, valid until something they show may change (None: rebuild).
         self._diagnostics: list[dict] | None = None
+        # What the diagnostics show, as of diagnostics_version (None: may have changed since).
+        self._signature: tuple | None = None
+        self._last_signature: tuple = ()
+        self._diagnostics_version = 0
         self._stop_cause = [''] * n  # why the master quick-stopped a drive (stop_all_on_fault)
         # Output image of the master and what each drive holds (mode is always CST).
         self._master_controlword = [0] * n
@@ -211,6 +215,12 @@ class EthercatBus:
         return len(self.drives)
 
     @property
+    def steady(self) -> bool:
+        """True while the bus is in its steady state: every drive on the bus and held in
+        Operation enabled (CST) by the master, the last frame delivered."""
+        return self._steady
+
+    @property
     def frame_loss(self) -> float:
         """Probability that a cycle's frame is lost (settable at run time, 0..1)."""
         return self._frame_loss
@@ -233,7 +243,7 @@ class EthercatBus:
             return False, f'not enabled: {listing}; reset faults first'
         self._goal = [_Goal.ENABLED] * self.size
         self._steady = False
-        self._diagnostics = None
+        self._invalidate()
         self._stop_cause = [''] * self.size
         if all(d.state is State.OPERATION_ENABLED for d in self.drives):
             return True, f'all {self.size} drives already in Operation enabled'
@@ -243,7 +253,7 @@ class EthercatBus:
         """Request Switch on disabled (Disable voltage) for every drive; brakes close."""
         self._goal = [_Goal.RESET if g is _Goal.RESET else _Goal.DISABLED for g in self._goal]
         self._steady = False
-        self._diagnostics = None
+        self._invalidate()
         self._stop_cause = [''] * self.size
         return True, f'disabling {self.size} drives: Switch on disabled at the next bus cycle'
 
@@ -254,7 +264,7 @@ class EthercatBus:
         for i in resetting:
             self._goal[i] = _Goal.RESET
         self._steady = False
-        self._diagnostics = None
+        self._invalidate()
         names = ', '.join(self.names[i] for i in resetting)
         if unreachable:
             return False, (f'{", ".join(unreachable)}: drive dropped out (not on the bus), '
@@ -311,7 +321,7 @@ class EthercatBus:
         if not math.isfinite(t) or (self._t_last is not None and t <= self._t_last):
             raise ValueError(f'bus time must be finite and increasing, got t={t!r} after '
                              f'{self._t_last!r}')
-        n = self.size
+        n = len(self.drives)
         if len(command_nm) != n or (received is not None and len(received) != n):
             raise ValueError(f'command_nm and received must have {n} values each')
         self._t_last = t
@@ -327,11 +337,12 @@ class EthercatBus:
 
         lost = self._frame_loss > 0.0 and bool(self._rng.random() < self._frame_loss)
         self.lost_frames += lost
+        # Steady holds every drive in Operation enabled: a drive faults only through the bus,
+        # which then clears it (here below, or in feedback).
         if self._steady and not lost and culprit < 0 \
-                and (received is None or all(received)) and math.isfinite(sum(command_nm)) \
-                and all(d.state is _OPERATION_ENABLED for d in drives):
+                and (received is None or all(received)) and math.isfinite(sum(command_nm)):
             return self._steady_cycle(t, command_nm)
-        self._diagnostics = None
+        self._invalidate()
         goals = self._goal
         seen_states = self._seen_state
         master_target = self._master_target
@@ -421,27 +432,33 @@ class EthercatBus:
     def _steady_cycle(self, t: float, command_nm: list[float]) -> list[float]:
         """The cycle of the loop above when nothing but the targets changes: every drive on
         the bus, enabled and held there by the master (its 0x0F changes nothing), every
-        command received and finite, the frame delivered. Same effect, list-wise."""
-        n = self.size
-        targets = self.scaling.torque_to_counts(command_nm)
+        command received and finite, the frame delivered. Same effect, list-wise (the inputs
+        stay fresh: the cycle that entered the steady state delivered to every drive)."""
+        scaling = self.scaling
+        low, high = scaling.torque_in_range
+        if low <= min(command_nm) and max(command_nm) <= high:
+            shift = ROUNDING_SHIFT
+            targets = [(x / step + shift) - shift
+                       for x, step in zip(command_nm, scaling.torque_steps)]
+        else:
+            targets = scaling.torque_to_counts(command_nm)
         self._master_target = targets
         self._drive_target = list(targets)
-        self._last_command_t = [t] * n
-        self._inputs_fresh = [True] * n
+        self._last_command_t = [t] * len(targets)
         if -MAX_TORQUE_PERMILLE <= min(targets) and max(targets) <= MAX_TORQUE_PERMILLE:
             if any(self._flags):
-                self._diagnostics = None  # the limit bits clear
-            self._flags = [0] * n
-            self._seen_flags = [0] * n
-            return self.scaling.counts_to_torque(targets)
-        self._diagnostics = None  # clamped counts and limit bits change
+                self._invalidate()  # the limit bits clear
+                self._flags = [0] * len(targets)
+                self._seen_flags = [0] * len(targets)
+            return [k * step for k, step in zip(targets, scaling.torque_steps)]
+        self._invalidate()  # clamped counts and limit bits change
         limited = [-MAX_TORQUE_PERMILLE if k < -MAX_TORQUE_PERMILLE else
                    MAX_TORQUE_PERMILLE if k > MAX_TORQUE_PERMILLE else k for k in targets]
         self._flags = [SW_INTERNAL_LIMIT_ACTIVE if a != k else 0
                        for a, k in zip(limited, targets)]
         self._seen_flags = list(self._flags)
         self._clamped = [c + (a != k) for c, a, k in zip(self._clamped, limited, targets)]
-        return self.scaling.counts_to_torque(limited)
+        return scaling.counts_to_torque(limited)
 
     def _quick_stop_all(self, culprit: int) -> None:
         """The stop-all policy: every drive the master is enabling or holding enabled gets the
@@ -470,28 +487,34 @@ class EthercatBus:
         return np.array(position), np.array(velocity), np.array(torque), np.array(sensor)
 
     def feedback_lists(self, qm: list[float], vm: list[float], tau_m: list[float],
-                       tau_sensor: list[float]
+                       tau_sensor: list[float], *, on_grid: bool = False
                        ) -> tuple[list[float], list[float], list[float], list[float]]:
         """:meth:`feedback` on plain lists of n values (the per-cycle path of the hardware); the
-        lists returned are the master's input image (do not modify them)."""
-        n = self.size
+        lists returned are the master's input image (do not modify them). ``on_grid``: ``qm``
+        is already quantised to encoder increments and ``tau_m`` is the torque
+        :meth:`exchange` applied, so neither needs rounding (see
+        :meth:`~ecat_arm_core.pdo.PdoScaling.round_measurements`; the result is the same)."""
+        n = len(self.drives)
         if not len(qm) == len(vm) == len(tau_m) == len(tau_sensor) == n:
             raise ValueError(f'qm, vm, tau_m and tau_sensor must have {n} values each')
         refresh = self._inputs_fresh
         # One finiteness test for the common case; a non-finite (or overflowing) sum checks
         # value by value.
-        if not math.isfinite(sum(qm) + sum(vm) + sum(tau_m) + sum(tau_sensor)):
+        if math.isfinite(sum(qm) + sum(vm) + sum(tau_m) + sum(tau_sensor)):
+            sampled = self.scaling.round_finite_measurements(qm, vm, tau_m, tau_sensor,
+                                                             on_grid=on_grid)
+        else:
             finite = [math.isfinite(a) and math.isfinite(b) and math.isfinite(c)
                       and math.isfinite(d) for a, b, c, d in zip(qm, vm, tau_m, tau_sensor)]
             for i, ok in enumerate(finite):
                 if not ok and self._on_bus[i]:
                     self.drives[i].fault(FAULT_NON_FINITE_FEEDBACK, 'non-finite feedback')
-            self._diagnostics = None
+            self._invalidate()
+            self._steady = False
             qm, vm, tau_m, tau_sensor = ([x if ok else 0.0 for x, ok in zip(v, finite)]
                                          for v in (qm, vm, tau_m, tau_sensor))
             refresh = [r and ok for r, ok in zip(refresh, finite)]
-        scaling = self.scaling
-        sampled = scaling.round_measurements(qm, vm, tau_m, tau_sensor)
+            sampled = self.scaling.round_measurements(qm, vm, tau_m, tau_sensor)
         if self._inputs is None:
             self._inputs = [[v if r else 0.0 for v, r in zip(field, refresh)]
                             for field in sampled]
@@ -544,6 +567,32 @@ class EthercatBus:
         return txpdo_image(words, scaling.angle_to_counts(position),
                            scaling.angle_to_counts(velocity), scaling.torque_to_counts(torque),
                            scaling.sensor_torque_to_counts(sensor))
+
+    def _invalidate(self) -> None:
+        """Something the diagnostics show may have changed."""
+        self._diagnostics = None
+        self._signature = None
+
+    @property
+    def diagnostics_version(self) -> int:
+        """A counter that grows by one whenever what :meth:`diagnostics` returns changed since
+        the previous read of it (any field of any drive: state, statusword, fault, cause,
+        on_bus, working counter, lost frames, the command counters), and is unchanged
+        otherwise: a caller that kept the diagnostics of version v need not rebuild them while
+        the version reads v. O(1) while the bus is steady; a few microseconds after a cycle
+        that may have changed something."""
+        if self._signature is None:
+            drives = self.drives
+            signature = (
+                tuple([(d.state, d.mode_display, d.fault_code, d.fault_cause) for d in drives]),
+                tuple(self._flags), tuple(self._stop_cause), tuple(self._on_bus),
+                tuple(self._wkc), self.lost_frames, tuple(self._missed), tuple(self._clamped),
+                tuple(self._rejected), tuple(self._watchdog_trips))
+            if signature != self._last_signature:
+                self._diagnostics_version += 1
+                self._last_signature = signature
+            self._signature = signature
+        return self._diagnostics_version
 
     def diagnostics(self) -> list[dict]:
         """Per drive: name, state, statusword, mode_of_operation, fault_code, fault_cause,

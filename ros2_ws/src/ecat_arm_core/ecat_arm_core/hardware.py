@@ -290,6 +290,8 @@ class ArmHardware:
         # The previous cycle's quantised motor and link positions (for the differenced
         # velocities); None at cycle 0, where the arm is at rest.
         self._previous: tuple[list[float], list[float]] | None = None
+        self._commanded = np.zeros(n, dtype=bool)
+        self._commanded_version = -1
         if values['auto_enable']:
             self.bus.enable()
         self._state = self._measure()
@@ -310,19 +312,32 @@ class ArmHardware:
 
     def commanded_joints(self) -> np.ndarray:
         """bool (n,): joints whose command the lock-step waits for (not braked, enabled)."""
-        return np.array([d.torque_enabled and not b
-                         for d, b in zip(self.bus.drives, self._braked_list)])
+        # Drive states change only with the diagnostics: rebuilt when their version moves.
+        version = self.bus.diagnostics_version
+        if version != self._commanded_version:
+            self._commanded = np.array([d.torque_enabled and not b
+                                        for d, b in zip(self.bus.drives, self._braked_list)])
+            self._commanded_version = version
+        return self._commanded.copy()
 
     def braked_joints(self) -> np.ndarray:
         """bool (n,): joints held by their brake for the whole run (``braked_joints``)."""
         return self._braked.copy()
+
+    @property
+    def diagnostics_version(self) -> int:
+        """Grows by one whenever what :meth:`diagnostics` returns changed since the previous
+        read of it, unchanged otherwise (see
+        :attr:`~ecat_arm_core.bus.EthercatBus.diagnostics_version`): build the diagnostics
+        only when it moved."""
+        return self.bus.diagnostics_version
 
     def diagnostics(self) -> list[dict]:
         """Per drive: the bus's diagnostics (name, state, statusword, fault_code, fault_cause,
         working_counter, lost_frames, missed_commands, clamped_commands, ...) plus ``fault``
         (the cause text, empty when healthy) and ``braked`` (held by configuration)."""
         out = self.bus.diagnostics()
-        for entry, braked in zip(out, self._braked.tolist(), strict=True):
+        for entry, braked in zip(out, self._braked_list, strict=True):
             entry['fault'] = entry['fault_cause']
             entry['braked'] = braked
         return out
@@ -347,50 +362,55 @@ class ArmHardware:
         if self._any_braked:
             command_list = [0.0 if b else u for u, b in zip(command_list, braked)]
             fresh_list = [b or r for r, b in zip(fresh_list, braked)]
-        t = self.cycle * self.cycle_time
+        h = self.cycle_time
         bus = self.bus
-        applied = bus.exchange_lists(t, command_list, fresh_list)
-        # The brake is closed in every state but Operation enabled.
-        locked = [d.state is not _OPERATION_ENABLED or b for d, b in zip(bus.drives, braked)]
-        self.world.advance(self.actuator, applied, self.cycle_time, locked)
+        applied = bus.exchange_lists(self.cycle * h, command_list, fresh_list)
+        # The brake is closed in every state but Operation enabled (where a steady bus holds
+        # every drive).
+        if bus.steady:
+            locked = braked if self._any_braked else None
+        else:
+            locked = [d.state is not _OPERATION_ENABLED or b for d, b in zip(bus.drives, braked)]
+        self.world.advance(self.actuator, applied, h, locked)
         self._tau_m = applied
         self.cycle += 1
         self._state = self._measure()
 
     def _measure(self) -> HardwareState:
-        world = self.world
-        actuator = self.actuator
-        n = self.n
         h = self.cycle_time
         step = self._angle_step
-        q_true, _ = world.joint_state_lists()
+        q_true, _ = self.world.joint_state_lists()
         # Encoder quantisation as the PDO scaling does it (rint of increments).
         shift = ROUNDING_SHIFT
         q_link = [((x / step + shift) - shift) * step for x in q_true]
-        qm_true, _, tau_spring, tau_friction = actuator.state_lists()
+        qm_true, _, tau_spring, tau_friction = self.actuator.state_lists()
+        qm_q = [((x / step + shift) - shift) * step for x in qm_true]
         # One row of draws per cycle: n joint torque sensors, then the six F/T channels.
         if not self._noise_rows:
             # Drawn for many cycles at once: the same numbers as one draw per cycle (the
             # generator fills an array in order), a fraction of the cost.
-            self._noise_rows = self._noise_rng.standard_normal((_NOISE_BLOCK, n + 6)).tolist()
+            self._noise_rows = self._noise_rng.standard_normal(
+                (_NOISE_BLOCK, self.n + 6)).tolist()
             self._noise_rows.reverse()
         noise = self._noise_rows.pop()
         sensed = [tau + bias + sigma * z for tau, bias, sigma, z in
                   zip(tau_spring, self._sensor_bias, self._sensor_sigma, noise)]
         # Differencing needs the previous quantised positions; at cycle 0 the arm is at rest.
-        qm_q = [((x / step + shift) - shift) * step for x in qm_true]
         previous_qm, previous_q = (qm_q, q_link) if self._previous is None else self._previous
         self._previous = (qm_q, q_link)
+        # qm_q is on the encoder grid and tau_m is what the bus applied: the bus need not
+        # round them again.
         qm, vm, tau_m, tau = self.bus.feedback_lists(
-            qm_true, [(a - b) / h for a, b in zip(qm_q, previous_qm)], self._tau_m, sensed)
-        wrench, tool_position, contact_force = world.tool_readings_lists()
+            qm_q, [(a - b) / h for a, b in zip(qm_q, previous_qm)], self._tau_m, sensed,
+            on_grid=True)
+        wrench, tool_position, contact_force = self.world.tool_readings_lists()
         # One array for the cycle, the fields (in HardwareState's order) are views of it: one
         # allocation instead of ten.
-        data = np.array([
-            *q_link, *[(a - b) / h for a, b in zip(q_link, previous_q)], *tau, *qm, *vm, *tau_m,
-            *[w + sigma * z for w, sigma, z in zip(wrench, self._ft_sigma, noise[n:])],
-            *tool_position, *tau_friction, *contact_force])
-        return HardwareState(self.cycle * h, *[data[cut] for cut in self._state_layout])
+        data = np.array(
+            q_link + [(a - b) / h for a, b in zip(q_link, previous_q)] + tau + qm + vm + tau_m
+            + [w + sigma * z for w, sigma, z in zip(wrench, self._ft_sigma, noise[self.n:])]
+            + tool_position + tau_friction + contact_force)
+        return HardwareState(self.cycle * h, *map(data.__getitem__, self._state_layout))
 
     def close(self) -> None:
         """Release the physics client."""

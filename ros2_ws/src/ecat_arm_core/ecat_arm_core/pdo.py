@@ -140,9 +140,11 @@ class PdoScaling:
         #: Torque (step, low, high) per drive as plain floats (Nm), for the list forms.
         self.torque_fields = tuple(zip(self._torque_step.tolist(), self._torque_low.tolist(),
                                         self._torque_high.tolist(), strict=True))
-        self._torque_steps = tuple(self._torque_step.tolist())
+        #: The torque step per drive (Nm) and the torque range (Nm) inside which no drive's
+        #: int16 saturates, as plain floats, for the list forms.
+        self.torque_steps = tuple(self._torque_step.tolist())
+        self.torque_in_range = (float(np.max(self._torque_low)), float(np.min(self._torque_high)))
         # Input ranges that cannot saturate, for the list forms' fast path.
-        self._torque_in_range = (float(np.max(self._torque_low)), float(np.min(self._torque_high)))
         self._angle_in_range = (self._angle_low, self._angle_high)
         self._sensor_in_range = (self._sensor_low, self._sensor_high)
 
@@ -191,15 +193,15 @@ class PdoScaling:
 
     def torque_to_counts(self, torque_nm: Sequence[float]) -> list[float]:
         """:meth:`encode_torque` on a list; the counts are integral floats."""
-        if _inside(torque_nm, self._torque_in_range):
+        if _inside(torque_nm, self.torque_in_range):
             shift = ROUNDING_SHIFT
-            return [(x / step + shift) - shift for x, step in zip(torque_nm, self._torque_steps)]
+            return [(x / step + shift) - shift for x, step in zip(torque_nm, self.torque_steps)]
         return [_saturated_count(x, step, low, high)
                 for x, (step, low, high) in zip(torque_nm, self.torque_fields, strict=True)]
 
     def counts_to_torque(self, permille: Sequence[float]) -> list[float]:
         """:meth:`decode_torque` on a list."""
-        return [k * step for k, step in zip(permille, self._torque_steps, strict=True)]
+        return [k * step for k, step in zip(permille, self.torque_steps, strict=True)]
 
     def angle_to_counts(self, angle: Sequence[float]) -> list[float]:
         """:meth:`encode_angle` on a list; the counts are integral floats."""
@@ -233,10 +235,10 @@ class PdoScaling:
 
     def round_torque(self, torque_nm: Sequence[float]) -> list[float]:
         """``counts_to_torque(torque_to_counts(torque_nm))``."""
-        if _inside(torque_nm, self._torque_in_range):
+        if _inside(torque_nm, self.torque_in_range):
             shift = ROUNDING_SHIFT
             return [((x / step + shift) - shift) * step
-                    for x, step in zip(torque_nm, self._torque_steps)]
+                    for x, step in zip(torque_nm, self.torque_steps)]
         return self.counts_to_torque(self.torque_to_counts(torque_nm))
 
     def round_angle(self, angle: Sequence[float]) -> list[float]:
@@ -254,27 +256,49 @@ class PdoScaling:
         return self.counts_to_sensor_torque(self.sensor_torque_to_counts(torque_nm))
 
     def round_measurements(self, position: Sequence[float], velocity: Sequence[float],
-                           torque_nm: Sequence[float], sensor_nm: Sequence[float]
+                           torque_nm: Sequence[float], sensor_nm: Sequence[float], *,
+                           on_grid: bool = False
                            ) -> tuple[list[float], list[float], list[float], list[float]]:
         """The four TxPDO measurements rounded as the process data carries them: ``round_angle``
         of position and velocity, ``round_torque``, ``round_sensor_torque`` (one call, one
-        range check, for the bus's per-cycle feedback)."""
+        range check, for the bus's per-cycle feedback).
+
+        ``on_grid``: ``position`` and ``torque_nm`` already are process-data values (multiples
+        of the steps, e.g. a quantised encoder and the torque the bus applied), so they are
+        returned unchanged (as lists): rounding is the identity on such values
+        (``rint(k * step / step) = k`` for every ``|k| < 2**51``), and skipping it saves two
+        passes. Out-of-range values still saturate.
+        """
+        if not math.isfinite(sum(position) + sum(velocity) + sum(torque_nm) + sum(sensor_nm)):
+            return (self.round_angle(position), self.round_angle(velocity),
+                    self.round_torque(torque_nm), self.round_sensor_torque(sensor_nm))
+        return self.round_finite_measurements(position, velocity, torque_nm, sensor_nm,
+                                              on_grid=on_grid)
+
+    def round_finite_measurements(self, position: Sequence[float], velocity: Sequence[float],
+                                  torque_nm: Sequence[float], sensor_nm: Sequence[float], *,
+                                  on_grid: bool = False
+                                  ) -> tuple[list[float], list[float], list[float], list[float]]:
+        """:meth:`round_measurements` of values the caller has checked to be finite (the bus
+        does, to fault a drive on a non-finite one)."""
         low, high = self._angle_in_range
-        t_low, t_high = self._torque_in_range
+        t_low, t_high = self.torque_in_range
         s_low, s_high = self._sensor_in_range
-        if not (math.isfinite(sum(position) + sum(velocity) + sum(torque_nm) + sum(sensor_nm))
-                and low <= min(position) and max(position) <= high
+        if not (low <= min(position) and max(position) <= high
                 and low <= min(velocity) and max(velocity) <= high
                 and t_low <= min(torque_nm) and max(torque_nm) <= t_high
                 and s_low <= min(sensor_nm) and max(sensor_nm) <= s_high):
             return (self.round_angle(position), self.round_angle(velocity),
                     self.round_torque(torque_nm), self.round_sensor_torque(sensor_nm))
         shift, step, resolution = ROUNDING_SHIFT, self._angle_step, self.torque_sensor_resolution
-        return ([((x / step + shift) - shift) * step for x in position],
-                [((x / step + shift) - shift) * step for x in velocity],
+        velocity_rounded = [((x / step + shift) - shift) * step for x in velocity]
+        sensor_rounded = [((x / resolution + shift) - shift) * resolution for x in sensor_nm]
+        if on_grid:
+            return list(position), velocity_rounded, list(torque_nm), sensor_rounded
+        return ([((x / step + shift) - shift) * step for x in position], velocity_rounded,
                 [((x / t_step + shift) - shift) * t_step
-                 for x, t_step in zip(torque_nm, self._torque_steps)],
-                [((x / resolution + shift) - shift) * resolution for x in sensor_nm])
+                 for x, t_step in zip(torque_nm, self.torque_steps)],
+                sensor_rounded)
 
 
 #: Adding and subtracting 1.5 * 2**52 rounds a double of magnitude below 2**51 to the nearest

@@ -287,6 +287,7 @@ class ArmHardware:
         # friction, contact_force.
         ends = np.cumsum([0, n, n, n, n, n, n, 6, 3, n, 3]).tolist()
         self._state_layout = tuple(slice(a, b) for a, b in zip(ends[:-1], ends[1:]))
+        self._state_size = ends[-1]
         # The previous cycle's quantised motor and link positions (for the differenced
         # velocities); None at cycle 0, where the arm is at rest.
         self._previous: tuple[list[float], list[float]] | None = None
@@ -406,11 +407,15 @@ class ArmHardware:
         wrench, tool_position, contact_force = self.world.tool_readings_lists()
         # One array for the cycle, the fields (in HardwareState's order) are views of it: one
         # allocation instead of ten.
-        data = np.array(
-            q_link + [(a - b) / h for a, b in zip(q_link, previous_q)] + tau + qm + vm + tau_m
-            + [w + sigma * z for w, sigma, z in zip(wrench, self._ft_sigma, noise[self.n:])]
-            + tool_position + tau_friction + contact_force)
-        return HardwareState(self.cycle * h, *map(data.__getitem__, self._state_layout))
+        data = np.fromiter([
+            *q_link, *[(a - b) / h for a, b in zip(q_link, previous_q)], *tau, *qm, *vm, *tau_m,
+            *[w + sigma * z for w, sigma, z in zip(wrench, self._ft_sigma, noise[self.n:])],
+            *tool_position, *tau_friction, *contact_force], float, self._state_size)
+        at_q, at_dq, at_tau, at_qm, at_vm, at_tau_m, at_wrench, at_tool, at_friction, \
+            at_force = self._state_layout
+        return HardwareState(self.cycle * h, data[at_q], data[at_dq], data[at_tau], data[at_qm],
+                             data[at_vm], data[at_tau_m], data[at_wrench], data[at_tool],
+                             data[at_friction], data[at_force])
 
     def close(self) -> None:
         """Release the physics client."""

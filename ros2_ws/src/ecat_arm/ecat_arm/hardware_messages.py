@@ -24,6 +24,7 @@ MOTOR_STATES = '/motor_states'
 WRENCH = '/ft_sensor/wrench'
 TRUE_FRICTION = '/hardware/true_friction'
 DIAGNOSTICS = '/diagnostics'
+RECORDER_PROGRESS = '/recorder/progress'  # rosgraph_msgs/Clock: how far the bag is written
 TOPIC_TYPES = {
     CLOCK: 'rosgraph_msgs/msg/Clock',
     JOINT_STATES: 'sensor_msgs/msg/JointState',
@@ -36,6 +37,12 @@ CONTACT_NAMES = ('contact_force_x', 'contact_force_y', 'contact_force_z')
 _CLOCK = struct.Struct('<4siI')
 _CDR_LE = b'\x00\x01\x00\x00'
 _SIX = struct.Struct('<6d')
+
+
+def clock_stamp_ns(data: bytes) -> int:
+    """The time in a serialized rosgraph_msgs/Clock (little-endian CDR, as on this graph)."""
+    _, sec, nsec = _CLOCK.unpack_from(data)
+    return sec * 1_000_000_000 + nsec
 
 
 def wrench_codec(frame_id: str) -> StampedDoublesCodec:

@@ -13,9 +13,13 @@ Each bus cycle k the node publishes ``/clock`` (t_k), ``/joint_states``, ``/moto
   deadline misses and the state-to-command latency, as an EtherCAT master does.
 
 Before cycle 0 the node waits until the nodes in ``wait_for_nodes`` are up and matched, so no
-message of the run is lost. ``/diagnostics`` reports every drive (CiA 402 state, statusword,
-fault cause, working counter, lost frames, clamped commands) every ``diagnostics_period`` and at
-once on a drive state change. Services ``~/enable``, ``~/disable``, ``~/reset_faults``.
+message of the run is lost; when the recorder is one of them, lock-step also holds the bus while
+the recorder's ``/recorder/progress`` lags more than ``recorder_max_lag`` behind (a recorder
+that falls behind makes the run slower, not lossy), and stops waiting for a recorder that has
+reported nothing for ``lockstep_max_misses`` x ``lockstep_timeout``. ``/diagnostics`` reports
+every drive (CiA 402 state, statusword, fault cause, working counter, lost frames, clamped
+commands) every ``diagnostics_period`` and at once on a drive state change. Services
+``~/enable``, ``~/disable``, ``~/reset_faults``.
 """
 from __future__ import annotations
 
@@ -42,11 +46,13 @@ from ecat_arm.hardware_messages import (
     DIAGNOSTICS,
     JOINT_STATES,
     MOTOR_STATES,
+    RECORDER_PROGRESS,
     TOPIC_TYPES,
     TRUE_FRICTION,
     WRENCH,
     DiagnosticsSchedule,
     HardwareEncoder,
+    clock_stamp_ns,
     diagnostics_message,
 )
 from ecat_arm.joint_state_codec import JointStateCodec, LayoutMismatch
@@ -69,6 +75,10 @@ NODE_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('startup_settle', 0.5, 'once the graph is matched to the hardware, wait this '
               'long (s) for the other nodes to match each other (the recorder above all)',
               0.0, 30.0, read_only=True),
+    ParamSpec('recorder_max_lag', 0.5, 'lock-step with the recorder in wait_for_nodes: hold the '
+              'bus while the recorder has written up to less than t_k minus this (s, simulated; '
+              'keep it below the recorder queue depth x h); 0: never wait', 0.0, 60.0,
+              read_only=True),
     ParamSpec('diagnostics_period', 0.1, 'simulated time between /diagnostics messages (s)',
               0.001, 10.0),
     ParamSpec('stats_file', '', 'write cycle count, wall time, lost frames, deadline misses '
@@ -123,6 +133,14 @@ class HardwareNode(Node):
         self._expected = (np.array([f'{j}_torque_servo' in expected for j in names])
                           if self._servo_listed else self._commanded.copy())
         self._gone = np.zeros(n, dtype=bool)
+        lag = float(p['recorder_max_lag'])
+        self._recorder_lag_ns = int(round(lag * 1e9)) if (
+            lag > 0.0 and not self._realtime and 'recorder' in expected) else None
+        self._recorder_t = -1            # stamp the recorder has written up to (-1: nothing)
+        self._held_since: float | None = None  # wall time the bus has been held for it
+        if self._recorder_lag_ns is not None:
+            self.create_subscription(Clock, RECORDER_PROGRESS, self._on_recorder_progress,
+                                     STATE_QOS, raw=True)
         self._waited: list[bool] = [False] * n
         self._outstanding = 0
         self._t_ns = 0
@@ -190,13 +208,17 @@ class HardwareNode(Node):
             for topic, _types in topics:
                 needed[topic] = needed.get(topic, 0) + 1
         for pub in (*self._state_pubs, self._pub_diag):
-            want = needed.get(pub.topic_name, 0)
+            # Every reader the graph knows of, not only one per node: a node may read a topic
+            # twice (the recorder: /clock for its time source and for the bag).
+            want = max(needed.get(pub.topic_name, 0), self.count_subscribers(pub.topic_name))
             if pub.get_subscription_count() < want:
                 return f'{pub.topic_name}: {pub.get_subscription_count()}/{want} matched'
         for i, sub in enumerate(self._cmd_subs):
             if self._expected[i] and f'{self._joint_names[i]}_torque_servo' in expected:
                 if sub.get_publisher_count() < 1:
                     return f'{sub.topic_name}: no publisher'
+        if self._recorder_lag_ns is not None and self._recorder_t < 0:
+            return 'recorder: its readers have not matched every publisher yet'
         return ''
 
     def _begin(self) -> None:
@@ -264,9 +286,23 @@ class HardwareNode(Node):
             self.dropped_warnings += 1
             self.get_logger().warning(text)
 
+    def _recorder_behind(self) -> bool:
+        lag = self._recorder_lag_ns
+        return lag is not None and self._t_ns - self._recorder_t > lag
+
+    def _on_recorder_progress(self, data: bytes) -> None:
+        self._recorder_t = clock_stamp_ns(data)
+        if self._held_since is not None and not self._recorder_behind():
+            self._held_since = None
+            self._advance()
+
     def _advance(self) -> None:
         hw = self._hw
         assert hw is not None
+        if self._recorder_behind():
+            if self._held_since is None:
+                self._held_since = time.monotonic()  # resumed by the recorder's progress
+            return
         hw.step(self._cmd, self._received)
         self._commanded = hw.commanded_joints()
         if not self._servo_listed:
@@ -281,6 +317,17 @@ class HardwareNode(Node):
         """Runs every millisecond: free-runs the plant while no drive is waited for (all braked
         or faulted), and counts a frame lost when its commands are overdue."""
         if self.finished.done() or not self._started:
+            return
+        if self._held_since is not None:
+            limit = float(self.params.values['lockstep_timeout']) * int(
+                self.params.values['lockstep_max_misses'])
+            if time.monotonic() - self._held_since > limit:
+                self.get_logger().error(
+                    f'the recorder has reported no progress for {limit:g} s: no longer waiting '
+                    'for it (its bag may miss messages)')
+                self._recorder_lag_ns = None
+                self._held_since = None
+                self._advance()
             return
         need = self._expected & ~self._gone
         if not np.any(need):

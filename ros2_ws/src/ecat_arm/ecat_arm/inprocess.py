@@ -38,7 +38,7 @@ from ecat_arm_core.control.servo import TorqueServo
 from ecat_arm_core.hardware import HARDWARE_PARAMETERS, ArmHardware
 
 _PLANT = frozenset(s.name for s in HARDWARE_PARAMETERS)
-QOS = {'history': 'keep_last', 'depth': 100, 'reliability': 'reliable', 'durability': 'volatile'}
+QOS = {'history': 'keep_last', 'depth': 1000, 'reliability': 'reliable', 'durability': 'volatile'}
 
 
 @dataclass

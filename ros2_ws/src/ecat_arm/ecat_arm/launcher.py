@@ -6,10 +6,9 @@ have to write is derived here — the hardware waits for every other node of the
 learn the bus cycle and whether to wait for a desired-torque source, the recorder gets the bag
 directory, the experiment, every node's resolved parameters and the git revision.
 
-The graph then runs **composed** (one child process, every node but the recorder on one
-:class:`~ecat_arm.lean_executor.LeanExecutor`, and the recorder in a process of its own, so
-writing the bag runs on the other core instead of inside the 1 kHz loop) or with **one process
-per node**. The launcher
+The graph then runs **composed** (one child process, every node on one
+:class:`~ecat_arm.lean_executor.LeanExecutor`; the recorder's writer thread does the writing)
+or with **one process per node**. The launcher
 supervises the children: the run ends when the hardware finishes its duration (exit 0) or on
 Ctrl-C; when the hardware or the recorder dies, everything is stopped and the run fails (exit
 1, naming the node); when a servo, impedance or reference node dies the arm is kept safe by the
@@ -176,7 +175,7 @@ class Supervisor:
         self.failed: list[str] = []
         self._tmp = tempfile.TemporaryDirectory(prefix='ecat_arm_run_')
         self.params_file = Path(self._tmp.name) / 'parameters.yaml'
-        if processes or 'recorder' in plan.nodes:
+        if processes:
             # Across processes the other nodes match each other (and the recorder) later
             # than they match the hardware: settle longer before cycle 0, lose nothing.
             plan.params['hardware']['startup_settle'] = max(
@@ -190,11 +189,8 @@ class Supervisor:
             for node in order:
                 self.children[node] = _spawn(_node_command(node, self.params_file), self.env)
         else:
-            if 'recorder' in self.plan.nodes:
-                self.children['recorder'] = _spawn(_node_command('recorder', self.params_file),
-                                                   self.env)
             cmd = [sys.executable, '-m', 'ecat_arm.composition', str(self.params_file),
-                   *[n for n in self.plan.nodes if n != 'recorder']]
+                   *self.plan.nodes]
             self.children['composed graph'] = _spawn(cmd, self.env)
 
     def wait(self) -> int:

@@ -22,8 +22,9 @@ from rclpy.signals import SignalHandlerOptions
 from ecat_arm.environment import apply_defaults
 from ecat_arm.lean_executor import LeanExecutor
 
-# Lossless in lock-step: reliable, deep enough that a slow reader never drops a cycle.
-STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+# Lossless in lock-step: reliable, and a second of cycles deep, so that a reader in another
+# process (the recorder) that falls behind for a while still gets every sample re-sent.
+STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
 

@@ -11,6 +11,11 @@ publishers offer (``get_publishers_info_by_topic``), and writes the messages:
 - publish time = the message's own stamp (the first 8 bytes after the 4-byte CDR header for
   types that start with a Header or a Time), else the log time.
 
+Every ``progress_period`` of simulated time the writer thread publishes ``/recorder/progress``
+(rosgraph_msgs/Clock): the receive time of the last message it has written. The lock-step
+hardware holds the bus while that lags too far behind (``recorder_max_lag``), so a recorder in
+a process of its own that falls behind (a loaded machine) makes the run slower, never lossy.
+
 The experiment definition, every node's resolved parameters and the git revision go into the
 bag at start (metadata record and attachments, see :meth:`Rosbag2McapWriter.add_run_info`).
 Chunks are flushed every ``flush_period`` s, so a killed recorder loses at most that much. On
@@ -28,12 +33,16 @@ import threading
 import time
 from typing import Any
 
+from rclpy.clock import Clock as RosClock
+from rclpy.clock_type import ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
+from rosgraph_msgs.msg import Clock
 
 from ecat_arm.bag.interfaces import split_type_name, starts_with_stamp
 from ecat_arm.bag.writer import BagWriteError, Rosbag2McapWriter
+from ecat_arm.hardware_messages import RECORDER_PROGRESS
 from ecat_arm.node_runtime import run_node
 from ecat_arm.parameter_binding import ParameterBinding
 from ecat_arm_core.parameters import ParamSpec, joint_names
@@ -63,6 +72,9 @@ PARAMETERS: tuple[ParamSpec, ...] = (
               'unwritten (what a killed recorder can lose)', low=0.05, high=60.0, read_only=True),
     ParamSpec('queue_depth', 1000, 'subscription history depth (keep last)', low=1, high=100000,
               read_only=True),
+    ParamSpec('progress_period', 0.05, 'simulated time (s) between /recorder/progress messages '
+              '(how far the bag is written; the lock-step hardware waits on it); 0: none',
+              low=0.0, high=10.0, read_only=True),
     ParamSpec('experiment', '', 'experiment definition (YAML text) stored in the bag',
               read_only=True),
     ParamSpec('run_parameters', '', "every node's resolved parameters (YAML text) stored in "
@@ -147,10 +159,17 @@ class RecorderNode(Node):
                 self._subscribe(_Topic(name, type_name))
         self._running = True
         self._closed = False
+        self._progress_ns = int(round(float(values['progress_period']) * 1e9))
+        self._progress = self.create_publisher(Clock, RECORDER_PROGRESS, 10)
         self._wake = self.create_guard_condition(lambda: None)
         self._thread = threading.Thread(target=self._write_loop, name='bag-writer', daemon=True)
         self._thread.start()
         self.create_timer(_DISCOVERY_PERIOD, self._discover)
+        self._matched = False
+        self._written_ns = -1  # receive time of the last message written
+        if self._progress_ns:
+            self.create_timer(0.05, self._tick_progress,
+                              clock=RosClock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f'recording {len(wanted)} topics to {self._writer.bag_dir}')
 
     @property
@@ -209,6 +228,8 @@ class RecorderNode(Node):
     def _write_loop(self) -> None:
         queue = self._queue
         writer = self._writer
+        period = self._progress_ns
+        next_progress = 0
         while True:
             try:
                 topic, data, log_ns = queue.popleft()
@@ -233,11 +254,39 @@ class RecorderNode(Node):
                     sec, nsec = struct.unpack_from(order + 'iI', data, 4)
                     publish_ns = sec * 1_000_000_000 + nsec
                 writer.write(topic.channel, data, log_ns, publish_ns, exact=True)  # from DDS
+                self._written_ns = log_ns
+                if period and log_ns >= next_progress and self._matched:
+                    next_progress = log_ns + period
+                    self._report_progress(log_ns)
             except BagWriteError as exc:
                 self._fail(exc)
                 return
             except ValueError as exc:  # a malformed message: keep recording the others
                 self.get_logger().error(f'{topic.name}: message not recorded: {exc}')
+
+    def _tick_progress(self) -> None:
+        """Progress on the wall clock, 20 times a second: none until every subscription has
+        matched every publisher the graph knows on its topic (the hardware starts cycle 0 only
+        then, so no reader that has not matched its writer yet misses a message), then what
+        is written so far (also when nothing new arrives, e.g. while the bus is held)."""
+        if not self._matched:
+            if self._untyped:
+                return
+            for topic in self._topics.values():
+                sub = topic.subscription
+                if sub is not None and sub.get_publisher_count() < self.count_publishers(
+                        topic.name):
+                    return
+            self._matched = True
+        self._report_progress(max(self._written_ns, 0))
+
+    def _report_progress(self, log_ns: int) -> None:
+        msg = Clock()
+        msg.clock.sec, msg.clock.nanosec = divmod(log_ns, 1_000_000_000)
+        try:
+            self._progress.publish(msg)
+        except Exception:  # rclpy's RCLError: the context is shutting down, nobody waits now
+            pass
 
     def _fail(self, exc: BagWriteError) -> None:
         self.get_logger().error(str(exc))

@@ -161,7 +161,6 @@ class RecorderNode(Node):
         self._closed = False
         self._progress_ns = int(round(float(values['progress_period']) * 1e9))
         self._progress = self.create_publisher(Clock, RECORDER_PROGRESS, 10)
-        self._wake = self.create_guard_condition(lambda: None)
         self._thread = threading.Thread(target=self._write_loop, name='bag-writer', daemon=True)
         self._thread.start()
         self.create_timer(_DISCOVERY_PERIOD, self._discover)
@@ -293,8 +292,7 @@ class RecorderNode(Node):
         self._running = False
         self._queue.clear()
         if not self.finished.done():
-            self.finished.set_result(1)
-        self._wake.trigger()
+            self.finished.set_result(1)  # the spin loop looks at it at least every 50 ms
 
     # -- closing -------------------------------------------------------------------------------
 

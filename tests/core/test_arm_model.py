@@ -133,6 +133,9 @@ def test_state_matches_the_single_quantities_and_survives_the_next_call(model):
         assert np.allclose(state.mass_matrix, d, rtol=0.0, atol=1e-12)
         assert np.allclose(state.nonlinear, model.inverse_dynamics(q, v, np.zeros(7)),
                            rtol=0.0, atol=1e-10)
+        shared = model.state(q, v, copy=False)  # views of the model's data, read at once
+        assert np.array_equal(shared.mass_matrix, state.mass_matrix)
+        assert np.array_equal(shared.nonlinear, state.nonlinear)
 
 
 def test_quaternion_xyzw_equals_pinocchio_on_every_branch():

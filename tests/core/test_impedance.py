@@ -157,6 +157,7 @@ def _straightforward_torque(ctl, model, q, v, p_r, r_r, twist, accel, posture):
     (range(7), ALL_AXES, (300.0, 200.0, 250.0, 10.0, 12.0, 8.0)),
     ((1, 3, 5), ('x', 'z', 'ry'), None),
     ((0, 1, 3, 5), ('x', 'z', 'ry'), None),
+    (range(7), ('x', 'y', 'z'), None),
 ])
 def test_torque_equals_eqs_25_26_term_by_term_at_random_states(active, axes, damping):
     model = ArmModel(tool_offset=TOOL, tool_mass=0.3, tool_com=(0.0, 0.0, 0.075),

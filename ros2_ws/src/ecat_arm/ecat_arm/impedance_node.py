@@ -80,6 +80,7 @@ class ImpedanceCycle:
         self.q0 = np.zeros(len(JOINTS))
         self.t0_ns = 0
         self.active_names = [JOINTS[i] for i in self.controller.active]
+        self._all_joints = len(self.active_names) == len(JOINTS)
         self._feedforward = bool(self.values['velocity_feedforward'])
         self._desired_codec = JointStateCodec(self.active_names, with_position=False)
         self._zero_velocity = (0.0,) * len(self.active_names)
@@ -140,14 +141,13 @@ class ImpedanceCycle:
         assert self.origin is not None
         start = time.perf_counter()
         controller = self.controller
-        stiffness_z = float(controller.gains.stiffness[2])
         position_ref, twist_ref, accel_ref = self.task.reference(
-            (t_ns - self.t0_ns) * 1e-9, self.origin, stiffness_z)
-        state = controller.model.state(q, v)
+            (t_ns - self.t0_ns) * 1e-9, self.origin, float(controller.gains.stiffness[2]))
+        state = controller.model.state(q, v, copy=False)  # used up before the next one
         tau = controller.torque(q, v, position_ref, self.rotation0, twist_ref, accel_ref, state)
         self.compute_us.append((time.perf_counter() - start) * 1e6)
         # Plain floats from here: the codecs and the demand take them faster than numpy.
-        effort = tau.take(controller.active).tolist()
+        effort = (tau if self._all_joints else tau.take(controller.active)).tolist()
         velocity = (controller.velocity_reference.tolist() if self._feedforward
                     else self._zero_velocity)
         sec, nsec = divmod(t_ns, 1_000_000_000)

@@ -154,11 +154,12 @@ class ArmModel:
         return pin.computeCoriolisMatrix(self.model, self.data, self._check(q),
                                          self._check(v)).copy()
 
-    def state(self, q: np.ndarray, v: np.ndarray) -> KinematicState:
+    def state(self, q: np.ndarray, v: np.ndarray, *, copy: bool = True) -> KinematicState:
         """Pose, J, J'q', D and C q' + g at (q, v) from one pass of Pinocchio's algorithms.
 
-        Every array is the caller's own: none is a view into ``data``, so a kept state survives
-        the next call."""
+        Every array is the caller's own, so a kept state survives the next call — unless
+        ``copy`` is False: then ``mass_matrix`` and ``nonlinear`` are views of the model's data,
+        valid only until its next computation (for a caller that uses the state at once)."""
         q, v = self._check(q), self._check(v)
         model, data, tool = self.model, self.data, self.tool_id
         # Kinematics with q'' = 0, J, D (the binding fills both triangles), C q' + g.
@@ -170,8 +171,8 @@ class ArmModel:
             pose[:3, :3],
             pin.getFrameJacobian(model, data, tool, LWA),  # returned by value
             pin.getFrameClassicalAcceleration(model, data, tool, LWA).vector.copy(),
-            data.M.copy(),
-            data.nle.copy())
+            data.M.copy() if copy else data.M,
+            data.nle.copy() if copy else data.nle)
 
 
 def quaternion_xyzw(rotation: np.ndarray) -> list[float]:

@@ -179,21 +179,19 @@ class CartesianImpedance:
         if state is None:
             state = self.model.state(q, v)
         # Rows S and columns A; the selections are skipped when they keep everything.
+        j = state.jacobian if self._all_joints and self._all_axes else state.jacobian[self._ix_sa]
         if self._all_joints:
-            j, d_aa, v_a, q_a, nonlinear_a = (state.jacobian, state.mass_matrix, v, q,
-                                               state.nonlinear)
+            d_aa, v_a, nonlinear_a = state.mass_matrix, v, state.nonlinear
         else:
             a = self.active
-            j = state.jacobian.take(a, 1)
             d_aa = state.mass_matrix[self._ix_aa]
-            v_a, q_a, nonlinear_a = v.take(a), q.take(a), state.nonlinear.take(a)
+            v_a, nonlinear_a = v.take(a), state.nonlinear.take(a)
         error = np.concatenate((position_ref - state.position,
                                 pin.log3(rotation_ref.dot(state.rotation.T))))
         if self._all_axes:
             twist_s, accel_s, jdv_s = twist_ref, accel_ref, state.jacobian_dot_v
         else:
             s = self.axes
-            j = j.take(s, 0)
             error = error.take(s)
             twist_s, accel_s, jdv_s = (twist_ref.take(s), accel_ref.take(s),
                                        state.jacobian_dot_v.take(s))
@@ -218,6 +216,7 @@ class CartesianImpedance:
         task_accel = accel_s - jdv_s
         tau_a = nonlinear_a
         if self._nullspace:
+            q_a = q if self._all_joints else q.take(self.active)
             tau_0 = (self._k_ns * (self.posture - q_a)
                      - self._d_ns_gain * np.sqrt(d_aa.diagonal()) * v_a)
             # (I - J^T J^#T) tau_0 with J^#T tau_0 = Lambda (D^-1 J^T)^T tau_0.

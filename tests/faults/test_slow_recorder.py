@@ -15,9 +15,9 @@ from __future__ import annotations
 import time
 
 import pytest
+from rcl_interfaces.msg import Log
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rcl_interfaces.msg import Log
 from rosgraph_msgs.msg import Clock
 
 from ecat_arm.hardware_messages import RECORDER_PROGRESS
@@ -92,8 +92,8 @@ def test_the_bus_runs_only_as_far_ahead_of_the_recorder_as_the_lag_allows(rclpy_
         started = time.monotonic()
         g.spin_until(lambda: g.hardware.finished.done())
         assert time.monotonic() - started >= 0.45
+        g.spin(0.2)  # the last states and the log still in flight
         assert g.clock_ns == 1_200_000_000
-        g.spin(0.1)
         assert len(g.errors) == 1 and 'recorder' in g.errors[0]
     finally:
         g.executor.shutdown()

@@ -1,4 +1,5 @@
-"""Composed graph: every node of a run in one process, on one LeanExecutor.
+"""Composed graph: every node of a run in one process, on one executor (see
+:func:`ecat_arm.node_runtime.make_executor`).
 
 ``python -m ecat_arm.composition PARAMS_FILE NODE...`` creates the nodes with the parameters of
 PARAMS_FILE (a ROS parameter file keyed by node name, as the launcher writes it), spins them
@@ -19,8 +20,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from ecat_arm import graph
 from ecat_arm.environment import apply_defaults
-from ecat_arm.lean_executor import LeanExecutor
-from ecat_arm.node_runtime import StopRequest, spin_until_stopped
+from ecat_arm.node_runtime import StopRequest, make_executor, spin_until_stopped
 from ecat_arm_core.config import ConfigError, load_param_file
 
 DRAIN_TIME = 0.3
@@ -64,9 +64,10 @@ def main(argv: list[str] | None = None) -> int:
     code = 0
     context = rclpy.Context()
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)  # see run_node
-    executor = LeanExecutor(context=context)
     created: dict[str, Any] = {}
+    executor = None
     try:
+        executor = make_executor(context)
         created = build(argv[1:], params, context)
         for node in created.values():
             executor.add_node(node)
@@ -90,7 +91,8 @@ def main(argv: list[str] | None = None) -> int:
             if close is not None:
                 close()
             node.destroy_node()
-        executor.shutdown()
+        if executor is not None:
+            executor.shutdown()
         stop.restore()
         if context.ok():
             rclpy.shutdown(context=context)

@@ -94,6 +94,17 @@ class DiagnosticsSchedule:
         self.period_ns = int(round(period * 1e9))
         self._last_ns: int | None = None
         self._last_states: tuple = ()
+        self._version: int | None = None
+        self._drives: list[dict] = []
+
+    def poll(self, t_ns: int, hardware: Any) -> list[dict] | None:
+        """The drives' diagnostics of an :class:`~ecat_arm_core.hardware.ArmHardware` when a
+        message is due, else None; they are rebuilt only when its ``diagnostics_version``
+        moved (every cycle would cost more than the rest of the bus exchange)."""
+        version = hardware.diagnostics_version
+        if version != self._version:
+            self._drives, self._version = hardware.diagnostics(), version
+        return self._drives if self.due(t_ns, self._drives) else None
 
     def due(self, t_ns: int, drives: Sequence[dict]) -> bool:
         states = tuple(d.get('state') for d in drives)

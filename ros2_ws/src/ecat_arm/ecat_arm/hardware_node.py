@@ -380,8 +380,8 @@ class HardwareNode(Node):
         """On a drive state change at once, else every diagnostics_period."""
         hw = self._hw
         assert hw is not None
-        drives = hw.diagnostics()
-        if not self._diag_schedule.due(t_ns, drives):
+        drives = self._diag_schedule.poll(t_ns, hw)
+        if drives is None:
             return
         bus = {'mode': 'real-time' if self._realtime else 'lock-step', 'cycle': hw.cycle,
                'lockstep_timeouts': self.lockstep_timeouts,

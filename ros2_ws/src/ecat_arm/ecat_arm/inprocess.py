@@ -141,8 +141,8 @@ def simulate(plan: RunPlan, *, progress: bool = False, record: bool = True) -> I
             if write is not None:
                 for topic, data in encoder.cycle(t_ns, state):
                     write(channels[topic], data, t_ns, t_ns)
-                drives = hw.diagnostics()
-                if schedule.due(t_ns, drives):
+                drives = schedule.poll(t_ns, hw)
+                if drives is not None:
                     bus = {'mode': 'in-process', 'cycle': hw.cycle, 'lockstep_timeouts': 0,
                            'deadline_misses': 0}
                     write(channels[DIAGNOSTICS], diagnostics_message(t_ns, drives, bus),

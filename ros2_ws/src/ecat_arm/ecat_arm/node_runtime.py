@@ -1,7 +1,7 @@
 """What every ecat_arm node process shares: QoS of the graph's topics and the ``main`` loop.
 
 ``run_node`` is the body of each node's ``main(args)``, as in demo_nodes_py: initialise rclpy
-with the node's arguments, spin on the project's :class:`LeanExecutor` until the node says it is
+with the node's arguments, spin on the executor of :func:`make_executor` until the node says it is
 finished (``node.finished``, a Future) or the process is stopped, and exit cleanly on Ctrl-C,
 SIGTERM and external shutdown. A bad parameter or config found at start-up is one line on stderr
 and exit code 2, never a traceback.
@@ -9,13 +9,14 @@ and exit code 2, never a traceback.
 from __future__ import annotations
 
 import gc
+import os
 import signal
 import sys
 from collections.abc import Callable
 from typing import Any
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
@@ -49,7 +50,29 @@ class StopRequest:
             signal.signal(sig, handler)
 
 
-def spin_until_stopped(executor: LeanExecutor, stop: StopRequest, finished: Any = None) -> None:
+EXECUTORS = ('events', 'lean')
+
+
+def make_executor(context: Any = None) -> Executor:
+    """The executor named by ``ECAT_ARM_EXECUTOR`` (default ``events``).
+
+    ``events``: rclpy's experimental EventsExecutor (C++, woken per middleware event). On this
+    graph it runs the 1 kHz lock-step cycle faster than any Python executor; it supports
+    subscriptions, timers, services, clients and QoS events but not guard conditions (no node
+    of the project uses one), and it is spun with ``spin_once(timeout)`` only, so the
+    StopRequest flag is seen between events (its ``spin()`` would not return to Python for
+    SIGINT/SIGTERM). ``lean``: :class:`LeanExecutor`, the pure-rclpy fallback.
+    """
+    name = os.environ.get('ECAT_ARM_EXECUTOR', 'events')
+    if name == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    if name == 'lean':
+        return LeanExecutor(context=context)
+    raise ValueError(f'ECAT_ARM_EXECUTOR={name!r}: use one of {", ".join(EXECUTORS)}')
+
+
+def spin_until_stopped(executor: Executor, stop: StopRequest, finished: Any = None) -> None:
     """Spin until ``finished`` (a Future) is done, the stop is requested or ROS shuts down
     (``spin_once`` raises ExternalShutdownException then).
 
@@ -73,11 +96,11 @@ def run_node(factory: Callable[[], Any], args: list[str] | None = None) -> int:
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     try:
         try:
+            executor = make_executor()
             node = factory()
         except ValueError as exc:
             print(f'error: {exc}', file=sys.stderr)
             return 2
-        executor = LeanExecutor()
         executor.add_node(node)
         try:
             finished = getattr(node, 'finished', None)

@@ -24,6 +24,7 @@ import tempfile
 from pathlib import Path
 
 from ecat_arm.cli import UsageError
+from ecat_arm.commands.run import add_executor_argument, choose_executor
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -31,6 +32,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--experiment', default='free_space', help='experiment whose graph to run')
     p.add_argument('--json', type=Path, help='write the results here')
     p.add_argument('--only', help='comma-separated subset: composed,processes,realtime,inprocess')
+    add_executor_argument(p)
 
 
 MODES = ('composed', 'processes', 'realtime', 'inprocess')
@@ -68,6 +70,7 @@ def run(args: argparse.Namespace) -> int:
     from ecat_arm_core.config import ConfigError
     if args.cycles < 100:
         raise UsageError('--cycles must be at least 100')
+    choose_executor(args)
     modes = MODES if not args.only else tuple(m.strip() for m in args.only.split(','))
     unknown = set(modes) - set(MODES)
     if unknown:
@@ -84,6 +87,7 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(str(exc)) from None
 
     results: dict[str, object] = {'experiment': args.experiment, 'cycles': args.cycles,
+                                  'executor': os.environ['ECAT_ARM_EXECUTOR'],
                                   'machine': _machine()}
     for mode in modes:
         print(f'perf: {mode} ...', file=sys.stderr, flush=True)

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 
 from ecat_arm.cli import UsageError
 from ecat_arm_core.config import ConfigError
@@ -20,10 +21,28 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     how.add_argument('--inprocess', action='store_true',
                      help='no ROS: the same plant and controllers in one loop (same bag)')
     p.add_argument('--realtime', action='store_true', help='wall-clock real time, not lock-step')
+    add_executor_argument(p)
+
+
+def add_executor_argument(p: argparse.ArgumentParser) -> None:
+    from ecat_arm.node_runtime import EXECUTORS
+    p.add_argument('--executor', choices=EXECUTORS,
+                   help='executor of the node processes (default: $ECAT_ARM_EXECUTOR or events)')
+
+
+def choose_executor(args: argparse.Namespace) -> None:
+    """Export the executor choice to the node processes; refuse a bad exported one."""
+    from ecat_arm.node_runtime import EXECUTORS
+    if args.executor:
+        os.environ['ECAT_ARM_EXECUTOR'] = args.executor
+    name = os.environ.get('ECAT_ARM_EXECUTOR', 'events')
+    if name not in EXECUTORS:
+        raise UsageError(f'ECAT_ARM_EXECUTOR={name!r}: use one of {", ".join(EXECUTORS)}')
 
 
 def run(args: argparse.Namespace) -> int:
     from ecat_arm.launcher import Supervisor, plan_run
+    choose_executor(args)
     try:
         plan = plan_run(args.experiment, controller=args.controller, duration=args.duration,
                         seed=args.seed, sets=args.set, bag=args.bag, realtime=args.realtime)

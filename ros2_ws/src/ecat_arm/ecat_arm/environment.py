@@ -4,8 +4,8 @@ Set before rclpy initialises: the Fast DDS rmw (the one installed from PyPI), di
 this machine (the emulated robot is not exposed on the network unless the user asks, by exporting
 ``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET`` themselves), and ``AMENT_PREFIX_PATH`` including this
 Python environment's prefix, where the pip-installed interface packages keep their files;
-``ECAT_ARM_EXECUTOR``, the executor every node process spins on (``events``: rclpy's C++
-EventsExecutor, or ``lean``: the project's :class:`~ecat_arm.lean_executor.LeanExecutor`; see
+``ECAT_ARM_EXECUTOR``, the executor every node process spins on (``lean``: the project's
+:class:`~ecat_arm.lean_executor.LeanExecutor`, or ``events``: rclpy's C++ EventsExecutor; see
 :func:`ecat_arm.node_runtime.make_executor`). A value the user exported wins; nothing is
 overwritten.
 """
@@ -18,7 +18,7 @@ from collections.abc import MutableMapping
 DEFAULTS = {
     'RMW_IMPLEMENTATION': 'rmw_fastrtps_cpp',
     'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
-    'ECAT_ARM_EXECUTOR': 'events',
+    'ECAT_ARM_EXECUTOR': 'lean',
 }
 
 

@@ -138,6 +138,8 @@ class HardwareNode(Node):
             lag > 0.0 and not self._realtime and 'recorder' in expected) else None
         self._recorder_t = -1            # stamp the recorder has written up to (-1: nothing)
         self._held_since: float | None = None  # wall time the bus has been held for it
+        self.recorder_holds = 0     # times the bus was held for the recorder
+        self.recorder_hold_s = 0.0  # wall time it was held, in total
         if self._recorder_lag_ns is not None:
             self.create_subscription(Clock, RECORDER_PROGRESS, self._on_recorder_progress,
                                      STATE_QOS, raw=True)
@@ -293,6 +295,7 @@ class HardwareNode(Node):
     def _on_recorder_progress(self, data: bytes) -> None:
         self._recorder_t = clock_stamp_ns(data)
         if self._held_since is not None and not self._recorder_behind():
+            self.recorder_hold_s += time.monotonic() - self._held_since
             self._held_since = None
             self._advance()
 
@@ -302,6 +305,7 @@ class HardwareNode(Node):
         if self._recorder_behind():
             if self._held_since is None:
                 self._held_since = time.monotonic()  # resumed by the recorder's progress
+                self.recorder_holds += 1
             return
         hw.step(self._cmd, self._received)
         self._commanded = hw.commanded_joints()
@@ -371,7 +375,9 @@ class HardwareNode(Node):
         if stats_file and self._hw is not None:
             stats = {'cycles': self._hw.cycle, 'wall_s': time.monotonic() - self._run_started,
                      'cycle_time': self._h_ns * 1e-9, 'lockstep_timeouts': self.lockstep_timeouts,
-                     'deadline_misses': self.deadline_misses, **self.latency_summary()}
+                     'deadline_misses': self.deadline_misses,
+                     'recorder_holds': self.recorder_holds,
+                     'recorder_hold_s': self.recorder_hold_s, **self.latency_summary()}
             Path(stats_file).write_text(json.dumps(stats, indent=2))
         self.finished.set_result(self.exit_code)
 

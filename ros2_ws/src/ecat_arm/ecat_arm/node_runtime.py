@@ -20,7 +20,7 @@ from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from ecat_arm.environment import apply_defaults
+from ecat_arm.environment import DEFAULTS, apply_defaults
 from ecat_arm.lean_executor import LeanExecutor
 
 # Lossless in lock-step: reliable, and a second of cycles deep, so that a reader in another
@@ -54,16 +54,17 @@ EXECUTORS = ('events', 'lean')
 
 
 def make_executor(context: Any = None) -> Executor:
-    """The executor named by ``ECAT_ARM_EXECUTOR`` (default ``events``).
+    """The executor named by ``ECAT_ARM_EXECUTOR`` (default ``lean``).
 
-    ``events``: rclpy's experimental EventsExecutor (C++, woken per middleware event). On this
-    graph it runs the 1 kHz lock-step cycle faster than any Python executor; it supports
-    subscriptions, timers, services, clients and QoS events but not guard conditions (no node
-    of the project uses one), and it is spun with ``spin_once(timeout)`` only, so the
-    StopRequest flag is seen between events (its ``spin()`` would not return to Python for
-    SIGINT/SIGTERM). ``lean``: :class:`LeanExecutor`, the pure-rclpy fallback.
+    ``lean``: :class:`LeanExecutor`. ``events``: rclpy's experimental C++ EventsExecutor. It
+    works on this graph when spun with ``spin_once(timeout)`` (its ``spin()`` would not return
+    to Python for the SIGINT/SIGTERM flag) and without guard conditions (it refuses them; no
+    node of the project uses one). Measured on a 2-core machine it is not the faster choice
+    here: the full lock-step graph runs about 10 % slower composed, and in real-time mode its
+    state-to-command latency is several times longer; only on a loaded machine did it come out
+    ahead (README, Performance).
     """
-    name = os.environ.get('ECAT_ARM_EXECUTOR', 'events')
+    name = os.environ.get('ECAT_ARM_EXECUTOR', DEFAULTS['ECAT_ARM_EXECUTOR'])
     if name == 'events':
         from rclpy.experimental import EventsExecutor
         return EventsExecutor(context=context)

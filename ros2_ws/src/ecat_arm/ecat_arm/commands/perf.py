@@ -70,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
     from ecat_arm_core.config import ConfigError
     if args.cycles < 100:
         raise UsageError('--cycles must be at least 100')
-    choose_executor(args)
+    executor = choose_executor(args)
     modes = MODES if not args.only else tuple(m.strip() for m in args.only.split(','))
     unknown = set(modes) - set(MODES)
     if unknown:
@@ -87,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(str(exc)) from None
 
     results: dict[str, object] = {'experiment': args.experiment, 'cycles': args.cycles,
-                                  'executor': os.environ['ECAT_ARM_EXECUTOR'],
+                                  'executor': executor,
                                   'machine': _machine()}
     for mode in modes:
         print(f'perf: {mode} ...', file=sys.stderr, flush=True)
@@ -106,6 +106,7 @@ def run(args: argparse.Namespace) -> int:
             stats = _graph(p, processes=mode == 'processes')
             results[f'rtf_lockstep_{mode}'] = stats['cycles'] * h / stats['wall_s']
             results[f'lockstep_timeouts_{mode}'] = stats['lockstep_timeouts']
+            results[f'recorder_hold_s_{mode}'] = stats['recorder_hold_s']
     for key, value in results.items():
         if key != 'machine':
             print(f'{key}: {value:.3g}' if isinstance(value, float) else f'{key}: {value}')

@@ -27,17 +27,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def add_executor_argument(p: argparse.ArgumentParser) -> None:
     from ecat_arm.node_runtime import EXECUTORS
     p.add_argument('--executor', choices=EXECUTORS,
-                   help='executor of the node processes (default: $ECAT_ARM_EXECUTOR or events)')
+                   help='executor of the node processes (default: $ECAT_ARM_EXECUTOR or lean)')
 
 
-def choose_executor(args: argparse.Namespace) -> None:
-    """Export the executor choice to the node processes; refuse a bad exported one."""
+def choose_executor(args: argparse.Namespace) -> str:
+    """Export the executor choice to the node processes (returned); refuse a bad one."""
+    from ecat_arm.environment import DEFAULTS
     from ecat_arm.node_runtime import EXECUTORS
     if args.executor:
         os.environ['ECAT_ARM_EXECUTOR'] = args.executor
-    name = os.environ.get('ECAT_ARM_EXECUTOR', 'events')
+    name = os.environ.get('ECAT_ARM_EXECUTOR', DEFAULTS['ECAT_ARM_EXECUTOR'])
     if name not in EXECUTORS:
         raise UsageError(f'ECAT_ARM_EXECUTOR={name!r}: use one of {", ".join(EXECUTORS)}')
+    return name
 
 
 def run(args: argparse.Namespace) -> int:

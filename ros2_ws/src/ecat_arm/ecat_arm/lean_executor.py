@@ -82,7 +82,12 @@ class LeanExecutor(Executor):
         self._services = self._held([s for n in nodes for s in n.services])
         self._clients = self._held([c for n in nodes for c in n.clients])
         self._waitables = [w for n in nodes for w in n.waitables]
-        self._sub_by_ptr = {s.handle.pointer: s for s in self._subs}
+        # Per subscription what draining it needs, looked up once here: rclpy's properties
+        # (handle, callback) cost more than the take itself at ~40 messages per cycle.
+        self._sub_by_ptr = {
+            s.handle.pointer: (s.handle.take_message, s.callback, s.msg_type, s.raw,
+                               s._callback_type is not Subscription.CallbackType.MessageOnly)
+            for s in self._subs}
         self._timer_by_ptr = {t.handle.pointer: t for t in self._timers}
         self._srv_by_ptr = {s.handle.pointer: s for s in self._services}
         self._cli_by_ptr = {c.handle.pointer: c for c in self._clients}
@@ -135,10 +140,11 @@ class LeanExecutor(Executor):
             if tmr is not None and tmr.handle.is_timer_ready():
                 tmr.handle.call_timer()
                 tmr.callback()
+        drains = self._sub_by_ptr
         for ptr in ws.get_ready_entities('subscription'):
-            sub = self._sub_by_ptr.get(ptr)
-            if sub is not None:
-                self._drain(sub)
+            entry = drains.get(ptr)
+            if entry is not None:
+                self._drain(*entry)
         ready_guards = ws.get_ready_entities('guard_condition')
         if ready_guards:
             if self._guard.handle.pointer in ready_guards:
@@ -148,12 +154,10 @@ class LeanExecutor(Executor):
                     g.callback()
 
     @staticmethod
-    def _drain(sub: Subscription) -> None:
-        take = sub.handle.take_message
-        callback: Callable[..., None] = sub.callback
-        with_info = sub._callback_type is not Subscription.CallbackType.MessageOnly
+    def _drain(take: Callable[..., Any], callback: Callable[..., None], msg_type: Any,
+               raw: bool, with_info: bool) -> None:
         while True:
-            taken = take(sub.msg_type, sub.raw)
+            taken = take(msg_type, raw)
             if taken is None:
                 return
             if with_info:

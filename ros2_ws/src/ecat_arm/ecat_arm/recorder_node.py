@@ -153,7 +153,9 @@ class RecorderNode(Node):
         self._topics: dict[str, _Topic] = {}
         self._untyped = [name for name, type_name in wanted if type_name is None]
         self._queue: collections.deque[tuple[_Topic, bytes, int]] = collections.deque()
-        self._now = self.get_clock().now
+        # The clock's own time point, not Clock.now(): that builds a Time per message, ~5 us
+        # each, at ~15 messages per 1 ms cycle (the clock lives as long as the node).
+        self._now = self.get_clock().handle.get_now
         for name, type_name in wanted:
             if type_name is not None:
                 self._subscribe(_Topic(name, type_name))

@@ -21,6 +21,8 @@ from collections.abc import Callable, Sequence
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 
+_DOUBLE = struct.Struct('<d')
+_NAN = float('nan')
 _STAMP = struct.Struct('<iI')
 
 
@@ -150,8 +152,9 @@ class JointStateCodec:
         """(sec, nanosec, position[i], velocity[i], effort[i]) of one joint (NaN if absent)."""
         self._check(data)
         sec, nsec = _STAMP.unpack_from(data, 4)
-        vals = [struct.unpack_from('<d', data, off + 8 * index)[0] if off is not None
-                else float('nan') for off in self._offsets]
+        unpack = _DOUBLE.unpack_from
+        vals = [unpack(data, off + 8 * index)[0] if off is not None else _NAN
+                for off in self._offsets]
         return sec, nsec, vals[0], vals[1], vals[2]
 
 

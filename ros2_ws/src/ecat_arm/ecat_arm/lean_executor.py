@@ -44,7 +44,7 @@ def _run(coro_or_value: Any) -> None:
 class LeanExecutor(Executor):
     """Executor for many nodes in one process at a high message rate (see module docstring)."""
 
-    def __init__(self, *, context: Any = None, slow_period: float = 0.02,
+    def __init__(self, *, context: Any = None, slow_period: float = 0.05,
                  event_period: float = 0.5) -> None:
         super().__init__(context=context)
         self._slow_period = slow_period

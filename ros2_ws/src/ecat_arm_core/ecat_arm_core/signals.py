@@ -134,7 +134,7 @@ def polishing_trajectory(t: ArrayLike, amplitude: float = 0.1, duration: float =
         raise ValueError(f'need 0 < ramp_time <= duration/4, got ramp_time={ramp_time}, '
                          f'duration={duration}')
     leg = 0.5 * duration
-    if np.ndim(t) == 0:
+    if type(t) is float or np.ndim(t) == 0:  # a float first: np.ndim costs ~2 us per cycle
         tau = float(t) - start_time  # type: ignore[arg-type]
         s1, v1, a1 = _smooth_trapezoid_scalar(tau, amplitude, leg, ramp_time)
         s2, v2, a2 = _smooth_trapezoid_scalar(tau - leg, amplitude, leg, ramp_time)

@@ -1,8 +1,11 @@
-"""The recorder as its own process: SIGKILL leaves a bag readable up to the last flush (by
-BagReader and ecat-arm report); SIGINT leaves a complete bag."""
+"""The recorder as its own process: SIGKILL of the recorder and its writer process together
+leaves a bag readable up to the last flush (by BagReader and ecat-arm report); SIGKILL of the
+recorder alone leaves a complete bag (its writer process finalises what it was handed);
+SIGINT leaves a complete bag."""
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -74,7 +77,7 @@ def test_sigkill_leaves_every_message_up_to_the_last_flush_readable(
     n = 1200
     node = _publish_steps(rclpy_context, n)
     time.sleep(3 * FLUSH_PERIOD + 0.5)  # every message is older than a flush period
-    proc.send_signal(signal.SIGKILL)
+    os.killpg(proc.pid, signal.SIGKILL)  # the recorder and its writer process
     proc.wait(timeout=10)
     node.destroy_node()
     assert not (bag / 'metadata.yaml').exists()
@@ -88,6 +91,26 @@ def test_sigkill_leaves_every_message_up_to_the_last_flush_readable(
     step = json.loads((out / 'metrics.json').read_text())['runs'][0]['step']
     assert step['n_steps'] == 5
     assert step['rise_time_ms'] == pytest.approx(1e3 * 0.02 * np.log(9), abs=1.5)
+
+
+def test_sigkill_of_the_recorder_alone_leaves_a_complete_bag(tmp_path, ros_env, rclpy_context,
+                                                             processes):
+    from ecat_arm.bag import BagReader
+
+    proc, bag = _start_recorder(tmp_path, ros_env, processes, 'node_killed')
+    n = 600
+    node = _publish_steps(rclpy_context, n)
+    time.sleep(0.5)  # taken and handed over (a batch goes out at least when the queue is idle)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=10)
+    node.destroy_node()
+    deadline = time.monotonic() + 20
+    while not (bag / 'metadata.yaml').exists():
+        assert time.monotonic() < deadline, 'the writer process did not finalise the bag'
+        time.sleep(0.05)
+    reader = BagReader(bag)
+    assert reader.complete
+    assert {t: i.count for t, i in reader.topics.items()} == {t: n for t in TOPICS}
 
 
 def test_sigint_leaves_a_complete_bag(tmp_path, ros_env, rclpy_context, processes):

@@ -1,12 +1,13 @@
 """Recorder faults. SIGKILL mid-run leaves every message up to the last flush readable:
 tests/bag/test_recorder_process.py and tests/bag/test_reader.py. Here: a full disk under a
-running recorder node stops the recording with an error and exit code 1, the bag written so far
+running recorder process (a file-size limit: writes past it fail) stops the recording with an
+error and exit code 1, the bag written so far
 stays readable and holds a gap-free prefix of what was published; and a recorder stopped with
 SIGINT finalises its bag (metadata.yaml, summary) also when a listed topic never got a message.
 """
 from __future__ import annotations
 
-import errno
+import resource
 import signal
 import subprocess
 import sys
@@ -16,75 +17,57 @@ import numpy as np
 import pytest
 import rclpy
 import yaml
-from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
-from ecat_arm.bag import writer as writer_module
 from ecat_arm.bag.reader import BagReader
-from ecat_arm.lean_executor import LeanExecutor
-from ecat_arm.recorder_node import RecorderNode
 
 pytestmark = pytest.mark.ros
 
 
-class _FullDisk:
-    """A file that takes ``room`` bytes and then fails like a full disk."""
-
-    def __init__(self, path, room: int) -> None:
-        self._file = path.open('xb')
-        self._room = room
-
-    def write(self, data) -> int:
-        if len(data) > self._room:
-            self._file.write(bytes(data[:self._room]))
-            self._room = 0
-            raise OSError(errno.ENOSPC, 'No space left on device')
-        self._room -= len(data)
-        return self._file.write(data)
-
-    def tell(self) -> int:
-        return self._file.tell()
-
-    def flush(self) -> None:
-        self._file.flush()
-
-    def close(self) -> None:
-        self._file.close()
+ROOM = 200_000  # bytes the bag file may grow to before writes fail like a full disk
 
 
-def test_disk_full_stops_the_recorder_node_with_exit_1_and_a_readable_prefix(
-        rclpy_context, tmp_path, monkeypatch) -> None:
-    monkeypatch.setattr(writer_module, '_open_output', lambda path: _FullDisk(path, 200_000))
-    recorder = RecorderNode(context=rclpy_context, parameter_overrides=[
-        Parameter('bag_dir', value=str(tmp_path / 'full')),
-        Parameter('topics', value=['/joint_states']),
-        Parameter('flush_period', value=0.05)])
+def _limited_file_size() -> None:
+    """In the recorder process (and its writer child): files stop at ROOM bytes, and a write
+    beyond fails (EFBIG) instead of killing the process (SIGXFSZ ignored)."""
+    resource.setrlimit(resource.RLIMIT_FSIZE, (ROOM, ROOM))
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+
+
+def test_a_full_disk_stops_the_recorder_with_exit_1_and_a_readable_prefix(
+        rclpy_context, tmp_path, ros_env, processes) -> None:
+    bag = tmp_path / 'full'
+    params = tmp_path / 'recorder.yaml'
+    params.write_text(yaml.safe_dump({'recorder': {'ros__parameters': {
+        'bag_dir': str(bag), 'topics': ['/joint_states'], 'flush_period': 0.05}}}))
+    env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / 'log'))
+    proc = subprocess.Popen([sys.executable, '-m', 'ecat_arm.recorder_node', '--ros-args',
+                             '--params-file', str(params)], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True,
+                            preexec_fn=_limited_file_size)
+    processes.append(proc)
     probe = rclpy.create_node('probe', context=rclpy_context)
     pub = probe.create_publisher(JointState, '/joint_states', 1000)
-    executor = LeanExecutor(context=rclpy_context)
-    executor.add_node(recorder)
-    executor.add_node(probe)
-    deadline = time.monotonic() + 20
+    deadline = time.monotonic() + 30
     while pub.get_subscription_count() < 1:
-        assert time.monotonic() < deadline
-        executor.spin_once(timeout_sec=0.01)
+        assert time.monotonic() < deadline, 'the recorder did not subscribe'
+        time.sleep(0.01)
+    time.sleep(0.3)
     sent = 0
     names = [f'joint{i}' for i in range(1, 8)]
-    while not recorder.finished.done():
+    while proc.poll() is None:
         assert time.monotonic() < deadline, 'the recorder did not stop on the full disk'
         msg = JointState(name=names, position=[0.0] * 7, velocity=[0.0] * 7,
                          effort=[float(sent)] + [0.0] * 6)
         msg.header.stamp.sec, msg.header.stamp.nanosec = 1, sent
         pub.publish(msg)
         sent += 1
-        executor.spin_once(timeout_sec=0.001)
         time.sleep(0.001)  # a 1 kHz stream: the writer flushes a chunk every flush period
-    assert recorder.finished.result() == 1
-    recorder.close()  # no exception: the error was reported once, the file is left as it is
-    executor.shutdown()
-    recorder.destroy_node()
+    out = proc.stdout.read()
     probe.destroy_node()
-    reader = BagReader(tmp_path / 'full')
+    assert proc.returncode == 1, out
+    assert 'Traceback' not in out and 'File too large' in out
+    reader = BagReader(bag)
     count = reader.topics['/joint_states'].count
     assert 100 < count < sent
     np.testing.assert_array_equal(reader.series('/joint_states')['effort'][:, 0],

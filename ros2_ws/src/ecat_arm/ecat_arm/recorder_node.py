@@ -4,7 +4,9 @@ Subscriptions are raw (serialized bytes, never deserialized), reliable and ``que
 so nothing is lost at 1 kHz; a topic whose publishers all offer best effort is re-subscribed best
 effort (a reliable request would not match them). The callback only queues (bytes, receive
 time); a writer thread creates each topic's channel on its first message, with the QoS its
-publishers offer (``get_publishers_info_by_topic``), and writes the messages:
+publishers offer (``get_publishers_info_by_topic``), and hands the messages to a
+:class:`~ecat_arm.bag.writer_process.WriterProcess` (the MCAP writing runs in a child process,
+off the core of a composed graph's 1 kHz loop):
 
 - log time = receive time on the node's clock (simulated time under ``use_sim_time``, like
   ``ros2 bag record --use-sim-time``),
@@ -17,8 +19,10 @@ hardware holds the bus while that lags too far behind (``recorder_max_lag``), so
 a process of its own that falls behind (a loaded machine) makes the run slower, never lossy.
 
 The experiment definition, every node's resolved parameters and the git revision go into the
-bag at start (metadata record and attachments, see :meth:`Rosbag2McapWriter.add_run_info`).
-Chunks are flushed every ``flush_period`` s, so a killed recorder loses at most that much. On
+bag at start (metadata record and attachments, see
+:meth:`~ecat_arm.bag.writer.Rosbag2McapWriter.add_run_info`).
+Chunks are flushed every ``flush_period`` s, and a killed recorder's writer process finalises
+what it was handed, so a killed recorder loses at most its last batch of messages. On
 Ctrl-C, SIGTERM or external shutdown the bag is finalised (:meth:`RecorderNode.close`). A write
 error (disk full) stops the recording with an error log and exit code 1; the bag written so far
 stays readable.
@@ -41,7 +45,8 @@ from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 
 from ecat_arm.bag.interfaces import split_type_name, starts_with_stamp
-from ecat_arm.bag.writer import BagWriteError, Rosbag2McapWriter
+from ecat_arm.bag.writer import BagWriteError
+from ecat_arm.bag.writer_process import WriterProcess
 from ecat_arm.hardware_messages import RECORDER_PROGRESS
 from ecat_arm.node_runtime import run_node
 from ecat_arm.parameter_binding import ParameterBinding
@@ -145,7 +150,7 @@ class RecorderNode(Node):
         if len({name for name, _ in wanted}) != len(wanted):
             raise ValueError('recorder: topics lists a topic twice')
         bag_dir = str(values['bag_dir']) or time.strftime('bags/recording_%Y%m%d-%H%M%S')
-        self._writer = Rosbag2McapWriter(bag_dir, flush_period=float(values['flush_period']))
+        self._writer = WriterProcess(bag_dir, flush_period=float(values['flush_period']))
         self._writer.add_run_info(experiment=str(values['experiment']),
                                   run_parameters=str(values['run_parameters']),
                                   git_revision=str(values['git_revision']))

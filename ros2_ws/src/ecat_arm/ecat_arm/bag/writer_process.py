@@ -61,6 +61,7 @@ def _serve(conn: Connection, bag_dir: str, flush_period: float) -> None:
                 conn.send(('ok', writer.add_topic(*request[1])))
             elif kind == 'call':
                 getattr(writer, request[1])(**request[2])
+                conn.send(('ok', None))
         except BagWriteError as exc:
             failed = True
             conn.send(('error', str(exc)))
@@ -73,7 +74,7 @@ def _serve(conn: Connection, bag_dir: str, flush_period: float) -> None:
             conn.send(('error', str(exc)))
             failed = True
     if not failed:
-        conn.send(('ok', writer.message_count))
+        conn.send(('ok', writer.topic_counts))
 
 
 class WriterProcess:
@@ -94,7 +95,14 @@ class WriterProcess:
         self._batch: list[tuple[int, bytes, int, int]] = []
         self._error: BagWriteError | None = None
         self._closed = False
+        self.topic_counts: dict[str, int] = {}  # known after close()
+        self.message_count = 0  # messages handed over by write()
         self._reply()
+
+    @property
+    def error(self) -> BagWriteError | None:
+        """The write error that stopped the writing, if any (raised once already)."""
+        return self._error
 
     def _reply(self) -> Any:
         try:
@@ -130,15 +138,17 @@ class WriterProcess:
         return int(self._reply())
 
     def add_run_info(self, **texts: str) -> None:
-        """As :meth:`Rosbag2McapWriter.add_run_info`."""
+        """As :meth:`Rosbag2McapWriter.add_run_info` (waits: a bad text is refused here)."""
         self._flush_batch()
         self._send(('call', 'add_run_info', texts))
+        self._reply()
 
     def write(self, channel_id: int, data: bytes, log_time_ns: int, publish_time_ns: int,
               *, exact: bool = True) -> None:
         """Queue one exact CDR message (see :meth:`Rosbag2McapWriter.write`; the bytes must be
         exact, as the codecs' and DDS's are)."""
         self._batch.append((channel_id, data, log_time_ns, publish_time_ns))
+        self.message_count += 1
         if len(self._batch) >= self._batch_size:
             self._flush_batch()
 
@@ -147,18 +157,25 @@ class WriterProcess:
             batch, self._batch = self._batch, []
             self._send(('messages', batch))
 
+    def flush_if_due(self) -> None:
+        """Send the partial batch (call when idle; the child flushes the file on its own
+        period)."""
+        self._flush_batch()
+
     def close(self) -> int:
         """Send what is queued, finalise the bag, wait for the child; returns the message
-        count. Raises BagWriteError if the writing failed at any point."""
+        count (per topic in :attr:`topic_counts`). Raises BagWriteError if the writing failed
+        at any point."""
         if self._closed:
-            return 0
+            return sum(self.topic_counts.values())
         self._closed = True
         try:
             self._flush_batch()
             self._send(('close',))
             if not self._conn.poll(_CLOSE_TIMEOUT):
                 raise BagWriteError('the bag writer process did not finish')
-            return int(self._reply())
+            self.topic_counts = dict(self._reply())
+            return sum(self.topic_counts.values())
         finally:
             self._conn.close()
             try:

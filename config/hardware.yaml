@@ -20,6 +20,7 @@ hardware:
       gap: 0.001             # surface below the tool at the initial pose (m)
     initial_positions: [0.0, -0.6, 0.0, 1.2, 0.0, -1.3416, 0.0]
     lockstep_timeout: 1.0    # wall-clock wait for a cycle's commands before the frame is lost
+    recorder_max_lag: 0.5    # lock-step holds the bus while the recorder is this far behind (s)
     diagnostics_period: 0.1
     fault:
       stop_all_on_fault: true  # one drive faults -> every other drive quick-stops (brakes)

@@ -26,3 +26,5 @@ recorder:
     flush_period: 1.0
     # reliable keep-last history per subscription: deep enough for 1 kHz bursts
     queue_depth: 1000
+    # /recorder/progress every this much simulated time (the lock-step hardware waits on it)
+    progress_period: 0.05

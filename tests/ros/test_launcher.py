@@ -89,3 +89,20 @@ def test_killed_hardware_ends_the_run_with_its_name(ros_env, processes, tmp_path
     assert not descendants(p.pid)
     # The recorder was stopped cleanly: the bag is complete and readable.
     assert BagReader(bag).topics['/joint_states'].count > 10
+
+
+@pytest.mark.parametrize('mode', [[], ['--inprocess']], ids=['composed', 'inprocess'])
+def test_ctrl_c_to_the_whole_group_finalises_the_bag(mode, ros_env, processes, tmp_path) -> None:
+    """Ctrl-C in a terminal reaches every process of the group, the bag writer's child too:
+    the run still ends cleanly with a complete bag."""
+    p = _start(['torque_step_rigid', '--duration', '600', '--bag', 'bags/run', *mode],
+               ros_env, processes, tmp_path)
+    bag = tmp_path / 'bags' / 'run'
+    assert _wait_for(lambda: _mcap_bytes(bag) > 50_000, 90), 'the run did not start'
+    os.killpg(p.pid, signal.SIGINT)
+    out, _ = p.communicate(timeout=60)
+    assert 'Traceback' not in out, out[-3000:]
+    assert _wait_for(lambda: (bag / 'metadata.yaml').exists(), 10), out[-3000:]
+    reader = BagReader(bag)
+    assert reader.complete
+    assert reader.topics['/joint_states'].count > 100

@@ -15,7 +15,9 @@ core, in the same order, giving the same file.
 """
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
+import signal
 import subprocess
 import sys
 from collections.abc import Iterable, Mapping
@@ -30,7 +32,12 @@ _CLOSE_TIMEOUT = 60.0
 
 
 def _serve(conn: Connection, bag_dir: str, flush_period: float) -> None:
-    """The child: apply the parent's calls to one writer until 'close' or end-of-file."""
+    """The child: apply the parent's calls to one writer until 'close' or end-of-file.
+
+    SIGINT and SIGTERM are ignored: Ctrl-C reaches the whole process group, and the child
+    must outlive its producer's shutdown to finalise the bag (it ends on 'close' or EOF)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     try:
         writer = Rosbag2McapWriter(bag_dir, flush_period=flush_period)
     except (OSError, ValueError) as exc:
@@ -45,8 +52,10 @@ def _serve(conn: Connection, bag_dir: str, flush_period: float) -> None:
             continue
         try:
             request = conn.recv()
-        except EOFError:  # the producer died: finalise what we have
-            break
+        except EOFError:  # the producer died: finalise what we have, tell nobody
+            with contextlib.suppress(BagWriteError):
+                writer.close()
+            return
         kind = request[0]
         if kind == 'close':
             break

@@ -7,6 +7,7 @@ only the recorder's progress can hold it. With ``recorder_max_lag`` = 0.5 s:
 - no cycle starts before the recorder has reported once (its readers are matched);
 - with progress 0 the bus runs to t = 501 ms (the first cycle more than 0.5 s ahead) and holds;
 - progress 400 ms lets it run to 901 ms, and holds again;
+- a hold longer than lockstep_timeout is reported once (a warning with both times);
 - a recorder silent for lockstep_max_misses x lockstep_timeout is no longer waited for: the run
   goes to its end, with one error naming the recorder.
 """
@@ -44,6 +45,7 @@ class Graph:
         self.progress = self.recorder.create_publisher(Clock, RECORDER_PROGRESS, 10)
         self.clock_ns = -1
         self.errors: list[str] = []
+        self.warnings: list[str] = []
         self.recorder.create_subscription(Clock, '/clock', self._on_clock, STATE_QOS)
         self.recorder.create_subscription(Log, '/rosout', self._on_log, 100)
         self.executor = LeanExecutor(context=context)
@@ -56,6 +58,8 @@ class Graph:
     def _on_log(self, msg: Log) -> None:
         if msg.name == 'hardware' and msg.level >= Log.ERROR:
             self.errors.append(msg.msg)
+        elif msg.name == 'hardware' and msg.level == Log.WARN:
+            self.warnings.append(msg.msg)
 
     def report(self, t_ns: int) -> None:
         msg = Clock()
@@ -87,7 +91,7 @@ def test_the_bus_runs_only_as_far_ahead_of_the_recorder_as_the_lag_allows(rclpy_
         g.report(400_000_000)
         g.spin_until(lambda: g.clock_ns == 901_000_000)
         g.spin(0.15)
-        assert g.clock_ns == 901_000_000 and not g.errors
+        assert g.clock_ns == 901_000_000 and not g.errors and not g.warnings
         # Silent from now on: after 2 x 0.25 s the recorder is given up and the run ends.
         started = time.monotonic()
         g.spin_until(lambda: g.hardware.finished.done())
@@ -95,6 +99,9 @@ def test_the_bus_runs_only_as_far_ahead_of_the_recorder_as_the_lag_allows(rclpy_
         g.spin(0.2)  # the last states and the log still in flight
         assert g.clock_ns == 1_200_000_000
         assert len(g.errors) == 1 and 'recorder' in g.errors[0]
+        # Held longer than lockstep_timeout first: one warning saying why the bus stands still.
+        assert g.warnings == ['holding the bus at t=0.901 s: the recorder has written up to '
+                              't=0.400 s only']
     finally:
         g.executor.shutdown()
         g.hardware.destroy_node()

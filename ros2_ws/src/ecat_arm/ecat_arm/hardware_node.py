@@ -139,6 +139,7 @@ class HardwareNode(Node):
         self._recorder_t = -1            # stamp the recorder has written up to (-1: nothing)
         self._held_since: float | None = None  # wall time the bus has been held for it
         self.recorder_holds = 0     # times the bus was held for the recorder
+        self._hold_reported = False
         self.recorder_hold_s = 0.0  # wall time it was held, in total
         if self._recorder_lag_ns is not None:
             self.create_subscription(Clock, RECORDER_PROGRESS, self._on_recorder_progress,
@@ -305,6 +306,7 @@ class HardwareNode(Node):
         if self._recorder_behind():
             if self._held_since is None:
                 self._held_since = time.monotonic()  # resumed by the recorder's progress
+                self._hold_reported = False
                 self.recorder_holds += 1
             return
         hw.step(self._cmd, self._received)
@@ -323,9 +325,15 @@ class HardwareNode(Node):
         if self.finished.done() or not self._started:
             return
         if self._held_since is not None:
-            limit = float(self.params.values['lockstep_timeout']) * int(
-                self.params.values['lockstep_max_misses'])
-            if time.monotonic() - self._held_since > limit:
+            timeout = float(self.params.values['lockstep_timeout'])
+            limit = timeout * int(self.params.values['lockstep_max_misses'])
+            held = time.monotonic() - self._held_since
+            if held > timeout and not self._hold_reported:
+                self._hold_reported = True  # the servos will notice the pause: say why
+                self.get_logger().warning(
+                    f'holding the bus at t={self._t_ns * 1e-9:.3f} s: the recorder has written '
+                    f'up to t={max(self._recorder_t, 0) * 1e-9:.3f} s only')
+            if held > limit:
                 self.get_logger().error(
                     f'the recorder has reported no progress for {limit:g} s: no longer waiting '
                     'for it (its bag may miss messages)')

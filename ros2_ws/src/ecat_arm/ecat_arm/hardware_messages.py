@@ -39,6 +39,11 @@ _CDR_LE = b'\x00\x01\x00\x00'
 _SIX = struct.Struct('<6d')
 
 
+def clock_message(t_ns: int) -> bytes:
+    """A serialized rosgraph_msgs/Clock holding ``t_ns``."""
+    return _CLOCK.pack(_CDR_LE, *ns_to_stamp(t_ns))
+
+
 def clock_stamp_ns(data: bytes) -> int:
     """The time in a serialized rosgraph_msgs/Clock (little-endian CDR, as on this graph)."""
     _, sec, nsec = _CLOCK.unpack_from(data)
@@ -78,7 +83,7 @@ class HardwareEncoder:
         q, dq, tau, qm, vm, tau_m = (_floats(a) for a in (s.q, s.dq, s.tau, s.qm, s.vm,
                                                           s.tau_m))
         return [
-            (CLOCK, _CLOCK.pack(_CDR_LE, sec, nsec)),
+            (CLOCK, clock_message(t_ns)),
             (JOINT_STATES, self.state.encode(sec, nsec, q, dq, tau)),
             (MOTOR_STATES, self.state.encode(sec, nsec, qm, vm, tau_m)),
             (WRENCH, self.wrench.encode(sec, nsec, _floats(s.wrench))),
@@ -96,23 +101,21 @@ class DiagnosticsSchedule:
         self._last_states: tuple = ()
         self._version: int | None = None
         self._drives: list[dict] = []
+        self._states: tuple = ()
 
     def poll(self, t_ns: int, hardware: Any) -> list[dict] | None:
         """The drives' diagnostics of an :class:`~ecat_arm_core.hardware.ArmHardware` when a
-        message is due, else None; they are rebuilt only when its ``diagnostics_version``
-        moved (every cycle would cost more than the rest of the bus exchange)."""
+        message is due, else None; they (and the states compared) are rebuilt only when its
+        ``diagnostics_version`` moved (every cycle would cost more than the bus exchange)."""
         version = hardware.diagnostics_version
         if version != self._version:
             self._drives, self._version = hardware.diagnostics(), version
-        return self._drives if self.due(t_ns, self._drives) else None
-
-    def due(self, t_ns: int, drives: Sequence[dict]) -> bool:
-        states = tuple(d.get('state') for d in drives)
-        if (self._last_ns is not None and states == self._last_states
+            self._states = tuple(d.get('state') for d in self._drives)
+        if (self._last_ns is not None and self._states == self._last_states
                 and t_ns - self._last_ns < self.period_ns):
-            return False
-        self._last_ns, self._last_states = t_ns, states
-        return True
+            return None
+        self._last_ns, self._last_states = t_ns, self._states
+        return self._drives
 
 
 def diagnostics_message(t_ns: int, drives: Sequence[dict], bus: Mapping[str, object]) -> bytes:

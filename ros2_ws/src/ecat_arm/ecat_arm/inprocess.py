@@ -38,7 +38,6 @@ from ecat_arm_core.control.servo import TorqueServo
 from ecat_arm_core.hardware import HARDWARE_PARAMETERS, ArmHardware
 
 _PLANT = frozenset(s.name for s in HARDWARE_PARAMETERS)
-QOS = {'history': 'keep_last', 'depth': 1000, 'reliability': 'reliable', 'durability': 'volatile'}
 
 
 @dataclass
@@ -196,7 +195,10 @@ def _open_bag(plan: RunPlan, servos: list[_Servo]) -> _Bag:
     if 'impedance' in plan.nodes:
         topics['/impedance/pose'] = 'geometry_msgs/msg/PoseStamped'
         topics['/impedance/reference_pose'] = 'geometry_msgs/msg/PoseStamped'
-    channels = {topic: writer.add_topic(topic, type_name, QOS)
+    from ecat_arm.node_runtime import STATE_QOS
+    from ecat_arm.recorder_node import qos_to_dict
+    qos = qos_to_dict(STATE_QOS)  # what the graph's publishers offer
+    channels = {topic: writer.add_topic(topic, type_name, qos)
                 for topic, type_name in topics.items()}
     writer.add_run_info(experiment=str(rec.get('experiment', '')),
                         run_parameters=str(rec.get('run_parameters', '')),

@@ -84,7 +84,7 @@ class LeanExecutor(Executor):
         self._waitables = [w for n in nodes for w in n.waitables]
         # Per subscription what draining it needs, looked up once here: rclpy's properties
         # (handle, callback) cost more than the take itself at ~40 messages per cycle.
-        self._sub_by_ptr = {
+        self._drain_by_ptr = {
             s.handle.pointer: (s.handle.take_message, s.callback, s.msg_type, s.raw,
                                s._callback_type is not Subscription.CallbackType.MessageOnly)
             for s in self._subs}
@@ -140,7 +140,7 @@ class LeanExecutor(Executor):
             if tmr is not None and tmr.handle.is_timer_ready():
                 tmr.handle.call_timer()
                 tmr.callback()
-        drains = self._sub_by_ptr
+        drains = self._drain_by_ptr
         for ptr in ws.get_ready_entities('subscription'):
             entry = drains.get(ptr)
             if entry is not None:

@@ -53,6 +53,14 @@ class StopRequest:
 EXECUTORS = ('events', 'lean')
 
 
+def executor_name() -> str:
+    """``ECAT_ARM_EXECUTOR`` (default ``lean``), checked: ValueError for an unknown one."""
+    name = os.environ.get('ECAT_ARM_EXECUTOR', DEFAULTS['ECAT_ARM_EXECUTOR'])
+    if name not in EXECUTORS:
+        raise ValueError(f'ECAT_ARM_EXECUTOR={name!r}: use one of {", ".join(EXECUTORS)}')
+    return name
+
+
 def make_executor(context: Any = None) -> Executor:
     """The executor named by ``ECAT_ARM_EXECUTOR`` (default ``lean``).
 
@@ -64,13 +72,10 @@ def make_executor(context: Any = None) -> Executor:
     state-to-command latency is several times longer; only on a loaded machine did it come out
     ahead (README, Performance).
     """
-    name = os.environ.get('ECAT_ARM_EXECUTOR', DEFAULTS['ECAT_ARM_EXECUTOR'])
-    if name == 'events':
+    if executor_name() == 'events':
         from rclpy.experimental import EventsExecutor
         return EventsExecutor(context=context)
-    if name == 'lean':
-        return LeanExecutor(context=context)
-    raise ValueError(f'ECAT_ARM_EXECUTOR={name!r}: use one of {", ".join(EXECUTORS)}')
+    return LeanExecutor(context=context)
 
 
 def spin_until_stopped(executor: Executor, stop: StopRequest, finished: Any = None) -> None:

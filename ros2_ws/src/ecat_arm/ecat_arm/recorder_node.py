@@ -47,7 +47,7 @@ from rosgraph_msgs.msg import Clock
 from ecat_arm.bag.interfaces import split_type_name, starts_with_stamp
 from ecat_arm.bag.writer import BagWriteError
 from ecat_arm.bag.writer_process import WriterProcess
-from ecat_arm.hardware_messages import RECORDER_PROGRESS
+from ecat_arm.hardware_messages import RECORDER_PROGRESS, clock_message
 from ecat_arm.node_runtime import run_node
 from ecat_arm.parameter_binding import ParameterBinding
 from ecat_arm_core.parameters import ParamSpec, joint_names
@@ -287,10 +287,8 @@ class RecorderNode(Node):
         self._report_progress(max(self._written_ns, 0))
 
     def _report_progress(self, log_ns: int) -> None:
-        msg = Clock()
-        msg.clock.sec, msg.clock.nanosec = divmod(log_ns, 1_000_000_000)
         try:
-            self._progress.publish(msg)
+            self._progress.publish(clock_message(log_ns))
         except Exception:  # rclpy's RCLError: the context is shutting down, nobody waits now
             pass
 

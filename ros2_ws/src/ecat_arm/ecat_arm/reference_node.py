@@ -9,13 +9,13 @@ live (a change applies from the next cycle).
 """
 from __future__ import annotations
 
-import struct
 from typing import Any
 
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
+from ecat_arm.hardware_messages import clock_stamp_ns
 from ecat_arm.joint_state_codec import JointStateCodec
 from ecat_arm.node_runtime import STATE_QOS, run_node
 from ecat_arm.parameter_binding import ParameterBinding
@@ -23,8 +23,6 @@ from ecat_arm_core.parameters import ParamSpec, Value
 from ecat_arm_core.signals import REFERENCE_PARAMETERS, torque_reference
 
 PARAMETERS: tuple[ParamSpec, ...] = REFERENCE_PARAMETERS
-# rosgraph_msgs/Clock in CDR: encapsulation header, int32 sec, uint32 nanosec.
-_CLOCK = struct.Struct('<4xiI')
 
 
 class ReferenceCycle:
@@ -60,8 +58,7 @@ class ReferenceNode(Node):
         self._cycle = ReferenceCycle(self._values)
 
     def _on_clock(self, data: bytes) -> None:
-        sec, nsec = _CLOCK.unpack_from(data)
-        t_ns = sec * 1_000_000_000 + nsec
+        t_ns = clock_stamp_ns(data)
         if t_ns == self._last_t:
             return  # one output per cycle
         self._last_t = t_ns

@@ -40,8 +40,11 @@ def _serve(conn: Connection, bag_dir: str, flush_period: float) -> None:
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     try:
         writer = Rosbag2McapWriter(bag_dir, flush_period=flush_period)
-    except (OSError, ValueError) as exc:
-        conn.send(('error', f'{type(exc).__name__}: {exc}'))
+    except ValueError as exc:
+        conn.send(('invalid', str(exc)))
+        return
+    except OSError as exc:
+        conn.send(('error', f'bag {bag_dir}: {exc}'))
         return
     conn.send(('ok', None))
     failed = False
@@ -75,7 +78,7 @@ def _serve(conn: Connection, bag_dir: str, flush_period: float) -> None:
             failed = True
             conn.send(('error', str(exc)))
         except ValueError as exc:
-            conn.send(('error', f'ValueError: {exc}'))
+            conn.send(('invalid', str(exc)))
     try:
         writer.close()
     except BagWriteError as exc:
@@ -119,9 +122,9 @@ class WriterProcess:
         except EOFError:
             self._error = BagWriteError('the bag writer process died')
             raise self._error from None
+        if kind == 'invalid':  # the writer refused the call (ValueError): it goes on
+            raise ValueError(value)
         if kind == 'error':
-            if value.startswith('ValueError: '):
-                raise ValueError(value.removeprefix('ValueError: '))
             self._error = BagWriteError(value)
             raise self._error
         return value

@@ -32,14 +32,13 @@ def add_executor_argument(p: argparse.ArgumentParser) -> None:
 
 def choose_executor(args: argparse.Namespace) -> str:
     """Export the executor choice to the node processes (returned); refuse a bad one."""
-    from ecat_arm.environment import DEFAULTS
-    from ecat_arm.node_runtime import EXECUTORS
+    from ecat_arm.node_runtime import executor_name
     if args.executor:
         os.environ['ECAT_ARM_EXECUTOR'] = args.executor
-    name = os.environ.get('ECAT_ARM_EXECUTOR', DEFAULTS['ECAT_ARM_EXECUTOR'])
-    if name not in EXECUTORS:
-        raise UsageError(f'ECAT_ARM_EXECUTOR={name!r}: use one of {", ".join(EXECUTORS)}')
-    return name
+    try:
+        return executor_name()
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
 
 
 def run(args: argparse.Namespace) -> int:

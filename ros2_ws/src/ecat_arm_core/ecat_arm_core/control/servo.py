@@ -177,9 +177,7 @@ class TorqueServo:
         self.u = 0.0
         self.offset = 0.0
         self.rejected_samples = 0
-        self._decay = self._decay_factor(values)
-        self._limit = _num(values, 'tau_limit')
-        self._use_dtau_d = bool(values['use_dtau_d'])
+        self._take_cycle_values(values)
         self._pending: dict[str, Value] = {}
         self._started = False
         self._transfer = False
@@ -205,9 +203,13 @@ class TorqueServo:
             raise ValueError(reason)
         _GAINS[str(values['controller'])](values).check()  # type: ignore[attr-defined]
 
-    def _decay_factor(self, values: Mapping[str, Value]) -> float:
+    def _take_cycle_values(self, values: Mapping[str, Value]) -> None:
+        """What step() reads every cycle, taken out of the parameter dict once per change:
+        the blend decay exp(-h/blend_time), the torque limit and use_dtau_d."""
         blend = _num(values, 'blend_time')
-        return math.exp(-self.h / blend) if blend > 0.0 else 0.0
+        self._decay = math.exp(-self.h / blend) if blend > 0.0 else 0.0
+        self._limit = _num(values, 'tau_limit')
+        self._use_dtau_d = bool(values['use_dtau_d'])
 
     def set_params(self, changed: Mapping[str, Value]) -> None:
         """Validate ``changed`` now (ValueError with the reason, nothing applied) and apply it
@@ -233,9 +235,7 @@ class TorqueServo:
             self.reference_td.set_gains(_num(p, 'r0'), _num(p, 'h0'))
         if 'use_dtau_d' in changed:
             self._reference_started = False
-        self._decay = self._decay_factor(p)
-        self._limit = _num(p, 'tau_limit')
-        self._use_dtau_d = bool(p['use_dtau_d'])
+        self._take_cycle_values(p)
         name = str(p['controller'])
         if name != self.controller.name:
             self.controller = _build(name, p, self.h)

@@ -6,7 +6,7 @@ import pinocchio as pin
 import pybullet as pb
 import pytest
 
-from ecat_arm_core.arm_model import ArmModel, default_urdf, quaternion_xyzw
+from ecat_arm_core.arm_model import ArmModel, default_urdf
 
 TOOL = (0.0, 0.0, 0.1)
 
@@ -133,20 +133,3 @@ def test_state_matches_the_single_quantities_and_survives_the_next_call(model):
         assert np.allclose(state.mass_matrix, d, rtol=0.0, atol=1e-12)
         assert np.allclose(state.nonlinear, model.inverse_dynamics(q, v, np.zeros(7)),
                            rtol=0.0, atol=1e-10)
-        shared = model.state(q, v, copy=False)  # views of the model's data, read at once
-        assert np.array_equal(shared.mass_matrix, state.mass_matrix)
-        assert np.array_equal(shared.nonlinear, state.nonlinear)
-
-
-def test_quaternion_xyzw_equals_pinocchio_on_every_branch():
-    rng = np.random.default_rng(9)
-    axes = [rng.normal(size=3) for _ in range(200)] + list(np.eye(3))
-    angles = [rng.uniform(-np.pi, np.pi) for _ in range(200)] + [np.pi - 1e-3] * 3
-    branches = set()
-    for axis, angle in zip(axes, angles):
-        r = pin.exp3(axis / np.linalg.norm(axis) * angle)
-        q = quaternion_xyzw(r)
-        expected = pin.Quaternion(r).coeffs()
-        assert np.max(np.abs(np.array(q) - expected)) < 1e-14
-        branches.add(-1 if np.trace(r) > 0.0 else int(np.argmax(np.diag(r))))
-    assert branches == {-1, 0, 1, 2}  # the trace branch and each largest-diagonal branch

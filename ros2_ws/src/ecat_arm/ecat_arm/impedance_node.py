@@ -26,6 +26,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
@@ -35,7 +36,6 @@ from sensor_msgs.msg import JointState
 from ecat_arm.joint_state_codec import JointStateCodec, LayoutMismatch, StampedDoublesCodec
 from ecat_arm.node_runtime import STATE_QOS, run_node
 from ecat_arm.parameter_binding import ParameterBinding
-from ecat_arm_core.arm_model import quaternion_xyzw
 from ecat_arm_core.impedance import (
     IMPEDANCE_PARAMETERS,
     CartesianImpedance,
@@ -67,6 +67,11 @@ def pose_codec(frame_id: str) -> StampedDoublesCodec:
     return StampedDoublesCodec(msg, assign, 7)  # type: ignore[arg-type]
 
 
+def _quaternion(rotation: np.ndarray) -> list[float]:
+    """[x, y, z, w] of a rotation matrix (PoseStamped's order)."""
+    return pin.Quaternion(rotation).coeffs().tolist()
+
+
 class ImpedanceCycle:
     """The impedance node's computation and messages for one cycle (see module docstring)."""
 
@@ -76,7 +81,7 @@ class ImpedanceCycle:
         self.task: PolishingTask = task_from(self.values)
         self.origin: np.ndarray | None = None      # engage tool position
         self.rotation0 = np.eye(3)
-        self._quaternion0 = quaternion_xyzw(self.rotation0)   # of the engage orientation
+        self._quaternion0 = _quaternion(self.rotation0)   # of the engage orientation
         self.q0 = np.zeros(len(JOINTS))
         self.t0_ns = 0
         self.active_names = [JOINTS[i] for i in self.controller.active]
@@ -129,7 +134,7 @@ class ImpedanceCycle:
         check_reachable(controller.model, q, controller.active, controller.task_axes,
                         rotation, task.waypoints(position, stiffness_z))
         self.origin, self.rotation0, self.q0, self.t0_ns = position, rotation, q.copy(), t_ns
-        self._quaternion0 = quaternion_xyzw(rotation)
+        self._quaternion0 = _quaternion(rotation)
         controller.set_posture(q)
         return (f'engaged at t={t_ns * 1e-9:.3f} s, tool at ({position[0]:.4f}, '
                 f'{position[1]:.4f}, {position[2]:.4f}) m, joints {", ".join(self.active_names)}')
@@ -143,7 +148,7 @@ class ImpedanceCycle:
         controller = self.controller
         position_ref, twist_ref, accel_ref = self.task.reference(
             (t_ns - self.t0_ns) * 1e-9, self.origin, float(controller.gains.stiffness[2]))
-        state = controller.model.state(q, v, copy=False)  # used up before the next one
+        state = controller.model.state(q, v)
         tau = controller.torque(q, v, position_ref, self.rotation0, twist_ref, accel_ref, state)
         self.compute_us.append((time.perf_counter() - start) * 1e6)
         # Plain floats from here: the codecs and the demand take them faster than numpy.
@@ -153,7 +158,7 @@ class ImpedanceCycle:
         sec, nsec = divmod(t_ns, 1_000_000_000)
         desired = self._desired_codec.encode(sec, nsec, velocity=velocity, effort=effort)
         pose = self._pose_codec.encode(
-            sec, nsec, state.position.tolist() + quaternion_xyzw(state.rotation))
+            sec, nsec, state.position.tolist() + _quaternion(state.rotation))
         reference = self._pose_codec.encode(sec, nsec,
                                             position_ref.tolist() + self._quaternion0)
         demand = dict(zip(self.active_names, zip(effort, velocity)))

@@ -14,7 +14,6 @@ world-frame velocity of the tool point and ``X'' = J q'' + J' q'`` (eq. 20).
 """
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -154,12 +153,10 @@ class ArmModel:
         return pin.computeCoriolisMatrix(self.model, self.data, self._check(q),
                                          self._check(v)).copy()
 
-    def state(self, q: np.ndarray, v: np.ndarray, *, copy: bool = True) -> KinematicState:
+    def state(self, q: np.ndarray, v: np.ndarray) -> KinematicState:
         """Pose, J, J'q', D and C q' + g at (q, v) from one pass of Pinocchio's algorithms.
 
-        Every array is the caller's own, so a kept state survives the next call — unless
-        ``copy`` is False: then ``mass_matrix`` and ``nonlinear`` are views of the model's data,
-        valid only until its next computation (for a caller that uses the state at once)."""
+        Every array is the caller's own, so a kept state survives the next call."""
         q, v = self._check(q), self._check(v)
         model, data, tool = self.model, self.data, self.tool_id
         # Kinematics with q'' = 0, J, D (the binding fills both triangles), C q' + g.
@@ -171,34 +168,6 @@ class ArmModel:
             pose[:3, :3],
             pin.getFrameJacobian(model, data, tool, LWA),  # returned by value
             pin.getFrameClassicalAcceleration(model, data, tool, LWA).vector.copy(),
-            data.M.copy() if copy else data.M,
-            data.nle.copy() if copy else data.nle)
+            data.M.copy(),
+            data.nle.copy())
 
-
-def quaternion_xyzw(rotation: np.ndarray) -> list[float]:
-    """Unit quaternion [x, y, z, w] of the rotation matrix R, on plain floats: the algorithm of
-    Eigen's (and so ``pin.Quaternion``'s) matrix constructor, with its sign convention —
-    from the trace when tr R > 0 (w = sqrt(1 + tr R) / 2 > 0), else from the largest diagonal
-    entry R_ii (that component positive)."""
-    m = rotation.tolist()
-    trace = m[0][0] + m[1][1] + m[2][2]
-    if trace > 0.0:
-        t = math.sqrt(trace + 1.0)
-        w = 0.5 * t
-        t = 0.5 / t
-        return [(m[2][1] - m[1][2]) * t, (m[0][2] - m[2][0]) * t, (m[1][0] - m[0][1]) * t, w]
-    i = 0
-    if m[1][1] > m[0][0]:
-        i = 1
-    if m[2][2] > m[i][i]:
-        i = 2
-    j = (i + 1) % 3
-    k = (j + 1) % 3
-    t = math.sqrt(m[i][i] - m[j][j] - m[k][k] + 1.0)
-    xyzw = [0.0, 0.0, 0.0, 0.0]
-    xyzw[i] = 0.5 * t
-    t = 0.5 / t
-    xyzw[3] = (m[k][j] - m[j][k]) * t
-    xyzw[j] = (m[j][i] + m[i][j]) * t
-    xyzw[k] = (m[k][i] + m[i][k]) * t
-    return xyzw

@@ -16,7 +16,7 @@ from sensor_msgs.msg import JointState
 
 from ecat_arm.hardware_node import HardwareNode
 from ecat_arm.lean_executor import LeanExecutor
-from ecat_arm.node_runtime import STATE_QOS
+from ecat_arm.topics import STATE_QOS
 
 pytestmark = pytest.mark.ros
 

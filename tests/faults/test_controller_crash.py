@@ -29,7 +29,7 @@ from std_srvs.srv import Trigger
 
 from conftest import cmdline, descendants
 from ecat_arm.bag.reader import BagReader
-from ecat_arm.node_runtime import STATE_QOS
+from ecat_arm.topics import STATE_QOS
 from ecat_arm_core.arm_model import ArmModel
 from ecat_arm_core.config import config_dir
 

@@ -13,7 +13,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
 from ecat_arm.lean_executor import LeanExecutor
-from ecat_arm.node_runtime import STATE_QOS
+from ecat_arm.topics import STATE_QOS
 from ecat_arm.torque_servo_node import TorqueServoNode
 
 pytestmark = pytest.mark.ros

@@ -21,10 +21,9 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 
-from ecat_arm.hardware_messages import RECORDER_PROGRESS
 from ecat_arm.hardware_node import HardwareNode
 from ecat_arm.lean_executor import LeanExecutor
-from ecat_arm.node_runtime import STATE_QOS
+from ecat_arm.topics import RECORDER_PROGRESS, STATE_QOS
 from ecat_arm_core.parameters import joint_names
 
 pytestmark = pytest.mark.ros

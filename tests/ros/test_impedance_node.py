@@ -12,7 +12,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
 from ecat_arm.impedance_node import ImpedanceNode
-from ecat_arm.node_runtime import STATE_QOS
+from ecat_arm.topics import STATE_QOS
 from ecat_arm_core.arm_model import ArmModel
 
 pytestmark = pytest.mark.ros

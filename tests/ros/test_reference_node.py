@@ -10,8 +10,8 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from ecat_arm.node_runtime import STATE_QOS
 from ecat_arm.reference_node import ReferenceNode
+from ecat_arm.topics import STATE_QOS
 
 pytestmark = pytest.mark.ros
 

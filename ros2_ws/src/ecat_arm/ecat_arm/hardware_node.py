@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import json
 import time
-from collections import deque
 from pathlib import Path
 from typing import Any
 
@@ -41,25 +40,14 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from ecat_arm.hardware_messages import (
-    CLOCK,
-    DIAGNOSTICS,
-    JOINT_STATES,
-    MOTOR_STATES,
-    RECORDER_PROGRESS,
-    TOPIC_TYPES,
-    TRUE_FRICTION,
-    WRENCH,
-    DiagnosticsSchedule,
-    HardwareEncoder,
-    clock_stamp_ns,
-    diagnostics_message,
-)
+from ecat_arm.hardware_cycle import HardwareCycle, clock_stamp_ns
+from ecat_arm.hardware_pacing import LockstepPacer, RealtimePacer, RecorderHold
 from ecat_arm.joint_state_codec import JointStateCodec, LayoutMismatch
-from ecat_arm.node_runtime import STATE_QOS, run_node
+from ecat_arm.node_runtime import run_node
 from ecat_arm.parameter_binding import ParameterBinding
-from ecat_arm_core.hardware import HARDWARE_PARAMETERS, ArmHardware
-from ecat_arm_core.parameters import ParamSpec, Value
+from ecat_arm.topics import HARDWARE_TOPICS, RECORDER_PROGRESS, STATE_QOS, motor_torque_command
+from ecat_arm_core.hardware import HARDWARE_PARAMETERS
+from ecat_arm_core.parameters import ParamSpec
 
 NODE_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('duration', 0.0, 'stop after this much simulated time (s); 0 runs until stopped',
@@ -85,175 +73,169 @@ NODE_PARAMETERS: tuple[ParamSpec, ...] = (
               'and latency percentiles here (JSON) when the run ends', read_only=True),
 )
 PARAMETERS: tuple[ParamSpec, ...] = tuple(HARDWARE_PARAMETERS) + NODE_PARAMETERS
-_PLANT_NAMES = frozenset(s.name for s in HARDWARE_PARAMETERS)
+_MESSAGES = {'rosgraph_msgs/msg/Clock': Clock, 'sensor_msgs/msg/JointState': JointState,
+             'geometry_msgs/msg/WrenchStamped': WrenchStamped,
+             'diagnostic_msgs/msg/DiagnosticArray': DiagnosticArray}
+
+
+class StartupGate:
+    """Before cycle 0: every node of ``wait_for_nodes`` up, every reader of the hardware's
+    topics matched, a publisher on each waited-for command topic, the recorder's readers
+    matched (its first progress), then ``startup_settle`` more for the other nodes to match
+    each other. Fails after ``startup_timeout``."""
+
+    def __init__(self, node: HardwareNode, expected: list[str], timeout: float,
+                 settle: float) -> None:
+        self._node = node
+        self.expected = expected
+        self._deadline = time.monotonic() + timeout
+        self._settle = settle
+        self._settle_until: float | None = None
+        self.failure = ''
+
+    def poll(self, now: float) -> bool:
+        """True once the graph is up (then the gate stays open); on a timeout ``failure``
+        says what was missing."""
+        missing = self.missing()
+        if missing:
+            self._settle_until = None
+            if now > self._deadline:
+                self.failure = f'graph did not come up: {missing}'
+            return False
+        # Matching is asynchronous on both sides: give the readers a moment more.
+        if self._settle_until is None:
+            self._settle_until = now + self._settle
+        return now >= self._settle_until
+
+    def missing(self) -> str:
+        """What the graph still lacks before cycle 0 ('' when complete)."""
+        node = self._node
+        present = set(node.get_node_names())
+        absent = [n for n in self.expected if n not in present]
+        if absent:
+            return 'nodes not up: ' + ', '.join(absent)
+        needed: dict[str, int] = {}
+        for name in self.expected:
+            try:
+                topics = node.get_subscriber_names_and_types_by_node(name, '/')
+            except Exception:  # the node vanished between the two graph queries
+                return f'node {name} not ready'
+            for topic, _types in topics:
+                needed[topic] = needed.get(topic, 0) + 1
+        for pub in node.state_publishers.values():
+            # Every reader the graph knows of, not only one per node: a node may read a topic
+            # twice (the recorder: /clock for its time source and for the bag).
+            want = max(needed.get(pub.topic_name, 0), node.count_subscribers(pub.topic_name))
+            if pub.get_subscription_count() < want:
+                return f'{pub.topic_name}: {pub.get_subscription_count()}/{want} matched'
+        for sub in node.command_subscriptions_waited():
+            if sub.get_publisher_count() < 1:
+                return f'{sub.topic_name}: no publisher'
+        if node.recorder_hold is not None and node.recorder_hold.written_t < 0:
+            return 'recorder: its readers have not matched every publisher yet'
+        return ''
 
 
 class HardwareNode(Node):
-    """The ``hardware`` node (see module docstring)."""
+    """The ``hardware`` node (see module docstring): parameters in, HardwareCycle driven by a
+    pacer, messages out."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('hardware', **kwargs)
-        self._hw: ArmHardware | None = None
         # The hardware is the clock of the graph: its own timers run on the steady clock.
         self._wall = RosClock(clock_type=ClockType.STEADY_TIME)
-        self.params = ParameterBinding(self, PARAMETERS, validate_extra=self._refuse_plant_change)
+        self.params = ParameterBinding(self, PARAMETERS)
         p = self.params.values
-        self._hw = hw = ArmHardware({k: v for k, v in p.items() if k in _PLANT_NAMES})
+        self._realtime = p['mode'] == 'realtime'
+        self._cycle = cycle = HardwareCycle(p, 'real-time' if self._realtime else 'lock-step')
+        hw = cycle.hardware
         self.finished: Future = Future()
         self.exit_code = 0
-        names = list(hw.joint_names)
-        self._n = n = hw.n
-        self._h_ns = int(round(hw.cycle_time * 1e9))
-        self._realtime = p.get('mode') == 'realtime'
-        self._joint_names = names
-        self._encoder = HardwareEncoder(names)
-        types = {'rosgraph_msgs/msg/Clock': Clock, 'sensor_msgs/msg/JointState': JointState,
-                 'geometry_msgs/msg/WrenchStamped': WrenchStamped}
-        self._state_pubs = [self.create_publisher(types[TOPIC_TYPES[topic]], topic, STATE_QOS)
-                            for topic in (CLOCK, JOINT_STATES, MOTOR_STATES, WRENCH,
-                                          TRUE_FRICTION)]
-        self._pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS, STATE_QOS)
-        self._cmd = np.zeros(n)
-        self._received = np.zeros(n, dtype=bool)
-        self._misses = np.zeros(n, dtype=np.int64)
-        self._cmd_codecs = [JointStateCodec([name], with_position=False, with_velocity=False)
-                            for name in names]
+        self._names = list(hw.joint_names)
+        self.state_publishers = {
+            topic: self.create_publisher(_MESSAGES[type_name], topic, STATE_QOS)
+            for topic, type_name in HARDWARE_TOPICS.items()}
+        self._cmd = np.zeros(hw.n)
         self._cmd_subs = [
-            self.create_subscription(JointState, f'/{name}/motor_torque_command',
+            self.create_subscription(JointState, motor_torque_command(name),
                                      self._command_callback(i), STATE_QOS, raw=True)
-            for i, name in enumerate(names)]
-        self.create_service(Trigger, '~/enable', self._service(hw.enable))
-        self.create_service(Trigger, '~/disable', self._service(hw.disable))
-        self._commanded = hw.commanded_joints().copy()
+            for i, name in enumerate(self._names)]
+        for service, action in (('enable', hw.enable), ('disable', hw.disable),
+                                ('reset_faults', hw.reset_faults)):
+            self.create_service(Trigger, f'~/{service}', self._service(action))
         # Lock-step waits for every servo of the graph (a braked or faulted joint's servo still
         # answers), so what a cycle applies never depends on arrival order; a hardware started
         # on its own waits for the commanded drives.
-        expected = set(p['wait_for_nodes'])  # type: ignore[arg-type]
-        self._servo_listed = any(f'{j}_torque_servo' in expected for j in names)
-        self._expected = (np.array([f'{j}_torque_servo' in expected for j in names])
-                          if self._servo_listed else self._commanded.copy())
-        self._gone = np.zeros(n, dtype=bool)
-        lag = float(p['recorder_max_lag'])
-        self._recorder_lag_ns = int(round(lag * 1e9)) if (
-            lag > 0.0 and not self._realtime and 'recorder' in expected) else None
-        self._recorder_t = -1            # stamp the recorder has written up to (-1: nothing)
-        self._held_since: float | None = None  # wall time the bus has been held for it
-        self.recorder_holds = 0     # times the bus was held for the recorder
-        self._hold_reported = False
-        self.recorder_hold_s = 0.0  # wall time it was held, in total
-        if self._recorder_lag_ns is not None:
+        wait_for = [str(n) for n in p['wait_for_nodes']]  # type: ignore[union-attr]
+        listed = np.array([f'{j}_torque_servo' in wait_for for j in self._names])
+        self._servo_listed = bool(listed.any())
+        self.lockstep = LockstepPacer(listed if self._servo_listed else hw.commanded_joints())
+        self.realtime = RealtimePacer(hw.cycle_time, hw.n) if self._realtime else None
+        lag = float(p['recorder_max_lag'])  # type: ignore[arg-type]
+        self.recorder_hold = RecorderHold(int(round(lag * 1e9))) if (
+            lag > 0.0 and not self._realtime and 'recorder' in wait_for) else None
+        if self.recorder_hold is not None:
             self.create_subscription(Clock, RECORDER_PROGRESS, self._on_recorder_progress,
                                      STATE_QOS, raw=True)
-        self._waited: list[bool] = [False] * n
-        self._outstanding = 0
-        self._t_ns = 0
-        self._cycle_started = 0.0
-        self._dropped_warned = 0.0
-        self.dropped_commands = 0   # malformed commands (wrong joint name or length)
-        self.dropped_warnings = 0   # warnings about them (throttled to one a second)
-        self.create_service(Trigger, '~/reset_faults', self._service(hw.reset_faults))
+        self._gate = StartupGate(self, wait_for, float(p['startup_timeout']),  # type: ignore[arg-type]
+                                 float(p['startup_settle']))  # type: ignore[arg-type]
         self._started = False
-        self._startup_deadline = time.monotonic() + float(p['startup_timeout'])
-        self._settle_until: float | None = None
-        self._diag_schedule = DiagnosticsSchedule(float(p['diagnostics_period']))
-        self.lockstep_timeouts = 0
-        self.deadline_misses = 0
-        self.latencies_us: deque[float] = deque(maxlen=1_000_000)
-        self._published_at = 0.0
-        self._duration_ns = int(round(float(p['duration']) * 1e9))
+        self._commanded_version = -1
+        self._commanded_names: list[str] | None = None
+        self._dropped_warned = 0.0
+        self.dropped_warnings = 0   # warnings about malformed commands (one a second at most)
         self._run_started = time.monotonic()
         self._startup_timer = self.create_timer(0.02, self._startup_check, clock=self._wall)
 
-    # -- parameters ------------------------------------------------------------------------
-    def _refuse_plant_change(self, proposed: dict[str, Value]) -> str | None:
-        if self._hw is None:
-            return None
-        for name in _PLANT_NAMES:
-            if proposed.get(name) != self.params.values.get(name):
-                return f'{name} is a plant parameter, fixed while the hardware runs'
-        return None
+    # -- what the run reports ------------------------------------------------------------------
+    @property
+    def dropped_commands(self) -> int:
+        """Malformed commands (wrong joint name or length) dropped so far."""
+        return self._cycle.counters.dropped_commands
+
+    def command_subscriptions_waited(self) -> list[Any]:
+        """The command subscriptions of the servos the start-up waits for."""
+        return [sub for name, sub in zip(self._names, self._cmd_subs, strict=True)
+                if f'{name}_torque_servo' in self._gate.expected]
 
     # -- start-up ----------------------------------------------------------------------------
     def _startup_check(self) -> None:
         if self._started:
             return
-        missing = self._graph_missing()
-        now = time.monotonic()
-        if missing:
-            self._settle_until = None
-            if now > self._startup_deadline:
-                self.get_logger().error(f'graph did not come up: {missing}')
+        if not self._gate.poll(time.monotonic()):
+            if self._gate.failure:
+                self.get_logger().error(self._gate.failure)
                 self.exit_code = 1
                 self._finish()
             return
-        # Matching is asynchronous on both sides: give the readers a moment more.
-        if self._settle_until is None:
-            self._settle_until = now + float(self.params.values['startup_settle'])
-        if now >= self._settle_until:
-            self._started = True
-            self._startup_timer.cancel()
-            self.destroy_timer(self._startup_timer)
-            self._begin()
-
-    def _graph_missing(self) -> str:
-        """What the graph still lacks before cycle 0 ('' when complete)."""
-        expected = list(self.params.values['wait_for_nodes'])  # type: ignore[arg-type]
-        present = set(self.get_node_names())
-        absent = [n for n in expected if n not in present]
-        if absent:
-            return 'nodes not up: ' + ', '.join(absent)
-        needed: dict[str, int] = {}
-        for node in expected:
-            try:
-                topics = self.get_subscriber_names_and_types_by_node(node, '/')
-            except Exception:  # the node vanished between the two graph queries
-                return f'node {node} not ready'
-            for topic, _types in topics:
-                needed[topic] = needed.get(topic, 0) + 1
-        for pub in (*self._state_pubs, self._pub_diag):
-            # Every reader the graph knows of, not only one per node: a node may read a topic
-            # twice (the recorder: /clock for its time source and for the bag).
-            want = max(needed.get(pub.topic_name, 0), self.count_subscribers(pub.topic_name))
-            if pub.get_subscription_count() < want:
-                return f'{pub.topic_name}: {pub.get_subscription_count()}/{want} matched'
-        for i, sub in enumerate(self._cmd_subs):
-            if self._expected[i] and f'{self._joint_names[i]}_torque_servo' in expected:
-                if sub.get_publisher_count() < 1:
-                    return f'{sub.topic_name}: no publisher'
-        if self._recorder_lag_ns is not None and self._recorder_t < 0:
-            return 'recorder: its readers have not matched every publisher yet'
-        return ''
-
-    def _begin(self) -> None:
+        self._started = True
+        self._startup_timer.cancel()
+        self.destroy_timer(self._startup_timer)
         self.get_logger().info(
             f'{"real-time" if self._realtime else "lock-step"} at h = '
-            f'{self._h_ns / 1e6:g} ms, commanded joints: '
-            f'{[self._joint_names[i] for i in np.flatnonzero(self._commanded)]}')
+            f'{self._cycle.h_ns / 1e6:g} ms'
+            + (f' for {self._cycle.duration_ns * 1e-9:g} s' if self._cycle.duration_ns else ''))
         self._run_started = time.monotonic()
         self._publish_state()
-        if self._realtime:
-            self._next_tick = time.monotonic() + self._h_ns * 1e-9
-            self.create_timer(self._h_ns * 1e-9, self._realtime_tick, clock=self._wall)
+        if self.realtime is not None:
+            self.realtime.start(time.monotonic())
+            self.create_timer(self.realtime.period, self._realtime_tick, clock=self._wall)
         else:
             self.create_timer(0.001, self._lockstep_watchdog, clock=self._wall)
 
     # -- the cycle ---------------------------------------------------------------------------
     def _publish_state(self) -> None:
-        hw = self._hw
-        assert hw is not None
-        self._t_ns = t_ns = hw.cycle * self._h_ns
-        for pub, (_topic, data) in zip(self._state_pubs, self._encoder.cycle(t_ns, hw.state())):
-            pub.publish(data)
-        self._publish_diagnostics(t_ns)
-        self._received[:] = False
-        # The joints this cycle waits for, as plain bools and a count: each command then
-        # costs a decrement, not three array operations.
-        self._waited = (self._expected & ~self._gone).tolist()
-        self._outstanding = sum(self._waited)
-        self._cycle_started = self._published_at = time.monotonic()
+        pubs = self.state_publishers
+        for topic, data in self._cycle.messages():
+            pubs[topic].publish(data)
+        now = time.monotonic()
+        if self.realtime is not None:
+            self.realtime.begin(now)
+        else:
+            self.lockstep.begin(now)
 
     def _command_callback(self, i: int):
-        codec = self._cmd_codecs[i]
+        codec = JointStateCodec([self._names[i]], with_position=False, with_velocity=False)
 
         def on_command(data: bytes) -> None:
             try:
@@ -261,148 +243,136 @@ class HardwareNode(Node):
             except LayoutMismatch as exc:
                 self._warn_dropped(f'dropped a command on {self._cmd_subs[i].topic_name}: {exc}')
                 return
-            if self._realtime:
+            if self.realtime is not None:
                 self._cmd[i] = effort
-                if not self._received[i]:
-                    self.latencies_us.append((time.monotonic() - self._published_at) * 1e6)
-                self._received[i] = True
+                self.realtime.take(i, time.monotonic())
                 return
-            if sec * 1_000_000_000 + nsec != self._t_ns or not self._started \
+            if sec * 1_000_000_000 + nsec != self._cycle.t_ns or not self._started \
                     or self.finished.done():
                 return  # late answer to a frame already lost
             self._cmd[i] = effort
-            if not self._received[i]:
-                self._received[i] = True
-                if self._waited[i]:
-                    self._outstanding -= 1
-            self._misses[i] = 0
-            self._gone[i] = False
-            if self._outstanding <= 0:
+            if self.lockstep.take(i):
                 self._advance()
         return on_command
 
     def _warn_dropped(self, text: str) -> None:
-        self.dropped_commands += 1
+        self._cycle.counters.dropped_commands += 1
         now = time.monotonic()
         if now - self._dropped_warned > 1.0:
             self._dropped_warned = now
             self.dropped_warnings += 1
             self.get_logger().warning(text)
 
-    def _recorder_behind(self) -> bool:
-        lag = self._recorder_lag_ns
-        return lag is not None and self._t_ns - self._recorder_t > lag
-
     def _on_recorder_progress(self, data: bytes) -> None:
-        self._recorder_t = clock_stamp_ns(data)
-        if self._held_since is not None and not self._recorder_behind():
-            self.recorder_hold_s += time.monotonic() - self._held_since
-            self._held_since = None
+        hold = self.recorder_hold
+        assert hold is not None
+        if hold.progress(clock_stamp_ns(data), self._cycle.t_ns, time.monotonic()):
             self._advance()
 
     def _advance(self) -> None:
-        hw = self._hw
-        assert hw is not None
-        if self._recorder_behind():
-            if self._held_since is None:
-                self._held_since = time.monotonic()  # resumed by the recorder's progress
-                self._hold_reported = False
-                self.recorder_holds += 1
+        cycle = self._cycle
+        hold = self.recorder_hold
+        if hold is not None and hold.behind(cycle.t_ns):
+            hold.hold(time.monotonic())  # resumed by the recorder's progress
             return
-        hw.step(self._cmd, self._received)
-        self._commanded = hw.commanded_joints()
-        if not self._servo_listed:
-            self._expected = self._commanded
-        if self._duration_ns and hw.cycle * self._h_ns >= self._duration_ns:
-            self._publish_state()
-            self._finish()
-            return
+        pacer = self.realtime if self.realtime is not None else self.lockstep
+        cycle.advance(self._cmd, pacer.received)
+        self._track_commanded()
         self._publish_state()
+        if cycle.finished:
+            self._finish()
+
+    def _track_commanded(self) -> None:
+        """Follow the drives' states: a hardware started without its servos listed waits for the
+        commanded drives; a change of the commanded set is logged when it happens."""
+        hw = self._cycle.hardware
+        version = hw.diagnostics_version
+        if version == self._commanded_version:
+            return
+        self._commanded_version = version
+        commanded = hw.commanded_joints()
+        if not self._servo_listed:
+            self.lockstep.expected = commanded.copy()
+        names = [self._names[i] for i in np.flatnonzero(commanded)]
+        if names != self._commanded_names:
+            self._commanded_names = names
+            self.get_logger().info(f't={hw.cycle * hw.cycle_time:.3f} s: commanded joints: '
+                                   f'{", ".join(names) or "none"}')
 
     def _lockstep_watchdog(self) -> None:
         """Runs every millisecond: free-runs the plant while no drive is waited for (all braked
         or faulted), and counts a frame lost when its commands are overdue."""
         if self.finished.done() or not self._started:
             return
-        if self._held_since is not None:
-            timeout = float(self.params.values['lockstep_timeout'])
-            limit = timeout * int(self.params.values['lockstep_max_misses'])
-            held = time.monotonic() - self._held_since
-            if held > timeout and not self._hold_reported:
-                self._hold_reported = True  # the servos will notice the pause: say why
+        now = time.monotonic()
+        hold = self.recorder_hold
+        if hold is not None and hold.held_since is not None:
+            timeout = float(self.params.values['lockstep_timeout'])  # type: ignore[arg-type]
+            limit = timeout * int(self.params.values['lockstep_max_misses'])  # type: ignore[arg-type]
+            held = now - hold.held_since
+            if held > timeout and not hold.reported:
+                hold.reported = True  # the servos will notice the pause: say why
                 self.get_logger().warning(
-                    f'holding the bus at t={self._t_ns * 1e-9:.3f} s: the recorder has written '
-                    f'up to t={max(self._recorder_t, 0) * 1e-9:.3f} s only')
+                    f'holding the bus at t={self._cycle.t_ns * 1e-9:.3f} s: the recorder has '
+                    f'written up to t={max(hold.written_t, 0) * 1e-9:.3f} s only')
             if held > limit:
                 self.get_logger().error(
                     f'the recorder has reported no progress for {limit:g} s: no longer waiting '
                     'for it (its bag may miss messages)')
-                self._recorder_lag_ns = None
-                self._held_since = None
+                hold.abandon()
                 self._advance()
             return
-        need = self._expected & ~self._gone
-        if not np.any(need):
-            burst_end = time.monotonic() + 0.0005  # then let the executor serve the rest
+        pacer = self.lockstep
+        if pacer.idle:
+            burst_end = now + 0.0005  # then let the executor serve the rest
             while not self.finished.done() and time.monotonic() < burst_end:
                 self._advance()
-                if np.any(self._expected & ~self._gone):
+                if not pacer.idle or (hold is not None and hold.held_since is not None):
                     break
             return
-        if time.monotonic() - self._cycle_started < float(self.params.values['lockstep_timeout']):
+        if not pacer.overdue(now, float(self.params.values['lockstep_timeout'])):  # type: ignore[arg-type]
             return
-        late = need & ~self._received
-        self.lockstep_timeouts += 1
-        self._misses[late] += 1
-        gone = late & (self._misses >= int(self.params.values['lockstep_max_misses']))
-        if np.any(gone):
-            self._gone |= gone
+        given_up = pacer.lose_frame(int(self.params.values['lockstep_max_misses']))  # type: ignore[arg-type]
+        self._cycle.counters.lockstep_timeouts = pacer.timeouts
+        if given_up:
             self.get_logger().error(
-                'no command from ' + ', '.join(self._joint_names[i]
-                                               for i in np.flatnonzero(gone))
+                'no command from ' + ', '.join(self._names[i] for i in given_up)
                 + ': no longer waiting for them (their drives\' watchdogs will trip)')
         self._advance()
 
     def _realtime_tick(self) -> None:
         if self.finished.done():
             return
-        now = time.monotonic()
-        late = now - self._next_tick
-        h = self._h_ns * 1e-9
-        if late > h:
-            missed = int(late / h)
-            self.deadline_misses += missed
-            self._next_tick += missed * h
-        self._next_tick += h
+        assert self.realtime is not None
+        self.realtime.tick(time.monotonic())
+        self._cycle.counters.deadline_misses = self.realtime.deadline_misses
         self._advance()
 
     def _finish(self) -> None:
         if self.finished.done():
             return
         stats_file = str(self.params.values['stats_file'])
-        if stats_file and self._hw is not None:
-            stats = {'cycles': self._hw.cycle, 'wall_s': time.monotonic() - self._run_started,
-                     'cycle_time': self._h_ns * 1e-9, 'lockstep_timeouts': self.lockstep_timeouts,
-                     'deadline_misses': self.deadline_misses,
-                     'recorder_holds': self.recorder_holds,
-                     'recorder_hold_s': self.recorder_hold_s, **self.latency_summary()}
+        if stats_file:
+            hold = self.recorder_hold
+            counters = self._cycle.counters
+            stats = {'cycles': self._cycle.hardware.cycle,
+                     'wall_s': time.monotonic() - self._run_started,
+                     'cycle_time': self._cycle.h_ns * 1e-9,
+                     'lockstep_timeouts': counters.lockstep_timeouts,
+                     'deadline_misses': counters.deadline_misses,
+                     'recorder_holds': hold.holds if hold is not None else 0,
+                     'recorder_hold_s': hold.held_s if hold is not None else 0.0,
+                     **self.latency_summary()}
             Path(stats_file).write_text(json.dumps(stats, indent=2))
         self.finished.set_result(self.exit_code)
 
-    # -- diagnostics and services --------------------------------------------------------------
-    def _publish_diagnostics(self, t_ns: int) -> None:
-        """On a drive state change at once, else every diagnostics_period."""
-        hw = self._hw
-        assert hw is not None
-        drives = self._diag_schedule.poll(t_ns, hw)
-        if drives is None:
-            return
-        bus = {'mode': 'real-time' if self._realtime else 'lock-step', 'cycle': hw.cycle,
-               'lockstep_timeouts': self.lockstep_timeouts,
-               'deadline_misses': self.deadline_misses,
-               'dropped_commands': self.dropped_commands}
-        self._pub_diag.publish(diagnostics_message(t_ns, drives, bus))
+    def latency_summary(self) -> dict[str, float | None]:
+        """Real-time mode: percentiles of state publish → command arrival (µs)."""
+        if self.realtime is None:
+            return {'p50_us': None, 'p99_us': None}
+        return self.realtime.latency_summary()
 
+    # -- services ------------------------------------------------------------------------------
     def _service(self, action):
         def serve(_request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
             ok, message = action()
@@ -414,17 +384,9 @@ class HardwareNode(Node):
     def close(self) -> None:
         # Reliable delivery of the last cycle before the publishers go (recorders in other
         # processes would otherwise miss it).
-        for pub in (*self._state_pubs, self._pub_diag):
+        for pub in self.state_publishers.values():
             pub.wait_for_all_acked(Duration(seconds=1.0))
-        if self._hw is not None:
-            self._hw.close()
-
-    def latency_summary(self) -> dict[str, float | None]:
-        """Real-time mode: percentiles of state publish → command arrival (µs)."""
-        lat = np.asarray(self.latencies_us)
-        if lat.size == 0:
-            return {'p50_us': None, 'p99_us': None}
-        return {'p50_us': float(np.percentile(lat, 50)), 'p99_us': float(np.percentile(lat, 99))}
+        self._cycle.close()
 
 
 def main(args: list[str] | None = None) -> int:

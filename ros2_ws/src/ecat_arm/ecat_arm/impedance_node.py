@@ -34,8 +34,9 @@ from rclpy.task import Future
 from sensor_msgs.msg import JointState
 
 from ecat_arm.joint_state_codec import JointStateCodec, LayoutMismatch, StampedDoublesCodec
-from ecat_arm.node_runtime import STATE_QOS, run_node
+from ecat_arm.node_runtime import run_node
 from ecat_arm.parameter_binding import ParameterBinding
+from ecat_arm.topics import DESIRED_TORQUES, JOINT_STATES, POSE, REFERENCE_POSE, STATE_QOS
 from ecat_arm_core.impedance import (
     IMPEDANCE_PARAMETERS,
     CartesianImpedance,
@@ -49,9 +50,6 @@ from ecat_arm_core.parameters import ParamSpec, Value, joint_names
 
 PARAMETERS: tuple[ParamSpec, ...] = IMPEDANCE_PARAMETERS
 JOINTS = tuple(joint_names())
-DESIRED = '/desired_joint_torques'
-POSE = '/impedance/pose'
-REFERENCE_POSE = '/impedance/reference_pose'
 _WORLD = 'world'
 
 
@@ -162,7 +160,8 @@ class ImpedanceCycle:
         reference = self._pose_codec.encode(sec, nsec,
                                             position_ref.tolist() + self._quaternion0)
         demand = dict(zip(self.active_names, zip(effort, velocity)))
-        return [(DESIRED, desired, demand), (POSE, pose, {}), (REFERENCE_POSE, reference, {})]
+        return [(DESIRED_TORQUES, desired, demand), (POSE, pose, {}),
+                (REFERENCE_POSE, reference, {})]
 
 
 class ImpedanceNode(Node):
@@ -176,11 +175,10 @@ class ImpedanceNode(Node):
         self.params = ParameterBinding(self, PARAMETERS, on_change=self._on_params,
                                        validate_extra=self._refusal)
         self._state_codec = JointStateCodec(JOINTS)
-        self._pubs = {DESIRED: self.create_publisher(JointState, DESIRED, STATE_QOS),
-                      POSE: self.create_publisher(PoseStamped, POSE, STATE_QOS),
-                      REFERENCE_POSE: self.create_publisher(PoseStamped, REFERENCE_POSE,
-                                                            STATE_QOS)}
-        self.create_subscription(JointState, '/joint_states', self._on_joint_state, STATE_QOS,
+        self._pubs = {topic: self.create_publisher(message, topic, STATE_QOS)
+                      for topic, message in ((DESIRED_TORQUES, JointState), (POSE, PoseStamped),
+                                             (REFERENCE_POSE, PoseStamped))}
+        self.create_subscription(JointState, JOINT_STATES, self._on_joint_state, STATE_QOS,
                                  raw=True)
 
     @property

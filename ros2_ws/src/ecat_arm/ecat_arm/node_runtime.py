@@ -1,4 +1,4 @@
-"""What every ecat_arm node process shares: QoS of the graph's topics and the ``main`` loop.
+"""What every ecat_arm node process shares: the ``main`` loop (topics and QoS: ecat_arm.topics).
 
 ``run_node`` is the body of each node's ``main(args)``, as in demo_nodes_py: initialise rclpy
 with the node's arguments, spin on the executor of :func:`make_executor` until the node says it is
@@ -17,17 +17,10 @@ from typing import Any
 
 import rclpy
 from rclpy.executors import Executor, ExternalShutdownException
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
 from ecat_arm.environment import DEFAULTS, apply_defaults
 from ecat_arm.lean_executor import LeanExecutor
-
-# Lossless in lock-step: reliable, and a second of cycles deep, so that a reader in another
-# process (the recorder) that falls behind for a while still gets every sample re-sent.
-STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                       reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE)
 
 
 class StopRequest:

@@ -47,31 +47,17 @@ from rosgraph_msgs.msg import Clock
 from ecat_arm.bag.interfaces import split_type_name, starts_with_stamp
 from ecat_arm.bag.writer import BagWriteError
 from ecat_arm.bag.writer_process import WriterProcess
-from ecat_arm.hardware_messages import RECORDER_PROGRESS, clock_message
+from ecat_arm.hardware_cycle import clock_message
 from ecat_arm.node_runtime import run_node
 from ecat_arm.parameter_binding import ParameterBinding
-from ecat_arm_core.parameters import ParamSpec, joint_names
-
-DEFAULT_TOPIC_TYPES: dict[str, str] = {
-    '/clock': 'rosgraph_msgs/msg/Clock',
-    '/joint_states': 'sensor_msgs/msg/JointState',
-    '/motor_states': 'sensor_msgs/msg/JointState',
-    **{f'/{j}/motor_torque_command': 'sensor_msgs/msg/JointState' for j in joint_names()},
-    '/desired_joint_torques': 'sensor_msgs/msg/JointState',
-    '/ft_sensor/wrench': 'geometry_msgs/msg/WrenchStamped',
-    '/impedance/pose': 'geometry_msgs/msg/PoseStamped',
-    '/impedance/reference_pose': 'geometry_msgs/msg/PoseStamped',
-    '/hardware/true_friction': 'sensor_msgs/msg/JointState',
-    '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
-    '/parameter_events': 'rcl_interfaces/msg/ParameterEvent',
-    '/rosout': 'rcl_interfaces/msg/Log',
-}
+from ecat_arm.topics import GRAPH_TOPICS, RECORDER_PROGRESS
+from ecat_arm_core.parameters import ParamSpec
 
 PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('bag_dir', '', 'output bag directory (must not exist or be empty); the run is '
               'named after its last component; empty: bags/recording_<date-time>',
               read_only=True),
-    ParamSpec('topics', list(DEFAULT_TOPIC_TYPES), 'topics to record: "name" (type known or '
+    ParamSpec('topics', list(GRAPH_TOPICS), 'topics to record: "name" (type known or '
               'discovered from the graph) or "name:pkg/msg/Type"', read_only=True, item_type=str),
     ParamSpec('flush_period', 1.0, 'longest time [s, wall clock] a received message stays '
               'unwritten (what a killed recorder can lose)', low=0.05, high=60.0, read_only=True),
@@ -98,7 +84,7 @@ def parse_topic_entry(entry: str) -> tuple[str, str | None]:
     if type_name:
         split_type_name(type_name)
         return name, type_name
-    return name, DEFAULT_TOPIC_TYPES.get(name)
+    return name, GRAPH_TOPICS.get(name)
 
 
 def qos_to_dict(profile: QoSProfile) -> dict[str, object]:

@@ -15,10 +15,11 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from ecat_arm.hardware_messages import clock_stamp_ns
+from ecat_arm.hardware_cycle import clock_stamp_ns
 from ecat_arm.joint_state_codec import JointStateCodec
-from ecat_arm.node_runtime import STATE_QOS, run_node
+from ecat_arm.node_runtime import run_node
 from ecat_arm.parameter_binding import ParameterBinding
+from ecat_arm.topics import CLOCK, DESIRED_TORQUES, STATE_QOS
 from ecat_arm_core.parameters import ParamSpec, Value
 from ecat_arm_core.signals import REFERENCE_PARAMETERS, torque_reference
 
@@ -50,8 +51,8 @@ class ReferenceNode(Node):
         self._values: dict[str, Value] = {}
         self.params = ParameterBinding(self, PARAMETERS, on_change=self._on_params,
                                        validate_extra=_refusal)
-        self._pub = self.create_publisher(JointState, '/desired_joint_torques', STATE_QOS)
-        self.create_subscription(Clock, '/clock', self._on_clock, STATE_QOS, raw=True)
+        self._pub = self.create_publisher(JointState, DESIRED_TORQUES, STATE_QOS)
+        self.create_subscription(Clock, CLOCK, self._on_clock, STATE_QOS, raw=True)
 
     def _on_params(self, changed: dict[str, Value]) -> None:
         self._values.update(changed)  # all values on the first call, then what changed

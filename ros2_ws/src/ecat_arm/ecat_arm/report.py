@@ -44,12 +44,8 @@ import numpy as np
 
 import ecat_arm_core.metrics as metrics
 from ecat_arm.bag import BagReader
+from ecat_arm.topics import DESIRED_TORQUES, JOINT_STATES, POSE, REFERENCE_POSE, WRENCH
 
-DESIRED_TORQUES = '/desired_joint_torques'
-JOINT_STATES = '/joint_states'
-WRENCH = '/ft_sensor/wrench'
-POSE = '/impedance/pose'
-REFERENCE_POSE = '/impedance/reference_pose'
 TORQUE_KINDS = ('torque_step', 'harmonic')
 
 Progress = Callable[[str, int, int], None]

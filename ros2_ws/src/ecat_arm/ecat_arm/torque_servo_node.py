@@ -16,6 +16,7 @@ says so: the hardware has stopped or died.
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
 from typing import Any
 
 from rclpy.clock import Clock as RosClock
@@ -26,10 +27,17 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
 from ecat_arm.joint_state_codec import JointStateCodec, LayoutMismatch
-from ecat_arm.node_runtime import STATE_QOS, run_node
+from ecat_arm.node_runtime import run_node
 from ecat_arm.parameter_binding import ParameterBinding
+from ecat_arm.topics import (
+    DESIRED_TORQUES,
+    JOINT_STATES,
+    MOTOR_STATES,
+    STATE_QOS,
+    motor_torque_command,
+)
 from ecat_arm_core.control.servo import SERVO_PARAMETERS, TorqueServo, servo_params_problem
-from ecat_arm_core.parameters import ParamSpec, Value
+from ecat_arm_core.parameters import ParamSpec, Value, joint_names
 
 NODE_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('wait_for_desired', False, 'lock-step: wait for the desired torque of the previous '
@@ -40,7 +48,7 @@ NODE_PARAMETERS: tuple[ParamSpec, ...] = (
               0.01, 600.0),
 )
 PARAMETERS: tuple[ParamSpec, ...] = tuple(SERVO_PARAMETERS) + NODE_PARAMETERS
-JOINTS = [f'joint{i}' for i in range(1, 8)]
+JOINTS = list(joint_names())
 
 
 class DesiredTorque:
@@ -73,39 +81,80 @@ class DesiredTorque:
         return sec * 1_000_000_000 + nsec, tau_d, 0.0 if vff != vff else vff
 
 
+class ServoCycle:
+    """One servo's cycle, free of ROS plumbing: the node and the in-process runner share it.
+
+    The timing rule (docs/design.md §2): the command answering the state stamped t_k uses the
+    desired torque stamped t_{k-1} (the previous state answered). Before the first desired
+    torque, and for a desired message that does not name this joint, the servo holds the last
+    desired torque (initially the sensed torque of its first state: no jump at start-up).
+    """
+
+    def __init__(self, params: Mapping[str, Value], cycle_time: float) -> None:
+        self.joint = str(params['joint'])
+        self.index = JOINTS.index(self.joint)
+        self.topic = motor_torque_command(self.joint)
+        self.servo = TorqueServo(params, cycle_time)
+        self.answered_t = -1           # stamp of the last state answered
+        self._codec = JointStateCodec([self.joint], with_position=False, with_velocity=False)
+        self._desired: dict[int, tuple[float | None, float]] = {}  # by stamp
+        self._latest: tuple[float | None, float] | None = None
+        self._tau_d: float | None = None
+        self._vff = 0.0
+
+    def receive_desired(self, t_ns: int, tau_d: float | None, v_ff: float) -> None:
+        """The desired torque stamped ``t_ns`` (None: the message does not name this joint)."""
+        self._desired[t_ns] = self._latest = (tau_d, v_ff)
+        if len(self._desired) > 16:
+            del self._desired[min(self._desired)]
+
+    def desired_pending(self) -> bool:
+        """Lock-step: the desired torque stamped t_{k-1} has not arrived yet. A stamp that can
+        no longer come (later ones did: published before this servo joined a running graph)
+        is not waited for; the servo holds then."""
+        t = self.answered_t
+        return t >= 0 and t not in self._desired and not any(s > t for s in self._desired)
+
+    def answer(self, t_ns: int, tau: float, v_m: float, *, lockstep: bool = True) -> bytes:
+        """The command for the state stamped ``t_ns`` (sensed torque ``tau``, motor velocity
+        ``v_m``), serialized, stamped ``t_ns``. ``lockstep``: use the desired torque stamped
+        t_{k-1}; otherwise (real time) the newest one received."""
+        if lockstep:
+            entry = self._desired.get(self.answered_t)
+            for old in [s for s in self._desired if s <= self.answered_t]:
+                del self._desired[old]
+        else:
+            entry = self._latest
+        if entry is not None and entry[0] is not None:
+            self._tau_d, self._vff = entry
+        if self._tau_d is None:
+            self._tau_d = tau
+        u = self.servo.step(tau, v_m, self._tau_d, self._vff)
+        self.answered_t = t_ns
+        sec, nsec = divmod(t_ns, 1_000_000_000)
+        return self._codec.encode(sec, nsec, effort=(u,))
+
+
 class TorqueServoNode(Node):
     """One joint torque servo node (see module docstring)."""
 
     def __init__(self, node_name: str = 'torque_servo', **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
-        self._servo: TorqueServo | None = None
+        self._cycle: ServoCycle | None = None
         self.params = ParameterBinding(self, PARAMETERS, on_change=self._on_params,
                                        validate_extra=self._refusal)
         p = self.params.values
-        joint = str(p['joint'])
-        if joint not in JOINTS:
-            raise ValueError(f'{self.get_name()}: joint must be one of {JOINTS}, got {joint!r}')
-        self._index = JOINTS.index(joint)
-        self._servo = TorqueServo(p, float(p['cycle_time']))
-        self._wait = bool(p['wait_for_desired'])
+        self._cycle = cycle = ServoCycle(p, float(p['cycle_time']))
+        self._lockstep = bool(p['wait_for_desired'])
         self._state_codec = JointStateCodec(JOINTS)
-        self._cmd_codec = JointStateCodec([joint], with_position=False, with_velocity=False)
-        self._desired_reader = DesiredTorque(joint)
-        self._pub = self.create_publisher(JointState, f'/{joint}/motor_torque_command', STATE_QOS)
-        self.create_subscription(JointState, '/joint_states', self._on_joint_state, STATE_QOS,
-                                 raw=True)
-        self.create_subscription(JointState, '/motor_states', self._on_motor_state, STATE_QOS,
-                                 raw=True)
-        self.create_subscription(JointState, '/desired_joint_torques', self._on_desired,
-                                 STATE_QOS, raw=True)
+        self._desired_reader = DesiredTorque(cycle.joint)
+        self._pub = self.create_publisher(JointState, cycle.topic, STATE_QOS)
+        for topic, callback in ((JOINT_STATES, self._on_joint_state),
+                                (MOTOR_STATES, self._on_motor_state),
+                                (DESIRED_TORQUES, self._on_desired)):
+            self.create_subscription(JointState, topic, callback, STATE_QOS, raw=True)
         self._joint_t = self._motor_t = -1
         self._tau = self._vm = 0.0
-        self._answered_t = -1          # stamp of the last state answered
-        self._prev_t: int | None = None  # stamp of the state before the one pending
-        self._tau_d: float | None = None
-        self._vff = 0.0
-        self._desired: dict[int, tuple[float | None, float]] = {}  # by stamp
-        self._desired_latest: tuple[float | None, float] | None = None
         self._last_state_wall = time.monotonic()
         self._stale = False
         self.create_timer(0.1, self._check_stale,
@@ -117,8 +166,8 @@ class TorqueServoNode(Node):
         return servo_params_problem(proposed, float(proposed['cycle_time']))
 
     def _on_params(self, changed: dict[str, Value]) -> None:
-        if self._servo is not None:
-            self._servo.set_params(changed)
+        if self._cycle is not None:
+            self._cycle.servo.set_params(changed)
 
     # -- inputs ------------------------------------------------------------------------------
     def _on_joint_state(self, data: bytes) -> None:
@@ -140,51 +189,36 @@ class TorqueServoNode(Node):
             self.get_logger().warning('dropped a malformed /desired_joint_torques message',
                                       throttle_duration_sec=1.0)
             return
-        self._desired[t] = self._desired_latest = (tau_d, vff)
-        if len(self._desired) > 16:
-            del self._desired[min(self._desired)]
+        assert self._cycle is not None
+        self._cycle.receive_desired(t, tau_d, vff)
         self._try_answer()
 
     # -- the cycle ---------------------------------------------------------------------------
+    @property
+    def _index(self) -> int:
+        assert self._cycle is not None
+        return self._cycle.index
+
     def _try_answer(self) -> None:
+        cycle = self._cycle
+        assert cycle is not None
         t = self._joint_t
-        if t != self._motor_t or t <= self._answered_t:
+        if t != self._motor_t or t <= cycle.answered_t:
             return
-        if self._wait:
-            if self._answered_t >= 0:
-                entry = self._desired.get(self._answered_t)
-                if entry is not None:
-                    self._use_desired(entry)
-                elif not any(s > self._answered_t for s in self._desired):
-                    return  # tau_d stamped t_{k-1} not here yet
-                # else it was missed (published before this servo joined a running graph;
-                # later stamps arrive in order after it): hold the last desired torque.
-                for old in [s for s in self._desired if s <= self._answered_t]:
-                    del self._desired[old]
-        elif self._desired_latest is not None:
-            self._use_desired(self._desired_latest)
+        if self._lockstep and cycle.desired_pending():
+            return
         self._last_state_wall = time.monotonic()
         if self._stale:
             self._stale = False
             self.get_logger().info('state stream is back: commanding again')
-        servo = self._servo
-        assert servo is not None
-        if self._tau_d is None:
-            self._tau_d = self._tau  # hold: no jump before the first desired torque
-        u = servo.step(self._tau, self._vm, self._tau_d, self._vff)
-        self._answered_t = t
-        sec, nsec = divmod(t, 1_000_000_000)
-        self._pub.publish(self._cmd_codec.encode(sec, nsec, effort=(u,)))
+        self._pub.publish(cycle.answer(t, self._tau, self._vm, lockstep=self._lockstep))
 
     def close(self) -> None:
         self._pub.wait_for_all_acked(Duration(seconds=1.0))
 
-    def _use_desired(self, entry: tuple[float | None, float]) -> None:
-        if entry[0] is not None:  # a message that does not name this joint: hold
-            self._tau_d, self._vff = entry
-
     def _check_stale(self) -> None:
-        if self._answered_t < 0 or self._stale:
+        assert self._cycle is not None
+        if self._cycle.answered_t < 0 or self._stale:
             return
         if time.monotonic() - self._last_state_wall > float(self.params.values['state_timeout']):
             self._stale = True

@@ -1,38 +1,39 @@
-"""The hardware's messages of one cycle, serialized: shared by the hardware node and the
-in-process runner, so both write byte-identical data for the same plant state.
+"""One bus cycle of the hardware, free of ROS plumbing: the hardware node and the in-process
+runner both drive :class:`HardwareCycle`, so they publish/record byte-identical data for the
+same plant state and apply commands in the same order (docs/design.md §2).
 
-Topics (DESIGN.md §2): ``/clock``, ``/joint_states`` (q, q', sensed joint torque),
-``/motor_states`` (motor position, motor velocity, applied motor torque), ``/ft_sensor/wrench``,
-``/hardware/true_friction`` (ground truth: motor friction torque per joint, then the contact
-force x, y, z in the world frame), ``/diagnostics`` (built on change / periodically).
+Per cycle k: :meth:`HardwareCycle.messages` serializes the state s_k stamped t_k (``/clock``,
+``/joint_states`` (q, q', sensed joint torque), ``/motor_states`` (motor position, motor velocity,
+torque actual), ``/ft_sensor/wrench``, ``/hardware/true_friction`` (ground truth: motor friction
+torque per joint, then the contact force x, y, z in the world frame), and ``/diagnostics`` when
+due); :meth:`HardwareCycle.advance` applies the cycle's commands and integrates the plant to
+t_{k+1}. How the commands are collected (lock-step, real time, in-process) is the runner's.
 """
 from __future__ import annotations
 
 import struct
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
+from numpy.typing import ArrayLike
 from rclpy.serialization import serialize_message
 
 from ecat_arm.joint_state_codec import JointStateCodec, StampedDoublesCodec, ns_to_stamp
+from ecat_arm.topics import (
+    CLOCK,
+    DIAGNOSTICS,
+    JOINT_STATES,
+    MOTOR_STATES,
+    TRUE_FRICTION,
+    WRENCH,
+)
+from ecat_arm_core.hardware import HARDWARE_PARAMETERS, ArmHardware, HardwareState
+from ecat_arm_core.parameters import Value
 
-CLOCK = '/clock'
-JOINT_STATES = '/joint_states'
-MOTOR_STATES = '/motor_states'
-WRENCH = '/ft_sensor/wrench'
-TRUE_FRICTION = '/hardware/true_friction'
-DIAGNOSTICS = '/diagnostics'
-RECORDER_PROGRESS = '/recorder/progress'  # rosgraph_msgs/Clock: how far the bag is written
-TOPIC_TYPES = {
-    CLOCK: 'rosgraph_msgs/msg/Clock',
-    JOINT_STATES: 'sensor_msgs/msg/JointState',
-    MOTOR_STATES: 'sensor_msgs/msg/JointState',
-    WRENCH: 'geometry_msgs/msg/WrenchStamped',
-    TRUE_FRICTION: 'sensor_msgs/msg/JointState',
-    DIAGNOSTICS: 'diagnostic_msgs/msg/DiagnosticArray',
-}
+PLANT_PARAMETERS = frozenset(s.name for s in HARDWARE_PARAMETERS)
 CONTACT_NAMES = ('contact_force_x', 'contact_force_y', 'contact_force_z')
 _CLOCK = struct.Struct('<4siI')
 _CDR_LE = b'\x00\x01\x00\x00'
@@ -135,3 +136,74 @@ def diagnostics_message(t_ns: int, drives: Sequence[dict], bus: Mapping[str, obj
     status.values = [KeyValue(key=str(k), value=str(v)) for k, v in bus.items()]
     msg.status.append(status)
     return serialize_message(msg)
+
+
+@dataclass
+class BusCounters:
+    """What the bus status of ``/diagnostics`` reports besides the drives: the pacing mode
+    and what the pacing counted (always zero in-process, where no frame can be late)."""
+
+    mode: str
+    lockstep_timeouts: int = 0
+    deadline_misses: int = 0
+    dropped_commands: int = 0
+
+    def status(self, cycle: int) -> dict[str, object]:
+        return {'mode': self.mode, 'cycle': cycle, 'lockstep_timeouts': self.lockstep_timeouts,
+                'deadline_misses': self.deadline_misses,
+                'dropped_commands': self.dropped_commands}
+
+
+class HardwareCycle:
+    """The emulated arm one bus cycle at a time (see the module docstring).
+
+    ``params`` are the hardware node's resolved parameters (plant parameters, plus
+    ``duration`` and ``diagnostics_period``; others are ignored); ``mode`` names the pacing
+    in the diagnostics (lock-step, real-time, in-process)."""
+
+    def __init__(self, params: Mapping[str, Value], mode: str) -> None:
+        self.hardware = hw = ArmHardware({k: v for k, v in params.items()
+                                          if k in PLANT_PARAMETERS})
+        self.h_ns = int(round(hw.cycle_time * 1e9))
+        self.duration_ns = int(round(float(params.get('duration', 0.0)) * 1e9))  # type: ignore[arg-type]
+        self.counters = BusCounters(mode)
+        self._encoder = HardwareEncoder(hw.joint_names)
+        self._schedule = DiagnosticsSchedule(float(params.get('diagnostics_period', 0.1)))  # type: ignore[arg-type]
+
+    @property
+    def t_ns(self) -> int:
+        """t_k of the current cycle k (ns)."""
+        return self.hardware.cycle * self.h_ns
+
+    @property
+    def cycles(self) -> int:
+        """Cycles in ``duration`` (the last state published is that of this cycle); 0: no end."""
+        return -(-self.duration_ns // self.h_ns) if self.duration_ns else 0
+
+    @property
+    def finished(self) -> bool:
+        """The duration has been run: the current state is the last one."""
+        return bool(self.duration_ns) and self.t_ns >= self.duration_ns
+
+    def state(self) -> HardwareState:
+        return self.hardware.state()
+
+    def messages(self, state: HardwareState | None = None) -> list[tuple[str, bytes]]:
+        """(topic, serialized message) of the current cycle, in publishing order: the state,
+        then ``/diagnostics`` when due (on a drive state change, else every period)."""
+        t_ns = self.t_ns
+        hw = self.hardware
+        out = self._encoder.cycle(t_ns, hw.state() if state is None else state)
+        drives = self._schedule.poll(t_ns, hw)
+        if drives is not None:
+            out.append((DIAGNOSTICS, diagnostics_message(t_ns, drives,
+                                                         self.counters.status(hw.cycle))))
+        return out
+
+    def advance(self, command: ArrayLike, received: ArrayLike) -> None:
+        """Apply the cycle's commands (Nm; ``received[i]``: drive i got a frame with one) and
+        integrate the plant to t_{k+1}."""
+        self.hardware.step(command, received)
+
+    def close(self) -> None:
+        self.hardware.close()

@@ -182,9 +182,5 @@ class StampedDoublesCodec:
         return bytes(self._buf)
 
 
-def stamp_to_ns(sec: int, nanosec: int) -> int:
-    return sec * 1_000_000_000 + nanosec
-
-
 def ns_to_stamp(t_ns: int) -> tuple[int, int]:
     return t_ns // 1_000_000_000, t_ns % 1_000_000_000

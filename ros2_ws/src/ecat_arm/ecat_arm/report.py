@@ -167,7 +167,7 @@ def _analyse_torque(reader: BagReader, run: RunReport, params: dict[str, Any],
             if friction is None:
                 friction = _parameter(params, 'hardware', f'{joint}.static_friction')
             friction = None if friction is None else _number(friction, 'static_friction', where)
-            tail = _number(exp.get('tail_fraction', 0.5), 'tail_fraction', where)
+            tail = _number(exp.get('tail_fraction', metrics.TAIL_FRACTION), 'tail_fraction', where)
             m = metrics.step_metrics(t, y, r, static_friction=friction, tail_fraction=tail)
             run.metrics['step'] = {
                 'rise_time_ms': _ms(m.rise_time), 'overshoot_pct': _finite(m.overshoot_pct),
@@ -210,7 +210,7 @@ def _analyse_polishing(reader: BagReader, run: RunReport, params: dict[str, Any]
     if keep.sum() < 3 or keep_f.sum() < 3:
         raise ValueError(f'{where}: fewer than 3 pose or force samples inside the analysis '
                          'window')
-    window = _number(exp.get('velocity_window', 0.02), 'velocity_window', where)
+    window = _number(exp.get('velocity_window', metrics.VELOCITY_WINDOW), 'velocity_window', where)
     fz = wrench['force'][keep_f, 2]
     try:
         m = metrics.polishing_metrics(t_force[keep_f], fz, fzd, t_pose[keep], x[keep],

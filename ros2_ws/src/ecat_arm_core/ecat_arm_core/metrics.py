@@ -30,6 +30,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+#: Defaults of the analysis: the settling band ``|y/yfinal - 1| < SETTLING_THRESHOLD``, the
+#: part of each step averaged for e_ss, the width of the velocity differentiator [s].
+SETTLING_THRESHOLD = 0.02
+TAIL_FRACTION = 0.5
+VELOCITY_WINDOW = 0.02
+
 
 @dataclass(frozen=True)
 class StepResponse:
@@ -85,7 +91,7 @@ def _check_series(t: np.ndarray, *signals: np.ndarray) -> None:
 
 
 def step_info(t: np.ndarray, y: np.ndarray, yfinal: float,
-              settling_threshold: float = 0.02,
+              settling_threshold: float = SETTLING_THRESHOLD,
               rise_limits: tuple[float, float] = (0.1, 0.9)) -> tuple[float, float, float]:
     """(rise time, overshoot %, settling time) of response ``y`` at times ``t`` (t[0] = step
     instant) toward ``yfinal``, exactly as ``control.step_info(y, t, yfinal=...)`` computes them
@@ -112,8 +118,8 @@ def step_changes(r: np.ndarray, tolerance: float | None = None) -> np.ndarray:
 
 
 def step_metrics(t: np.ndarray, y: np.ndarray, r: np.ndarray, *,
-                 static_friction: float | None = None, tail_fraction: float = 0.5,
-                 settling_threshold: float = 0.02, initial_window: float = 0.01,
+                 static_friction: float | None = None, tail_fraction: float = TAIL_FRACTION,
+                 settling_threshold: float = SETTLING_THRESHOLD, initial_window: float = 0.01,
                  min_step_fraction: float = 0.9) -> StepMetrics:
     """Metrics of every step of reference ``r`` (sampled with ``y`` at ``t``), averaged.
 
@@ -231,7 +237,7 @@ def central_velocity(t: np.ndarray, x: np.ndarray, window: float) -> np.ndarray:
 
 def polishing_metrics(t_force: np.ndarray, fz: np.ndarray, fz_desired: float,
                       t_pose: np.ndarray, x: np.ndarray, x_ref: np.ndarray,
-                      velocity_window: float = 0.02) -> PolishingMetrics:
+                      velocity_window: float = VELOCITY_WINDOW) -> PolishingMetrics:
     """Max and mean absolute errors of F_z vs ``fz_desired``, x vs x_r and v_x vs dx_r/dt,
     in the units given (the report converts m to mm)."""
     t_force = np.asarray(t_force, dtype=float)

@@ -13,6 +13,8 @@ from ecat_arm_core.config import (
     parse_set,
     resolve,
 )
+from ecat_arm_core.control.registry import RENAMED
+from ecat_arm_core.control.servo import servo_parameters
 from ecat_arm_core.parameters import ParamSpec
 
 SPECS = {
@@ -21,7 +23,7 @@ SPECS = {
                  ParamSpec('braked_joints', [], 'b', item_type=str)),
     'joint4_torque_servo': (ParamSpec('controller', 'pd_adrc', 'c',
                                       choices=('pd_adrc', 'dlr')),
-                            ParamSpec('w0', 300.0, 'w0', 1.0, 1e5)),
+                            ParamSpec('pd_adrc.w0', 300.0, 'w0', 1.0, 1e5)),
 }
 
 
@@ -53,21 +55,22 @@ parameters:
 
 def test_layers_resolve_in_order(tmp_path: Path) -> None:
     exp = load_experiment(str(_experiment(tmp_path, GOOD)))
-    base = {'joint4_torque_servo': {'w0': 400.0}, 'hardware': {'joint4.static_friction': 30.0}}
-    out = resolve(exp, specs_for, base=base, sets=['joint4_torque_servo.w0=500'])
+    base = {'joint4_torque_servo': {'pd_adrc.w0': 400.0},
+            'hardware': {'joint4.static_friction': 30.0}}
+    out = resolve(exp, specs_for, base=base, sets=['joint4_torque_servo.pd_adrc.w0=500'])
     assert out['hardware'] == {'duration': 2.5, 'seed': 7, 'joint4.static_friction': 25.0,
                                'braked_joints': ['joint1']}
-    assert out['joint4_torque_servo'] == {'controller': 'dlr', 'w0': 500.0}
-    assert isinstance(out['joint4_torque_servo']['w0'], float)
+    assert out['joint4_torque_servo'] == {'controller': 'dlr', 'pd_adrc.w0': 500.0}
+    assert isinstance(out['joint4_torque_servo']['pd_adrc.w0'], float)
     out = resolve(exp, specs_for, base=base, controller='pd_adrc', duration=1.0, seed=3)
     assert out['joint4_torque_servo']['controller'] == 'pd_adrc'
     assert (out['hardware']['duration'], out['hardware']['seed']) == (1.0, 3)
 
 
 @pytest.mark.parametrize('sets, message', [
-    (['joint4_torque_servo.w0=-1'], 'below its range'),
-    (['joint4_torque_servo.w0=.nan'], 'finite'),
-    (['joint4_torque_servo.w0=abc'], 'must be a number'),
+    (['joint4_torque_servo.pd_adrc.w0=-1'], 'below its range'),
+    (['joint4_torque_servo.pd_adrc.w0=.nan'], 'finite'),
+    (['joint4_torque_servo.pd_adrc.w0=abc'], 'must be a number'),
     (['joint4_torque_servo.bogus=1'], "unknown parameter 'bogus'"),
     (['impedance.x=1'], "'impedance' is not a node"),
     (['joint4_torque_servo.controller=lqr'], 'must be one of pd_adrc, dlr'),
@@ -78,6 +81,43 @@ def test_bad_overrides_are_one_clear_line(tmp_path: Path, sets, message) -> None
     with pytest.raises(ConfigError) as info:
         resolve(exp, specs_for, base={}, sets=sets)
     assert message in str(info.value) and '\n' not in str(info.value)
+
+
+def _servo_specs_for(name):
+    return servo_parameters() if name == 'joint4_torque_servo' else SPECS.get(name)
+
+
+@pytest.mark.parametrize('old', sorted(RENAMED))
+def test_an_old_servo_parameter_name_is_refused_with_its_new_name(tmp_path: Path, old) -> None:
+    exp = load_experiment(str(_experiment(tmp_path, GOOD)))
+    with pytest.raises(ConfigError) as info:
+        resolve(exp, _servo_specs_for, base={}, sets=[f'joint4_torque_servo.{old}=1.0'])
+    assert str(info.value) == f'--set joint4_torque_servo.{old}: renamed, use {RENAMED[old]}'
+
+
+def test_an_old_name_in_a_file_is_refused_with_the_file_and_the_new_name(tmp_path: Path) -> None:
+    path = _experiment(tmp_path, GOOD + '  joint4_torque_servo:\n'
+                                        '    ros__parameters: {K_T: 20.0}\n')
+    with pytest.raises(ConfigError) as info:
+        resolve(load_experiment(str(path)), _servo_specs_for, base={})
+    assert str(info.value) == f'{path}: joint4_torque_servo.K_T: renamed, use dlr.k_t'
+    exp = load_experiment(str(_experiment(tmp_path, GOOD)))
+    with pytest.raises(ConfigError) as info:
+        resolve(exp, _servo_specs_for, base={'joint4_torque_servo': {'kp': 0.05}})
+    assert str(info.value) == 'config: joint4_torque_servo.kp: renamed, use pd_adrc.kp'
+
+
+def test_nested_servo_parameters_resolve_to_dotted_names(tmp_path: Path) -> None:
+    path = _experiment(tmp_path, GOOD + '  joint4_torque_servo:\n'
+                                        '    ros__parameters: {dlr: {k_t: 20}, td: {h0: 0.002}}\n')
+    out = resolve(load_experiment(str(path)), _servo_specs_for, base={})['joint4_torque_servo']
+    assert (out['dlr.k_t'], out['td.h0'], out['controller']) == (20.0, 0.002, 'dlr')
+
+
+def test_an_old_name_of_a_node_without_its_new_name_is_just_unknown(tmp_path: Path) -> None:
+    exp = load_experiment(str(_experiment(tmp_path, GOOD)))
+    with pytest.raises(ConfigError, match="hardware: unknown parameter 'kp'"):
+        resolve(exp, _servo_specs_for, base={}, sets=['hardware.kp=1'])
 
 
 @pytest.mark.parametrize('text, message', [
@@ -111,9 +151,7 @@ def test_param_file_round_trip(tmp_path: Path) -> None:
     resolved = {'hardware': {'duration': 1.0, 'braked_joints': [], 'joint4.static_friction': 2.0}}
     path = tmp_path / 'p.yaml'
     path.write_text(dump_parameters(resolved))
-    # Empty lists are left out (rcl cannot type them); everything else comes back.
-    assert load_param_file(path) == {'hardware': {'duration': 1.0,
-                                                  'joint4.static_friction': 2.0}}
+    assert load_param_file(path) == resolved  # empty lists too
 
 
 def test_parse_set_reads_yaml_values() -> None:

@@ -47,13 +47,13 @@ def inputs(**kw: float) -> ServoInputs:
 
 # ------------------------------------------------------------------------------ the equations
 def test_dlr_law():
-    law = Dlr(DlrGains(K_T=4.0, D_S=0.01), H)
-    # tau_d + K_T (tau_d - tau) - D_S tau' = 12 + 4*2 - 0.2
+    law = Dlr(DlrGains(k_t=4.0, d_s=0.01), H)
+    # tau_d + k_t (tau_d - tau) - d_s tau' = 12 + 4*2 - 0.2
     assert law.update(inputs()) == pytest.approx(19.8, rel=1e-12)
 
 
 def test_tdc_law_uses_applied_torque_and_second_difference():
-    law = Tdc(TdcGains(M=1e-4, K_P=900.0, K_D=60.0), H)
+    law = Tdc(TdcGains(m=1e-4, k_p=900.0, k_d=60.0), H)
     law.reset(inputs(tau=10.0))
     law.update(inputs(tau=10.0, u_applied=11.0))
     u = law.update(inputs(tau=10.002, u_applied=11.0))
@@ -138,7 +138,7 @@ def closed_loop(controller, overrides=None, *, braked=True, friction=True, noise
 
 def test_dlr_braked_natural_frequency_is_sqrt_km_one_plus_kt_over_dm():
     k_t = 3.0
-    out = closed_loop('dlr', {'K_T': k_t, 'D_S': 0.0}, friction=False, noise=0.0,
+    out = closed_loop('dlr', {'dlr.k_t': k_t, 'dlr.d_s': 0.0}, friction=False, noise=0.0,
                       levels=(5.0, 6.0), duration=0.4)
     y, t = out['tau'] - 6.0, out['t']
     peaks = [k for k in range(60, len(y) - 1) if y[k] > y[k - 1] and y[k] >= y[k + 1] and y[k] > 0]
@@ -152,13 +152,18 @@ def test_dlr_braked_natural_frequency_is_sqrt_km_one_plus_kt_over_dm():
 @pytest.mark.parametrize('fraction, stable', [(0.8, True), (1.2, False)])
 def test_tdc_is_stable_only_below_twice_dm_over_km(fraction, stable):
     bound = 2 * J4.rotor_inertia / J4.stiffness
-    out = closed_loop('tdc', {'M': fraction * bound}, friction=False, noise=0.0,
+    out = closed_loop('tdc', {'tdc.m': fraction * bound}, friction=False, noise=0.0,
                       levels=(5.0, 6.0), duration=1.0)
     tail_error = np.max(np.abs(out['tau'][-200:] - 6.0))
     if stable:
         assert tail_error < 1e-3
     else:
         assert tail_error > 1.0 and np.max(np.abs(out['u'])) == pytest.approx(J4.tau_max)
+
+
+def _loop_poles(g: dict, series_stiffness: float) -> tuple[complex, complex]:
+    return pd_adrc_loop_poles(g['pd_adrc.kp'], g['pd_adrc.kd'], g['pd_adrc.wc'],
+                              series_stiffness)
 
 
 def _natural_frequency_and_damping(poles: tuple[complex, complex]) -> tuple[float, float]:
@@ -169,9 +174,9 @@ def _natural_frequency_and_damping(poles: tuple[complex, complex]) -> tuple[floa
 def test_pd_adrc_rule_gives_the_same_damping_at_both_ends_of_the_stiffness_range():
     g = pd_adrc_gains(PLANT)
     wn_r, zeta_r = _natural_frequency_and_damping(
-        pd_adrc_loop_poles(g['kp'], g['kd'], g['wc'], ALPHA_RIGID * PLANT.km))
+        _loop_poles(g, ALPHA_RIGID * PLANT.km))
     wn_e, zeta_e = _natural_frequency_and_damping(
-        pd_adrc_loop_poles(g['kp'], g['kd'], g['wc'], ALPHA_ELASTIC * PLANT.km))
+        _loop_poles(g, ALPHA_ELASTIC * PLANT.km))
     assert wn_r == pytest.approx(PD_ADRC_BANDWIDTH / H, rel=1e-9)
     assert zeta_r == pytest.approx(PD_ADRC_DAMPING, rel=1e-9)
     assert zeta_e == pytest.approx(PD_ADRC_DAMPING, rel=1e-9)
@@ -179,7 +184,7 @@ def test_pd_adrc_rule_gives_the_same_damping_at_both_ends_of_the_stiffness_range
     # In between the damping dips, but stays above 0.85 zeta.
     for alpha in np.linspace(ALPHA_ELASTIC, ALPHA_RIGID, 20):
         _, zeta = _natural_frequency_and_damping(
-            pd_adrc_loop_poles(g['kp'], g['kd'], g['wc'], alpha * PLANT.km))
+            _loop_poles(g, alpha * PLANT.km))
         assert zeta > 0.85 * PD_ADRC_DAMPING
     with pytest.raises(ValueError, match='alpha_e < alpha_r'):
         pd_adrc_gains(PLANT, alpha_r=0.05, alpha_e=0.1)
@@ -204,7 +209,7 @@ def test_pd_adrc_rise_time_on_the_rig_matches_the_quasi_static_design(alpha):
     servo.reset(5.0, 0.0, 5.0)
     out = rig.run(lambda tau, vm, tau_d: servo.step(tau, vm, tau_d), lambda t: 25.0, 0.5)
     measured = _rise_time(out['t'], out['tau'], 5.0, 25.0)
-    p1, p2 = pd_adrc_loop_poles(g['kp'], g['kd'], g['wc'], alpha * PLANT.km)
+    p1, p2 = _loop_poles(g, alpha * PLANT.km)
     t = np.arange(0.0, 0.5, 1e-5)
     a, b = p1.real, p2.real  # overdamped by design: two real poles
     ideal = 1.0 - (b * np.exp(a * t) - a * np.exp(b * t)) / (b - a)

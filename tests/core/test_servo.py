@@ -6,22 +6,18 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
 from ecat_arm_core.actuator import ACTUATORS
-from ecat_arm_core.control.servo import (
-    CONTROLLERS,
-    SERVO_PARAMETERS,
-    TorqueServo,
-    servo_params_problem,
-)
+from ecat_arm_core.config import load_param_file
+from ecat_arm_core.control.registry import CONTROLLERS, RENAMED
+from ecat_arm_core.control.servo import TorqueServo, servo_parameters, servo_params_problem
 from ecat_arm_core.control.tuning import PlantKnowledge, default_gains
 from ecat_arm_core.parameters import spec_table
 from ecat_arm_core.single_joint import SingleJointRig
 
 H = 1e-3
 J4 = ACTUATORS['joint4']
-SPECS = spec_table(SERVO_PARAMETERS)
+SPECS = spec_table(servo_parameters())
 CONFIG = Path(__file__).resolve().parents[2] / 'config' / 'servos.yaml'
 
 
@@ -32,18 +28,32 @@ def params(controller='pd_adrc', **overrides):
 
 
 def test_every_gain_of_every_controller_is_a_parameter_with_a_valid_default():
-    for name in ('joint', 'controller', 'dm_hat', 'km_hat', 'tau_limit', 'kp', 'kd', 'w0', 'wc',
-                 'r0', 'h0', 'use_vff', 'adrc_w0', 'adrc_wc', 'K_T', 'D_S', 'M', 'K_P', 'K_D',
-                 'pid_kp', 'pid_ki', 'pid_kd', 'blend_time', 'use_dtau_d'):
-        assert name in SPECS
+    names = ('joint', 'controller', 'dm_hat', 'km_hat', 'tau_limit', 'use_dtau_d', 'blend_time',
+             'td.r0', 'td.h0', 'pd_adrc.kp', 'pd_adrc.kd', 'pd_adrc.w0', 'pd_adrc.wc',
+             'pd_adrc.use_vff', 'adrc.w0', 'adrc.wc', 'dlr.k_t', 'dlr.d_s', 'tdc.m', 'tdc.k_p',
+             'tdc.k_d', 'pid.kp', 'pid.ki', 'pid.kd')
+    assert sorted(SPECS) == sorted(names)
+    for name in names:
         assert SPECS[name].check(SPECS[name].default) is None
     assert SPECS['joint'].read_only
-    assert SPECS['controller'].choices == CONTROLLERS
+    assert SPECS['controller'].choices == ('pd_adrc', 'adrc', 'dlr', 'tdc', 'pid')
+    assert tuple(CONTROLLERS) == SPECS['controller'].choices
+
+
+def test_every_old_name_maps_to_a_servo_parameter_and_is_refused_with_it():
+    assert set(RENAMED.values()) <= set(SPECS) and not set(RENAMED) & set(SPECS)
+    assert RENAMED['kp'] == 'pd_adrc.kp' and RENAMED['K_T'] == 'dlr.k_t'
+    with pytest.raises(ValueError, match=r'^kp: renamed, use pd_adrc\.kp$'):
+        TorqueServo({**params(), 'kp': 0.05}, H)
+    servo = TorqueServo(params(), H)
+    with pytest.raises(ValueError, match=r'^M: renamed, use tdc\.m$'):
+        servo.set_params({'M': 1e-5})
 
 
 @pytest.mark.parametrize('name, value, reason', [
-    ('kp', float('nan'), 'finite'), ('w0', 0.0, 'below'), ('K_T', 1e3, 'above'),
-    ('controller', 'lqr', 'one of'), ('use_vff', 1, 'bool'), ('M', -1e-4, 'below')])
+    ('pd_adrc.kp', float('nan'), 'finite'), ('pd_adrc.w0', 0.0, 'below'),
+    ('dlr.k_t', 1e3, 'above'), ('controller', 'lqr', 'one of'), ('pd_adrc.use_vff', 1, 'bool'),
+    ('tdc.m', -1e-4, 'below')])
 def test_bad_values_are_refused_with_a_reason(name, value, reason):
     assert reason in SPECS[name].check(value)
     servo = TorqueServo(params(), H)
@@ -53,12 +63,12 @@ def test_bad_values_are_refused_with_a_reason(name, value, reason):
 
 
 def test_filter_factor_below_cycle_time_is_refused():
-    assert 'h0' in servo_params_problem({'h0': 5e-4}, H)
-    with pytest.raises(ValueError, match='h0'):
-        TorqueServo(params(h0=5e-4), H)
+    assert 'td.h0' in servo_params_problem({'td.h0': 5e-4}, H)
+    with pytest.raises(ValueError, match='td.h0'):
+        TorqueServo(params(**{'td.h0': 5e-4}), H)
     servo = TorqueServo(params(), H)
-    with pytest.raises(ValueError, match='h0'):
-        servo.set_params({'h0': 5e-4})
+    with pytest.raises(ValueError, match='td.h0'):
+        servo.set_params({'td.h0': 5e-4})
     with pytest.raises(ValueError, match='joint'):
         servo.set_params({'joint': 'joint2'})
 
@@ -89,19 +99,19 @@ def test_gain_change_takes_effect_at_the_next_step_without_a_bump():
 
     def change(k, s):
         if k == change_at:
-            s.set_params({'kp': 3 * params()['kp'], 'w0': 600.0})
+            s.set_params({'pd_adrc.kp': 3 * params()['pd_adrc.kp'], 'pd_adrc.w0': 600.0})
     u = rig_loop(servo, rig, lambda t: 25.0 if t >= 0.01 else 5.0, 0.4, change)
     steps = np.abs(np.diff(u))
     before = np.max(steps[change_at - 20:change_at - 1])
     assert steps[change_at - 1] <= before  # the change step repeats the output
     assert np.max(steps[change_at:change_at + 20]) < 2.0 * before
-    assert servo.controller.gains.kp == pytest.approx(3 * params()['kp'])
+    assert servo.controller.gains.kp == pytest.approx(3 * params()['pd_adrc.kp'])
     assert servo.controller.eso.w0 == 600.0
     # The new law is in charge once the blend is over.
     assert abs(servo.offset) < 1e-6 * max(1.0, abs(u[-1]))
     # Without the transfer the output would have jumped by Δkp*kap*e.
-    kap = params()['wc'] * J4.rotor_inertia
-    assert 2 * params()['kp'] * kap * 10.0 > 10 * before
+    kap = params()['pd_adrc.wc'] * J4.rotor_inertia
+    assert 2 * params()['pd_adrc.kp'] * kap * 10.0 > 10 * before
 
 
 @pytest.mark.parametrize('target', [c for c in CONTROLLERS if c != 'pd_adrc'])
@@ -152,16 +162,18 @@ def test_first_step_without_reset_starts_from_the_sensed_torque():
 
 
 def test_config_servos_yaml_holds_the_tuned_gains_for_every_joint():
-    config = yaml.safe_load(CONFIG.read_text())
+    config = load_param_file(CONFIG)
     assert sorted(config) == sorted(f'{j}_torque_servo' for j in ACTUATORS)
     for joint, actuator in ACTUATORS.items():
-        values = config[f'{joint}_torque_servo']['ros__parameters']
+        values = config[f'{joint}_torque_servo']
         assert values['joint'] == joint and values['controller'] == 'pd_adrc'
         assert values['tau_limit'] == actuator.tau_max
         expected = default_gains(PlantKnowledge(actuator.rotor_inertia, actuator.stiffness,
                                                 actuator.tau_max, H))
         for name, value in expected.items():
             assert values[name] == pytest.approx(value, rel=1e-5), (joint, name)
+        # every gain of every law under its name now; the two servo options keep defaults
+        assert set(SPECS) - set(values) == {'use_dtau_d', 'blend_time'}
         for name, value in values.items():
             assert SPECS[name].check(value) is None
         TorqueServo(values, H)

@@ -8,13 +8,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ecat_arm_core.control.servo import CONTROLLERS, SERVO_PARAMETERS, TorqueServo
+from ecat_arm_core.control.registry import CONTROLLERS
+from ecat_arm_core.control.servo import TorqueServo, servo_parameters
 from ecat_arm_core.parameters import ParamSpec
 
 _SPECIAL = [math.nan, math.inf, -math.inf, 1e308, -1e308, 5e-324, -5e-324, 0.0, 1e6, -1e6]
 signals = st.one_of(st.sampled_from(_SPECIAL), st.floats(-500.0, 500.0),
                     st.floats(allow_nan=True, allow_infinity=True, allow_subnormal=True))
-_TUNABLE = [s for s in SERVO_PARAMETERS if not s.read_only]
+_TUNABLE = [s for s in servo_parameters() if not s.read_only]
+_LAWS = tuple(CONTROLLERS)
 
 
 def _in_range(spec: ParamSpec) -> st.SearchStrategy:
@@ -57,7 +59,7 @@ operations = st.lists(st.one_of(
 
 
 @settings(max_examples=250, deadline=None)
-@given(controller=st.sampled_from(CONTROLLERS), cycle_time=st.sampled_from([1e-3, 2.5e-4]),
+@given(controller=st.sampled_from(_LAWS), cycle_time=st.sampled_from([1e-3, 2.5e-4]),
        ops=operations)
 def test_servo_output_is_finite_and_within_the_torque_limit(controller, cycle_time, ops):
     servo = TorqueServo({'joint': 'joint4', 'controller': controller}, cycle_time)
@@ -96,7 +98,7 @@ def test_servo_output_is_finite_and_within_the_torque_limit(controller, cycle_ti
                     servo.reset(tau, v_m, u0)
 
 
-@pytest.mark.parametrize('controller', CONTROLLERS)
+@pytest.mark.parametrize('controller', _LAWS)
 def test_lowered_torque_limit_holds_when_the_law_overflows(controller):
     """Found by the fuzz test: a step that applies a lower ``tau_limit`` and whose law output
     overflows (huge finite inputs) must still return a command within the new limit."""

@@ -11,6 +11,8 @@ A node's parameters resolve in this order, later wins:
 
 Every value is checked against its spec; an unknown node, an unknown parameter or a bad value
 raises :class:`ConfigError` with one line that names the file (or ``--set``) and the problem.
+A servo parameter under its old flat name (``kp``) is refused with its name now
+(``pd_adrc.kp``, :data:`ecat_arm_core.control.registry.RENAMED`).
 """
 from __future__ import annotations
 
@@ -24,6 +26,7 @@ from typing import Any
 
 import yaml
 
+from ecat_arm_core.control.registry import RENAMED
 from ecat_arm_core.parameters import ParamSpec, Value, flatten, spec_table, validate
 
 SpecsFor = Callable[[str], Sequence[ParamSpec] | None]
@@ -239,6 +242,7 @@ def resolve(experiment: Experiment, specs_for: SpecsFor, *, sets: Iterable[str] 
         layers.append(('command line', run))
         layers.append(('--set', overrides.get(node, {})))
         for where, layer in layers:
+            _refuse_renamed(table, layer, where, node)
             try:
                 values.update(validate(table, layer, f'{where}: {node}'))
             except ValueError as exc:
@@ -247,13 +251,23 @@ def resolve(experiment: Experiment, specs_for: SpecsFor, *, sets: Iterable[str] 
     return resolved
 
 
+def _refuse_renamed(table: Mapping[str, ParamSpec], layer: Mapping[str, object], where: str,
+                    node: str) -> None:
+    """A parameter this node does not have under an old name of one it has: say the new name
+    (``--set joint4_torque_servo.kp: renamed, use pd_adrc.kp``)."""
+    for name in layer:
+        new = RENAMED.get(name)
+        if new is not None and name not in table and new in table:
+            label = '--set ' if where == '--set' else f'{where}: '
+            raise ConfigError(f'{label}{node}.{name}: renamed, use {new}')
+
+
 def dump_parameters(resolved: Mapping[str, Mapping[str, Value]]) -> str:
     """A ROS parameter file (``node: ros__parameters:``) holding ``resolved``.
 
-    Empty lists are left out: rcl's parser cannot type an empty sequence, and the node's
-    declared default (an empty list) is the same value."""
-    tree = {node: {'ros__parameters': {k: v for k, v in params.items() if v != []}}
-            for node, params in resolved.items()}
+    rcl reads an empty list as a value of no type; the nodes' parameter binding takes that
+    for the empty list (ecat_arm.parameter_binding)."""
+    tree = {node: {'ros__parameters': dict(params)} for node, params in resolved.items()}
     return yaml.dump(tree, Dumper=_QuotingDumper, sort_keys=True)
 
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple, Protocol
+from typing import NamedTuple, Protocol, TypeVar
 
 from ecat_arm_core.control.observers import ExtendedStateObserver
 
@@ -40,16 +40,32 @@ class ServoInputs(NamedTuple):
     u_applied: float
 
 
-class TorqueController(Protocol):
-    """One torque law. ``update`` advances its states by one sample and returns ``u``.
+class Gains(Protocol):
+    """A law's gains (a frozen dataclass). ``check`` raises ValueError naming the bad gain by
+    its servo parameter name; the servo calls it before it builds or retunes the law."""
 
-    ``reset`` initialises the states for a start from ``inputs`` (at rest, holding
-    ``inputs.u_applied``). ``transfer(delta)`` is the bumpless-transfer hook: ``delta`` is what
-    must be added to the law's output to continue from the previous output; the law absorbs what
-    its states can and returns the rest, which the servo blends out.
+    def check(self) -> None: ...
+
+
+G_contra = TypeVar('G_contra', bound=Gains, contravariant=True)
+
+
+class TorqueController(Protocol[G_contra]):
+    """One torque law, built as ``law(gains, h)`` (h: the cycle time, s); ``name`` is its
+    ``controller`` value.
+
+    ``update`` advances its states by one sample and returns ``u``. ``reset`` initialises the
+    states for a start from ``inputs`` (at rest, holding ``inputs.u_applied``). ``set_gains``
+    retunes it live, keeping its states. ``transfer(delta)`` is the bumpless-transfer hook:
+    ``delta`` is what must be added to the law's output to continue from the previous output;
+    the law absorbs what its states can and returns the rest, which the servo blends out.
     """
 
     name: str
+
+    def __init__(self, gains: G_contra, h: float) -> None: ...
+
+    def set_gains(self, gains: G_contra) -> None: ...
 
     def reset(self, inputs: ServoInputs) -> None: ...
 
@@ -83,10 +99,11 @@ class PdAdrcGains:
     use_vff: bool = True
 
     def check(self) -> None:
-        _finite('kp', self.kp, 0.0)
-        _finite('kd', self.kd, 0.0)
-        _finite('wc', self.wc, 0.0)
-        _require(math.isfinite(self.w0) and self.w0 > 0.0, f'w0 must be > 0, got {self.w0}')
+        _finite('pd_adrc.kp', self.kp, 0.0)
+        _finite('pd_adrc.kd', self.kd, 0.0)
+        _finite('pd_adrc.wc', self.wc, 0.0)
+        _require(math.isfinite(self.w0) and self.w0 > 0.0,
+                 f'pd_adrc.w0 must be > 0, got {self.w0}')
         _require(math.isfinite(self.dm_hat) and self.dm_hat > 0.0,
                  f'dm_hat must be > 0, got {self.dm_hat}')
 
@@ -151,8 +168,8 @@ class AdrcGains:
     km_hat: float
 
     def check(self) -> None:
-        _require(math.isfinite(self.w0) and self.w0 > 0.0, f'adrc_w0 must be > 0, got {self.w0}')
-        _finite('adrc_wc', self.wc, 0.0)
+        _require(math.isfinite(self.w0) and self.w0 > 0.0, f'adrc.w0 must be > 0, got {self.w0}')
+        _finite('adrc.wc', self.wc, 0.0)
         _require(math.isfinite(self.dm_hat) and self.dm_hat > 0.0,
                  f'dm_hat must be > 0, got {self.dm_hat}')
         _require(math.isfinite(self.km_hat) and self.km_hat > 0.0,
@@ -200,25 +217,25 @@ class Adrc:
 # -------------------------------------------------------------------------------------- DLR
 @dataclass(frozen=True, slots=True)
 class DlrGains:
-    """Torque gain ``K_T`` (dimensionless) and torque-derivative gain ``D_S`` (s)."""
+    """Torque gain ``k_t`` (dimensionless) and torque-derivative gain ``d_s`` (s)."""
 
-    K_T: float
-    D_S: float
+    k_t: float
+    d_s: float
 
     def check(self) -> None:
-        _finite('K_T', self.K_T, 0.0)
-        _finite('D_S', self.D_S, 0.0)
+        _finite('dlr.k_t', self.k_t, 0.0)
+        _finite('dlr.d_s', self.d_s, 0.0)
 
 
 class Dlr:
     """Albu-Schaeffer & Hirzinger's joint torque state feedback::
 
-        tau_m = tau_d + K_T*(tau_d - tau) - D_S*tau'
+        tau_m = tau_d + k_t*(tau_d - tau) - d_s*tau'
 
-    equivalently a scaling of the apparent motor inertia ``Dm/Dm_theta = 1 + K_T``. With the
-    link fixed (``tau = Km*qm``) the loop is
-    ``(Dm/Km) tau'' + (Bm/Km + D_S) tau' + (1 + K_T) tau = (1 + K_T) tau_d - tau_f``:
-    natural frequency ``sqrt(Km*(1 + K_T)/Dm)``, friction reduced by ``1 + K_T``.
+    equivalently a scaling of the apparent motor inertia ``Dm/Dm_theta = 1 + k_t`` (the
+    original's K_T, D_S). With the link fixed (``tau = Km*qm``) the loop is
+    ``(Dm/Km) tau'' + (Bm/Km + d_s) tau' + (1 + k_t) tau = (1 + k_t) tau_d - tau_f``:
+    natural frequency ``sqrt(Km*(1 + k_t)/Dm)``, friction reduced by ``1 + k_t``.
     ``tau`` is the sensed torque, ``tau'`` the TD derivative.
     """
 
@@ -237,7 +254,7 @@ class Dlr:
 
     def update(self, inputs: ServoInputs) -> float:
         g = self.gains
-        return inputs.tau_d + g.K_T * (inputs.tau_d - inputs.tau) - g.D_S * inputs.dtau_f
+        return inputs.tau_d + g.k_t * (inputs.tau_d - inputs.tau) - g.d_s * inputs.dtau_f
 
     def transfer(self, delta: float) -> float:
         return delta
@@ -246,32 +263,33 @@ class Dlr:
 # -------------------------------------------------------------------------------------- TDC
 @dataclass(frozen=True, slots=True)
 class TdcGains:
-    """Time-delay control: ``M`` (s^2, the estimate of Dm/Km), error dynamics ``K_P`` (1/s^2)
-    and ``K_D`` (1/s)."""
+    """Time-delay control: ``m`` (s^2, the estimate of Dm/Km), error dynamics ``k_p`` (1/s^2)
+    and ``k_d`` (1/s)."""
 
-    M: float
-    K_P: float
-    K_D: float
+    m: float
+    k_p: float
+    k_d: float
 
     def check(self) -> None:
-        _require(math.isfinite(self.M) and self.M > 0.0, f'M must be > 0, got {self.M}')
-        _finite('K_P', self.K_P, 0.0)
-        _finite('K_D', self.K_D, 0.0)
+        _require(math.isfinite(self.m) and self.m > 0.0, f'tdc.m must be > 0, got {self.m}')
+        _finite('tdc.k_p', self.k_p, 0.0)
+        _finite('tdc.k_d', self.k_d, 0.0)
 
 
 class Tdc:
     """Hur et al.'s time-delay torque control::
 
-        tau_m[k] = tau_m[k-1] - M*tau''[k-1] + M*(tau_d'' + K_D*(tau_d' - tau') + K_P*(tau_d - tau))
+        tau_m[k] = tau_m[k-1] - m*tau''[k-1] + m*(tau_d'' + k_d*(tau_d' - tau') + k_p*(tau_d - tau))
 
-    The rigid plant is ``(Dm/Km) tau'' + H = tau_m`` (H: spring, damping, friction); the
-    previous sample's ``tau_m[k-1] - M*tau''[k-1]`` estimates H, leaving the error dynamics
-    ``e'' + K_D e' + K_P e = 0``. ``tau_m[k-1]`` is the torque actually applied (saturated), so
-    the law is incremental and needs no anti-windup. ``tau''[k-1]`` is the second difference of
-    the sensed torque ``(tau[k] - 2 tau[k-1] + tau[k-2])/h**2``, as in the original: with a ZOH
-    the loop becomes ``u[k] = u[k-1] - g*(u[k-1] + u[k-2]) + ...``, ``g = M*Km/(2*Dm)``, stable
-    exactly for ``0 < M < 2*Dm/Km`` (a filtered estimate adds lag and shrinks that bound; with
-    the TD at h0 = 1.5 h to about 0.7 of it). ``tau'`` is the TD derivative.
+    (the original's M, K_D, K_P). The rigid plant is ``(Dm/Km) tau'' + H = tau_m`` (H: spring,
+    damping, friction); the previous sample's ``tau_m[k-1] - m*tau''[k-1]`` estimates H, leaving
+    the error dynamics ``e'' + k_d e' + k_p e = 0``. ``tau_m[k-1]`` is the torque actually
+    applied (saturated), so the law is incremental and needs no anti-windup. ``tau''[k-1]`` is
+    the second difference of the sensed torque ``(tau[k] - 2 tau[k-1] + tau[k-2])/h**2``, as in
+    the original: with a ZOH the loop becomes ``u[k] = u[k-1] - g*(u[k-1] + u[k-2]) + ...``,
+    ``g = m*Km/(2*Dm)``, stable exactly for ``0 < m < 2*Dm/Km`` (a filtered estimate adds lag
+    and shrinks that bound; with the TD at h0 = 1.5 h to about 0.7 of it). ``tau'`` is the TD
+    derivative.
     """
 
     name = 'tdc'
@@ -294,9 +312,9 @@ class Tdc:
         tau = inputs.tau
         accel_prev = (tau - 2.0 * self._tau1 + self._tau2) / (self.h * self.h)
         self._tau2, self._tau1 = self._tau1, tau
-        desired_accel = (inputs.ddtau_d + g.K_D * (inputs.dtau_d - inputs.dtau_f)
-                         + g.K_P * (inputs.tau_d - tau))
-        return inputs.u_applied + g.M * (desired_accel - accel_prev)
+        desired_accel = (inputs.ddtau_d + g.k_d * (inputs.dtau_d - inputs.dtau_f)
+                         + g.k_p * (inputs.tau_d - tau))
+        return inputs.u_applied + g.m * (desired_accel - accel_prev)
 
     def transfer(self, delta: float) -> float:
         return 0.0  # incremental: it continues from the applied torque by construction
@@ -313,9 +331,9 @@ class PidGains:
     tau_limit: float
 
     def check(self) -> None:
-        _finite('pid_kp', self.kp, 0.0)
-        _finite('pid_ki', self.ki, 0.0)
-        _finite('pid_kd', self.kd, 0.0)
+        _finite('pid.kp', self.kp, 0.0)
+        _finite('pid.ki', self.ki, 0.0)
+        _finite('pid.kd', self.kd, 0.0)
         _require(math.isfinite(self.tau_limit) and self.tau_limit > 0.0,
                  f'tau_limit must be > 0, got {self.tau_limit}')
 

@@ -1,9 +1,9 @@
-"""``TorqueServo``: one joint's torque servo, any of the five laws, parameters changed live.
+"""``TorqueServo``: one joint's torque servo, any registered law, parameters changed live.
 
 Per bus cycle (:meth:`TorqueServo.step`): the tracking differentiator (paper eq. 14) filters the
-sensed torque, the active law of :mod:`ecat_arm_core.control.controllers` computes the motor
-torque, which is saturated to ``±tau_limit`` and fed back to the law's observers as the torque
-applied over the next period.
+sensed torque, the active law (one of :data:`ecat_arm_core.control.registry.CONTROLLERS`)
+computes the motor torque, which is saturated to ``±tau_limit`` and fed back to the law's
+observers as the torque applied over the next period.
 
 Bumpless changes: a parameter change (:meth:`TorqueServo.set_params`) is applied at the next
 step. Observer and TD states carry over; a controller switch starts the new law from the current
@@ -19,81 +19,40 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from typing import Any
 
-from ecat_arm_core.actuator import ACTUATORS
-from ecat_arm_core.control.controllers import (
-    Adrc,
-    AdrcGains,
-    Dlr,
-    DlrGains,
-    PdAdrc,
-    PdAdrcGains,
-    Pid,
-    PidGains,
-    ServoInputs,
-    Tdc,
-    TdcGains,
-    TorqueController,
-)
+from ecat_arm_core.control.controllers import ServoInputs, TorqueController
+from ecat_arm_core.control.registry import CONTROLLERS, RENAMED, default
 from ecat_arm_core.control.tracking_differentiator import TrackingDifferentiator
-from ecat_arm_core.control.tuning import PlantKnowledge, default_gains
-from ecat_arm_core.parameters import ParamSpec, Value, defaults, joint_names, spec_table
-
-CONTROLLERS = ('pd_adrc', 'adrc', 'dlr', 'tdc', 'pid')
-
-_J4 = ACTUATORS['joint4']
-_DEFAULT = default_gains(PlantKnowledge(_J4.rotor_inertia, _J4.stiffness, _J4.tau_max, 1e-3))
+from ecat_arm_core.parameters import ParamSpec, Value, joint_names, spec_table
 
 
-def _d(name: str) -> float:
-    return float(_DEFAULT[name])  # type: ignore[arg-type]
-
-
-#: Every parameter of a servo. Defaults: joint 4's actuator at h = 1 ms (control.tuning).
-SERVO_PARAMETERS: tuple[ParamSpec, ...] = (
-    ParamSpec('joint', 'joint1', 'joint this servo drives', choices=tuple(joint_names()),
-              read_only=True),
-    ParamSpec('controller', 'pd_adrc', 'torque control law', choices=CONTROLLERS),
-    # plant knowledge
-    ParamSpec('dm_hat', _d('dm_hat'), 'estimated rotor inertia Dm, link-referred (kg m^2)',
-              1e-3, 100.0),
-    ParamSpec('km_hat', _d('km_hat'), 'estimated joint stiffness Km (Nm/rad)', 10.0, 1e6),
-    ParamSpec('tau_limit', _d('tau_limit'), 'motor torque command limit (Nm)', 0.1, 5000.0),
-    # tracking differentiator on the sensed torque (all laws)
-    ParamSpec('r0', _d('r0'), 'TD speed factor: acceleration bound of the filtered torque '
-              '(Nm/s^2)', 1.0, 1e9),
-    ParamSpec('h0', _d('h0'), 'TD filter factor (s), at least the cycle time', 1e-4, 0.1),
-    ParamSpec('use_dtau_d', False, 'differentiate the desired torque with a second TD '
-              '(dtau_d, ddtau_d); otherwise they are 0'),
-    ParamSpec('blend_time', 0.02, 'bumpless transfer: time constant with which the output '
-              'offset after a gain change or controller switch decays (s)', 0.0, 10.0),
-    # PD-ADRC
-    ParamSpec('kp', _d('kp'), 'PD-ADRC outer torque loop P gain ((rad/s)/Nm)', 0.0, 10.0),
-    ParamSpec('kd', _d('kd'), 'PD-ADRC outer torque loop D gain ((rad/s)/(Nm/s))', 0.0, 1.0),
-    ParamSpec('w0', _d('w0'), 'PD-ADRC velocity ESO bandwidth (rad/s)', 1.0, 1e5),
-    ParamSpec('wc', _d('wc'), 'PD-ADRC velocity loop bandwidth (rad/s); kAP = wc*dm_hat',
-              0.0, 1e4),
-    ParamSpec('use_vff', True, 'PD-ADRC: add the velocity feed-forward v_ff (eq. 17)'),
-    # ADRC
-    ParamSpec('adrc_w0', _d('adrc_w0'), 'ADRC torque ESO bandwidth (rad/s)', 1.0, 1e5),
-    ParamSpec('adrc_wc', _d('adrc_wc'), 'ADRC torque loop bandwidth (rad/s)', 0.0, 1e4),
-    # DLR
-    ParamSpec('K_T', _d('K_T'), 'DLR torque feedback gain (-): Dm/Dm_theta = 1 + K_T',
-              0.0, 100.0),
-    ParamSpec('D_S', _d('D_S'), 'DLR torque derivative gain (s)', 0.0, 1.0),
-    # TDC
-    ParamSpec('M', _d('M'), 'TDC inertia estimate Dm/Km (s^2); stable for M < 2*Dm/Km',
-              1e-7, 1.0),
-    ParamSpec('K_P', _d('K_P'), 'TDC error stiffness (1/s^2)', 0.0, 1e7),
-    ParamSpec('K_D', _d('K_D'), 'TDC error damping (1/s)', 0.0, 1e4),
-    # PID
-    ParamSpec('pid_kp', _d('pid_kp'), 'PID proportional gain (-)', 0.0, 100.0),
-    ParamSpec('pid_ki', _d('pid_ki'), 'PID integral gain (1/s)', 0.0, 1e5),
-    ParamSpec('pid_kd', _d('pid_kd'), 'PID derivative gain on the measured torque (s)',
-              0.0, 10.0),
-)
-
-_SPECS = spec_table(SERVO_PARAMETERS)
+def servo_parameters() -> tuple[ParamSpec, ...]:
+    """Every parameter of a servo: its own, then every registered law's
+    (:data:`~ecat_arm_core.control.registry.CONTROLLERS`). Defaults: joint 4's actuator at
+    h = 1 ms (control.tuning)."""
+    own = (
+        ParamSpec('joint', 'joint1', 'joint this servo drives', choices=tuple(joint_names()),
+                  read_only=True),
+        ParamSpec('controller', 'pd_adrc', 'torque control law', choices=tuple(CONTROLLERS)),
+        # plant knowledge
+        ParamSpec('dm_hat', default('dm_hat'),
+                  'estimated rotor inertia Dm, link-referred (kg m^2)', 1e-3, 100.0),
+        ParamSpec('km_hat', default('km_hat'), 'estimated joint stiffness Km (Nm/rad)',
+                  10.0, 1e6),
+        ParamSpec('tau_limit', default('tau_limit'), 'motor torque command limit (Nm)',
+                  0.1, 5000.0),
+        # tracking differentiator on the sensed torque (all laws)
+        ParamSpec('td.r0', default('td.r0'), 'TD speed factor: acceleration bound of the '
+                  'filtered torque (Nm/s^2)', 1.0, 1e9),
+        ParamSpec('td.h0', default('td.h0'), 'TD filter factor (s), at least the cycle time',
+                  1e-4, 0.1),
+        ParamSpec('use_dtau_d', False, 'differentiate the desired torque with a second TD '
+                  '(dtau_d, ddtau_d); otherwise they are 0'),
+        ParamSpec('blend_time', 0.02, 'bumpless transfer: time constant with which the output '
+                  'offset after a gain change or controller switch decays (s)', 0.0, 10.0),
+    )
+    return own + tuple(spec for entry in CONTROLLERS.values() for spec in entry.parameters)
 
 
 def _num(values: Mapping[str, Value], name: str) -> float:
@@ -105,75 +64,40 @@ def _num(values: Mapping[str, Value], name: str) -> float:
 
 def servo_params_problem(values: Mapping[str, Value], cycle_time: float) -> str | None:
     """What is wrong with a complete set of servo values as a whole (None: nothing):
-    the checks one parameter at a time cannot make, e.g. ``h0 >= cycle_time``."""
-    h0 = _num({'h0': _SPECS['h0'].default, **values}, 'h0')
+    the checks one parameter at a time cannot make, e.g. ``td.h0 >= cycle_time``."""
+    h0 = _num({'td.h0': default('td.h0'), **values}, 'td.h0')
     if h0 < cycle_time * (1.0 - 1e-9):
-        return f'h0={h0} must be at least the cycle time {cycle_time}'
+        return f'td.h0={h0} must be at least the cycle time {cycle_time}'
     return None
 
 
-def _build(name: str, p: Mapping[str, Value], h: float) -> TorqueController:
-    controller: TorqueController
-    if name == 'pd_adrc':
-        controller = PdAdrc(_pd_adrc_gains(p), h)
-    elif name == 'adrc':
-        controller = Adrc(_adrc_gains(p), h)
-    elif name == 'dlr':
-        controller = Dlr(_dlr_gains(p), h)
-    elif name == 'tdc':
-        controller = Tdc(_tdc_gains(p), h)
-    else:
-        controller = Pid(_pid_gains(p), h)
-    return controller
-
-
-def _pd_adrc_gains(p: Mapping[str, Value]) -> PdAdrcGains:
-    return PdAdrcGains(_num(p, 'kp'), _num(p, 'kd'), _num(p, 'w0'), _num(p, 'wc'),
-                       _num(p, 'dm_hat'), bool(p['use_vff']))
-
-
-def _adrc_gains(p: Mapping[str, Value]) -> AdrcGains:
-    return AdrcGains(_num(p, 'adrc_w0'), _num(p, 'adrc_wc'), _num(p, 'dm_hat'),
-                     _num(p, 'km_hat'))
-
-
-def _dlr_gains(p: Mapping[str, Value]) -> DlrGains:
-    return DlrGains(_num(p, 'K_T'), _num(p, 'D_S'))
-
-
-def _tdc_gains(p: Mapping[str, Value]) -> TdcGains:
-    return TdcGains(_num(p, 'M'), _num(p, 'K_P'), _num(p, 'K_D'))
-
-
-def _pid_gains(p: Mapping[str, Value]) -> PidGains:
-    return PidGains(_num(p, 'pid_kp'), _num(p, 'pid_ki'), _num(p, 'pid_kd'),
-                    _num(p, 'tau_limit'))
-
-
-_GAINS = {'pd_adrc': _pd_adrc_gains, 'adrc': _adrc_gains, 'dlr': _dlr_gains,
-          'tdc': _tdc_gains, 'pid': _pid_gains}
+def _build(p: Mapping[str, Value], h: float) -> TorqueController[Any]:
+    entry = CONTROLLERS[str(p['controller'])]
+    return entry.law(entry.gains(p), h)
 
 
 class TorqueServo:
     """One joint torque servo at cycle time ``cycle_time`` (s).
 
-    ``params`` maps servo parameter names (:data:`SERVO_PARAMETERS`) to values; missing ones
+    ``params`` maps servo parameter names (:func:`servo_parameters`) to values; missing ones
     take their defaults, names that are not servo parameters (a node's own) are ignored. Bad
-    values raise ValueError with the reason.
+    values and old parameter names (:data:`~ecat_arm_core.control.registry.RENAMED`) raise
+    ValueError with the reason.
     """
 
     def __init__(self, params: Mapping[str, Value], cycle_time: float) -> None:
         if not (math.isfinite(cycle_time) and cycle_time > 0.0):
             raise ValueError(f'cycle_time must be a positive time, got {cycle_time}')
         self.h = cycle_time
-        values = defaults(SERVO_PARAMETERS)
+        self._specs = spec_table(servo_parameters())
+        values = {name: spec.default for name, spec in self._specs.items()}
         values.update(self._checked(params))
         self._problem(values)
         self.params: dict[str, Value] = values
-        self.td = TrackingDifferentiator(cycle_time, _num(values, 'r0'), _num(values, 'h0'))
-        self.reference_td = TrackingDifferentiator(cycle_time, _num(values, 'r0'),
-                                                   _num(values, 'h0'))
-        self.controller = _build(str(values['controller']), values, cycle_time)
+        r0, h0 = _num(values, 'td.r0'), _num(values, 'td.h0')
+        self.td = TrackingDifferentiator(cycle_time, r0, h0)
+        self.reference_td = TrackingDifferentiator(cycle_time, r0, h0)
+        self.controller = _build(values, cycle_time)
         self.u = 0.0
         self.offset = 0.0
         self.rejected_samples = 0
@@ -184,12 +108,13 @@ class TorqueServo:
         self._reference_started = False
 
     # -- parameters ----------------------------------------------------------------------------
-    @staticmethod
-    def _checked(params: Mapping[str, Value]) -> dict[str, Value]:
+    def _checked(self, params: Mapping[str, Value]) -> dict[str, Value]:
         out: dict[str, Value] = {}
         for name, value in params.items():
-            spec = _SPECS.get(name)
+            spec = self._specs.get(name)
             if spec is None:
+                if name in RENAMED:
+                    raise ValueError(f'{name}: renamed, use {RENAMED[name]}')
                 continue
             reason = spec.check(value)
             if reason:
@@ -201,7 +126,7 @@ class TorqueServo:
         reason = servo_params_problem(values, self.h)
         if reason:
             raise ValueError(reason)
-        _GAINS[str(values['controller'])](values).check()  # type: ignore[attr-defined]
+        CONTROLLERS[str(values['controller'])].gains(values).check()
 
     def _take_cycle_values(self, values: Mapping[str, Value]) -> None:
         """What step() reads every cycle, taken out of the parameter dict once per change:
@@ -230,18 +155,18 @@ class TorqueServo:
             return
         self.params.update(changed)
         p = self.params
-        if 'r0' in changed or 'h0' in changed:
-            self.td.set_gains(_num(p, 'r0'), _num(p, 'h0'))
-            self.reference_td.set_gains(_num(p, 'r0'), _num(p, 'h0'))
+        if 'td.r0' in changed or 'td.h0' in changed:
+            self.td.set_gains(_num(p, 'td.r0'), _num(p, 'td.h0'))
+            self.reference_td.set_gains(_num(p, 'td.r0'), _num(p, 'td.h0'))
         if 'use_dtau_d' in changed:
             self._reference_started = False
         self._take_cycle_values(p)
         name = str(p['controller'])
         if name != self.controller.name:
-            self.controller = _build(name, p, self.h)
+            self.controller = _build(p, self.h)
             self.controller.reset(inputs)
         else:
-            self.controller.set_gains(_GAINS[name](p))  # type: ignore[attr-defined]
+            self.controller.set_gains(CONTROLLERS[name].gains(p))
         self._transfer = True
 
     # -- the cycle -----------------------------------------------------------------------------

@@ -63,9 +63,9 @@ DLR_DAMPING = 1.0
 PID_BANDWIDTH = 0.3
 PID_DAMPING = 1.4
 PID_INTEGRAL_RATIO = 0.02
-#: TDC error dynamics natural frequency x 1/h (critically damped) and M in units of Dm/Km
-#: (the second difference of the sensed torque that M multiplies turns sensor noise into motor
-#: torque ripple: ~16 Nm at M = Dm/Km with 0.07 Nm noise).
+#: TDC error dynamics natural frequency x 1/h (critically damped) and m in units of Dm/Km
+#: (the second difference of the sensed torque that m multiplies turns sensor noise into motor
+#: torque ripple: ~16 Nm at m = Dm/Km with 0.07 Nm noise).
 TDC_BANDWIDTH = 0.03
 TDC_INERTIA_FRACTION = 0.1
 
@@ -90,7 +90,8 @@ class PlantKnowledge:
 def td_gains(plant: PlantKnowledge) -> dict[str, Value]:
     """``h0 = 1.5*h``; ``r0 = 2*tau_max*Km/Dm``, the largest torque acceleration the motor can
     produce (a full command swing on the rotor), so the TD never clips a physical signal."""
-    return {'h0': TD_FILTER_SAMPLES * plant.h, 'r0': 2.0 * plant.tau_max * plant.km / plant.dm}
+    return {'td.h0': TD_FILTER_SAMPLES * plant.h,
+            'td.r0': 2.0 * plant.tau_max * plant.km / plant.dm}
 
 
 def pd_adrc_gains(plant: PlantKnowledge, alpha_r: float = ALPHA_RIGID,
@@ -107,8 +108,9 @@ def pd_adrc_gains(plant: PlantKnowledge, alpha_r: float = ALPHA_RIGID,
     w_r = PD_ADRC_BANDWIDTH / plant.h
     rate = 2.0 * zeta * w_r * (1.0 - math.sqrt(alpha_e / alpha_r)) / (alpha_r - alpha_e)
     wc = 2.0 * zeta * w_r - alpha_r * rate
-    return {'w0': VELOCITY_ESO / plant.h, 'wc': wc, 'kd': rate / (wc * plant.km),
-            'kp': w_r * w_r / (alpha_r * wc * plant.km), 'use_vff': True}
+    return {'pd_adrc.w0': VELOCITY_ESO / plant.h, 'pd_adrc.wc': wc,
+            'pd_adrc.kd': rate / (wc * plant.km),
+            'pd_adrc.kp': w_r * w_r / (alpha_r * wc * plant.km), 'pd_adrc.use_vff': True}
 
 
 def pd_adrc_loop_poles(kp: float, kd: float, wc: float,
@@ -124,20 +126,21 @@ def pd_adrc_loop_poles(kp: float, kd: float, wc: float,
 def adrc_gains(plant: PlantKnowledge) -> dict[str, Value]:
     """Double closed-loop pole at ``-wc``, ESO poles at ``-ADRC_OBSERVER_RATIO*wc``."""
     wc = ADRC_BANDWIDTH / plant.h
-    return {'adrc_wc': wc, 'adrc_w0': ADRC_OBSERVER_RATIO * wc}
+    return {'adrc.wc': wc, 'adrc.w0': ADRC_OBSERVER_RATIO * wc}
 
 
 def dlr_gains(plant: PlantKnowledge) -> dict[str, Value]:
-    """Rigid loop ``(Dm/Km) s**2 + D_S s + (1 + K_T)`` at ``wn``, ``zeta`` (Bm neglected)."""
+    """Rigid loop ``(Dm/Km) s**2 + d_s s + (1 + k_t)`` at ``wn``, ``zeta`` (Bm neglected)."""
     wn = DLR_BANDWIDTH / plant.h
-    return {'K_T': max(0.0, wn * wn * plant.dm / plant.km - 1.0),
-            'D_S': 2.0 * DLR_DAMPING * wn * plant.dm / plant.km}
+    return {'dlr.k_t': max(0.0, wn * wn * plant.dm / plant.km - 1.0),
+            'dlr.d_s': 2.0 * DLR_DAMPING * wn * plant.dm / plant.km}
 
 
 def tdc_gains(plant: PlantKnowledge) -> dict[str, Value]:
-    """``M = TDC_INERTIA_FRACTION*Dm/Km``, error dynamics critically damped at ``wn``."""
+    """``m = TDC_INERTIA_FRACTION*Dm/Km``, error dynamics critically damped at ``wn``."""
     wn = TDC_BANDWIDTH / plant.h
-    return {'M': TDC_INERTIA_FRACTION * plant.dm / plant.km, 'K_P': wn * wn, 'K_D': 2.0 * wn}
+    return {'tdc.m': TDC_INERTIA_FRACTION * plant.dm / plant.km, 'tdc.k_p': wn * wn,
+            'tdc.k_d': 2.0 * wn}
 
 
 def pid_gains(plant: PlantKnowledge) -> dict[str, Value]:
@@ -145,12 +148,13 @@ def pid_gains(plant: PlantKnowledge) -> dict[str, Value]:
     ``PID_INTEGRAL_RATIO*wn``."""
     wn = PID_BANDWIDTH / plant.h
     kp = max(0.0, wn * wn * plant.dm / plant.km - 1.0)
-    return {'pid_kp': kp, 'pid_kd': 2.0 * PID_DAMPING * wn * plant.dm / plant.km,
-            'pid_ki': PID_INTEGRAL_RATIO * wn * (1.0 + kp)}
+    return {'pid.kp': kp, 'pid.kd': 2.0 * PID_DAMPING * wn * plant.dm / plant.km,
+            'pid.ki': PID_INTEGRAL_RATIO * wn * (1.0 + kp)}
 
 
 def default_gains(plant: PlantKnowledge) -> dict[str, Value]:
-    """Every controller's gains plus the plant knowledge, as servo parameter values."""
+    """Every controller's gains plus the plant knowledge, as servo parameter values (by their
+    names: ``dm_hat``, ``td.h0``, ``pd_adrc.kp``, ...)."""
     gains: dict[str, Value] = {'dm_hat': plant.dm, 'km_hat': plant.km,
                                'tau_limit': plant.tau_max}
     for rule in (td_gains, pd_adrc_gains, adrc_gains, dlr_gains, tdc_gains, pid_gains):

@@ -4,6 +4,13 @@ The pattern of demo_nodes_py ``parameters/set_parameters_callback.py``: paramete
 ``__init__``, a set request is validated in the on-set callback (which returns the reason for a
 refusal, leaving the old value in place), and an accepted change is applied in the post-set
 callback, so the node's own state only ever sees validated values.
+
+List parameters are declared dynamically typed: rclpy types an empty list as a byte array
+whatever the descriptor says (rclpy issue 912), and rcl reads ``[]`` from a parameter file or
+``-p name:=[]`` as a value of no type, which a statically typed declaration leaves unreadable
+(and rclpy's get_parameters service then answers nothing for the whole request). Their spec,
+checked in the on-set callback, is their type; a pre-set callback gives every value set later
+the spec's array type.
 """
 from __future__ import annotations
 
@@ -55,11 +62,10 @@ class ParameterBinding:
         self._validate_extra = validate_extra
         self.values: dict[str, Value] = {}
         for spec in self.specs.values():
-            default: object = spec.default
-            if spec.kind is list and not spec.default:
-                default = _LIST_TYPES[spec.item_type or str]
-            param = node.declare_parameter(spec.name, default, descriptor(spec))
-            value = param.value if param.value is not None else spec.default
+            if spec.kind is list:
+                value = self._declare_list(spec)
+            else:
+                value = node.declare_parameter(spec.name, spec.default, descriptor(spec)).value
             reason = spec.check(_plain(value))
             if reason:
                 raise ValueError(f'{node.get_name()}: {reason}')
@@ -68,10 +74,33 @@ class ParameterBinding:
             reason = validate_extra(dict(self.values))
             if reason:
                 raise ValueError(f'{node.get_name()}: {reason}')
+        node.add_pre_set_parameters_callback(self._type_lists)
         node.add_on_set_parameters_callback(self._check)
         node.add_post_set_parameters_callback(self._apply)
         if on_change is not None:
             on_change(dict(self.values))
+
+    def _declare_list(self, spec: ParamSpec) -> object:
+        """Declare a list parameter; returns its value (an untyped empty override is [])."""
+        d = descriptor(spec)
+        d.dynamic_typing = True
+        # rclpy has no public view of the overrides: an untyped one (rcl's empty list) would
+        # declare the parameter without a value, so it is declared as the empty list instead.
+        override = self._node._parameter_overrides.get(spec.name)
+        if override is not None and override.type_ is Parameter.Type.NOT_SET:
+            return self._node.declare_parameter(spec.name, [], d, ignore_override=True).value
+        return self._node.declare_parameter(spec.name, spec.default, d).value
+
+    def _type_lists(self, params: list[Parameter]) -> list[Parameter]:
+        """Pre-set: a valid list value gets its spec's array type ([] and [1, 2] included)."""
+        typed = []
+        for p in params:
+            spec = self.specs.get(p.name)
+            if spec is not None and spec.kind is list and spec.check(_plain(p.value)) is None:
+                p = Parameter(p.name, _LIST_TYPES[spec.item_type or str],
+                              spec.coerce(_plain(p.value)))
+            typed.append(p)
+        return typed
 
     def _check(self, params: list[Parameter]) -> SetParametersResult:
         proposed = dict(self.values)

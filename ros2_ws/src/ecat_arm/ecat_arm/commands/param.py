@@ -4,6 +4,10 @@ What ``ros2 param`` does (it is not available from pip), through the node's stan
 services. VALUE is read as YAML and converted to the parameter's declared type (``400`` sets a
 double parameter to 400.0). A refused value prints the node's reason and exits 1; a node that
 does not answer exits 1; bad arguments exit 2.
+
+``list`` prints every parameter with its value. rclpy answers a get request naming a parameter
+declared without a value with no values at all; ``list`` then asks for each parameter on its
+own and names the ones it cannot read (exit 1).
 """
 from __future__ import annotations
 
@@ -72,15 +76,35 @@ def run(args: argparse.Namespace) -> int:
                     raise UsageError(f'node {node_name} did not answer')
                 return future.result()
 
+            def get(names: list[str]) -> list:
+                return list(call(client.get_parameters(names)).values)
+
+            names = sorted(call(client.list_parameters()).result.names)
             if args.action == 'list':
-                names = sorted(call(client.list_parameters()).result.names)
-                values = call(client.get_parameters(names)).values
+                if not names:
+                    print(f'ecat-arm param: {node_name} has no parameters')
+                    return 1
+                values = get(names)
+                if len(values) != len(names):  # one of them cannot be read: ask one by one
+                    values = [next(iter(get([name])), None) for name in names]
+                unreadable = 0
                 for name, pv in zip(names, values):
-                    print(f'{name}: {_python_value(pv)!r}')
-                return 0
-            got = call(client.get_parameters([args.name])).values
+                    if pv is None or pv.type == 0:
+                        unreadable += 1
+                        print(f'{name}: <cannot be read: declared without a value>')
+                    else:
+                        print(f'{name}: {_python_value(pv)!r}')
+                return 1 if unreadable else 0
+            if args.name not in names:
+                from ecat_arm_core.control.registry import RENAMED
+                new = RENAMED.get(args.name)
+                hint = f' (renamed, use {new})' if new in names else ''
+                print(f'ecat-arm param: {node_name} has no parameter {args.name}{hint}')
+                return 1
+            got = get([args.name])
             if not got or got[0].type == 0:
-                print(f'ecat-arm param: {node_name} has no parameter {args.name}')
+                print(f'ecat-arm param: {node_name}: {args.name} cannot be read '
+                      '(declared without a value)')
                 return 1
             if args.action == 'get':
                 print(_python_value(got[0]))

@@ -30,7 +30,7 @@ def test_a_range_the_user_exported_wins(user_range: str) -> None:
 def test_every_child_of_a_run_gets_localhost_discovery(tmp_path, monkeypatch) -> None:
     spawned: dict[str, dict[str, str]] = {}
 
-    def spawn(cmd, env):  # record instead of starting the node
+    def spawn(cmd, env, output):  # record instead of starting the node
         spawned[cmd[cmd.index('-r') + 1].removeprefix('__node:=')] = dict(env)
         return subprocess.Popen(['true'])
 

@@ -20,7 +20,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from ecat_arm import graph
 from ecat_arm.environment import apply_defaults
-from ecat_arm.node_runtime import StopRequest, make_executor, spin_until_stopped
+from ecat_arm.node_runtime import StopRequest, make_executor, report_progress, spin_until_stopped
 from ecat_arm_core.config import ConfigError, load_param_file
 
 DRAIN_TIME = 0.3
@@ -35,8 +35,7 @@ def build(nodes: list[str], params: dict[str, dict[str, object]], context: Any) 
     created: dict[str, Any] = {}
     clock_source = None
     for name in sorted(nodes, key=lambda n: n == 'hardware'):
-        overrides = [Parameter(k, value=v) for k, v in params.get(name, {}).items()
-                     if v != []]
+        overrides = [Parameter(k, value=v) for k, v in params.get(name, {}).items()]
         if name != 'hardware' and clock_source is None:
             overrides.append(Parameter('use_sim_time', value=True))
         node = graph.create_node(name, context=context, parameter_overrides=overrides)
@@ -71,6 +70,9 @@ def main(argv: list[str] | None = None) -> int:
         created = build(argv[1:], params, context)
         for node in created.values():
             executor.add_node(node)
+        on_clock = [n for name, n in created.items() if name != 'hardware']
+        if on_clock:
+            report_progress(on_clock[0])
         hardware = created.get('hardware')
         spin_until_stopped(executor, stop, None if hardware is None else hardware.finished)
         if hardware is not None and hardware.finished.done():

@@ -8,6 +8,10 @@ Python environment's prefix, where the pip-installed interface packages keep the
 :class:`~ecat_arm.lean_executor.LeanExecutor`, or ``events``: rclpy's C++ EventsExecutor; see
 :func:`ecat_arm.node_runtime.make_executor`). A value the user exported wins; nothing is
 overwritten.
+
+``ECAT_ARM_PROGRESS_FILE`` is no default: the launcher sets it for one process of a run, which
+then rewrites that file every PROGRESS_PERIOD with its simulated time
+(:func:`ecat_arm.node_runtime.report_progress`).
 """
 from __future__ import annotations
 
@@ -20,6 +24,9 @@ DEFAULTS = {
     'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
     'ECAT_ARM_EXECUTOR': 'lean',
 }
+
+PROGRESS_FILE = 'ECAT_ARM_PROGRESS_FILE'
+PROGRESS_PERIOD = 0.2  # s, wall clock
 
 
 def apply_defaults(env: MutableMapping[str, str] | None = None) -> MutableMapping[str, str]:

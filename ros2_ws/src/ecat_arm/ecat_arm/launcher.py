@@ -14,29 +14,40 @@ Ctrl-C; when the hardware or the recorder dies, everything is stopped and the ru
 1, naming the node); when a servo, impedance or reference node dies the arm is kept safe by the
 drives' watchdogs, recording goes on, and the run is reported failed at the end. Children get
 SIGKILL from the kernel if the launcher itself dies, so no process outlives a run.
+
+One process per node starts the nodes of :func:`startup_plan`, which the launch file
+(``launch/ecat_arm.launch.py``) starts too. What the nodes print goes to ``log.txt`` in the
+bag directory (:class:`NodeLog`): warnings and errors are echoed as they come (everything with
+``verbose``), and a failed run shows the log's last lines. A ``progress`` callback gets the
+simulated time five times a second, read from a file one node process rewrites
+(:func:`ecat_arm.node_runtime.report_progress`).
 """
 from __future__ import annotations
 
 import ctypes
 import datetime
 import os
+import re
 import signal
 import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Mapping, Sequence
+from collections import deque
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
 
 from ecat_arm import graph
-from ecat_arm.environment import apply_defaults
+from ecat_arm.environment import PROGRESS_FILE, PROGRESS_PERIOD, apply_defaults
 from ecat_arm_core.config import ConfigError, Experiment, dump_parameters, load_experiment, resolve
 from ecat_arm_core.parameters import Value
 
 STOP_TIMEOUT = 15.0
+LOG_NAME = 'log.txt'
+PROCESSES_SETTLE = 3.0  # s before cycle 0 at least, one process per node
 _PR_SET_PDEATHSIG = 1
 
 
@@ -72,7 +83,7 @@ class RunPlan:
         exp = self.experiment
         hw = self.params['hardware']
         info: dict[str, object] = {'name': exp.name, 'kind': exp.kind, 'duration':
-                                   float(hw.get('duration', exp.duration)),  # type: ignore[arg-type]
+                                   float(hw.get('duration', exp.duration)),
                                    'seed': hw.get('seed'), 'controller': self.controller,
                                    'environment': hw.get('environment.type'),
                                    'cycle_time': hw.get('cycle_time')}
@@ -129,6 +140,40 @@ def plan_run(experiment: str, *, controller: str | None = None, duration: float 
     return plan
 
 
+# -- the start-up plan ----------------------------------------------------------------------
+@dataclass(frozen=True)
+class NodeStart:
+    """One node process of a run: its name, kind and every parameter it starts with."""
+
+    name: str
+    kind: graph.NodeKind
+    parameters: dict[str, Value]
+
+
+def startup_plan(plan: RunPlan) -> list[NodeStart]:
+    """The graph as one process per node, in start order: what ``--processes`` and the launch
+    file both start.
+
+    Every other node first, on simulated time; the hardware last (it waits for the others and is
+    the clock), settling at least PROCESSES_SETTLE s once they are matched: across processes the
+    nodes match each other and the recorder later than they match the hardware."""
+    starts = []
+    for name in sorted(plan.nodes, key=lambda n: n == 'hardware'):
+        params = dict(plan.params[name])
+        if name == 'hardware':
+            params['startup_settle'] = max(PROCESSES_SETTLE,
+                                           float(params.get('startup_settle', 0.5)))
+        else:
+            params['use_sim_time'] = True
+        starts.append(NodeStart(name, graph.KINDS[graph.kind_of(name) or ''], params))
+    return starts
+
+
+def parameter_file(starts: Sequence[NodeStart]) -> str:
+    """The ROS parameter file of a start-up plan (every node's parameters, keyed by name)."""
+    return dump_parameters({s.name: s.parameters for s in starts})
+
+
 # -- child processes ------------------------------------------------------------------------
 def _die_with_parent() -> None:
     """In the child, before exec: SIGKILL when the launcher dies (no orphans)."""
@@ -138,15 +183,17 @@ def _die_with_parent() -> None:
         pass
 
 
-def _spawn(cmd: list[str], env: Mapping[str, str]) -> subprocess.Popen:
-    return subprocess.Popen(cmd, env=env, start_new_session=True, preexec_fn=_die_with_parent)
+def _spawn(cmd: list[str], env: Mapping[str, str], output: int | None) -> subprocess.Popen:
+    """Start a child in a session of its own; ``output`` (a file descriptor) takes its stdout
+    and stderr, None leaves them on the launcher's."""
+    return subprocess.Popen(cmd, env=env, stdout=output, stderr=output, start_new_session=True,
+                            preexec_fn=_die_with_parent)
 
 
-def _node_command(node: str, params_file: Path) -> list[str]:
-    module = graph.KINDS[graph.kind_of(node) or ''].module
-    sim_time = [] if node == 'hardware' else ['-p', 'use_sim_time:=true']  # it is the clock
-    return [sys.executable, '-c', f'import sys; from {module} import main; sys.exit(main())',
-            '--ros-args', '-r', f'__node:={node}', *sim_time, '--params-file', str(params_file)]
+def _node_command(start: NodeStart, params_file: Path) -> list[str]:
+    return [sys.executable, '-c', f'import sys; from {start.kind.module} import main; '
+            'sys.exit(main())', '--ros-args', '-r', f'__node:={start.name}',
+            '--params-file', str(params_file)]
 
 
 def run_domain_id() -> int:
@@ -155,15 +202,96 @@ def run_domain_id() -> int:
     return 100 + os.getpid() % 100
 
 
+# rcutils' console format, '[SEVERITY] [time] [node]: message', and run_node's 'error: ...'.
+_ALARM = re.compile(rb'^(\[(WARN|ERROR|FATAL)\]|error:)')
+TAIL_LINES = 20
+
+
+class NodeLog:
+    """What the nodes of a run print: one file, ``log.txt`` in the bag directory.
+
+    The bag writer refuses a directory that is not empty, so the log starts beside it (a hidden
+    ``.<bag>.log.txt``, same file system) and is moved in once the bag file exists; the children
+    keep writing to the same file. :meth:`poll` echoes each new line that is a warning or an
+    error (every line when ``verbose``) through ``echo``, and keeps the last lines it did not
+    echo, which :meth:`close` shows when the run failed."""
+
+    def __init__(self, bag_dir: Path, echo: Callable[[str], None], verbose: bool) -> None:
+        self.bag_dir = bag_dir
+        self.path = bag_dir / LOG_NAME
+        bag_dir.parent.mkdir(parents=True, exist_ok=True)
+        self._staged: Path | None = bag_dir.parent / f'.{bag_dir.name}.{LOG_NAME}'
+        self._staged.unlink(missing_ok=True)  # left by a launcher that was killed
+        self._writer = self._staged.open('ab')  # O_APPEND: the children's lines do not collide
+        self._reader = self._staged.open('rb')
+        self._echo = echo
+        self._verbose = verbose
+        self._partial = b''
+        self.unshown: deque[str] = deque(maxlen=TAIL_LINES)
+
+    @property
+    def fd(self) -> int:
+        """The file descriptor children write to (stdout and stderr)."""
+        return self._writer.fileno()
+
+    def poll(self) -> None:
+        data = self._partial + self._reader.read()
+        *lines, self._partial = data.split(b'\n')
+        for raw in lines:
+            line = raw.decode(errors='replace').rstrip()
+            if not line:
+                continue
+            if self._verbose or _ALARM.match(raw):
+                self._echo(line)
+            else:
+                self.unshown.append(line)
+        if self._staged is not None and any(self.bag_dir.glob('*.mcap')):
+            self._move_in()
+
+    def _move_in(self) -> None:
+        assert self._staged is not None
+        os.replace(self._staged, self.path)
+        self._staged = None
+
+    def close(self, failed: bool) -> None:
+        """Read the rest, put the log in the bag directory (an empty log of a run that made no
+        bag is not kept) and, when the run failed, show the lines not shown yet."""
+        self._partial += b'\n'
+        self.poll()
+        self._writer.close()
+        self._reader.close()
+        if self._staged is not None:
+            if self.bag_dir.exists() or self._staged.stat().st_size:
+                self.bag_dir.mkdir(parents=True, exist_ok=True)
+                self._move_in()
+            else:
+                self._staged.unlink()
+        if failed and self.path.exists():
+            if self.unshown:
+                self._echo(f'ecat-arm run: the last lines of {self.path}:')
+                for line in self.unshown:
+                    self._echo(f'  {line}')
+            else:
+                self._echo(f'ecat-arm run: node logs in {self.path}')
+
+
 class Supervisor:
-    """Starts the graph's processes and decides, from who exits how, how the run ends."""
+    """Starts the graph's processes and decides, from who exits how, how the run ends.
+
+    ``log`` prints the launcher's lines and the node lines it echoes; ``verbose`` echoes every
+    node line; ``progress(t)`` is called with the simulated time (s) as the run goes."""
 
     def __init__(self, plan: RunPlan, *, processes: bool, env: dict[str, str] | None = None,
-                 log=print) -> None:
+                 log: Callable[[str], None] = print, verbose: bool = False,
+                 progress: Callable[[float], None] | None = None) -> None:
         self.plan = plan
         self.processes = processes
         self.log = log
-        self.env = apply_defaults(dict(os.environ if env is None else env))  # type: ignore[arg-type]
+        self.progress = progress
+        self.env: dict[str, str] = dict(os.environ if env is None else env)
+        apply_defaults(self.env)
+        self.env.pop(PROGRESS_FILE, None)  # set for one child only, below
+        self.env.setdefault('PYTHONUNBUFFERED', '1')  # node lines reach the log as printed
         if not self.env.get('ROS_DOMAIN_ID'):
             # Two runs on one machine must not hear each other (a servo of one run would
             # answer the other's hardware): each run gets a domain of its own unless the user
@@ -175,51 +303,82 @@ class Supervisor:
         self.failed: list[str] = []
         self._tmp = tempfile.TemporaryDirectory(prefix='ecat_arm_run_')
         self.params_file = Path(self._tmp.name) / 'parameters.yaml'
-        if processes:
-            # Across processes the other nodes match each other (and the recorder) later
-            # than they match the hardware: settle longer before cycle 0, lose nothing.
-            plan.params['hardware']['startup_settle'] = max(
-                3.0, float(plan.params['hardware'].get('startup_settle', 0.5)))
-        self.params_file.write_text(dump_parameters(plan.params))
+        self._progress_file = Path(self._tmp.name) / 'progress'
+        self._progress_read = 0.0
+        self._starts = startup_plan(plan) if processes else []
+        self.params_file.write_text(parameter_file(self._starts) if processes
+                                    else dump_parameters(plan.params))
+        self.node_log = (None if plan.bag_dir is None
+                         else NodeLog(plan.bag_dir, log, verbose))
 
     def start(self) -> None:
+        output = None if self.node_log is None else self.node_log.fd
         if self.processes:
-            # Everything else first, the hardware last: it waits for the others anyway.
-            order = [n for n in self.plan.nodes if n != 'hardware'] + ['hardware']
-            for node in order:
-                self.children[node] = _spawn(_node_command(node, self.params_file), self.env)
+            # The progress file from a node on /clock: the recorder's process when there is one.
+            on_clock = [s.name for s in self._starts if s.name != 'hardware']
+            reporter = 'recorder' if 'recorder' in on_clock else next(iter(on_clock), None)
+            for start in self._starts:
+                env = self._child_env(start.name == reporter)
+                self.children[start.name] = _spawn(_node_command(start, self.params_file), env,
+                                                   output)
         else:
             cmd = [sys.executable, '-m', 'ecat_arm.composition', str(self.params_file),
                    *self.plan.nodes]
-            self.children['composed graph'] = _spawn(cmd, self.env)
+            self.children['composed graph'] = _spawn(cmd, self._child_env(True), output)
+
+    def _child_env(self, reports_progress: bool) -> dict[str, str]:
+        if not (reports_progress and self.progress is not None):
+            return self.env
+        return {**self.env, PROGRESS_FILE: str(self._progress_file)}
 
     def wait(self) -> int:
         """Supervise until the run ends; returns the exit code (0, or 1 when it failed)."""
-        main = 'hardware' if self.processes else 'composed graph'
         try:
-            while True:
-                for name, child in list(self.children.items()):
-                    rc = child.poll()
-                    if rc is None or name in self.failed:
-                        continue
-                    if name == main:
-                        if rc != 0:
-                            self.log(f'ecat-arm run: {name} exited with code {rc}: the run failed')
-                            self.failed.append(name)
-                        self.stop()
-                        return 1 if self.failed else 0
-                    self.failed.append(name)
-                    if name == 'recorder':
-                        self.log(f'ecat-arm run: recorder died (exit code {rc}): stopping')
-                        self.stop()
-                        return 1
-                    self.log(f'ecat-arm run: node {name} died (exit code {rc}); the drives it '
-                             'commanded stop on their watchdog, the run goes on')
-                time.sleep(0.05)
+            code = self._supervise()
         except KeyboardInterrupt:
             self.log('ecat-arm run: stopping (Ctrl-C)')
             self.stop()
-            return 1 if self.failed else 0
+            code = 1 if self.failed else 0
+        if self.node_log is not None:
+            self.node_log.close(failed=code != 0)
+        return code
+
+    def _supervise(self) -> int:
+        main = 'hardware' if self.processes else 'composed graph'
+        while True:
+            self._watch()
+            for name, child in list(self.children.items()):
+                rc = child.poll()
+                if rc is None or name in self.failed:
+                    continue
+                if name == main:
+                    if rc != 0:
+                        self.log(f'ecat-arm run: {name} exited with code {rc}: the run failed')
+                        self.failed.append(name)
+                    self.stop()
+                    return 1 if self.failed else 0
+                self.failed.append(name)
+                if name == 'recorder':
+                    self.log(f'ecat-arm run: recorder died (exit code {rc}): stopping')
+                    self.stop()
+                    return 1
+                self.log(f'ecat-arm run: node {name} died (exit code {rc}); the drives it '
+                         'commanded stop on their watchdog, the run goes on')
+            time.sleep(0.05)
+
+    def _watch(self) -> None:
+        """Echo what the nodes printed; pass on the simulated time when it was rewritten."""
+        if self.node_log is not None:
+            self.node_log.poll()
+        now = time.monotonic()
+        if self.progress is None or now - self._progress_read < PROGRESS_PERIOD:
+            return
+        self._progress_read = now
+        try:
+            t_ns = int(self._progress_file.read_text())
+        except (OSError, ValueError):
+            return  # not written yet
+        self.progress(t_ns * 1e-9)
 
     def stop(self) -> None:
         """SIGINT to every node, the recorder last so it records until the end; SIGKILL

@@ -5,6 +5,8 @@ with the node's arguments, spin on the executor of :func:`make_executor` until t
 finished (``node.finished``, a Future) or the process is stopped, and exit cleanly on Ctrl-C,
 SIGTERM and external shutdown. A bad parameter or config found at start-up is one line on stderr
 and exit code 2, never a traceback.
+
+:func:`report_progress` feeds the launcher's progress line at no cost to the 1 kHz cycle.
 """
 from __future__ import annotations
 
@@ -13,13 +15,16 @@ import os
 import signal
 import sys
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import rclpy
+from rclpy.clock import Clock
+from rclpy.clock_type import ClockType
 from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.signals import SignalHandlerOptions
 
-from ecat_arm.environment import DEFAULTS, apply_defaults
+from ecat_arm.environment import DEFAULTS, PROGRESS_FILE, PROGRESS_PERIOD, apply_defaults
 from ecat_arm.lean_executor import LeanExecutor
 
 
@@ -71,6 +76,26 @@ def make_executor(context: Any = None) -> Executor:
     return LeanExecutor(context=context)
 
 
+def report_progress(node: Any) -> None:
+    """When ``ECAT_ARM_PROGRESS_FILE`` is set, rewrite that file every PROGRESS_PERIOD (wall
+    clock) with ``node``'s time in ns: simulated time for a node on ``/clock``."""
+    path = os.environ.get(PROGRESS_FILE)
+    if not path:
+        return
+    target = Path(path)
+    staged = target.with_name(target.name + '.tmp')
+    clock = node.get_clock()
+
+    def write() -> None:
+        try:
+            staged.write_text(str(clock.now().nanoseconds))
+            os.replace(staged, target)  # the reader never sees half a number
+        except OSError:
+            pass  # the launcher is gone or cleaning up: nobody reads it any more
+
+    node.create_timer(PROGRESS_PERIOD, write, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+
 def spin_until_stopped(executor: Executor, stop: StopRequest, finished: Any = None) -> None:
     """Spin until ``finished`` (a Future) is done, the stop is requested or ROS shuts down
     (``spin_once`` raises ExternalShutdownException then).
@@ -101,6 +126,7 @@ def run_node(factory: Callable[[], Any], args: list[str] | None = None) -> int:
             print(f'error: {exc}', file=sys.stderr)
             return 2
         executor.add_node(node)
+        report_progress(node)
         try:
             finished = getattr(node, 'finished', None)
             spin_until_stopped(executor, stop, finished)

@@ -3,8 +3,9 @@
     ros2 launch ecat_arm ecat_arm.launch.py experiment:=torque_step_rigid controller:=pd_adrc
 
 The parameters resolve exactly as for ``ecat-arm run`` (ecat_arm.launcher.plan_run: defaults,
-config/*.yaml, the experiment), so both ways of starting the graph run the same configuration;
-the launch file only turns the plan into Node actions, one process per node.
+config/*.yaml, the experiment), and the nodes start as ``ecat-arm run --processes`` starts them
+(ecat_arm.launcher.startup_plan: the order, use_sim_time, the hardware's start-up settle); the
+launch file only turns that plan into Node actions.
 """
 import tempfile
 
@@ -13,22 +14,19 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from ecat_arm import graph
-from ecat_arm.launcher import plan_run
-from ecat_arm_core.config import dump_parameters
+from ecat_arm.launcher import parameter_file, plan_run, startup_plan
 
 
 def _graph(context):
     experiment = LaunchConfiguration('experiment').perform(context)
     controller = LaunchConfiguration('controller').perform(context) or None
-    plan = plan_run(experiment, controller=controller)
+    starts = startup_plan(plan_run(experiment, controller=controller))
     params = tempfile.NamedTemporaryFile('w', prefix='ecat_arm_', suffix='.yaml', delete=False)
-    params.write(dump_parameters(plan.params))
+    params.write(parameter_file(starts))
     params.close()
-    return [Node(package='ecat_arm', executable=graph.KINDS[graph.kind_of(name)].executable,
-                 name=name, output='screen',
-                 parameters=[params.name, {'use_sim_time': name != 'hardware'}])
-            for name in plan.nodes]
+    return [Node(package='ecat_arm', executable=start.kind.executable, name=start.name,
+                 output='screen', parameters=[params.name])
+            for start in starts]
 
 
 def generate_launch_description():

@@ -1,8 +1,19 @@
-"""``ecat-arm run EXPERIMENT``: run an experiment's graph and record it."""
+"""``ecat-arm run EXPERIMENT``: run an experiment's graph and record it.
+
+On a terminal a live line shows the simulated time of the duration, the real-time factor and the
+time left (:class:`ProgressLine`); piped or redirected, the output stays the few lines that
+say what ran and where its bag is. The nodes' own lines go to ``log.txt`` in the bag directory
+(warnings and errors are shown as well, everything with ``--verbose``).
+"""
 from __future__ import annotations
 
 import argparse
 import os
+import sys
+import time
+from collections import deque
+from collections.abc import Callable
+from typing import TextIO
 
 from ecat_arm.cli import UsageError
 from ecat_arm_core.config import ConfigError
@@ -21,6 +32,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     how.add_argument('--inprocess', action='store_true',
                      help='no ROS: the same plant and controllers in one loop (same bag)')
     p.add_argument('--realtime', action='store_true', help='wall-clock real time, not lock-step')
+    p.add_argument('--verbose', '-v', action='store_true',
+                   help='show every line the nodes log (they always go to log.txt in the bag)')
     add_executor_argument(p)
 
 
@@ -41,8 +54,85 @@ def choose_executor(args: argparse.Namespace) -> str:
         raise UsageError(str(exc)) from None
 
 
+class ProgressLine:
+    """One line, redrawn in place: ``t / duration s simulated, RTF x real time, ETA m:ss``.
+
+    The real-time factor is measured over the last WINDOW s of wall time, so the ETA follows a
+    run that slows down or speeds up. The line stays as it was when the duration was reached
+    (the graph's teardown is no part of the run). :meth:`log` prints a line above it;
+    :meth:`finish` ends it. A duration of 0 (run until stopped) shows no ETA."""
+
+    WINDOW = 5.0
+
+    def __init__(self, duration: float, stream: TextIO,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.duration = duration
+        self.stream = stream
+        self._clock = clock
+        self._samples: deque[tuple[float, float]] = deque()  # (wall, simulated)
+        self._rtf: float | None = None
+        self._reached = False
+        self._text = ''
+
+    def update(self, t: float) -> None:
+        if self._reached:
+            return
+        now = self._clock()
+        if t <= 0.0:
+            self._samples.clear()  # the graph is still starting: the window opens at cycle 0
+        self._samples.append((now, t))
+        while len(self._samples) > 2 and now - self._samples[1][0] >= self.WINDOW:
+            self._samples.popleft()
+        self._rtf = self.real_time_factor()
+        self._reached = 0 < self.duration <= t
+        self._text = self.render(t, self._rtf)
+        self._draw()
+
+    def real_time_factor(self) -> float | None:
+        """Simulated per wall time over the window; None until the simulated time has moved."""
+        (w0, t0), (w1, t1) = self._samples[0], self._samples[-1]
+        if w1 <= w0 or t1 <= 0.0:
+            return None
+        return max(t1 - t0, 0.0) / (w1 - w0)
+
+    def render(self, t: float, rtf: float | None) -> str:
+        text = (f'{t:.1f} / {self.duration:.1f} s simulated' if self.duration > 0
+                else f'{t:.1f} s simulated')
+        if rtf is None:
+            return text + ', starting'
+        text += f', {rtf:.2f}x real time'
+        if self.duration > 0:
+            left = max(self.duration - t, 0.0)
+            text += ', ETA ' + (_minutes(left / rtf) if rtf > 0 else '--:--')
+        return text
+
+    def log(self, line: str) -> None:
+        self.stream.write('\r\x1b[K' + line + '\n')
+        self._draw()
+
+    def finish(self, t: float | None = None) -> None:
+        """End the line; ``t``: the simulated time the run ended at, drawn if not yet shown."""
+        if t is not None and self._text and not self._reached:
+            self._text = self.render(t, self._rtf)
+            self._draw()
+        if self._text:
+            self.stream.write('\n')
+            self.stream.flush()
+            self._text = ''
+
+    def _draw(self) -> None:
+        if self._text:
+            self.stream.write('\r\x1b[K  ' + self._text)
+        self.stream.flush()
+
+
+def _minutes(seconds: float) -> str:
+    m, s = divmod(int(round(seconds)), 60)
+    return f'{m}:{s:02d}'
+
+
 def run(args: argparse.Namespace) -> int:
-    from ecat_arm.launcher import Supervisor, plan_run
+    from ecat_arm.launcher import LOG_NAME, Supervisor, plan_run
     choose_executor(args)
     try:
         plan = plan_run(args.experiment, controller=args.controller, duration=args.duration,
@@ -52,18 +142,26 @@ def run(args: argparse.Namespace) -> int:
     exp = plan.experiment
     mode = 'in-process' if args.inprocess else ('one process per node' if args.processes
                                                  else 'composed')
+    duration = float(plan.params['hardware']['duration'])
     print(f'ecat-arm run: {exp.name} ({mode}, {plan.params["hardware"]["mode"]}, '
-          f'{plan.params["hardware"]["duration"]} s'
-          + (f', controller {plan.controller}' if plan.controller else '') + ')')
+          f'{duration} s' + (f', controller {plan.controller}' if plan.controller else '') + ')',
+          flush=True)
     if args.inprocess:
         if args.realtime:
             raise UsageError('--inprocess runs as fast as it can; it has no --realtime')
         from ecat_arm.inprocess import run_inprocess
         code = run_inprocess(plan)
     else:
-        supervisor = Supervisor(plan, processes=args.processes)
+        line = ProgressLine(duration, sys.stdout) if sys.stdout.isatty() else None
+        supervisor = Supervisor(plan, processes=args.processes, verbose=args.verbose,
+                                log=print if line is None else line.log,
+                                progress=None if line is None else line.update)
         supervisor.start()
         code = supervisor.wait()
+        if line is not None:
+            line.finish(duration if code == 0 and duration > 0 else None)
     if plan.bag_dir is not None:
         print(f'bag: {plan.bag_dir}')
+        if (plan.bag_dir / LOG_NAME).exists():
+            print(f'node logs: {plan.bag_dir / LOG_NAME}')
     return code

@@ -30,18 +30,6 @@ from typing import Any
 
 DOC = Path(__file__).resolve().parents[1] / 'docs' / 'design.md'
 
-#: Servo parameter names before the per-law renaming, and their names now (identity once the
-#: code uses the new names, so the tables read the same before and after).
-RENAMED = {
-    'r0': 'td.r0', 'h0': 'td.h0',
-    'kp': 'pd_adrc.kp', 'kd': 'pd_adrc.kd', 'w0': 'pd_adrc.w0', 'wc': 'pd_adrc.wc',
-    'use_vff': 'pd_adrc.use_vff',
-    'adrc_w0': 'adrc.w0', 'adrc_wc': 'adrc.wc',
-    'K_T': 'dlr.k_t', 'D_S': 'dlr.d_s',
-    'M': 'tdc.m', 'K_P': 'tdc.k_p', 'K_D': 'tdc.k_d',
-    'pid_kp': 'pid.kp', 'pid_ki': 'pid.ki', 'pid_kd': 'pid.kd',
-}
-
 #: Every servo parameter in table order, with what it is (unit). A parameter the code has and
 #: this list lacks (or the reverse) stops the generator: the document must name it.
 SERVO_MEANING = {
@@ -211,11 +199,9 @@ def environments() -> str:
 
 
 def _servo_specs() -> dict[str, Any]:
-    """The servo's parameter specs by (new) name, in table order."""
-    servo = importlib.import_module('ecat_arm_core.control.servo')
-    table = servo.servo_parameters() if hasattr(servo, 'servo_parameters') \
-        else servo.SERVO_PARAMETERS
-    specs = {RENAMED.get(s.name, s.name): s for s in table}
+    """The servo's parameter specs by name, in table order."""
+    from ecat_arm_core.control.servo import servo_parameters as specs_of_the_servo
+    specs = {s.name: s for s in specs_of_the_servo()}
     missing, unknown = set(SERVO_MEANING) - set(specs), set(specs) - set(SERVO_MEANING)
     if missing or unknown:
         raise SystemExit(f'design_tables: servo parameters changed: not in the code '
@@ -233,7 +219,7 @@ def servo_parameters() -> str:
     tuned = []
     for _joints, a in groups:
         gains = default_gains(PlantKnowledge(a.rotor_inertia, a.stiffness, a.tau_max, h))
-        tuned.append({RENAMED.get(k, k): v for k, v in gains.items()})
+        tuned.append(gains)
     header = ['parameter', 'range', *(f'joints {_group_label(j)}' if len(j) > 1
                                       else f'joint {_group_label(j)}' for j, _ in groups), 'what']
     rows = []

@@ -60,7 +60,7 @@ def _messages():
     def event(k):
         m = ParameterEvent(node='/joint4_torque_servo')
         m.stamp = clock(k).clock
-        m.changed_parameters = [Parameter(name='w0', value=ParameterValue(
+        m.changed_parameters = [Parameter(name='pd_adrc.w0', value=ParameterValue(
             type=3, double_value=400.0 + k))]
         return m
 

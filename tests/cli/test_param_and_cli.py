@@ -27,7 +27,9 @@ def test_help_lists_every_subcommand(ros_env) -> None:
     (['run'], 'the following arguments are required'),
     (['run', 'no_such_experiment'], 'unknown experiment'),
     (['run', 'torque_step_rigid', '--set', 'hardware.joint4.static_friction=-3'], 'below'),
-    (['run', 'torque_step_rigid', '--set', 'joint9_torque_servo.w0=3'], 'not a node'),
+    (['run', 'torque_step_rigid', '--set', 'joint9_torque_servo.pd_adrc.w0=3'], 'not a node'),
+    (['run', 'torque_step_rigid', '--set', 'joint4_torque_servo.kp=0.05'],
+     '--set joint4_torque_servo.kp: renamed, use pd_adrc.kp'),
     (['run', 'torque_step_rigid', '--controller', 'lqr'], 'must be one of'),
     (['run', 'torque_step_rigid', '--duration', '-1'], 'positive'),
     (['param', 'get', 'joint4_torque_servo'], 'needs a parameter NAME'),
@@ -41,6 +43,9 @@ def test_bad_input_is_one_line_and_exit_2(args, message, ros_env, tmp_path) -> N
     assert not (tmp_path / 'bags').exists()  # nothing half-written
 
 
+GET_W0 = ('param', 'get', 'joint4_torque_servo', 'pd_adrc.w0')
+
+
 @pytest.mark.ros
 def test_param_list_get_set_and_refusals(ros_env, processes) -> None:
     servo = subprocess.Popen(
@@ -51,27 +56,32 @@ def test_param_list_get_set_and_refusals(ros_env, processes) -> None:
     processes.append(servo)
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline:
-        out = _cli(['param', 'get', 'joint4_torque_servo', 'w0', '--timeout', '2'], ros_env)
+        out = _cli([*GET_W0, '--timeout', '2'], ros_env)
         if out.returncode == 0:
             break
     assert out.returncode == 0, out.stdout + out.stderr
     default_w0 = float(out.stdout)
     assert default_w0 > 0
     listed = _cli(['param', 'list', 'joint4_torque_servo'], ros_env)
-    assert listed.returncode == 0 and 'controller:' in listed.stdout and 'kp:' in listed.stdout
-    ok = _cli(['param', 'set', 'joint4_torque_servo', 'w0', '400'], ros_env)  # int → double
+    assert listed.returncode == 0
+    assert 'controller:' in listed.stdout and 'pd_adrc.kp:' in listed.stdout
+    ok = _cli(['param', 'set', 'joint4_torque_servo', 'pd_adrc.w0', '400'], ros_env)  # int → double
     assert ok.returncode == 0, ok.stdout + ok.stderr
-    assert float(_cli(['param', 'get', 'joint4_torque_servo', 'w0'], ros_env).stdout) == 400.0
-    for name, value, reason in (('w0', '-1', 'out of range'), ('w0', '.nan', 'value: nan'),
+    assert float(_cli([*GET_W0], ros_env).stdout) == 400.0
+    for name, value, reason in (('pd_adrc.w0', '-1', 'out of range'),
+                                ('pd_adrc.w0', '.nan', 'value: nan'),
                                 ('controller', 'lqr', 'must be one of'),
                                 ('joint', 'joint2', 'read-only'),
-                                ('w0', 'fast', 'type')):
+                                ('pd_adrc.w0', 'fast', 'type')):
         bad = _cli(['param', 'set', 'joint4_torque_servo', name, value], ros_env)
         assert bad.returncode == 1, (name, value, bad.stdout)
         assert 'refused' in bad.stdout and reason in bad.stdout.lower(), bad.stdout
-    assert float(_cli(['param', 'get', 'joint4_torque_servo', 'w0'], ros_env).stdout) == 400.0
+    assert float(_cli([*GET_W0], ros_env).stdout) == 400.0
     assert servo.poll() is None  # the node keeps running
     missing = _cli(['param', 'get', 'joint4_torque_servo', 'no_such'], ros_env)
     assert missing.returncode == 1 and 'no parameter' in missing.stdout
+    renamed = _cli(['param', 'set', 'joint4_torque_servo', 'kp', '0.05'], ros_env)
+    assert renamed.returncode == 1
+    assert 'no parameter kp (renamed, use pd_adrc.kp)' in renamed.stdout
     absent = _cli(['param', 'list', 'ghost_node', '--timeout', '1'], ros_env)
     assert absent.returncode == 1 and 'not running' in absent.stdout

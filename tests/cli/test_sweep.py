@@ -12,34 +12,36 @@ import pytest
 from ecat_arm.report import analyse_bag
 
 ECAT_ARM = [sys.executable, '-m', 'ecat_arm.cli']
+WC = 'joint4_torque_servo.pd_adrc.wc'
 
 
 @pytest.mark.slow
 def test_grid_runs_every_point_and_reports_the_best(ros_env, tmp_path: Path) -> None:
     out = tmp_path / 'sweep'
     result = subprocess.run(
-        [*ECAT_ARM, 'sweep', 'torque_step_rigid', '--grid', 'joint4_torque_servo.wc=60,240',
-         '--duration', '1.6', '--jobs', '2', '--out', str(out)],
+        [*ECAT_ARM, 'sweep', 'torque_step_rigid', '--grid', f'{WC}=60,240', '--duration', '1.6',
+         '--jobs', '2', '--out', str(out)],
         env=ros_env, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]
     rows = list(csv.DictReader((out / 'sweep.csv').open()))
-    assert sorted(r['joint4_torque_servo.wc'] for r in rows) == ['240', '60']
+    assert sorted(r[WC] for r in rows) == ['240', '60']
     doc = json.loads((out / 'sweep.json').read_text())
     for row in rows:
         recomputed = analyse_bag(row['bag']).metrics['step']['ess_nm']
         assert float(row['step.ess_nm']) == pytest.approx(recomputed, rel=1e-12)
     best = min(rows, key=lambda r: float(r['step.ess_nm']))
-    assert doc['best']['joint4_torque_servo.wc'] == best['joint4_torque_servo.wc']
-    assert f"best: joint4_torque_servo.wc={best['joint4_torque_servo.wc']}" in result.stdout
+    assert doc['best'][WC] == best[WC]
+    assert f'best: {WC}={best[WC]}' in result.stdout
     # Different gains, different responses: the sweep really changed the controller.
     rise = [analyse_bag(r['bag']).metrics['step']['rise_time_ms'] for r in rows]
     assert rise[0] != rise[1]
 
 
 @pytest.mark.parametrize('grid, message', [
-    ('joint4_torque_servo.wc', 'expected NODE.PARAM=V1,V2'),
-    ('joint4_torque_servo.wc=-5,10', 'below its range'),
-    ('joint9_torque_servo.wc=1,2', 'not a node'),
+    ('joint4_torque_servo.pd_adrc.wc', 'expected NODE.PARAM=V1,V2'),
+    ('joint4_torque_servo.pd_adrc.wc=-5,10', 'below its range'),
+    ('joint9_torque_servo.pd_adrc.wc=1,2', 'not a node'),
+    ('joint4_torque_servo.wc=1,2', 'joint4_torque_servo.wc: renamed, use pd_adrc.wc'),
 ])
 def test_bad_grid_exit_2(grid, message, ros_env, tmp_path: Path) -> None:
     result = subprocess.run([*ECAT_ARM, 'sweep', 'torque_step_rigid', '--grid', grid,

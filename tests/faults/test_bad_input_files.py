@@ -56,7 +56,7 @@ def test_bad_experiment_file_exits_2_with_one_line_and_creates_no_bag(case, tmp_
 @pytest.mark.parametrize('sets, message', [
     (['hardware.urdf=/no/such.urdf'], 'hardware.urdf: no such file: /no/such.urdf'),
     (['hardware.braked_joints=[joint9]'], "got 'joint9'"),
-    (['joint9_torque_servo.kp=1.0'], "'joint9_torque_servo' is not a node"),
+    (['joint9_torque_servo.pd_adrc.kp=1.0'], "'joint9_torque_servo' is not a node"),
     (['hardware.fault.frame_loss=1.5'], 'fault.frame_loss'),
     (['joint4_torque_servo.controller=fuzzy'], 'controller'),
 ], ids=['missing_urdf', 'braked_joint9', 'servo_joint9', 'loss_above_1', 'unknown_controller'])

@@ -31,14 +31,14 @@ def test_gain_change_is_applied_next_cycle_and_recorded(ros_env, processes, tmp_
     param = [*ECAT_ARM, 'param', 'set', 'joint4_torque_servo']
     deadline = time.monotonic() + 90
     while time.monotonic() < deadline:  # wait for the graph, then let it run a little
-        if subprocess.run([*ECAT_ARM, 'param', 'get', 'joint4_torque_servo', 'kp'],
+        if subprocess.run([*ECAT_ARM, 'param', 'get', 'joint4_torque_servo', 'pd_adrc.kp'],
                           env=ros_env, capture_output=True, timeout=60).returncode == 0:
             break
     time.sleep(1.5)
-    refused = subprocess.run([*param, 'kp', '-3'], env=ros_env, capture_output=True, text=True,
-                             timeout=60)
+    refused = subprocess.run([*param, 'pd_adrc.kp', '-3'], env=ros_env, capture_output=True,
+                             text=True, timeout=60)
     assert refused.returncode == 1 and 'refused' in refused.stdout
-    accepted = subprocess.run([*param, 'kp', '0.002'], env=ros_env, capture_output=True,
+    accepted = subprocess.run([*param, 'pd_adrc.kp', '0.002'], env=ros_env, capture_output=True,
                               text=True, timeout=60)
     assert accepted.returncode == 0, accepted.stdout + accepted.stderr
     time.sleep(1.5)
@@ -49,7 +49,7 @@ def test_gain_change_is_applied_next_cycle_and_recorded(ros_env, processes, tmp_
               if m.data.node == '/joint4_torque_servo' and m.data.changed_parameters]
     assert len(events) == 1  # the refused value never became an event
     change = events[0].data.changed_parameters[0]
-    assert change.name == 'kp' and change.value.double_value == 0.002
+    assert change.name == 'pd_adrc.kp' and change.value.double_value == 0.002
     changed_at = events[0].data.stamp.sec * 10**9 + events[0].data.stamp.nanosec
     # The same run without the change: the in-process runner is bit-identical to the graph.
     duration = f'{changed_at * 1e-9 + 1.0:.3f}'

@@ -36,7 +36,7 @@ from ecat_arm.topics import (
     STATE_QOS,
     motor_torque_command,
 )
-from ecat_arm_core.control.servo import SERVO_PARAMETERS, TorqueServo, servo_params_problem
+from ecat_arm_core.control.servo import TorqueServo, servo_parameters, servo_params_problem
 from ecat_arm_core.parameters import ParamSpec, Value, joint_names
 
 NODE_PARAMETERS: tuple[ParamSpec, ...] = (
@@ -47,7 +47,7 @@ NODE_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('state_timeout', 1.0, 'stop commanding when no state came for this long (s, wall)',
               0.01, 600.0),
 )
-PARAMETERS: tuple[ParamSpec, ...] = tuple(SERVO_PARAMETERS) + NODE_PARAMETERS
+PARAMETERS: tuple[ParamSpec, ...] = servo_parameters() + NODE_PARAMETERS
 JOINTS = list(joint_names())
 
 

@@ -1,4 +1,4 @@
-"""``ecat-arm``: the project's one command line (run, bench, report, replay, param, perf, sweep).
+"""``ecat-arm``: the project's one command line.
 
 Each subcommand lives in ``ecat_arm.commands.<name>`` with ``add_arguments(parser)`` and
 ``run(args) -> int``. Exit codes: 0 success, 1 the run failed, 2 bad input.
@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+from types import ModuleType
 from typing import NoReturn
 
 from ecat_arm.environment import apply_defaults
@@ -17,6 +18,7 @@ COMMANDS = {
     'bench': "reproduce the paper's tables (table1, harmonic, table2, all)",
     'report': 'metrics, tables and figures from recorded bags',
     'replay': 'republish a bag with its original QoS and /clock',
+    'export': 'write the topics of a bag as CSV or Parquet tables, one file per topic',
     'param': 'list, get or set parameters of a running node',
     'perf': 'measure real-time factor and latency of the graph',
     'sweep': 'run an experiment over a grid of parameter values in parallel (in-process)',
@@ -32,19 +34,14 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f'{self.prog}: error: {message}\n')
 
 
-def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
+def build_parser() -> tuple[argparse.ArgumentParser, dict[str, ModuleType]]:
     parser = _Parser(prog='ecat-arm', description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest='command', metavar='COMMAND', parser_class=_Parser)
-    modules: dict[str, object] = {}
+    modules: dict[str, ModuleType] = {}
     for name, help_text in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
-        try:
-            module = importlib.import_module(f'ecat_arm.commands.{name}')
-        except ModuleNotFoundError as exc:
-            if exc.name != f'ecat_arm.commands.{name}':
-                raise
-            continue
-        module.add_arguments(p)  # type: ignore[attr-defined]
+        module = importlib.import_module(f'ecat_arm.commands.{name}')
+        module.add_arguments(p)
         modules[name] = module
     return parser, modules
 
@@ -56,12 +53,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
-    module = modules.get(args.command)
-    if module is None:
-        print(f'ecat-arm {args.command}: not built yet', file=sys.stderr)
-        return 2
+    module = modules[args.command]
     try:
-        return int(module.run(args))  # type: ignore[attr-defined]
+        return int(module.run(args))
     except UsageError as exc:
         print(f'ecat-arm {args.command}: {exc}', file=sys.stderr)
         return 2

@@ -5,7 +5,9 @@ file is read front to back once, record by record, so a file without summary (it
 killed) reads up to its last complete chunk; :attr:`BagReader.complete` tells which case it was.
 Messages are kept raw; :meth:`BagReader.messages` yields them raw or decoded by ``mcap_ros2``,
 and :meth:`BagReader.series` turns JointState / WrenchStamped / PoseStamped topics into numpy
-arrays without decoding message by message (:mod:`ecat_arm.bag.cdr`).
+arrays without decoding message by message (:mod:`ecat_arm.bag.cdr`). :meth:`BagReader.table`
+flattens any topic into named columns (:meth:`BagReader.dataframe`: the same as a pandas
+DataFrame, where pandas is installed), what ``ecat-arm export`` writes.
 
 Every problem with the input (missing path, not MCAP, damaged, nothing readable, missing topic) is a
 ValueError with one line that names the file and the problem.
@@ -296,6 +298,89 @@ class BagReader:
         else:
             out.update(position=blocks[0][:, :3], orientation=blocks[0][:, 3:])
         return out
+
+
+    def table(self, topic: str) -> dict[str, np.ndarray]:
+        """One topic as named columns of equal length, one row per message.
+
+        ``t`` (s) is the header stamp where the type has one, else the log time; ``log_time``
+        (s) follows. JointState, WrenchStamped and PoseStamped come from :meth:`series`, sorted
+        by stamp: ``joint4.position``, ``joint4.velocity``, ``joint4.effort`` … per joint (the
+        fields the messages fill);
+        ``force.x`` … ``torque.z``; ``position.x`` … ``orientation.w``. Any other type is decoded
+        and flattened, in log-time order: nested fields dotted, sequence items indexed
+        (``status[3].values[0].value``); a field some messages lack is NaN (numbers) or ''.
+        Frame ids and joint names, the same in every message, are not columns."""
+        ch = self._channel(topic)
+        if not ch.data:
+            raise ValueError(f'{self.path}: topic {topic} has no messages')
+        if _SERIES_KINDS.get(ch.schema.name if ch.schema else '') is not None:
+            return _series_table(self.series(topic))
+        rows = []
+        for m in self.messages([topic], raw=False):
+            row: dict[str, object] = {}
+            _flatten(m.data, '', row)
+            sec, nsec = row.get('header.stamp.sec'), row.get('header.stamp.nanosec')
+            t_ns = (sec * 1_000_000_000 + nsec if isinstance(sec, int) and isinstance(nsec, int)
+                    else m.log_time_ns)
+            rows.append({'t': t_ns * 1e-9, 'log_time': m.log_time_ns * 1e-9, **row})
+        names = list(dict.fromkeys(name for row in rows for name in row))
+        return {name: _column([row.get(name) for row in rows]) for name in names}
+
+    def dataframe(self, topic: str) -> Any:
+        """:meth:`table` as a pandas DataFrame (pandas is optional: ModuleNotFoundError, naming
+        it, where it is not installed)."""
+        try:
+            import pandas
+        except ModuleNotFoundError:
+            raise ModuleNotFoundError('BagReader.dataframe needs pandas (pip install pandas); '
+                                      'BagReader.table gives the same columns as numpy arrays',
+                                      name='pandas') from None
+        return pandas.DataFrame(self.table(topic))
+
+
+def _series_table(series: dict[str, Any]) -> dict[str, np.ndarray]:
+    out = {'t': series['t'], 'log_time': series['log_time']}
+    if 'names' in series:
+        # a field no message fills (a command's position) has no columns
+        fields = [f for f in ('position', 'velocity', 'effort') if series[f].shape[1]]
+        for j, name in enumerate(series['names']):
+            for field in fields:
+                out[f'{name}.{field}'] = series[field][:, j]
+    else:
+        blocks = ({'force': 'xyz', 'torque': 'xyz'} if 'force' in series
+                  else {'position': 'xyz', 'orientation': 'xyzw'})
+        for block, axes in blocks.items():
+            for i, axis in enumerate(axes):
+                out[f'{block}.{axis}'] = series[block][:, i]
+    return out
+
+
+def _flatten(value: Any, name: str, row: dict[str, object]) -> None:
+    """A decoded message into ``row``: dotted field names, indexed sequence items."""
+    fields = getattr(type(value), '__slots__', None)
+    if fields:
+        for field_name in fields:
+            _flatten(getattr(value, field_name), f'{name}.{field_name}' if name else field_name,
+                     row)
+    elif isinstance(value, (list, tuple, bytes, np.ndarray)):
+        for i, item in enumerate(value):
+            _flatten(item, f'{name}[{i}]', row)
+    else:
+        row[name] = value
+
+
+def _column(values: list[object]) -> np.ndarray:
+    """bool, int64 or float64 where every value is of that kind (a missing number: NaN), else
+    strings ('' where missing)."""
+    present = [v for v in values if v is not None]
+    if all(isinstance(v, bool) for v in present) and len(present) == len(values):
+        return np.array(values, dtype=bool)
+    if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in present):
+        if len(present) == len(values) and all(isinstance(v, int) for v in present):
+            return np.array(values, dtype=np.int64)
+        return np.array([np.nan if v is None else v for v in values], dtype=float)
+    return np.array(['' if v is None else str(v) for v in values], dtype=object)
 
 
 def _locate_mcap(path: Path) -> Path:

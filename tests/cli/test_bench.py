@@ -12,11 +12,12 @@ import control
 import numpy as np
 import pytest
 
-from ecat_arm import bench, paper
 from ecat_arm.bag import BagReader
+from ecat_arm.bench import documents, explanations, paper
 from ecat_arm.cli import main
 from ecat_arm.report import analyse_bag
 from ecat_arm_core import metrics
+from ecat_arm_core.control import tuning
 
 STEP_DURATION = 3.0  # the square wave starts high: steps 25 -> 5 at 1 s and 5 -> 25 at 2 s
 JOINT = 3  # joint4
@@ -145,7 +146,7 @@ def test_table2_through_the_composed_graph(tmp_path, ros_env):
     assert set(table) == {'dlr', 'pd_adrc'}
     for controller, row in table.items():
         recomputed = analyse_bag(out / 'bags' / f'polishing_{controller}').metrics['polishing']
-        assert row == pytest.approx({k: recomputed[k] for k in bench.TABLE2_KEYS}, rel=1e-12)
+        assert row == pytest.approx({k: recomputed[k] for k in documents.TABLE2_KEYS}, rel=1e-12)
         assert row['fz_max_n'] >= row['fz_mean_n'] > 0.0
     assert table['dlr'] != table['pd_adrc']
     text = (out / 'report.md').read_text()
@@ -216,25 +217,40 @@ def test_unwritable_or_file_output_exits_2(tmp_path, capsys):
 
 
 def test_lowest_keeps_ties_and_never_picks_infinity():
-    assert bench.lowest({'tdc': 6.0, 'dlr': 22.0, 'pd_adrc': 6.0}) == ['tdc', 'pd_adrc']
-    assert bench.lowest({'tdc': math.inf, 'dlr': None, 'adrc': 302.0}) == ['adrc']
-    assert bench.lowest({'tdc': math.inf}) == []
+    assert paper.lowest({'tdc': 6.0, 'dlr': 22.0, 'pd_adrc': 6.0}) == ['tdc', 'pd_adrc']
+    assert paper.lowest({'tdc': math.inf, 'dlr': None, 'adrc': 302.0}) == ['adrc']
+    assert paper.lowest({'tdc': math.inf}) == []
 
 
 def test_disagreement_is_a_factor_of_two_or_settling_against_never():
-    assert not bench.disagrees(0.3, 0.17) and bench.disagrees(0.06, 0.17)
-    assert bench.disagrees(379.0, math.inf) and not bench.disagrees(math.inf, math.inf)
-    assert not bench.disagrees(None, 0.5)
+    assert not paper.disagrees(0.3, 0.17) and paper.disagrees(0.06, 0.17)
+    assert paper.disagrees(379.0, math.inf) and not paper.disagrees(math.inf, math.inf)
+    assert not paper.disagrees(None, 0.5)
 
 
-def test_pd_adrc_torque_loop_matches_the_closed_loop_poles():
-    servo = {'wc': 60.0, 'kp': 0.03125, 'kd': 0.000333333}
-    km, k_env = 12000.0, 600.0
-    wn, zeta = bench.pd_adrc_torque_loop(servo, k_env, km)
-    ks = km * k_env / (km + k_env)
-    poles = np.roots([1.0, 60.0 * (1 + ks * servo['kd']), ks * 60.0 * servo['kp']])
-    assert wn == pytest.approx(math.sqrt(np.prod(poles).real), rel=1e-12)
-    assert 2 * zeta * wn == pytest.approx(-np.sum(poles).real, rel=1e-12)
+@pytest.mark.parametrize('wn, zeta', [(32.0, 1.25), (40.0, 0.4), (25.0, 1.0)])
+def test_natural_frequency_and_damping_of_a_pole_pair(wn, zeta):
+    poles = np.roots([1.0, 2.0 * zeta * wn, wn * wn])
+    got = explanations.natural_frequency_and_damping((complex(poles[0]), complex(poles[1])))
+    assert got == pytest.approx((wn, zeta), rel=1e-9)
+
+
+def test_pd_adrc_loop_of_the_report_is_the_tuning_polynomial():
+    kp, kd, wc = 0.03125, 0.000333333, 60.0
+    ks = explanations.series_stiffness(12000.0, 600.0)
+    assert ks == pytest.approx(12000.0 * 600.0 / 12600.0, rel=1e-12)
+    wn, zeta = explanations.natural_frequency_and_damping(
+        tuning.pd_adrc_loop_poles(kp, kd, wc, ks))
+    # s^2 + wc (1 + K_s kd) s + K_s wc kp
+    assert wn ** 2 == pytest.approx(ks * wc * kp, rel=1e-12)
+    assert 2 * zeta * wn == pytest.approx(wc * (1 + ks * kd), rel=1e-12)
+
+
+def test_second_order_rise_time_of_a_critically_damped_loop():
+    # 1 - (1 + x) e^-x reaches 0.1 at x = 0.53181 and 0.9 at x = 3.88972
+    for wn in (10.0, 30.0):
+        assert explanations.second_order_rise_time(wn, 1.0) == pytest.approx(
+            (3.88972 - 0.53181) / wn, rel=0.01)
 
 
 @pytest.mark.parametrize('zeta', [0.3, 1.0, 2.5])
@@ -243,5 +259,5 @@ def test_second_order_lag_is_the_phase_of_the_transfer_function(zeta):
     sys2 = control.tf([wn * wn], [1.0, 2 * zeta * wn, wn * wn])
     response = control.frequency_response(sys2, [2 * math.pi * f])
     phase = float(np.squeeze(response.phase))
-    assert bench.second_order_lag(wn, zeta, f) == pytest.approx(-phase / (2 * math.pi * f),
+    assert explanations.second_order_lag(wn, zeta, f) == pytest.approx(-phase / (2 * math.pi * f),
                                                                 rel=1e-9)

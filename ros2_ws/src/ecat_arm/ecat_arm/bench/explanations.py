@@ -286,8 +286,8 @@ def harmonic_explanation(result: BenchResult, doc: ByKeyDocument) -> list[str]:
             if (lag := _tracking(doc, c, key, 'lag_ms')) is not None
             and measured is not None and lag < measured}
     if lags:
-        text += (f' {titles(list(lags))} feed the desired torque straight through '
-                 '(u = τ_d + …), so they lag less ('
+        text += (f' {" and ".join(title(c) for c in lags)} feed the desired torque straight '
+                 'through (u = τ_d + …), so they lag less ('
                  + ', '.join(f'{title(c)} {lag:.0f} ms' for c, lag in lags.items()) + ').')
     rise_ms = 1e3 * second_order_rise_time(wn, zeta)
     rise_paper = paper.TABLE1['pd_adrc']['elastic']['rise_time_ms']

@@ -202,7 +202,7 @@ def tdc_lags_a_quarter_period(doc: ByKeyDocument) -> Verdict:
     lag = doc.get('tdc', {}).get(TDC_LAG_KEY, {}).get('lag_ms')
     if lag is None:
         return Verdict(None, f'needs TDC at {_label(TDC_LAG_KEY)}')
-    share = lag * 1e-3 * FIG11_FREQUENCIES_HZ[TDC_LAG_KEY]
+    share = lag / (1e3 / FIG11_FREQUENCIES_HZ[TDC_LAG_KEY])  # of the period, both in ms
     low, high = QUARTER_PERIOD_SHARE
     return Verdict(low <= share <= high, f'TDC lag at {_label(TDC_LAG_KEY)} {lag:.0f} ms = '
                    f'{share:.2f} of the period')

@@ -3,7 +3,7 @@
 # ecat_arm_core/hardware.py (HARDWARE_PARAMETERS). Per-joint plant parameters (joint1..joint7):
 # rotor_inertia, motor_damping, stiffness, coulomb_friction, static_friction, stribeck_velocity,
 # viscous_friction, joint_damping, torque_limit, sensor_noise, sensor_bias, urdf_joint; their
-# defaults are DESIGN.md §3's table (joint 4: F_s = 22 Nm, the paper's figure).
+# defaults are docs/design.md §3's table (joint 4: F_s = 22 Nm, the paper's figure).
 hardware:
   ros__parameters:
     urdf: ''                 # empty: KUKA LBR iiwa of pybullet_data

@@ -1,4 +1,4 @@
-# Joint torque servos: plant knowledge from the actuator table (DESIGN.md §3) and the
+# Joint torque servos: plant knowledge from the actuator table (docs/design.md §3) and the
 # default gains of ecat_arm_core.control.tuning at h = 1 ms (tests/core/test_servo.py
 # checks that the two agree). Every other controller's gains are here too, so
 # `controller` can be switched live.

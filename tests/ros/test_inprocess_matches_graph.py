@@ -1,4 +1,4 @@
-"""The in-process runner gives bit-identical joint data to the lock-step graph (DESIGN.md §2):
+"""The in-process runner gives bit-identical joint data to the lock-step graph (docs/design.md §2):
 same plant, same controllers, same seed, same message bytes, no DDS."""
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 
 ``ecat-arm run EXPERIMENT --inprocess`` (and ``bench --inprocess``, ``sweep``) runs the same
 ArmHardware, TorqueServo, reference and impedance code as the graph, with the same resolved
-parameters and seed, in the order the lock-step timing contract fixes (DESIGN.md §2):
+parameters and seed, in the order the lock-step timing contract fixes (docs/design.md §2):
 
     cycle k:  HardwareCycle.messages(): s_k stamped t_k   → /clock, /joint_states, ...
               every ServoCycle.answer(s_k), tau_d[k-1]     → /joint{i}/motor_torque_command

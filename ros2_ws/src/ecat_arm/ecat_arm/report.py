@@ -239,7 +239,7 @@ def _ms(seconds: float) -> float | None:
 # -- outputs ----------------------------------------------------------------------------------
 
 def metrics_document(runs: Sequence[RunReport]) -> dict[str, Any]:
-    """The metrics.json document (DESIGN §9)."""
+    """The metrics.json document (docs/design.md §9)."""
     return {'runs': [{'bag': r.bag, 'experiment': r.name, 'controller': r.controller,
                       **r.metrics} for r in runs]}
 

@@ -2,7 +2,7 @@
 
 Subscribes ``/joint_states`` (sensed joint torque), ``/motor_states`` (motor velocity) and
 ``/desired_joint_torques`` (tau_d, v_ff); publishes ``/joint{i}/motor_torque_command`` stamped
-with the state it answers. Timing contract (DESIGN.md §2): at cycle k the servo uses the state
+with the state it answers. Timing contract (docs/design.md §2): at cycle k the servo uses the state
 of cycle k and the desired torque stamped t_{k-1}, so the impedance/reference nodes and the
 servos compute in parallel and the result does not depend on message arrival order. With
 ``wait_for_desired`` (lock-step runs with a desired-torque source) the servo waits for that

@@ -315,8 +315,8 @@ _MEDIUM = ActuatorData(176.0, 1.8, 1.2e4, 15.0, 15.0, 22.0, 0.01, 0.07, 5.0)
 _SMALL = ActuatorData(110.0, 1.34, 8.0e3, 12.0, 10.0, 14.0, 0.01, 0.05, 2.0)
 _WRIST = ActuatorData(40.0, 0.17, 3.0e3, 4.5, 4.0, 6.0, 0.01, 0.02, 0.5)
 
-#: The default actuators per joint (DESIGN §3; joint 4's 22 Nm stiction is the paper's figure):
-#: the hardware's parameter defaults and the servos' plant knowledge both come from here.
+#: The default actuators per joint (docs/design.md §3; joint 4's 22 Nm stiction is the paper's
+#: figure): the hardware's parameter defaults and the servos' plant knowledge both come from here.
 ACTUATORS: dict[str, ActuatorData] = {
     'joint1': _LARGE, 'joint2': _LARGE, 'joint3': _MEDIUM, 'joint4': _MEDIUM,
     'joint5': _SMALL, 'joint6': _WRIST, 'joint7': _WRIST,

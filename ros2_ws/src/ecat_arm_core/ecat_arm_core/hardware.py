@@ -51,7 +51,7 @@ from ecat_arm_core.pdo import rint
 
 JOINTS = tuple(joint_names(7))
 
-# Per-joint defaults: DESIGN §3's table (ecat_arm_core.actuator.ACTUATORS). The viscous
+# Per-joint defaults: docs/design.md §3's table (ecat_arm_core.actuator.ACTUATORS). The viscous
 # friction defaults to 0 because Bm already is the viscous term of eq. (2).
 #: Cycles of sensor noise drawn at once.
 _NOISE_BLOCK = 1000

@@ -14,7 +14,7 @@ from typing import Any
 
 # A parameter value: bool, int, float, str or a list of floats or strings. ParamSpec.check
 # guarantees the kind at run time; statically it is Any so that call sites can say
-# float(values['w0']) without a cast at every use.
+# float(values['td.h0']) without a cast at every use.
 Value = Any
 
 

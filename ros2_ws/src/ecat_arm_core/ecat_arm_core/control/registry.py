@@ -40,7 +40,7 @@ G = TypeVar('G', bound=Gains)
 
 _J4 = ACTUATORS['joint4']
 #: The defaults of the servo parameters: the tuning rule for joint 4's actuator at h = 1 ms.
-DEFAULTS: dict[str, Value] = default_gains(
+_DEFAULTS: dict[str, Value] = default_gains(
     PlantKnowledge(_J4.rotor_inertia, _J4.stiffness, _J4.tau_max, 1e-3))
 
 _NAME = re.compile(r'[a-z][a-z0-9_]*')
@@ -82,8 +82,8 @@ def register(entry: ControllerEntry[Any]) -> None:
 
 
 def default(name: str) -> float:
-    """The default of a numeric servo parameter (:data:`DEFAULTS`)."""
-    return float(DEFAULTS[name])
+    """The default of a numeric servo parameter: the tuning rule for joint 4 at h = 1 ms."""
+    return float(_DEFAULTS[name])
 
 
 # ------------------------------------------------------------------------------ the five laws

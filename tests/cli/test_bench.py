@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from ecat_arm.bag import BagReader
-from ecat_arm.bench import documents, explanations, paper
+from ecat_arm.bench import documents, explanations, paper, planning
 from ecat_arm.cli import main
 from ecat_arm.report import analyse_bag
 from ecat_arm_core import metrics
@@ -188,6 +188,20 @@ def test_rerun_replaces_its_own_bags_but_not_foreign_directories(tmp_path, capsy
     assert main(args) == 2
     assert 'is not a bag directory' in capsys.readouterr().err
     assert foreign.read_text() == 'mine'
+
+
+def test_a_composed_runs_bag_directory_with_its_node_log_is_replaced(tmp_path):
+    cases = planning.plan_cases(['table1'], ['pid'], tmp_path)
+    previous = cases[0].bag_dir
+    previous.mkdir(parents=True)
+    for name in ('metadata.yaml', f'{previous.name}_0.mcap', 'log.txt'):
+        (previous / name).write_text('x')
+    planning.prepare_output(tmp_path, cases)
+    assert not previous.exists()
+    previous.mkdir()
+    (previous / 'notes.txt').write_text('mine')
+    with pytest.raises(ValueError, match='is not a bag directory'):
+        planning.prepare_output(tmp_path, cases)
 
 
 @pytest.mark.parametrize('args, message', [

@@ -23,11 +23,12 @@ from ecat_arm.bench.results import (
     Log,
     headline,
 )
-from ecat_arm.launcher import RunPlan, Supervisor, plan_run
+from ecat_arm.launcher import LOG_NAME, RunPlan, Supervisor, plan_run
 from ecat_arm_core.control.servo import CONTROLLERS
 
-#: Files a previous bench leaves in a bag directory (what may be replaced).
-_BAG_FILES = ('metadata.yaml', '.mcap')
+#: Files a previous bench leaves in a bag directory (what may be replaced): the bag and the
+#: nodes' log of a composed run.
+_BAG_FILES = ('metadata.yaml', '.mcap', LOG_NAME)
 #: link_stiffness skips the first contact transient (the tool travelling onto the surface).
 CONTACT_TRANSIENT_S = 0.5
 

@@ -85,3 +85,45 @@ def test_param_list_get_set_and_refusals(ros_env, processes) -> None:
     assert 'no parameter kp (renamed, use pd_adrc.kp)' in renamed.stdout
     absent = _cli(['param', 'list', 'ghost_node', '--timeout', '1'], ros_env)
     assert absent.returncode == 1 and 'not running' in absent.stdout
+
+
+def _node_process(module: str, args: list[str], env):
+    return subprocess.Popen(
+        [sys.executable, '-c', f'import sys; from {module} import main; sys.exit(main())',
+         '--ros-args', *args], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        start_new_session=True)
+
+
+def _wait_for_param(node: str, name: str, env) -> subprocess.CompletedProcess:
+    deadline = time.monotonic() + 60
+    while True:
+        out = _cli(['param', 'get', node, name, '--timeout', '2'], env)
+        if out.returncode == 0 or time.monotonic() > deadline:
+            return out
+
+
+@pytest.mark.ros
+def test_every_parameter_readable_and_settable_empty_lists_included(ros_env, processes) -> None:
+    """The hardware started on its own, as the README shows, has empty-list parameters; the
+    impedance node has one that can be set live."""
+    from ecat_arm.hardware_node import PARAMETERS as HARDWARE
+    processes.append(_node_process('ecat_arm.hardware_node', [], ros_env))
+    processes.append(_node_process('ecat_arm.impedance_node', [], ros_env))
+    got = _wait_for_param('hardware', 'wait_for_nodes', ros_env)
+    assert got.returncode == 0 and got.stdout.strip() == '[]', got.stdout + got.stderr
+    listed = _cli(['param', 'list', 'hardware'], ros_env)
+    assert listed.returncode == 0, listed.stdout + listed.stderr
+    lines = listed.stdout.splitlines()
+    rclpy_own = {'use_sim_time', 'start_type_description_service'}
+    assert {line.split(':')[0] for line in lines} == {s.name for s in HARDWARE} | rclpy_own
+    assert 'wait_for_nodes: []' in lines and 'braked_joints: []' in lines
+    assert _wait_for_param('impedance', 'damping', ros_env).stdout.strip() == '[]'
+    ok = _cli(['param', 'set', 'impedance', 'damping', '[60, 60, 60, 5, 5, 5]'], ros_env)
+    assert ok.returncode == 0, ok.stdout + ok.stderr
+    assert _cli(['param', 'get', 'impedance', 'damping'], ros_env).stdout.strip() == \
+        '[60.0, 60.0, 60.0, 5.0, 5.0, 5.0]'
+    assert _cli(['param', 'set', 'impedance', 'damping', '[]'], ros_env).returncode == 0
+    assert _cli(['param', 'get', 'impedance', 'damping'], ros_env).stdout.strip() == '[]'
+    bad = _cli(['param', 'set', 'impedance', 'damping', '[60, 60]'], ros_env)
+    assert bad.returncode == 1 and 'refused' in bad.stdout and 'damping' in bad.stdout
+    assert 'damping: []' in _cli(['param', 'list', 'impedance'], ros_env).stdout.splitlines()

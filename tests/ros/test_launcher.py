@@ -1,18 +1,25 @@
 """`ecat-arm run` starts and stops the graph, composed and one process per node, and leaves no
-process behind — also when a node is killed."""
+process behind — also when a node is killed; the nodes' lines go to log.txt beside the bag
+(errors on the terminal too), and a terminal shows the progress line."""
 from __future__ import annotations
 
+import csv
 import os
+import pty
+import re
 import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
+from rosbags.rosbag2 import Reader as RosbagsReader
 
 from conftest import cmdline, descendants
 from ecat_arm.bag.reader import BagReader
+from ecat_arm.cli import main as ecat_arm
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 ECAT_ARM = [sys.executable, '-m', 'ecat_arm.cli']
@@ -52,6 +59,77 @@ def test_run_to_duration_records_and_exits_clean(mode, ros_env, processes, tmp_p
     assert counts['/joint_states'] == 301  # states of cycles 0..300
     assert counts['/joint4/motor_torque_command'] == 301  # every state is answered
     assert counts['/desired_joint_torques'] == 301
+    # The nodes' lines are in log.txt, not on the (non-terminal) output, and no progress line.
+    log = (tmp_path / 'bags' / 'run' / 'log.txt').read_text()
+    assert '[hardware]: lock-step at h = 1 ms' in log and '[recorder]: recording' in log
+    assert '[INFO]' not in out and 'simulated' not in out, out
+    assert out.splitlines()[-2:] == ['bag: bags/run', 'node logs: bags/run/log.txt']
+    # The extra file is no part of the bag for other readers, nor for export.
+    with RosbagsReader(tmp_path / 'bags' / 'run') as rosbags:
+        assert {c.topic: c.msgcount for c in rosbags.connections}['/joint_states'] == 301
+    assert ecat_arm(['export', str(tmp_path / 'bags' / 'run'), '--topics', '/joint_states',
+                     '--out', str(tmp_path / 'csv')]) == 0
+    with (tmp_path / 'csv' / 'joint_states.csv').open(newline='') as f:
+        rows = list(csv.reader(f))
+    effort = reader.series('/joint_states')['effort'][:, 3]
+    column = rows[0].index('joint4.effort')
+    np.testing.assert_array_equal([float(r[column]) for r in rows[1:]], effort)
+
+
+def test_verbose_shows_the_node_lines_and_a_failed_run_its_error(ros_env, processes,
+                                                                 tmp_path) -> None:
+    p = _start(['torque_step_rigid', '--duration', '0.2', '--bag', 'bags/run', '--verbose'],
+               ros_env, processes, tmp_path)
+    out, _ = p.communicate(timeout=120)
+    assert p.returncode == 0, out
+    assert re.search(r'^\[INFO\] \[[0-9.]+\] \[hardware\]: lock-step at h = 1 ms', out, re.M), out
+    (tmp_path / 'bad.urdf').write_text('not a robot')  # exists, so only the node finds it bad
+    p = _start(['torque_step_rigid', '--duration', '0.2', '--bag', 'bags/failed',
+                '--set', 'hardware.urdf=bad.urdf'], ros_env, processes, tmp_path)
+    out, _ = p.communicate(timeout=120)
+    assert p.returncode == 1, out
+    lines = out.splitlines()
+    assert 'error: URDF bad.urdf is not valid XML: syntax error: line 1, column 0' in lines
+    assert 'ecat-arm run: composed graph exited with code 2: the run failed' in lines
+    assert 'ecat-arm run: the last lines of bags/failed/log.txt:' in lines
+    assert '[INFO]' not in ''.join(lines[:lines.index('ecat-arm run: the last lines of '
+                                                      'bags/failed/log.txt:')])
+    assert 'not valid XML' in (tmp_path / 'bags' / 'failed' / 'log.txt').read_text()
+
+
+def _run_on_a_terminal(args: list[str], env: dict[str, str], processes: list,
+                       cwd: Path) -> tuple[int, str]:
+    """Run ecat-arm with a pseudo-terminal as stdout and stderr; (exit code, all it wrote)."""
+    master, slave = pty.openpty()
+    p = subprocess.Popen([*ECAT_ARM, *args], env=env, cwd=cwd, stdin=subprocess.DEVNULL,
+                         stdout=slave, stderr=slave, start_new_session=True)
+    processes.append(p)
+    os.close(slave)
+    chunks = []
+    while True:
+        try:
+            chunk = os.read(master, 65536)
+        except OSError:  # EIO: every writer has closed the terminal
+            break
+        if not chunk:
+            break
+        chunks.append(chunk)
+    os.close(master)
+    return p.wait(timeout=60), b''.join(chunks).decode(errors='replace')
+
+
+@pytest.mark.parametrize('mode', [[], ['--processes']], ids=['composed', 'processes'])
+def test_a_terminal_shows_the_progress_line(mode, ros_env, processes, tmp_path) -> None:
+    code, out = _run_on_a_terminal(['run', 'torque_step_rigid', '--duration', '1.0', '--bag',
+                                    'bags/run', *mode], ros_env, processes, tmp_path)
+    assert code == 0, out
+    frames = [f for f in re.split(r'\r\x1b\[K', out) if ' s simulated' in f]
+    assert frames, out
+    assert all(re.fullmatch(r'  \d+\.\d / 1\.0 s simulated(, starting|, \d+\.\d\dx real time, '
+                            r'ETA \d+:\d\d)?(\r?\n.*)?', f, re.S) for f in frames), frames
+    assert re.match(r'  1\.0 / 1\.0 s simulated', frames[-1]), frames[-1]
+    assert len(frames) >= 2  # redrawn in place as the run goes, from its start
+    assert out.replace('\r\n', '\n').endswith('\nbag: bags/run\nnode logs: bags/run/log.txt\n')
 
 
 def test_killed_servo_keeps_run_safe_and_ctrl_c_leaves_no_orphans(ros_env, processes,

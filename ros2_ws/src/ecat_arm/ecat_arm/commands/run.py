@@ -99,7 +99,7 @@ class ProgressLine:
         text = (f'{t:.1f} / {self.duration:.1f} s simulated' if self.duration > 0
                 else f'{t:.1f} s simulated')
         if rtf is None:
-            return text + ', starting'
+            return text + (', starting' if t <= 0.0 else '')
         text += f', {rtf:.2f}x real time'
         if self.duration > 0:
             left = max(self.duration - t, 0.0)

@@ -292,13 +292,12 @@ class Supervisor:
         apply_defaults(self.env)
         self.env.pop(PROGRESS_FILE, None)  # set for one child only, below
         self.env.setdefault('PYTHONUNBUFFERED', '1')  # node lines reach the log as printed
-        if not self.env.get('ROS_DOMAIN_ID'):
-            # Two runs on one machine must not hear each other (a servo of one run would
-            # answer the other's hardware): each run gets a domain of its own unless the user
-            # chose one, e.g. to watch the graph with their own tools.
+        # Two runs on one machine must not hear each other (a servo of one run would answer
+        # the other's hardware): each run gets a domain of its own unless the user chose one,
+        # e.g. to watch the graph with their own tools.
+        self.domain_chosen = not self.env.get('ROS_DOMAIN_ID')
+        if self.domain_chosen:
             self.env['ROS_DOMAIN_ID'] = str(run_domain_id())
-            self.log(f'ecat-arm run: graph on ROS_DOMAIN_ID={self.env["ROS_DOMAIN_ID"]} '
-                     '(export ROS_DOMAIN_ID to choose one)')
         self.children: dict[str, subprocess.Popen] = {}
         self.failed: list[str] = []
         self._tmp = tempfile.TemporaryDirectory(prefix='ecat_arm_run_')

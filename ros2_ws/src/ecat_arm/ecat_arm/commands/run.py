@@ -156,6 +156,9 @@ def run(args: argparse.Namespace) -> int:
         supervisor = Supervisor(plan, processes=args.processes, verbose=args.verbose,
                                 log=print if line is None else line.log,
                                 progress=None if line is None else line.update)
+        if supervisor.domain_chosen:
+            print(f'ecat-arm run: graph on ROS_DOMAIN_ID={supervisor.env["ROS_DOMAIN_ID"]} '
+                  '(export ROS_DOMAIN_ID to choose one)', flush=True)
         supervisor.start()
         code = supervisor.wait()
         if line is not None:

@@ -1,8 +1,8 @@
 """The node kinds of the graph: which module implements a node name and which parameters it has.
 
 Node names follow docs/design.md §2: ``hardware``, ``joint1_torque_servo`` …
-``joint7_torque_servo``, ``impedance``, ``reference``, ``recorder``. Modules are imported only when needed, so listing the
-graph does not start anything.
+``joint7_torque_servo``, ``impedance``, ``reference``, ``recorder``. Modules are imported only
+when needed, so listing the graph does not start anything.
 """
 from __future__ import annotations
 

@@ -60,7 +60,7 @@ def wrench_codec(frame_id: str) -> StampedDoublesCodec:
         f, t = m.wrench.force, m.wrench.torque
         f.x, f.y, f.z, t.x, t.y, t.z = x
 
-    return StampedDoublesCodec(msg, assign, 6)  # type: ignore[arg-type]
+    return StampedDoublesCodec(msg, assign, 6)
 
 
 def _floats(values: Any) -> list[float]:
@@ -165,10 +165,10 @@ class HardwareCycle:
         self.hardware = hw = ArmHardware({k: v for k, v in params.items()
                                           if k in PLANT_PARAMETERS})
         self.h_ns = int(round(hw.cycle_time * 1e9))
-        self.duration_ns = int(round(float(params.get('duration', 0.0)) * 1e9))  # type: ignore[arg-type]
+        self.duration_ns = int(round(float(params.get('duration', 0.0)) * 1e9))
         self.counters = BusCounters(mode)
         self._encoder = HardwareEncoder(hw.joint_names)
-        self._schedule = DiagnosticsSchedule(float(params.get('diagnostics_period', 0.1)))  # type: ignore[arg-type]
+        self._schedule = DiagnosticsSchedule(float(params.get('diagnostics_period', 0.1)))
 
     @property
     def t_ns(self) -> int:

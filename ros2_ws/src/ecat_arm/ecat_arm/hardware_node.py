@@ -166,19 +166,19 @@ class HardwareNode(Node):
         # Lock-step waits for every servo of the graph (a braked or faulted joint's servo still
         # answers), so what a cycle applies never depends on arrival order; a hardware started
         # on its own waits for the commanded drives.
-        wait_for = [str(n) for n in p['wait_for_nodes']]  # type: ignore[union-attr]
+        wait_for = [str(n) for n in p['wait_for_nodes']]
         listed = np.array([f'{j}_torque_servo' in wait_for for j in self._names])
         self._servo_listed = bool(listed.any())
         self.lockstep = LockstepPacer(listed if self._servo_listed else hw.commanded_joints())
         self.realtime = RealtimePacer(hw.cycle_time, hw.n) if self._realtime else None
-        lag = float(p['recorder_max_lag'])  # type: ignore[arg-type]
+        lag = float(p['recorder_max_lag'])
         self.recorder_hold = RecorderHold(int(round(lag * 1e9))) if (
             lag > 0.0 and not self._realtime and 'recorder' in wait_for) else None
         if self.recorder_hold is not None:
             self.create_subscription(Clock, RECORDER_PROGRESS, self._on_recorder_progress,
                                      STATE_QOS, raw=True)
-        self._gate = StartupGate(self, wait_for, float(p['startup_timeout']),  # type: ignore[arg-type]
-                                 float(p['startup_settle']))  # type: ignore[arg-type]
+        self._gate = StartupGate(self, wait_for, float(p['startup_timeout']),
+                                 float(p['startup_settle']))
         self._started = False
         self._commanded_version = -1
         self._commanded_names: list[str] | None = None
@@ -307,8 +307,8 @@ class HardwareNode(Node):
         now = time.monotonic()
         hold = self.recorder_hold
         if hold is not None and hold.held_since is not None:
-            timeout = float(self.params.values['lockstep_timeout'])  # type: ignore[arg-type]
-            limit = timeout * int(self.params.values['lockstep_max_misses'])  # type: ignore[arg-type]
+            timeout = float(self.params.values['lockstep_timeout'])
+            limit = timeout * int(self.params.values['lockstep_max_misses'])
             held = now - hold.held_since
             if held > timeout and not hold.reported:
                 hold.reported = True  # the servos will notice the pause: say why
@@ -330,9 +330,9 @@ class HardwareNode(Node):
                 if not pacer.idle or (hold is not None and hold.held_since is not None):
                     break
             return
-        if not pacer.overdue(now, float(self.params.values['lockstep_timeout'])):  # type: ignore[arg-type]
+        if not pacer.overdue(now, float(self.params.values['lockstep_timeout'])):
             return
-        given_up = pacer.lose_frame(int(self.params.values['lockstep_max_misses']))  # type: ignore[arg-type]
+        given_up = pacer.lose_frame(int(self.params.values['lockstep_max_misses']))
         self._cycle.counters.lockstep_timeouts = pacer.timeouts
         if given_up:
             self.get_logger().error(

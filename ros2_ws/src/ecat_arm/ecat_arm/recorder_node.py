@@ -132,7 +132,7 @@ class RecorderNode(Node):
         self.params = ParameterBinding(self, PARAMETERS)
         values = self.params.values
         self.finished: Future = Future()
-        wanted = [parse_topic_entry(str(e)) for e in values['topics']]  # type: ignore[union-attr]
+        wanted = [parse_topic_entry(str(e)) for e in values['topics']]
         if len({name for name, _ in wanted}) != len(wanted):
             raise ValueError('recorder: topics lists a topic twice')
         bag_dir = str(values['bag_dir']) or time.strftime('bags/recording_%Y%m%d-%H%M%S')
@@ -140,7 +140,7 @@ class RecorderNode(Node):
         self._writer.add_run_info(experiment=str(values['experiment']),
                                   run_parameters=str(values['run_parameters']),
                                   git_revision=str(values['git_revision']))
-        self._depth = int(values['queue_depth'])  # type: ignore[arg-type]
+        self._depth = int(values['queue_depth'])
         self._topics: dict[str, _Topic] = {}
         self._untyped = [name for name, type_name in wanted if type_name is None]
         self._queue: collections.deque[tuple[_Topic, bytes, int]] = collections.deque()

@@ -93,11 +93,11 @@ class ParamSpec:
     def coerce(self, value: Value) -> Value:
         """The value in the spec's own type (ints given for floats become floats)."""
         if self.kind is float:
-            return float(value)  # type: ignore[arg-type]
+            return float(value)
         if self.kind is list:
             if self.item_type is float:
-                return [float(v) for v in value]  # type: ignore[union-attr]
-            return list(value)  # type: ignore[arg-type]
+                return [float(v) for v in value]
+            return list(value)
         return value
 
 
@@ -139,7 +139,7 @@ def validate(specs: Mapping[str, ParamSpec], values: Mapping[str, object],
         reason = spec.check(value)
         if reason:
             raise ValueError(f'{where}: {reason}')
-        out[name] = spec.coerce(value)  # type: ignore[arg-type]
+        out[name] = spec.coerce(value)
     return out
 
 

@@ -122,7 +122,7 @@ def cdr_length(type_name: str, data: bytes) -> int:
 
 
 @cache
-def _type_store():  # type: ignore[no-untyped-def]
+def _type_store():
     from rosbags.typesys import Stores, get_typestore
     return get_typestore(Stores.ROS2_JAZZY)
 

@@ -88,7 +88,7 @@ def normalize_qos(profile: Mapping[str, object]) -> dict[str, object]:
         value = out[key]
         if not isinstance(value, Mapping) or set(value) != {'sec', 'nsec'}:
             raise ValueError(f'QoS {key} must be {{sec, nsec}}, got {value!r}')
-        out[key] = {'sec': int(value['sec']), 'nsec': int(value['nsec'])}  # type: ignore[call-overload]
+        out[key] = {'sec': int(value['sec']), 'nsec': int(value['nsec'])}
     out['avoid_ros_namespace_conventions'] = bool(out['avoid_ros_namespace_conventions'])
     return out
 

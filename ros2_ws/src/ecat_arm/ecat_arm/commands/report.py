@@ -2,8 +2,8 @@
 
 Writes ``DIR/report.md``, ``DIR/metrics.json`` (docs/design.md §9) and PNG figures; several
 bags give one comparison table per metric and overlaid plots (see :mod:`ecat_arm.report` for
-what is read from each bag). A bad bag (missing, not MCAP, nothing readable, without the topics or experiment the
-report needs) is one line and exit code 2, and nothing is written.
+what is read from each bag). A bad bag (missing, not MCAP, nothing readable, without the topics
+or experiment the report needs) is one line and exit code 2, and nothing is written.
 """
 from __future__ import annotations
 

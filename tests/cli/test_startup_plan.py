@@ -58,6 +58,7 @@ def test_processes_run_starts_the_plan(tmp_path, monkeypatch) -> None:
         f'__node:={s.name}' for s in launcher.startup_plan(plan)]
     assert {cmd[cmd.index('--params-file') + 1] for cmd in started} == {
         str(supervisor.params_file)}
+    assert not list(tmp_path.iterdir())  # no bag was made, and the empty log is not kept
 
 
 class _Stand:

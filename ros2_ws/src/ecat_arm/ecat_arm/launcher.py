@@ -255,7 +255,9 @@ class NodeLog:
 
     def close(self, failed: bool) -> None:
         """Read the rest, put the log in the bag directory (an empty log of a run that made no
-        bag is not kept) and, when the run failed, show the lines not shown yet."""
+        bag is not kept) and, when the run failed, show the lines not shown yet. Once."""
+        if self._writer.closed:
+            return
         self._partial += b'\n'
         self.poll()
         self._writer.close()
@@ -333,14 +335,11 @@ class Supervisor:
     def wait(self) -> int:
         """Supervise until the run ends; returns the exit code (0, or 1 when it failed)."""
         try:
-            code = self._supervise()
+            return self._supervise()
         except KeyboardInterrupt:
             self.log('ecat-arm run: stopping (Ctrl-C)')
             self.stop()
-            code = 1 if self.failed else 0
-        if self.node_log is not None:
-            self.node_log.close(failed=code != 0)
-        return code
+            return 1 if self.failed else 0
 
     def _supervise(self) -> int:
         main = 'hardware' if self.processes else 'composed graph'
@@ -381,7 +380,8 @@ class Supervisor:
 
     def stop(self) -> None:
         """SIGINT to every node, the recorder last so it records until the end; SIGKILL
-        whatever has not exited within STOP_TIMEOUT."""
+        whatever has not exited within STOP_TIMEOUT. Then the node log is closed (its last
+        lines shown if a node failed)."""
         recorder = self.children.get('recorder')
         others = [c for n, c in self.children.items() if n != 'recorder']
         for group in (others, [recorder] if recorder is not None else []):
@@ -402,4 +402,6 @@ class Supervisor:
                     except ProcessLookupError:
                         pass
                     child.wait()
+        if self.node_log is not None:
+            self.node_log.close(failed=bool(self.failed))
         self._tmp.cleanup()

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from ecat_arm import graph
+from ecat_arm.environment import PROGRESS_PERIOD
 from ecat_arm.hardware_cycle import HardwareCycle
 from ecat_arm.launcher import RunPlan
 from ecat_arm.topics import DESIRED_TORQUES, STATE_QOS, published_topics
@@ -72,17 +73,22 @@ def _impedance_source(params: dict[str, Any]) -> Source:
 SOURCES = {'reference': _reference_source, 'impedance': _impedance_source}
 
 
-def run_inprocess(plan: RunPlan, *, progress: bool = True, record: bool = True) -> int:
+Progress = Callable[[float], None]
+
+
+def run_inprocess(plan: RunPlan, *, on_progress: Progress | None = None,
+                  record: bool = True) -> int:
     """Run the plan without ROS; writes plan.bag_dir when the experiment records. Exit code."""
-    result = simulate(plan, progress=progress, record=record)
-    if progress:
-        print(f'in-process: {result.cycles} cycles in {result.wall_time:.2f} s '
-              f'({result.real_time_factor:.1f} x real time)', file=sys.stderr)
+    result = simulate(plan, on_progress=on_progress, record=record)
+    print(f'in-process: {result.cycles} cycles in {result.wall_time:.2f} s '
+          f'({result.real_time_factor:.1f} x real time)', file=sys.stderr)
     return 0
 
 
-def simulate(plan: RunPlan, *, progress: bool = False, record: bool = True) -> InprocessResult:
-    """The loop of the module docstring; returns cycle count and wall time."""
+def simulate(plan: RunPlan, *, on_progress: Progress | None = None,
+             record: bool = True) -> InprocessResult:
+    """The loop of the module docstring; returns cycle count and wall time. ``on_progress``
+    gets the simulated time t_k (s) every PROGRESS_PERIOD of wall clock."""
     hardware = HardwareCycle(plan.params['hardware'], 'in-process')
     h = hardware.hardware.cycle_time
     cycles = max(1, hardware.cycles)
@@ -98,7 +104,7 @@ def simulate(plan: RunPlan, *, progress: bool = False, record: bool = True) -> I
     # Every payload here is exact CDR: the codecs' own, or types without 8-byte sequences.
     write = writer.writer.write if writer is not None else None
     start = time.perf_counter()
-    next_report = start + 1.0
+    next_report = start + PROGRESS_PERIOD
     try:
         for k in range(cycles + 1):
             t_ns = hardware.t_ns
@@ -122,13 +128,10 @@ def simulate(plan: RunPlan, *, progress: bool = False, record: bool = True) -> I
             if k == cycles:
                 break  # the graph answers the last state too, but the plant stops there
             hardware.advance(command, received)
-            if progress and time.perf_counter() > next_report:
-                next_report += 1.0
-                print(f'\r  {k * h:7.2f} / {cycles * h:.2f} s simulated', end='',
-                      file=sys.stderr, flush=True)
+            if on_progress is not None and time.perf_counter() > next_report:
+                next_report += PROGRESS_PERIOD
+                on_progress(k * h)
     finally:
-        if progress:
-            print('\r', end='', file=sys.stderr)
         if writer is not None:
             writer.writer.close()
         hardware.close()

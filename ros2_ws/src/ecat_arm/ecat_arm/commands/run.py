@@ -146,13 +146,15 @@ def run(args: argparse.Namespace) -> int:
     print(f'ecat-arm run: {exp.name} ({mode}, {plan.params["hardware"]["mode"]}, '
           f'{duration} s' + (f', controller {plan.controller}' if plan.controller else '') + ')',
           flush=True)
+    if args.inprocess and args.realtime:
+        raise UsageError('--inprocess runs as fast as it can; it has no --realtime')
+    line = ProgressLine(duration, sys.stdout) if sys.stdout.isatty() else None
     if args.inprocess:
-        if args.realtime:
-            raise UsageError('--inprocess runs as fast as it can; it has no --realtime')
         from ecat_arm.inprocess import run_inprocess
-        code = run_inprocess(plan)
+        code = run_inprocess(plan, on_progress=None if line is None else line.update)
+        if line is not None:
+            line.finish(duration if code == 0 and duration > 0 else None)
     else:
-        line = ProgressLine(duration, sys.stdout) if sys.stdout.isatty() else None
         supervisor = Supervisor(plan, processes=args.processes, verbose=args.verbose,
                                 log=print if line is None else line.log,
                                 progress=None if line is None else line.update)

@@ -44,7 +44,7 @@ def test_recorder_loses_no_message_of_three_topics_at_high_rate(rclpy_context, t
     from sensor_msgs.msg import JointState
 
     from ecat_arm.bag import BagReader
-    from ecat_arm.recorder_node import RecorderNode
+    from ecat_arm.nodes.recorder import RecorderNode
 
     topics = {'/joint_states': JointState, '/ft_sensor/wrench': WrenchStamped,
               '/impedance/pose': PoseStamped}

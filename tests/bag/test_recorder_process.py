@@ -28,7 +28,7 @@ def _start_recorder(tmp_path, ros_env, processes, name):
     params.write_text(yaml.safe_dump({'recorder': {'ros__parameters': {
         'bag_dir': str(tmp_path / name), 'topics': TOPICS, 'flush_period': FLUSH_PERIOD,
         'experiment': yaml.safe_dump(EXPERIMENT), 'git_revision': 'abc123'}}}))
-    proc = subprocess.Popen([sys.executable, '-m', 'ecat_arm.recorder_node', '--ros-args',
+    proc = subprocess.Popen([sys.executable, '-m', 'ecat_arm.nodes.recorder', '--ros-args',
                              '--params-file', str(params)], env=ros_env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             start_new_session=True)

@@ -12,10 +12,10 @@ import control
 import numpy as np
 import pytest
 
+from ecat_arm.analysis.bench import documents, explanations, paper, planning
+from ecat_arm.analysis.report import analyse_bag
 from ecat_arm.bag import BagReader
-from ecat_arm.bench import documents, explanations, paper, planning
 from ecat_arm.cli import main
-from ecat_arm.report import analyse_bag
 from ecat_arm_core import metrics
 from ecat_arm_core.control import tuning
 
@@ -156,7 +156,7 @@ def test_table2_through_the_composed_graph(tmp_path, ros_env):
 
 
 def test_a_failed_run_exits_1_names_it_and_keeps_the_others(tmp_path, monkeypatch, capsys):
-    import ecat_arm.inprocess as inprocess
+    import ecat_arm.runtime.inprocess as inprocess
     real = inprocess.simulate
 
     def simulate(plan, **kwargs):

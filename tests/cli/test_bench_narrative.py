@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from ecat_arm.bench import BenchCase, BenchResult, BenchRun, narrative, paper
-from ecat_arm.report import RunReport
+from ecat_arm.analysis.bench import BenchCase, BenchResult, BenchRun, narrative, paper
+from ecat_arm.analysis.report import RunReport
 from ecat_arm_core import arm_world, metrics
 from ecat_arm_core.control import tuning
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from ecat_arm.bench import BENCHES, paper
+from ecat_arm.analysis.bench import BENCHES, paper
 from ecat_arm_core.config import load_experiment
 
 

@@ -49,7 +49,7 @@ GET_W0 = ('param', 'get', 'joint4_torque_servo', 'pd_adrc.w0')
 @pytest.mark.ros
 def test_param_list_get_set_and_refusals(ros_env, processes) -> None:
     servo = subprocess.Popen(
-        [sys.executable, '-c', 'import sys; from ecat_arm.torque_servo_node import main; '
+        [sys.executable, '-c', 'import sys; from ecat_arm.nodes.torque_servo import main; '
          'sys.exit(main())', '--ros-args', '-r', '__node:=joint4_torque_servo',
          '-p', 'joint:=joint4'], env=ros_env, stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT, text=True, start_new_session=True)
@@ -106,9 +106,9 @@ def _wait_for_param(node: str, name: str, env) -> subprocess.CompletedProcess:
 def test_every_parameter_readable_and_settable_empty_lists_included(ros_env, processes) -> None:
     """The hardware started on its own, as the README shows, has empty-list parameters; the
     impedance node has one that can be set live."""
-    from ecat_arm.hardware_node import PARAMETERS as HARDWARE
-    processes.append(_node_process('ecat_arm.hardware_node', [], ros_env))
-    processes.append(_node_process('ecat_arm.impedance_node', [], ros_env))
+    from ecat_arm.nodes.hardware import PARAMETERS as HARDWARE
+    processes.append(_node_process('ecat_arm.nodes.hardware', [], ros_env))
+    processes.append(_node_process('ecat_arm.nodes.impedance', [], ros_env))
     got = _wait_for_param('hardware', 'wait_for_nodes', ros_env)
     assert got.returncode == 0 and got.stdout.strip() == '[]', got.stdout + got.stderr
     listed = _cli(['param', 'list', 'hardware'], ros_env)

@@ -9,7 +9,7 @@ import os
 import pytest
 
 from ecat_arm.commands.run import ProgressLine
-from ecat_arm.launcher import LOG_NAME, NodeLog
+from ecat_arm.runtime.launcher import LOG_NAME, NodeLog
 
 
 class FakeClock:

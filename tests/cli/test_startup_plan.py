@@ -11,10 +11,10 @@ from pathlib import Path
 
 import pytest
 
-from ecat_arm import graph, launcher
+from ecat_arm.runtime import graph, launcher
 from ecat_arm_core.config import load_param_file
 
-LAUNCH_FILE = Path(launcher.__file__).resolve().parents[1] / 'launch' / 'ecat_arm.launch.py'
+LAUNCH_FILE = Path(launcher.__file__).resolve().parents[2] / 'launch' / 'ecat_arm.launch.py'
 
 
 def test_every_node_but_the_hardware_first_on_sim_time_the_hardware_settling(tmp_path) -> None:

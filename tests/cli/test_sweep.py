@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from ecat_arm.report import analyse_bag
+from ecat_arm.analysis.report import analyse_bag
 
 ECAT_ARM = [sys.executable, '-m', 'ecat_arm.cli']
 WC = 'joint4_torque_servo.pd_adrc.wc'

@@ -14,8 +14,8 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
-from ecat_arm.hardware_node import HardwareNode
-from ecat_arm.lean_executor import LeanExecutor
+from ecat_arm.nodes.hardware import HardwareNode
+from ecat_arm.runtime.lean_executor import LeanExecutor
 from ecat_arm.topics import STATE_QOS
 
 pytestmark = pytest.mark.ros

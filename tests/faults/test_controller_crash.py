@@ -121,7 +121,7 @@ def test_killed_servo_trips_its_watchdog_stops_the_arm_and_recovers_after_restar
         'the watchdog trip and the quick stop of the others')
 
     restarted = subprocess.Popen(
-        [sys.executable, '-c', 'import sys; from ecat_arm.torque_servo_node import main; '
+        [sys.executable, '-c', 'import sys; from ecat_arm.nodes.torque_servo import main; '
          'sys.exit(main())', '--ros-args', '-r', f'__node:={SERVO}', '-p', 'use_sim_time:=true',
          '--params-file', str(params)],
         env=ros_env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)

@@ -7,8 +7,8 @@ import sys
 
 import pytest
 
-from ecat_arm import launcher
-from ecat_arm.environment import apply_defaults
+from ecat_arm.runtime import launcher
+from ecat_arm.runtime.environment import apply_defaults
 
 
 def test_discovery_defaults_to_localhost_and_fast_dds() -> None:

@@ -11,10 +11,10 @@ import math
 import numpy as np
 import pytest
 
+from ecat_arm.analysis.report import analyse_bag
 from ecat_arm.bag.reader import BagReader
-from ecat_arm.inprocess import simulate
-from ecat_arm.launcher import plan_run
-from ecat_arm.report import analyse_bag
+from ecat_arm.runtime.inprocess import simulate
+from ecat_arm.runtime.launcher import plan_run
 
 DURATION = 3.0
 LOSS = 0.01

@@ -12,9 +12,9 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
-from ecat_arm.lean_executor import LeanExecutor
+from ecat_arm.nodes.torque_servo import TorqueServoNode
+from ecat_arm.runtime.lean_executor import LeanExecutor
 from ecat_arm.topics import STATE_QOS
-from ecat_arm.torque_servo_node import TorqueServoNode
 
 pytestmark = pytest.mark.ros
 

@@ -41,7 +41,7 @@ def test_a_full_disk_stops_the_recorder_with_exit_1_and_a_readable_prefix(
     params.write_text(yaml.safe_dump({'recorder': {'ros__parameters': {
         'bag_dir': str(bag), 'topics': ['/joint_states'], 'flush_period': 0.05}}}))
     env = dict(ros_env, ROS_LOG_DIR=str(tmp_path / 'log'))
-    proc = subprocess.Popen([sys.executable, '-m', 'ecat_arm.recorder_node', '--ros-args',
+    proc = subprocess.Popen([sys.executable, '-m', 'ecat_arm.nodes.recorder', '--ros-args',
                              '--params-file', str(params)], env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, start_new_session=True,
                             preexec_fn=_limited_file_size)
@@ -80,7 +80,7 @@ def test_sigint_finalises_the_bag_also_when_a_listed_topic_got_no_message(
     params.write_text(yaml.safe_dump({'recorder': {'ros__parameters': {
         'bag_dir': str(tmp_path / 'bag'), 'topics': ['/joint_states', '/never_published'
                                                      ':sensor_msgs/msg/JointState']}}}))
-    proc = subprocess.Popen([sys.executable, '-m', 'ecat_arm.recorder_node', '--ros-args',
+    proc = subprocess.Popen([sys.executable, '-m', 'ecat_arm.nodes.recorder', '--ros-args',
                              '--params-file', str(params)], env=ros_env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             start_new_session=True)

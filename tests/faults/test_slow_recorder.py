@@ -21,8 +21,8 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 
-from ecat_arm.hardware_node import HardwareNode
-from ecat_arm.lean_executor import LeanExecutor
+from ecat_arm.nodes.hardware import HardwareNode
+from ecat_arm.runtime.lean_executor import LeanExecutor
 from ecat_arm.topics import RECORDER_PROGRESS, STATE_QOS
 from ecat_arm_core.parameters import joint_names
 

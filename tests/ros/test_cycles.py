@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ecat_arm.hardware_pacing import LockstepPacer, RealtimePacer, RecorderHold
 from ecat_arm.joint_state_codec import JointStateCodec
-from ecat_arm.torque_servo_node import ServoCycle
+from ecat_arm.nodes.hardware_pacing import LockstepPacer, RealtimePacer, RecorderHold
+from ecat_arm.nodes.torque_servo import ServoCycle
 from ecat_arm_core.control.servo import TorqueServo
 
 H = 0.001

@@ -11,7 +11,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
-from ecat_arm.impedance_node import ImpedanceNode
+from ecat_arm.nodes.impedance import ImpedanceNode
 from ecat_arm.topics import STATE_QOS
 from ecat_arm_core.arm_model import ArmModel
 

@@ -9,8 +9,8 @@ from hypothesis import strategies as st
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 
-from ecat_arm.hardware_cycle import HardwareEncoder
 from ecat_arm.joint_state_codec import JointStateCodec, LayoutMismatch, _layout
+from ecat_arm.nodes.hardware_cycle import HardwareEncoder
 
 NAMES = [f'joint{i}' for i in range(1, 8)]
 

@@ -139,7 +139,7 @@ def test_killed_servo_keeps_run_safe_and_ctrl_c_leaves_no_orphans(ros_env, proce
     bag = tmp_path / 'bags' / 'run'
     assert _wait_for(lambda: _mcap_bytes(bag) > 50_000, 90), 'the graph did not start'
     kids = descendants(p.pid)
-    servo = [k for k in kids if 'torque_servo_node' in ' '.join(cmdline(k))]
+    servo = [k for k in kids if 'ecat_arm.nodes.torque_servo ' in ' '.join(cmdline(k))]
     assert len(servo) == 1 and len(kids) >= 4
     os.kill(servo[0], signal.SIGKILL)
     time.sleep(2.0)
@@ -159,7 +159,7 @@ def test_killed_hardware_ends_the_run_with_its_name(ros_env, processes, tmp_path
     bag = tmp_path / 'bags' / 'run'
     assert _wait_for(lambda: _mcap_bytes(bag) > 50_000, 90), 'the graph did not start'
     kids = descendants(p.pid)
-    hardware = [k for k in kids if 'hardware_node' in ' '.join(cmdline(k))]
+    hardware = [k for k in kids if 'ecat_arm.nodes.hardware ' in ' '.join(cmdline(k))]
     os.kill(hardware[0], signal.SIGKILL)
     out, _ = p.communicate(timeout=60)
     assert p.returncode == 1

@@ -13,8 +13,8 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from std_msgs.msg import Int64
 
-from ecat_arm.lean_executor import LeanExecutor
-from ecat_arm.parameter_binding import ParameterBinding
+from ecat_arm.runtime.lean_executor import LeanExecutor
+from ecat_arm.runtime.parameter_binding import ParameterBinding
 from ecat_arm.topics import STATE_QOS
 from ecat_arm_core.parameters import ParamSpec
 

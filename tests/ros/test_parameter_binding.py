@@ -31,7 +31,7 @@ def _readable(node, names):
 def test_empty_lists_are_declared_readable_and_set_typed(rclpy_context) -> None:
     from rclpy.parameter import Parameter
 
-    from ecat_arm.parameter_binding import ParameterBinding
+    from ecat_arm.runtime.parameter_binding import ParameterBinding
     node = _node(rclpy_context, [Parameter('axes', value=[])])  # a composed node's override
     try:
         binding = ParameterBinding(node, SPECS)
@@ -61,7 +61,7 @@ def test_empty_lists_are_declared_readable_and_set_typed(rclpy_context) -> None:
 def test_an_empty_list_from_a_parameter_file_is_the_empty_list(tmp_path, ros_env) -> None:
     import rclpy
 
-    from ecat_arm.parameter_binding import ParameterBinding
+    from ecat_arm.runtime.parameter_binding import ParameterBinding
     params = tmp_path / 'p.yaml'
     params.write_text("bound:\n  ros__parameters:\n    nodes: []\n    axes: []\n"
                       "    gains: [0.5, 2.0]\n")

@@ -10,7 +10,7 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from ecat_arm.reference_node import ReferenceNode
+from ecat_arm.nodes.reference import ReferenceNode
 from ecat_arm.topics import STATE_QOS
 
 pytestmark = pytest.mark.ros

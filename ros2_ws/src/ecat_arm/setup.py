@@ -36,11 +36,11 @@ setup(
     entry_points={
         'console_scripts': [
             'ecat-arm = ecat_arm.cli:main',
-            'hardware = ecat_arm.hardware_node:main',
-            'torque_servo = ecat_arm.torque_servo_node:main',
-            'impedance = ecat_arm.impedance_node:main',
-            'reference = ecat_arm.reference_node:main',
-            'recorder = ecat_arm.recorder_node:main',
+            'hardware = ecat_arm.nodes.hardware:main',
+            'torque_servo = ecat_arm.nodes.torque_servo:main',
+            'impedance = ecat_arm.nodes.impedance:main',
+            'reference = ecat_arm.nodes.reference:main',
+            'recorder = ecat_arm.nodes.recorder:main',
         ],
     },
 )

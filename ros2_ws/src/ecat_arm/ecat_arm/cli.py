@@ -11,7 +11,7 @@ import sys
 from types import ModuleType
 from typing import NoReturn
 
-from ecat_arm.environment import apply_defaults
+from ecat_arm.runtime.environment import apply_defaults
 
 COMMANDS = {
     'run': 'run an experiment: the whole graph, composed, one process per node, or in-process',

@@ -2,10 +2,10 @@
 
     ros2 launch ecat_arm ecat_arm.launch.py experiment:=torque_step_rigid controller:=pd_adrc
 
-The parameters resolve exactly as for ``ecat-arm run`` (ecat_arm.launcher.plan_run: defaults,
-config/*.yaml, the experiment), and the nodes start as ``ecat-arm run --processes`` starts them
-(ecat_arm.launcher.startup_plan: the order, use_sim_time, the hardware's start-up settle); the
-launch file only turns that plan into Node actions.
+The parameters resolve exactly as for ``ecat-arm run`` (ecat_arm.runtime.launcher.plan_run:
+defaults, config/*.yaml, the experiment), and the nodes start as ``ecat-arm run --processes``
+starts them (ecat_arm.runtime.launcher.startup_plan: the order, use_sim_time, the hardware's
+start-up settle); the launch file only turns that plan into Node actions.
 """
 import tempfile
 
@@ -14,7 +14,7 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from ecat_arm.launcher import parameter_file, plan_run, startup_plan
+from ecat_arm.runtime.launcher import parameter_file, plan_run, startup_plan
 
 
 def _graph(context):

@@ -266,7 +266,7 @@ def dump_parameters(resolved: Mapping[str, Mapping[str, Value]]) -> str:
     """A ROS parameter file (``node: ros__parameters:``) holding ``resolved``.
 
     rcl reads an empty list as a value of no type; the nodes' parameter binding takes that
-    for the empty list (ecat_arm.parameter_binding)."""
+    for the empty list (ecat_arm.runtime.parameter_binding)."""
     tree = {node: {'ros__parameters': dict(params)} for node, params in resolved.items()}
     return yaml.dump(tree, Dumper=_QuotingDumper, sort_keys=True)
 

@@ -4,7 +4,8 @@ Runs every experiment of the bench with every controller (same gains everywhere,
 ``controller`` parameter changes), one bag each under ``OUT/bags/<experiment>_<controller>/``,
 and writes ``OUT/report.md`` (our numbers next to the paper's Table 1 / Table 2, the harmonic
 results of Fig. 11, the issue's targets, the figures), ``OUT/table1.json``,
-``OUT/harmonic.json``, ``OUT/table2.json`` and ``OUT/metrics.json``; see :mod:`ecat_arm.bench`.
+``OUT/harmonic.json``, ``OUT/table2.json`` and ``OUT/metrics.json``; see
+:mod:`ecat_arm.analysis.bench`.
 Exit codes: 0 the bench ran (a missed target is not a failure), 1 a run failed (named), 2 bad
 input.
 """
@@ -18,7 +19,7 @@ from ecat_arm.cli import UsageError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from ecat_arm.bench import BENCH_CHOICES, DEFAULT_CONTROLLERS
+    from ecat_arm.analysis.bench import BENCH_CHOICES, DEFAULT_CONTROLLERS
     p.add_argument('bench', metavar='BENCH', help=f'one of {", ".join(BENCH_CHOICES)}: '
                    'table1 = torque steps rigid + elastic (Table 1), harmonic = 0.1 and 1 Hz '
                    'sines (Fig. 11), table2 = polishing (Table 2)')
@@ -34,7 +35,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ecat_arm.bench import run_bench
+    from ecat_arm.analysis.bench import run_bench
     from ecat_arm_core.config import ConfigError
     try:
         result = run_bench(args.bench, args.controllers, args.out, inprocess=args.inprocess,

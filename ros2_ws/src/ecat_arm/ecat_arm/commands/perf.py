@@ -39,7 +39,7 @@ MODES = ('composed', 'processes', 'realtime', 'inprocess')
 
 
 def _graph(plan, processes: bool) -> dict:
-    from ecat_arm.launcher import Supervisor
+    from ecat_arm.runtime.launcher import Supervisor
     stats = Path(tempfile.mkdtemp(prefix='ecat_arm_perf_')) / 'stats.json'
     plan.params['hardware']['stats_file'] = str(stats)
     supervisor = Supervisor(plan, processes=processes, log=lambda line: print(line,
@@ -65,8 +65,8 @@ def _machine() -> dict[str, object]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ecat_arm.inprocess import simulate
-    from ecat_arm.launcher import plan_run
+    from ecat_arm.runtime.inprocess import simulate
+    from ecat_arm.runtime.launcher import plan_run
     from ecat_arm_core.config import ConfigError
     if args.cycles < 100:
         raise UsageError('--cycles must be at least 100')

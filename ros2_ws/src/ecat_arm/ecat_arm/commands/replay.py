@@ -97,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
     from rclpy.duration import Duration
     from rosgraph_msgs.msg import Clock
 
-    from ecat_arm.recorder_node import message_class
+    from ecat_arm.nodes.recorder import message_class
 
     rclpy.init()  # Jazzy's rclpy.init is no context manager
     node = rclpy.create_node('replay')

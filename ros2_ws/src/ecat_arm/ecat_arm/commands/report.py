@@ -1,8 +1,8 @@
 """``ecat-arm report BAG... [--out DIR]``: metrics, comparison tables and figures from bags.
 
 Writes ``DIR/report.md``, ``DIR/metrics.json`` (docs/design.md §9) and PNG figures; several
-bags give one comparison table per metric and overlaid plots (see :mod:`ecat_arm.report` for
-what is read from each bag). A bad bag (missing, not MCAP, nothing readable, without the topics
+bags give one comparison table per metric and overlaid plots (see :mod:`ecat_arm.analysis.report`
+for what is read from each bag). A bad bag (missing, not MCAP, nothing readable, without the topics
 or experiment the report needs) is one line and exit code 2, and nothing is written.
 """
 from __future__ import annotations
@@ -34,7 +34,7 @@ class _ProgressBar:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ecat_arm.report import write_report
+    from ecat_arm.analysis.report import write_report
 
     out = args.out
     if out is None:

@@ -38,14 +38,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def add_executor_argument(p: argparse.ArgumentParser) -> None:
-    from ecat_arm.node_runtime import EXECUTORS
+    from ecat_arm.runtime.node_runtime import EXECUTORS
     p.add_argument('--executor', choices=EXECUTORS,
                    help='executor of the node processes (default: $ECAT_ARM_EXECUTOR or lean)')
 
 
 def choose_executor(args: argparse.Namespace) -> str:
     """Export the executor choice to the node processes (returned); refuse a bad one."""
-    from ecat_arm.node_runtime import executor_name
+    from ecat_arm.runtime.node_runtime import executor_name
     if args.executor:
         os.environ['ECAT_ARM_EXECUTOR'] = args.executor
     try:
@@ -132,7 +132,7 @@ def _minutes(seconds: float) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ecat_arm.launcher import LOG_NAME, Supervisor, plan_run
+    from ecat_arm.runtime.launcher import LOG_NAME, Supervisor, plan_run
     choose_executor(args)
     try:
         plan = plan_run(args.experiment, controller=args.controller, duration=args.duration,
@@ -150,7 +150,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError('--inprocess runs as fast as it can; it has no --realtime')
     line = ProgressLine(duration, sys.stdout) if sys.stdout.isatty() else None
     if args.inprocess:
-        from ecat_arm.inprocess import run_inprocess
+        from ecat_arm.runtime.inprocess import run_inprocess
         code = run_inprocess(plan, on_progress=None if line is None else line.update)
         if line is not None:
             line.finish(duration if code == 0 and duration > 0 else None)

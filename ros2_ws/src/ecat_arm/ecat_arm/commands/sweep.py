@@ -57,9 +57,9 @@ def parse_grid(items: list[str]) -> list[tuple[str, list[str]]]:
 def _point(args: tuple[str, list[str], str | None, float | None, str]) -> dict[str, Any]:
     """One grid point in a worker process: plan, simulate, analyse its bag."""
     experiment, sets, controller, duration, bag = args
-    from ecat_arm.inprocess import simulate
-    from ecat_arm.launcher import plan_run
-    from ecat_arm.report import analyse_bag
+    from ecat_arm.analysis.report import analyse_bag
+    from ecat_arm.runtime.inprocess import simulate
+    from ecat_arm.runtime.launcher import plan_run
     plan = plan_run(experiment, controller=controller, duration=duration, sets=sets, bag=bag)
     result = simulate(plan)
     report = analyse_bag(bag)
@@ -74,7 +74,7 @@ def _lookup(metrics: dict[str, dict[str, Any]], key: str) -> float:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ecat_arm.launcher import plan_run
+    from ecat_arm.runtime.launcher import plan_run
     from ecat_arm_core.config import ConfigError
     grid = parse_grid(args.grid)
     if args.jobs < 1:

@@ -3,21 +3,21 @@ statements checked, the issue's targets and the runs.
 
 Every number in it is computed from the runs or taken from a constant of the code (the
 analysis, the paper's published values); the paragraphs that explain a disagreement come from
-:mod:`ecat_arm.bench.explanations`.
+:mod:`ecat_arm.analysis.bench.explanations`.
 """
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-from ecat_arm.bench import paper
-from ecat_arm.bench.documents import (
+from ecat_arm.analysis.bench import paper
+from ecat_arm.analysis.bench.documents import (
     ByKeyDocument,
     harmonic_document,
     table1_document,
     table2_document,
 )
-from ecat_arm.bench.explanations import (
+from ecat_arm.analysis.bench.explanations import (
     harmonic_explanation,
     joint_label,
     joint_number,
@@ -27,8 +27,8 @@ from ecat_arm.bench.explanations import (
     table2_explanation,
     title,
 )
-from ecat_arm.bench.results import BenchResult, fmt, headline
-from ecat_arm.bench.targets import target_status
+from ecat_arm.analysis.bench.results import BenchResult, fmt, headline
+from ecat_arm.analysis.bench.targets import target_status
 from ecat_arm_core import metrics
 
 T1_ROWS = (('rise_time_ms', 't_r [ms]', 1), ('overshoot_pct', 'M_p [%]', 1),

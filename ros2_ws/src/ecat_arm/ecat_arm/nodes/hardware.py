@@ -40,11 +40,11 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from ecat_arm.hardware_cycle import HardwareCycle, clock_stamp_ns
-from ecat_arm.hardware_pacing import LockstepPacer, RealtimePacer, RecorderHold
 from ecat_arm.joint_state_codec import JointStateCodec, LayoutMismatch
-from ecat_arm.node_runtime import run_node
-from ecat_arm.parameter_binding import ParameterBinding
+from ecat_arm.nodes.hardware_cycle import HardwareCycle, clock_stamp_ns
+from ecat_arm.nodes.hardware_pacing import LockstepPacer, RealtimePacer, RecorderHold
+from ecat_arm.runtime.node_runtime import run_node
+from ecat_arm.runtime.parameter_binding import ParameterBinding
 from ecat_arm.topics import HARDWARE_TOPICS, RECORDER_PROGRESS, STATE_QOS, motor_torque_command
 from ecat_arm_core.hardware import HARDWARE_PARAMETERS
 from ecat_arm_core.parameters import ParamSpec

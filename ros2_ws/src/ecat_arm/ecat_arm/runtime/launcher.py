@@ -7,8 +7,8 @@ learn the bus cycle and whether to wait for a desired-torque source, the recorde
 directory, the experiment, every node's resolved parameters and the git revision.
 
 The graph then runs **composed** (one child process, every node on one
-:class:`~ecat_arm.lean_executor.LeanExecutor`; the recorder's writer thread does the writing)
-or with **one process per node**. The launcher
+:class:`~ecat_arm.runtime.lean_executor.LeanExecutor`; the recorder's writer thread does the
+writing) or with **one process per node**. The launcher
 supervises the children: the run ends when the hardware finishes its duration (exit 0) or on
 Ctrl-C; when the hardware or the recorder dies, everything is stopped and the run fails (exit
 1, naming the node); when a servo, impedance or reference node dies the arm is kept safe by the
@@ -20,7 +20,7 @@ One process per node starts the nodes of :func:`startup_plan`, which the launch 
 bag directory (:class:`NodeLog`): warnings and errors are echoed as they come (everything with
 ``verbose``), and a failed run shows the log's last lines. A ``progress`` callback gets the
 simulated time five times a second, read from a file one node process rewrites
-(:func:`ecat_arm.node_runtime.report_progress`).
+(:func:`ecat_arm.runtime.node_runtime.report_progress`).
 """
 from __future__ import annotations
 
@@ -40,8 +40,8 @@ from pathlib import Path
 
 import yaml
 
-from ecat_arm import graph
-from ecat_arm.environment import PROGRESS_FILE, PROGRESS_PERIOD, apply_defaults
+from ecat_arm.runtime import graph
+from ecat_arm.runtime.environment import PROGRESS_FILE, PROGRESS_PERIOD, apply_defaults
 from ecat_arm_core.config import ConfigError, Experiment, dump_parameters, load_experiment, resolve
 from ecat_arm_core.parameters import Value
 
@@ -323,7 +323,7 @@ class Supervisor:
                 self.children[start.name] = _spawn(_node_command(start, self.params_file), env,
                                                    output)
         else:
-            cmd = [sys.executable, '-m', 'ecat_arm.composition', str(self.params_file),
+            cmd = [sys.executable, '-m', 'ecat_arm.runtime.composition', str(self.params_file),
                    *self.plan.nodes]
             self.children['composed graph'] = _spawn(cmd, self._child_env(True), output)
 

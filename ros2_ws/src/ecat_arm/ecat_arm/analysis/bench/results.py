@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ecat_arm import report as bag_report
+from ecat_arm.analysis import report as bag_report
 
 #: bench name → (experiment, key in its JSON file) in run order.
 BENCHES: dict[str, tuple[tuple[str, str], ...]] = {

@@ -1,7 +1,8 @@
 """Composed graph: every node of a run in one process, on one executor (see
-:func:`ecat_arm.node_runtime.make_executor`).
+:func:`ecat_arm.runtime.node_runtime.make_executor`).
 
-``python -m ecat_arm.composition PARAMS_FILE NODE...`` creates the nodes with the parameters of
+``python -m ecat_arm.runtime.composition PARAMS_FILE NODE...`` creates the nodes with the
+parameters of
 PARAMS_FILE (a ROS parameter file keyed by node name, as the launcher writes it), spins them
 together and exits with the hardware's exit code once it has run its duration, or 0 on
 SIGINT/SIGTERM after tearing every node down (the recorder last, so its bag is finalised).
@@ -18,9 +19,14 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
-from ecat_arm import graph
-from ecat_arm.environment import apply_defaults
-from ecat_arm.node_runtime import StopRequest, make_executor, report_progress, spin_until_stopped
+from ecat_arm.runtime import graph
+from ecat_arm.runtime.environment import apply_defaults
+from ecat_arm.runtime.node_runtime import (
+    StopRequest,
+    make_executor,
+    report_progress,
+    spin_until_stopped,
+)
 from ecat_arm_core.config import ConfigError, load_param_file
 
 DRAIN_TIME = 0.3
@@ -51,7 +57,7 @@ def build(nodes: list[str], params: dict[str, dict[str, object]], context: Any) 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if len(argv) < 2:
-        print('usage: python -m ecat_arm.composition PARAMS_FILE NODE...', file=sys.stderr)
+        print('usage: python -m ecat_arm.runtime.composition PARAMS_FILE NODE...', file=sys.stderr)
         return 2
     apply_defaults()
     stop = StopRequest()

@@ -2,7 +2,7 @@
 analysed bags of the successful runs (one section of each run's metrics.json entry)."""
 from __future__ import annotations
 
-from ecat_arm.bench.results import BenchResult
+from ecat_arm.analysis.bench.results import BenchResult
 
 #: {controller: {key: {metric: value}}}: the form of table1.json and harmonic.json.
 ByKeyDocument = dict[str, dict[str, dict[str, float | None]]]

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ecat_arm.bench.documents import table1_document, table2_document
-from ecat_arm.bench.paper import TABLE1, TABLE2, metric_value
-from ecat_arm.bench.results import BenchResult
+from ecat_arm.analysis.bench.documents import table1_document, table2_document
+from ecat_arm.analysis.bench.paper import TABLE1, TABLE2, metric_value
+from ecat_arm.analysis.bench.results import BenchResult
 
 _T1 = TABLE1['pd_adrc']
 _T2 = TABLE2['pd_adrc']

@@ -27,8 +27,8 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
 from ecat_arm.joint_state_codec import JointStateCodec, LayoutMismatch
-from ecat_arm.node_runtime import run_node
-from ecat_arm.parameter_binding import ParameterBinding
+from ecat_arm.runtime.node_runtime import run_node
+from ecat_arm.runtime.parameter_binding import ParameterBinding
 from ecat_arm.topics import (
     DESIRED_TORQUES,
     JOINT_STATES,

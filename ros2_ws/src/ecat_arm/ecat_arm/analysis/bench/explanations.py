@@ -4,7 +4,7 @@ Each paragraph explains a disagreement from the physics, with numbers computed f
 metrics, from the parameters each run recorded (friction, noise, gains, the reference), from
 the link stiffness fitted from its bag, or taken from a constant of the code: the tuning rule
 (:mod:`ecat_arm_core.control.tuning`), the analysis (:mod:`ecat_arm_core.metrics`), the
-paper's published values (:mod:`ecat_arm.bench.paper`). The loop physics they use:
+paper's published values (:mod:`ecat_arm.analysis.bench.paper`). The loop physics they use:
 
 - series stiffness of the actuator spring and the environment the link sees:
   ``K_s = Km·K_env/(Km + K_env)``;
@@ -18,9 +18,9 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-from ecat_arm.bench import paper
-from ecat_arm.bench.documents import ByKeyDocument, Table2Document
-from ecat_arm.bench.results import BENCHES, BenchResult, BenchRun
+from ecat_arm.analysis.bench import paper
+from ecat_arm.analysis.bench.documents import ByKeyDocument, Table2Document
+from ecat_arm.analysis.bench.results import BENCHES, BenchResult, BenchRun
 from ecat_arm_core import metrics
 from ecat_arm_core.control import tuning
 

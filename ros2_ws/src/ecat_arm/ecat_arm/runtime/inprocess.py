@@ -25,12 +25,12 @@ from typing import Any
 
 import numpy as np
 
-from ecat_arm import graph
-from ecat_arm.environment import PROGRESS_PERIOD
-from ecat_arm.hardware_cycle import HardwareCycle
-from ecat_arm.launcher import RunPlan
+from ecat_arm.nodes.hardware_cycle import HardwareCycle
+from ecat_arm.nodes.torque_servo import ServoCycle
+from ecat_arm.runtime import graph
+from ecat_arm.runtime.environment import PROGRESS_PERIOD
+from ecat_arm.runtime.launcher import RunPlan
 from ecat_arm.topics import DESIRED_TORQUES, STATE_QOS, published_topics
-from ecat_arm.torque_servo_node import ServoCycle
 
 
 @dataclass
@@ -50,7 +50,7 @@ Source = Callable[[int, Any], list[tuple[str, bytes, Demand]]]
 
 
 def _reference_source(params: dict[str, Any]) -> Source:
-    from ecat_arm.reference_node import ReferenceCycle
+    from ecat_arm.nodes.reference import ReferenceCycle
     reference = ReferenceCycle(params)
 
     def cycle(t_ns: int, _state: Any) -> list[tuple[str, bytes, Demand]]:
@@ -59,7 +59,7 @@ def _reference_source(params: dict[str, Any]) -> Source:
 
 
 def _impedance_source(params: dict[str, Any]) -> Source:
-    from ecat_arm.impedance_node import ImpedanceCycle
+    from ecat_arm.nodes.impedance import ImpedanceCycle
     impedance = ImpedanceCycle(params)
 
     def cycle(t_ns: int, state: Any) -> list[tuple[str, bytes, Demand]]:
@@ -146,7 +146,7 @@ class _Bag:
 
 def _open_bag(plan: RunPlan, servo_joints: list[str]) -> _Bag:
     from ecat_arm.bag.writer_process import WriterProcess
-    from ecat_arm.recorder_node import qos_to_dict
+    from ecat_arm.nodes.recorder import qos_to_dict
     rec = plan.params['recorder']
     assert plan.bag_dir is not None
     # The writing runs in a child process, on the other core (as the graph's recorder does).

@@ -34,8 +34,8 @@ from rclpy.task import Future
 from sensor_msgs.msg import JointState
 
 from ecat_arm.joint_state_codec import JointStateCodec, LayoutMismatch, StampedDoublesCodec
-from ecat_arm.node_runtime import run_node
-from ecat_arm.parameter_binding import ParameterBinding
+from ecat_arm.runtime.node_runtime import run_node
+from ecat_arm.runtime.parameter_binding import ParameterBinding
 from ecat_arm.topics import DESIRED_TORQUES, JOINT_STATES, POSE, REFERENCE_POSE, STATE_QOS
 from ecat_arm_core.impedance import (
     IMPEDANCE_PARAMETERS,

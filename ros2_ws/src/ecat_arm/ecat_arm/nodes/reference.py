@@ -15,10 +15,10 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from ecat_arm.hardware_cycle import clock_stamp_ns
 from ecat_arm.joint_state_codec import JointStateCodec
-from ecat_arm.node_runtime import run_node
-from ecat_arm.parameter_binding import ParameterBinding
+from ecat_arm.nodes.hardware_cycle import clock_stamp_ns
+from ecat_arm.runtime.node_runtime import run_node
+from ecat_arm.runtime.parameter_binding import ParameterBinding
 from ecat_arm.topics import CLOCK, DESIRED_TORQUES, STATE_QOS
 from ecat_arm_core.parameters import ParamSpec, Value
 from ecat_arm_core.signals import REFERENCE_PARAMETERS, torque_reference

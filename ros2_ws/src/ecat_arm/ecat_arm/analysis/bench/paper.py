@@ -23,7 +23,7 @@ import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
-from ecat_arm.bench.documents import ByKeyDocument
+from ecat_arm.analysis.bench.documents import ByKeyDocument
 
 #: The static friction of the paper's joint 4 actuator (§5.1: "about 22 Nm"), F_s [Nm].
 STATIC_FRICTION_NM = 22.0

@@ -23,11 +23,11 @@ class NodeKind:
 
 
 KINDS = {
-    'hardware': NodeKind('ecat_arm.hardware_node', 'HardwareNode', 'hardware'),
-    'servo': NodeKind('ecat_arm.torque_servo_node', 'TorqueServoNode', 'torque_servo'),
-    'impedance': NodeKind('ecat_arm.impedance_node', 'ImpedanceNode', 'impedance'),
-    'reference': NodeKind('ecat_arm.reference_node', 'ReferenceNode', 'reference'),
-    'recorder': NodeKind('ecat_arm.recorder_node', 'RecorderNode', 'recorder'),
+    'hardware': NodeKind('ecat_arm.nodes.hardware', 'HardwareNode', 'hardware'),
+    'servo': NodeKind('ecat_arm.nodes.torque_servo', 'TorqueServoNode', 'torque_servo'),
+    'impedance': NodeKind('ecat_arm.nodes.impedance', 'ImpedanceNode', 'impedance'),
+    'reference': NodeKind('ecat_arm.nodes.reference', 'ReferenceNode', 'reference'),
+    'recorder': NodeKind('ecat_arm.nodes.recorder', 'RecorderNode', 'recorder'),
 }
 _SERVO = re.compile(r'^joint([1-7])_torque_servo$')
 

@@ -47,9 +47,9 @@ from rosgraph_msgs.msg import Clock
 from ecat_arm.bag.interfaces import split_type_name, starts_with_stamp
 from ecat_arm.bag.writer import BagWriteError
 from ecat_arm.bag.writer_process import WriterProcess
-from ecat_arm.hardware_cycle import clock_message
-from ecat_arm.node_runtime import run_node
-from ecat_arm.parameter_binding import ParameterBinding
+from ecat_arm.nodes.hardware_cycle import clock_message
+from ecat_arm.runtime.node_runtime import run_node
+from ecat_arm.runtime.parameter_binding import ParameterBinding
 from ecat_arm.topics import GRAPH_TOPICS, RECORDER_PROGRESS
 from ecat_arm_core.parameters import ParamSpec
 

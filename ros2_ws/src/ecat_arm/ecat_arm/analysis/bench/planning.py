@@ -11,9 +11,9 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from ecat_arm import report as bag_report
-from ecat_arm.bench.outputs import write_outputs
-from ecat_arm.bench.results import (
+from ecat_arm.analysis import report as bag_report
+from ecat_arm.analysis.bench.outputs import write_outputs
+from ecat_arm.analysis.bench.results import (
     BENCH_CHOICES,
     BENCHES,
     DEFAULT_CONTROLLERS,
@@ -23,7 +23,7 @@ from ecat_arm.bench.results import (
     Log,
     headline,
 )
-from ecat_arm.launcher import LOG_NAME, RunPlan, Supervisor, plan_run
+from ecat_arm.runtime.launcher import LOG_NAME, RunPlan, Supervisor, plan_run
 from ecat_arm_core.control.servo import CONTROLLERS
 
 #: Files a previous bench leaves in a bag directory (what may be replaced): the bag and the
@@ -120,7 +120,7 @@ def run_case(case: BenchCase, plan: RunPlan, *, inprocess: bool, log: Log) -> Be
     start = time.perf_counter()
     try:
         if inprocess:
-            from ecat_arm.inprocess import simulate
+            from ecat_arm.runtime.inprocess import simulate
             simulate(plan)
         elif _run_composed(plan, log) != 0:
             run.error = 'the composed graph failed (see its log above)'
@@ -185,7 +185,7 @@ def _run_composed(plan: RunPlan, log: Log) -> int:
 def run_bench(bench: str, controllers: str | None, out: Path | str, *, inprocess: bool = False,
               duration: float | None = None, log: Log = print) -> BenchResult:
     """Check the input, run every case with progress lines, write the outputs
-    (:func:`~ecat_arm.bench.outputs.write_outputs`). Bad input → ValueError before anything
+    (:func:`~ecat_arm.analysis.bench.outputs.write_outputs`). Bad input → ValueError before anything
     runs."""
     benches = parse_benches(bench)
     names = parse_controllers(controllers)

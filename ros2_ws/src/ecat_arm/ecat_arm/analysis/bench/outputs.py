@@ -6,10 +6,10 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from ecat_arm import report as bag_report
-from ecat_arm.bench.documents import DOCUMENTS
-from ecat_arm.bench.narrative import markdown
-from ecat_arm.bench.results import BenchResult
+from ecat_arm.analysis import report as bag_report
+from ecat_arm.analysis.bench.documents import DOCUMENTS
+from ecat_arm.analysis.bench.narrative import markdown
+from ecat_arm.analysis.bench.results import BenchResult
 
 
 def write_outputs(result: BenchResult, out: Path) -> list[str]:

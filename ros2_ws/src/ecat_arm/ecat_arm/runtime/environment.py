@@ -5,13 +5,14 @@ this machine (the emulated robot is not exposed on the network unless the user a
 ``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET`` themselves), and ``AMENT_PREFIX_PATH`` including this
 Python environment's prefix, where the pip-installed interface packages keep their files;
 ``ECAT_ARM_EXECUTOR``, the executor every node process spins on (``lean``: the project's
-:class:`~ecat_arm.lean_executor.LeanExecutor`, or ``events``: rclpy's C++ EventsExecutor; see
-:func:`ecat_arm.node_runtime.make_executor`). A value the user exported wins; nothing is
+:class:`~ecat_arm.runtime.lean_executor.LeanExecutor`, or ``events``: rclpy's C++ EventsExecutor;
+see
+:func:`ecat_arm.runtime.node_runtime.make_executor`). A value the user exported wins; nothing is
 overwritten.
 
 ``ECAT_ARM_PROGRESS_FILE`` is no default: the launcher sets it for one process of a run, which
 then rewrites that file every PROGRESS_PERIOD with its simulated time
-(:func:`ecat_arm.node_runtime.report_progress`).
+(:func:`ecat_arm.runtime.node_runtime.report_progress`).
 """
 from __future__ import annotations
 

@@ -24,8 +24,8 @@ from rclpy.clock_type import ClockType
 from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.signals import SignalHandlerOptions
 
-from ecat_arm.environment import DEFAULTS, PROGRESS_FILE, PROGRESS_PERIOD, apply_defaults
-from ecat_arm.lean_executor import LeanExecutor
+from ecat_arm.runtime.environment import DEFAULTS, PROGRESS_FILE, PROGRESS_PERIOD, apply_defaults
+from ecat_arm.runtime.lean_executor import LeanExecutor
 
 
 class StopRequest:

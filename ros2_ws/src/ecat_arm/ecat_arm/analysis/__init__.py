@@ -1,0 +1,1 @@
+"""From bags to numbers: the run report and the paper's benchmark."""

@@ -1,0 +1,1 @@
+"""Starting and running the graph: launcher, composition, executors, the in-process runner."""

@@ -1,4 +1,4 @@
-# The recorder (ecat_arm/recorder_node.py): what goes into bags/<run>/ (rosbag2 MCAP).
+# The recorder (ecat_arm/nodes/recorder.py): what goes into bags/<run>/ (rosbag2 MCAP).
 # bag_dir, experiment, run_parameters and git_revision are filled in by `ecat-arm run`.
 recorder:
   ros__parameters:

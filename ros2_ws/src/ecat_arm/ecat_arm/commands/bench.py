@@ -32,6 +32,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         'faster')
     p.add_argument('--duration', type=float, metavar='S',
                    help='shorten every experiment to S simulated seconds (quick looks, tests)')
+    p.add_argument('--verbose', action='store_true',
+                   help='show every line the nodes of a graph run log (they always go to the '
+                        'log.txt of its bag)')
 
 
 def run(args: argparse.Namespace) -> int:
@@ -39,7 +42,8 @@ def run(args: argparse.Namespace) -> int:
     from ecat_arm_core.config import ConfigError
     try:
         result = run_bench(args.bench, args.controllers, args.out, inprocess=args.inprocess,
-                           duration=args.duration, log=lambda line: print(line, flush=True))
+                           duration=args.duration, log=lambda line: print(line, flush=True),
+                           verbose=args.verbose)
     except (ConfigError, ValueError) as exc:
         raise UsageError(str(exc)) from None
     print(f'{Path(args.out) / "report.md"} ({result.wall_s:.0f} s)')

@@ -110,7 +110,8 @@ def plan_case(case: BenchCase, duration: float | None) -> RunPlan:
                     bag=str(case.bag_dir))
 
 
-def run_case(case: BenchCase, plan: RunPlan, *, inprocess: bool, log: Log) -> BenchRun:
+def run_case(case: BenchCase, plan: RunPlan, *, inprocess: bool, log: Log,
+             verbose: bool = False) -> BenchRun:
     """Run one planned case and analyse its bag; a failure is recorded, not raised
     (KeyboardInterrupt is)."""
     joint = plan.experiment.joint or None
@@ -122,7 +123,7 @@ def run_case(case: BenchCase, plan: RunPlan, *, inprocess: bool, log: Log) -> Be
         if inprocess:
             from ecat_arm.runtime.inprocess import simulate
             simulate(plan)
-        elif _run_composed(plan, log) != 0:
+        elif _run_composed(plan, log, verbose) != 0:
             run.error = 'the composed graph failed (see its log above)'
     except (KeyboardInterrupt, SystemExit):
         raise
@@ -160,9 +161,9 @@ def link_stiffness(bag: Path, joint: str) -> float | None:
     return abs(float(np.polyfit(q, tau, 1)[0]))
 
 
-def _run_composed(plan: RunPlan, log: Log) -> int:
+def _run_composed(plan: RunPlan, log: Log, verbose: bool) -> int:
     """Supervisor run; Ctrl-C stops the graph cleanly and then the whole bench."""
-    supervisor = Supervisor(plan, processes=False, log=log)
+    supervisor = Supervisor(plan, processes=False, log=log, verbose=verbose)
     interrupted = []
     main_thread = threading.current_thread() is threading.main_thread()
 
@@ -183,7 +184,8 @@ def _run_composed(plan: RunPlan, log: Log) -> int:
 
 
 def run_bench(bench: str, controllers: str | None, out: Path | str, *, inprocess: bool = False,
-              duration: float | None = None, log: Log = print) -> BenchResult:
+              duration: float | None = None, log: Log = print,
+              verbose: bool = False) -> BenchResult:
     """Check the input, run every case with progress lines, write the outputs
     (:func:`~ecat_arm.analysis.bench.outputs.write_outputs`). Bad input → ValueError before anything
     runs."""
@@ -203,7 +205,7 @@ def run_bench(bench: str, controllers: str | None, out: Path | str, *, inprocess
     for n, (case, plan) in enumerate(zip(cases, plans), 1):
         log(f'[{n}/{len(cases)} | {_clock(time.perf_counter() - start)}] {case.experiment} × '
             f'{case.controller}: {plan.params["hardware"]["duration"]} s simulated ...')
-        run = run_case(case, plan, inprocess=inprocess, log=log)
+        run = run_case(case, plan, inprocess=inprocess, log=log, verbose=verbose)
         result.runs.append(run)
         log(f'[{n}/{len(cases)} | {_clock(time.perf_counter() - start)}] {case.experiment} × '
             f'{case.controller}: {run.wall_s:.1f} s wall, {headline(run)}')

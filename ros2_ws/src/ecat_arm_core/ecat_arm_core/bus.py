@@ -80,7 +80,7 @@ from ecat_arm_core.cia402 import (
     State,
 )
 from ecat_arm_core.parameters import joint_names
-from ecat_arm_core.pdo import ROUNDING_SHIFT, PdoScaling, rxpdo_image, txpdo_image
+from ecat_arm_core.pdo import PdoScaling, rint, rxpdo_image, txpdo_image
 
 #: Working counter of one drive that exchanged its process data (LRW: +1 read, +2 write).
 WKC_PER_DRIVE = 3
@@ -358,7 +358,6 @@ class EthercatBus:
         fresh_all = [True] * n if received is None else received
         torque_fields = self.scaling.torque_fields
         isfinite = math.isfinite
-        shift = ROUNDING_SHIFT
         applied = [0.0] * n
         wkc_total = 0
         for i, drive in enumerate(drives):
@@ -372,7 +371,7 @@ class EthercatBus:
             accepted = fresh and isfinite(x)
             if accepted:
                 step, low, high = torque_fields[i]
-                target = ((low if x < low else high if x > high else x) / step + shift) - shift
+                target = rint((low if x < low else high if x > high else x) / step)
                 master_target[i] = target
                 if not -MAX_TORQUE_PERMILLE <= target <= MAX_TORQUE_PERMILLE:
                     self._clamped[i] += 1
@@ -437,9 +436,7 @@ class EthercatBus:
         scaling = self.scaling
         low, high = scaling.torque_in_range
         if low <= min(command_nm) and max(command_nm) <= high:
-            shift = ROUNDING_SHIFT
-            targets = [(x / step + shift) - shift
-                       for x, step in zip(command_nm, scaling.torque_steps)]
+            targets = [rint(x / step) for x, step in zip(command_nm, scaling.torque_steps)]
         else:
             targets = scaling.torque_to_counts(command_nm)
         self._master_target = targets

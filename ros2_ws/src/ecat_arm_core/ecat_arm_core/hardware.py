@@ -47,7 +47,7 @@ from ecat_arm_core.arm_world import DEFAULT_INITIAL_POSITIONS, ENVIRONMENTS, Arm
 from ecat_arm_core.bus import EthercatBus
 from ecat_arm_core.cia402 import State
 from ecat_arm_core.parameters import ParamSpec, Value, defaults, joint_names, spec_table, validate
-from ecat_arm_core.pdo import ROUNDING_SHIFT
+from ecat_arm_core.pdo import rint
 
 JOINTS = tuple(joint_names(7))
 
@@ -382,10 +382,9 @@ class ArmHardware:
         step = self._angle_step
         q_true, _ = self.world.joint_state_lists()
         # Encoder quantisation as the PDO scaling does it (rint of increments).
-        shift = ROUNDING_SHIFT
-        q_link = [((x / step + shift) - shift) * step for x in q_true]
+        q_link = [rint(x / step) * step for x in q_true]
         qm_true, _, tau_spring, tau_friction = self.actuator.state_lists()
-        qm_q = [((x / step + shift) - shift) * step for x in qm_true]
+        qm_q = [rint(x / step) * step for x in qm_true]
         # One row of draws per cycle: n joint torque sensors, then the six F/T channels.
         if not self._noise_rows:
             # Drawn for many cycles at once: the same numbers as one draw per cycle (the

@@ -39,6 +39,22 @@ from typing import Final
 import numpy as np
 from numpy.typing import ArrayLike
 
+#: 1.5 * 2**52: every double in [2**52, 2**53) is an integer, one apart (see :func:`rint`).
+_ROUNDING_SHIFT: Final = 1.5 * 2.0**52
+
+
+def rint(x: float) -> float:
+    """``np.rint(x)`` of one float: the nearest integer, ties to even, as a float, for
+    ``|x| < 2**51`` (every process data count is far inside).
+
+    ``x + 1.5 * 2**52`` lands in [2**52, 2**53), where the spacing of doubles is exactly 1, so
+    the IEEE addition itself rounds ``x`` to an integer (round to nearest, ties to even, the
+    default mode), and subtracting the shift again is exact. Two float additions: several times
+    cheaper than ``round()`` or a numpy call per value on the per-cycle path.
+    """
+    return (x + _ROUNDING_SHIFT) - _ROUNDING_SHIFT
+
+
 RXPDO_DTYPE: Final = np.dtype([
     ('controlword', '<u2'), ('modes_of_operation', 'i1'), ('target_torque', '<i2')])
 TXPDO_DTYPE: Final = np.dtype([
@@ -194,8 +210,7 @@ class PdoScaling:
     def torque_to_counts(self, torque_nm: Sequence[float]) -> list[float]:
         """:meth:`encode_torque` on a list; the counts are integral floats."""
         if _inside(torque_nm, self.torque_in_range):
-            shift = ROUNDING_SHIFT
-            return [(x / step + shift) - shift for x, step in zip(torque_nm, self.torque_steps)]
+            return [rint(x / step) for x, step in zip(torque_nm, self.torque_steps)]
         return [_saturated_count(x, step, low, high)
                 for x, (step, low, high) in zip(torque_nm, self.torque_fields, strict=True)]
 
@@ -207,8 +222,7 @@ class PdoScaling:
         """:meth:`encode_angle` on a list; the counts are integral floats."""
         step = self._angle_step
         if _inside(angle, self._angle_in_range):
-            shift = ROUNDING_SHIFT
-            return [(x / step + shift) - shift for x in angle]
+            return [rint(x / step) for x in angle]
         low, high = self._angle_low, self._angle_high
         return [_saturated_count(x, step, low, high) for x in angle]
 
@@ -221,8 +235,7 @@ class PdoScaling:
         """:meth:`encode_sensor_torque` on a list; the counts are integral floats."""
         step = self.torque_sensor_resolution
         if _inside(torque_nm, self._sensor_in_range):
-            shift = ROUNDING_SHIFT
-            return [(x / step + shift) - shift for x in torque_nm]
+            return [rint(x / step) for x in torque_nm]
         low, high = self._sensor_low, self._sensor_high
         return [_saturated_count(x, step, low, high) for x in torque_nm]
 
@@ -236,23 +249,21 @@ class PdoScaling:
     def round_torque(self, torque_nm: Sequence[float]) -> list[float]:
         """``counts_to_torque(torque_to_counts(torque_nm))``."""
         if _inside(torque_nm, self.torque_in_range):
-            shift = ROUNDING_SHIFT
-            return [((x / step + shift) - shift) * step
-                    for x, step in zip(torque_nm, self.torque_steps)]
+            return [rint(x / step) * step for x, step in zip(torque_nm, self.torque_steps)]
         return self.counts_to_torque(self.torque_to_counts(torque_nm))
 
     def round_angle(self, angle: Sequence[float]) -> list[float]:
         """``counts_to_angle(angle_to_counts(angle))``."""
         if _inside(angle, self._angle_in_range):
-            step, shift = self._angle_step, ROUNDING_SHIFT
-            return [((x / step + shift) - shift) * step for x in angle]
+            step = self._angle_step
+            return [rint(x / step) * step for x in angle]
         return self.counts_to_angle(self.angle_to_counts(angle))
 
     def round_sensor_torque(self, torque_nm: Sequence[float]) -> list[float]:
         """``counts_to_sensor_torque(sensor_torque_to_counts(torque_nm))``."""
         if _inside(torque_nm, self._sensor_in_range):
-            step, shift = self.torque_sensor_resolution, ROUNDING_SHIFT
-            return [((x / step + shift) - shift) * step for x in torque_nm]
+            step = self.torque_sensor_resolution
+            return [rint(x / step) * step for x in torque_nm]
         return self.counts_to_sensor_torque(self.sensor_torque_to_counts(torque_nm))
 
     def round_measurements(self, position: Sequence[float], velocity: Sequence[float],
@@ -290,21 +301,14 @@ class PdoScaling:
                 and s_low <= min(sensor_nm) and max(sensor_nm) <= s_high):
             return (self.round_angle(position), self.round_angle(velocity),
                     self.round_torque(torque_nm), self.round_sensor_torque(sensor_nm))
-        shift, step, resolution = ROUNDING_SHIFT, self._angle_step, self.torque_sensor_resolution
-        velocity_rounded = [((x / step + shift) - shift) * step for x in velocity]
-        sensor_rounded = [((x / resolution + shift) - shift) * resolution for x in sensor_nm]
+        step, resolution = self._angle_step, self.torque_sensor_resolution
+        velocity_rounded = [rint(x / step) * step for x in velocity]
+        sensor_rounded = [rint(x / resolution) * resolution for x in sensor_nm]
         if on_grid:
             return list(position), velocity_rounded, list(torque_nm), sensor_rounded
-        return ([((x / step + shift) - shift) * step for x in position], velocity_rounded,
-                [((x / t_step + shift) - shift) * t_step
-                 for x, t_step in zip(torque_nm, self.torque_steps)],
+        return ([rint(x / step) * step for x in position], velocity_rounded,
+                [rint(x / t_step) * t_step for x, t_step in zip(torque_nm, self.torque_steps)],
                 sensor_rounded)
-
-
-#: Adding and subtracting 1.5 * 2**52 rounds a double of magnitude below 2**51 to the nearest
-#: integer, ties to even (the IEEE default rounding, exactly what np.rint does): the result lands
-#: where the spacing of doubles is 1. Cheaper than round() per value (written out inline).
-ROUNDING_SHIFT: Final = 1.5 * 2.0**52
 
 
 def _inside(values: Sequence[float], bounds: tuple[float, float]) -> bool:

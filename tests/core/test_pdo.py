@@ -11,6 +11,7 @@ from ecat_arm_core.pdo import (
     TXPDO_DTYPE,
     PdoScaling,
     quantize,
+    rint,
     rxpdo_image,
     txpdo_image,
 )
@@ -21,6 +22,14 @@ RATED = np.array([320.0, 320.0, 176.0, 176.0, 110.0, 40.0, 40.0])
 @pytest.fixture
 def scaling() -> PdoScaling:
     return PdoScaling(RATED, increments_per_rev=2**19, torque_sensor_resolution=0.01)
+
+
+def test_rint_rounds_to_nearest_ties_to_even_like_numpy():
+    assert [rint(x) for x in (0.5, 1.5, 2.5, -0.5, -2.5, 2.4999999999999996, -7.6)] \
+        == [0.0, 2.0, 2.0, 0.0, -2.0, 2.0, -8.0]
+    values = np.random.default_rng(3).uniform(-2.0**40, 2.0**40, 1000)
+    values[:500] = np.round(values[:500]) + 0.5  # half of them exact ties
+    assert [rint(x) for x in values.tolist()] == np.rint(values).tolist()
 
 
 def test_torque_step_is_one_per_mille_of_rated(scaling):

@@ -8,6 +8,7 @@ hardware:
   ros__parameters:
     urdf: ''                 # empty: KUKA LBR iiwa of pybullet_data
     cycle_time: 0.001        # bus cycle h (s), 0.00025 .. 0.004
+    io_delay_cycles: 1       # the command answering the state of cycle k acts over [t_k+d, t_k+d+1]
     mode: lockstep           # lockstep | realtime
     seed: 0
     watchdog_timeout: 0.1    # sync-manager watchdog (s)

@@ -491,3 +491,70 @@ def test_diagnostics_version_moves_exactly_when_the_diagnostics_change():
     for before, after, v0, v1 in zip(snapshots, snapshots[1:], versions, versions[1:]):
         assert (before != after) == (v1 == v0 + 1) and v1 - v0 in (0, 1)
     assert versions[-1] == versions[0] + sum(a != b for a, b in zip(snapshots, snapshots[1:]))
+
+
+def test_io_delay_applies_each_target_exactly_d_cycles_after_its_frame():
+    bus, t = _enabled_bus(io_delay_cycles=2)
+    commands = [np.full(N, 1.76 * k) for k in range(1, 7)]  # 10, 20, ... per mille on joint 3
+    applied = [bus.exchange(t + k * 1e-3, c)[2] for k, c in enumerate(commands)]
+    # The first two cycles latch what was in flight while enabling (the hold value 0 here,
+    # since the 4th cycle only just entered Operation enabled), then cycle k applies k - 2.
+    assert applied == pytest.approx([1.76 * 0, 1.76 * 0, 1.76, 3.52, 5.28, 7.04])
+    # The RxPDO the drive holds is this cycle's: the delay is between buffer and SYNC0 latch.
+    assert bus.rxpdo['target_torque'][2] == 60
+    assert bus.steady  # the later cycles took the steady-state path
+
+
+def test_io_delay_starts_from_zero_when_the_drive_enters_operation_enabled():
+    bus = EthercatBus(RATED, 1e-3, io_delay_cycles=1)
+    bus.enable()
+    torques = [bus.exchange(k * 1e-3, np.full(N, 8.0))[5] for k in range(6)]
+    # Operation enabled from the 4th cycle; its first cycle latches the hold value 0, not the
+    # target written while enabling.
+    assert torques == pytest.approx([0.0, 0.0, 0.0, 0.0, 8.0, 8.0])
+
+
+def test_io_delay_fifo_is_emptied_by_a_stop_and_reenabling_starts_clean():
+    bus, t = _enabled_bus(io_delay_cycles=3, stop_all_on_fault=True)
+    k = 0
+    for _ in range(5):
+        bus.exchange(t + k * 1e-3, np.full(N, 30.0))
+        k += 1
+    command = np.full(N, 30.0)
+    command[0] = math.nan  # joint 1 faults, the others quick-stop at the next cycle
+    torque = bus.exchange(t + k * 1e-3, command)
+    k += 1
+    assert torque[0] == 0.0 and torque[1] == pytest.approx(30.08)
+    for _ in range(3):  # the targets still in flight are never applied
+        assert not bus.exchange(t + k * 1e-3, np.full(N, 30.0)).any()
+        k += 1
+    assert bus.reset_faults()[0]
+    for _ in range(3):
+        bus.exchange(t + k * 1e-3, np.full(N, 30.0))
+        k += 1
+    assert bus.enable()[0]
+    torques, enabled = [], []
+    for _ in range(9):
+        torques.append(bus.exchange(t + k * 1e-3, np.full(N, -12.0))[1])
+        enabled.append(bus.states()[1] is State.OPERATION_ENABLED)
+        k += 1
+    # Quick stop active -0x00-> Switch on disabled -> Ready -> Switched on -> Operation enabled
+    # in the 4th cycle; then three cycles of the hold value, not the 30 Nm of before the stop.
+    assert enabled == [False] * 3 + [True] * 6
+    assert torques == pytest.approx([0.0] * 6 + [-12.16] * 3)
+
+
+def test_io_delay_repeats_the_held_target_over_a_lost_frame():
+    bus, t = _enabled_bus(io_delay_cycles=1)
+    bus.exchange(t, np.full(N, 4.0))
+    bus.frame_loss = 1.0
+    bus.exchange(t + 1e-3, np.full(N, -4.0))  # lost: the buffer keeps 4 Nm
+    bus.frame_loss = 0.0
+    torques = [bus.exchange(t + k * 1e-3, np.full(N, -4.0))[6] for k in (2, 3)]
+    assert torques == pytest.approx([4.0, -4.0])
+
+
+@pytest.mark.parametrize('delay', [-1, 5, 1.0, True])
+def test_io_delay_must_be_an_integer_up_to_four(delay):
+    with pytest.raises(ValueError, match='io_delay_cycles'):
+        EthercatBus(RATED, 1e-3, io_delay_cycles=delay)

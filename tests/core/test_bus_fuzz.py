@@ -58,11 +58,12 @@ def _check_bus(bus: EthercatBus, torque: np.ndarray) -> None:
 @settings(max_examples=150, deadline=None)
 @given(ops=operations, seed=st.integers(0, 2**32 - 1),
        dropout=st.one_of(st.none(), st.tuples(st.integers(0, N - 1), st.floats(0.0, 0.2))),
-       reaction=st.integers(0, 3))
-def test_bus_survives_arbitrary_inputs_with_bounded_finite_torque(ops, seed, dropout, reaction):
+       reaction=st.integers(0, 3), delay=st.integers(0, 4))
+def test_bus_survives_arbitrary_inputs_with_bounded_finite_torque(ops, seed, dropout, reaction,
+                                                                   delay):
     h = 1e-3
     bus = EthercatBus(RATED, h, rng=np.random.default_rng(seed), dropout=dropout,
-                      fault_reaction_cycles=reaction)
+                      fault_reaction_cycles=reaction, io_delay_cycles=delay)
     k = 0
     for op in ops:
         kind = op[0]
@@ -165,11 +166,13 @@ steady_commands = st.lists(st.one_of(st.floats(-400.0, 400.0), st.sampled_from(_
     st.tuples(st.just('loss'), st.sampled_from([0.0, 0.3])),
     st.tuples(st.sampled_from(['enable', 'disable', 'reset'])),
 ), min_size=1, max_size=60), seed=st.integers(0, 2**32 - 1), stop_all=st.booleans(),
-       dropout=st.one_of(st.none(), st.tuples(st.integers(0, N - 1), st.floats(0.0, 0.05))))
-def test_steady_state_shortcut_gives_the_per_drive_loop_results(ops, seed, stop_all, dropout):
+       dropout=st.one_of(st.none(), st.tuples(st.integers(0, N - 1), st.floats(0.0, 0.05))),
+       delay=st.sampled_from([0, 1, 3]))
+def test_steady_state_shortcut_gives_the_per_drive_loop_results(ops, seed, stop_all, dropout,
+                                                                 delay):
     h = 1e-3
     buses = [cls(RATED, h, rng=np.random.default_rng(seed), dropout=dropout,
-                 stop_all_on_fault=stop_all, watchdog_timeout=0.005)
+                 stop_all_on_fault=stop_all, watchdog_timeout=0.005, io_delay_cycles=delay)
              for cls in (EthercatBus, _GenericBus)]
     for bus in buses:
         bus.enable()

@@ -32,7 +32,8 @@ def _run(hw: ArmHardware, commands: np.ndarray, received: np.ndarray = ALL
 def test_parameters_carry_the_design_defaults_with_ranges():
     specs = {s.name: s for s in HARDWARE_PARAMETERS}
     for name in ('urdf', 'environment.type', 'environment.stiffness', 'environment.damping',
-                 'cycle_time', 'mode', 'seed', 'braked_joints', 'watchdog_timeout',
+                 'cycle_time', 'io_delay_cycles', 'mode', 'seed', 'braked_joints',
+                 'watchdog_timeout',
                  'auto_enable', 'encoder_resolution', 'torque_sensor_resolution',
                  'initial_positions', 'fault.frame_loss', 'fault.extra_sensor_noise',
                  'fault.dropout_joint', 'fault.dropout_time'):
@@ -46,6 +47,7 @@ def test_parameters_carry_the_design_defaults_with_ranges():
     assert specs['joint6.rotor_inertia'].default == 0.17
     assert specs['joint5.sensor_noise'].default == 0.05
     assert specs['cycle_time'].low == 0.00025 and specs['cycle_time'].high == 0.004
+    assert specs['io_delay_cycles'].default == 1 and specs['io_delay_cycles'].high == 4
     for spec in HARDWARE_PARAMETERS:
         if spec.kind in (int, float):
             assert spec.low is not None and spec.high is not None, spec.name
@@ -175,17 +177,44 @@ def test_enable_sequence_and_watchdog_fault_close_the_brake():
     hw.close()
 
 
+@pytest.mark.parametrize('delay', [0, 1, 2])
+def test_a_command_step_reaches_the_motor_exactly_io_delay_cycles_later(delay):
+    """u_k acts over [t_(k+d), t_(k+d+1)]: against a run without the step, the torque actual
+    and the motor's motion first differ in s_(k+d+1)."""
+    runs = []
+    for step in (0.0, 40.0):  # 40 Nm breaks joint 4's rotor away from its 22 Nm stiction
+        hw = ArmHardware({'io_delay_cycles': delay})
+        commands = np.tile(hw.world.gravity_torques(), (20, 1))
+        commands[10:, 3] += step
+        states, motor = [hw.state()], [hw.actuator.vm]
+        for command in commands:
+            hw.step(command, ALL)
+            states.append(hw.state())
+            motor.append(hw.actuator.vm)
+        runs.append((np.array([s.tau_m for s in states]), np.array(motor)))
+        hw.close()
+    (tau_m, vm), (tau_m_step, vm_step) = runs
+    first = 11 + delay
+    np.testing.assert_array_equal(tau_m_step[:first], tau_m[:first])
+    np.testing.assert_array_equal(vm_step[:first], vm[:first])
+    assert tau_m_step[first, 3] - tau_m[first, 3] == pytest.approx(227 * 0.176)  # 40 Nm
+    assert vm_step[first, 3] != vm[first, 3]
+    np.testing.assert_array_equal(np.delete(tau_m_step, 3, axis=1), np.delete(tau_m, 3, axis=1))
+
+
 def test_nan_command_faults_only_its_drive_and_limits_clamp():
-    hw = ArmHardware({})
+    hw = ArmHardware({'fault.stop_all_on_fault': False})
     gravity = hw.world.gravity_torques()
     _run(hw, np.tile(gravity, (5, 1)))
     command = gravity.copy()
     command[4] = np.nan
     command[5] = 1000.0  # joint 6 is rated 40 Nm
-    state = _run(hw, command[None, :])[-1]
+    # The default I/O delay of one cycle: the clamped command acts in the next cycle.
+    held, state = _run(hw, np.stack([command, command]))
     diagnostics = hw.diagnostics()
     assert diagnostics[4]['fault'] == 'non-finite target torque'
-    assert diagnostics[5]['clamped_commands'] == 1 and diagnostics[5]['fault'] == ''
+    assert diagnostics[5]['clamped_commands'] == 2 and diagnostics[5]['fault'] == ''
+    assert held.tau_m[5] == pytest.approx(gravity[5], abs=0.02)
     assert state.tau_m[5] == pytest.approx(40.0)
     assert all(d['fault'] == '' for i, d in enumerate(diagnostics) if i != 4)
     hw.close()

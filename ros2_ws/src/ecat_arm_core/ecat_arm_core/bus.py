@@ -9,6 +9,17 @@ process data images (:mod:`ecat_arm_core.pdo`) and the master's device control. 
     tau_applied = bus.exchange(t_k, command_nm, received)              # RxPDO, state machines
     ...                                                                # integrate with tau_applied
 
+I/O delay: the target torque a frame writes in cycle ``k`` is latched by the drive at the SYNC0
+of cycle ``k + d`` (``d = io_delay_cycles``, 0..4) and acts over ``[t_{k+d}, t_{k+d+1}]``:
+:meth:`exchange` at ``t_k`` returns the target of cycle ``k - d``. Each drive keeps a FIFO of
+the ``d`` targets in flight (what its RxPDO buffer held in each of the last ``d`` cycles; a
+lost frame leaves the buffer, hence the FIFO entry, at the previous target). While a drive
+does not produce torque (any state but Operation enabled in CST: enabling, quick stop, fault)
+its FIFO holds the hold value 0, so the first ``d`` cycles after (re-)entering Operation
+enabled apply zero torque and no target queued before it left Operation enabled is ever
+applied. The controlword and the state machine are not delayed. ``d = 0``: the target acts in
+the cycle it arrives.
+
 Device control: :meth:`enable`, :meth:`disable` and :meth:`reset_faults` set the master's goal
 and return at once; the master then writes the controlword sequence over the next cycles, one
 step per cycle as it reads each drive's statusword back (as an EtherCAT master's CiA 402 driver
@@ -57,6 +68,7 @@ and the next :meth:`feedback` returns the previous input image.
 """
 from __future__ import annotations
 
+import collections
 import enum
 import math
 from collections.abc import Sequence
@@ -86,6 +98,8 @@ from ecat_arm_core.pdo import PdoScaling, rint, rxpdo_image, txpdo_image
 WKC_PER_DRIVE = 3
 #: The drive limits its target torque to the rated torque (max torque 0x6072 = 1000 per mille).
 MAX_TORQUE_PERMILLE = 1000
+#: The longest I/O delay the bus models (cycles between a frame and the SYNC0 that applies it).
+MAX_IO_DELAY_CYCLES = 4
 
 
 class _Goal(enum.Enum):
@@ -131,7 +145,8 @@ class EthercatBus:
     ``np.random.default_rng(0)``; pass a dedicated one so other random draws do not shift the
     loss pattern), ``dropout`` ``(drive index, time s)`` or None, ``names`` of the drives
     (default joint1..jointN), ``fault_reaction_cycles`` per fault, ``stop_all_on_fault`` the
-    master's stop-all policy (see the module docstring).
+    master's stop-all policy, ``io_delay_cycles`` the cycles between a frame and the SYNC0 at
+    which the drive applies its target (see the module docstring).
 
     ``drives`` are the :class:`Cia402Drive` objects (read their state; change it only through
     the bus). ``cycles``, ``lost_frames``, ``working_counter`` (last cycle) and
@@ -143,7 +158,8 @@ class EthercatBus:
                  watchdog_timeout: float = 0.1, frame_loss: float = 0.0,
                  rng: np.random.Generator | None = None,
                  dropout: tuple[int, float] | None = None, names: Sequence[str] | None = None,
-                 fault_reaction_cycles: int = 1, stop_all_on_fault: bool = False) -> None:
+                 fault_reaction_cycles: int = 1, stop_all_on_fault: bool = False,
+                 io_delay_cycles: int = 0) -> None:
         self.scaling = PdoScaling(rated_torque, encoder_resolution, torque_sensor_resolution)
         n = self.scaling.size
         if isinstance(cycle_time, bool) or not isinstance(cycle_time, (int, float)) \
@@ -163,6 +179,11 @@ class EthercatBus:
                 raise ValueError(f'dropout must be (drive index in 0..{n - 1}, finite time), '
                                  f'got {dropout!r}')
             dropout = (int(index), float(at))
+        if isinstance(io_delay_cycles, bool) or not isinstance(io_delay_cycles, int) \
+                or not 0 <= io_delay_cycles <= MAX_IO_DELAY_CYCLES:
+            raise ValueError(f'io_delay_cycles must be an integer in 0..{MAX_IO_DELAY_CYCLES}, '
+                             f'got {io_delay_cycles!r}')
+        self.io_delay_cycles = io_delay_cycles
         if not isinstance(stop_all_on_fault, bool):
             raise ValueError(f'stop_all_on_fault must be a bool, got {stop_all_on_fault!r}')
         self.stop_all_on_fault = stop_all_on_fault
@@ -189,6 +210,9 @@ class EthercatBus:
         self._master_target: list[float] = [0.0] * n  # per mille (integral)
         self._drive_controlword = [0] * n
         self._drive_target: list[float] = [0.0] * n
+        # Targets in flight, oldest first: row j is latched j + 1 cycles from now (per mille).
+        self._in_flight: collections.deque[list[float]] = collections.deque(
+            [0.0] * n for _ in range(io_delay_cycles))
         # What the master last read back: state (from the statusword) and measurements.
         self._seen_state = [State.NOT_READY_TO_SWITCH_ON] * n
         self._seen_flags = [0] * n
@@ -302,11 +326,12 @@ class EthercatBus:
         ``received[i]`` true (default: all); the others keep their previous target (zero when
         they are not in Operation enabled). A finite command is encoded to per mille
         (saturating at the int16 range); the drive limits it to +-1000 per mille (rated torque)
-        and raises statusword bit 11; a command beyond the rated torque is counted in
-        ``clamped_commands``. A non-finite received command is not sent: the target becomes 0
-        and the drive faults. The applied torque is the drive's target, limited and quantised
-        to 1 per mille of rated torque, and 0 unless the drive is in Operation enabled in CST
-        mode. ``t`` must increase from call to call.
+        and raises statusword bit 11 when the target it latches is limited; a command beyond
+        the rated torque is counted in ``clamped_commands``. A non-finite received command is
+        not sent: the target becomes 0 and the drive faults. The applied torque is the target
+        the drive latches this cycle (the one its buffer held ``io_delay_cycles`` cycles ago),
+        limited and quantised to 1 per mille of rated torque, and 0 unless the drive is in
+        Operation enabled in CST mode. ``t`` must increase from call to call.
         """
         n = self.size
         command = _check_array('command_nm', command_nm, n).tolist()
@@ -359,6 +384,9 @@ class EthercatBus:
         torque_fields = self.scaling.torque_fields
         isfinite = math.isfinite
         applied = [0.0] * n
+        delay = self.io_delay_cycles
+        in_flight = self._in_flight
+        entering = [0.0] * n  # the FIFO row this cycle's buffers enter (delay > 0)
         wkc_total = 0
         for i, drive in enumerate(drives):
             # Master side: controlword from the last statusword read, target from the command.
@@ -405,10 +433,18 @@ class EthercatBus:
             if not (was_enabled and enabled):
                 last_command_t[i] = t  # the window opens on entering Operation enabled
 
-            held = drive_target[i]
+            torque_on = enabled and drive.mode_display == MODE_CST
+            if not delay:
+                held = drive_target[i]
+            elif torque_on:
+                held = in_flight[0][i]  # latched now: the buffer of `delay` cycles ago
+                entering[i] = drive_target[i]
+            else:  # no torque: nothing in flight survives (the FIFO holds the hold value 0)
+                held = 0.0
+                for row in in_flight:
+                    row[i] = 0.0
             limited = -MAX_TORQUE_PERMILLE if held < -MAX_TORQUE_PERMILLE else \
                 MAX_TORQUE_PERMILLE if held > MAX_TORQUE_PERMILLE else held
-            torque_on = enabled and drive.mode_display == MODE_CST
             flags[i] = (SW_WARNING if starved else 0) \
                 | (SW_INTERNAL_LIMIT_ACTIVE if torque_on and limited != held else 0)
             if torque_on:
@@ -421,6 +457,9 @@ class EthercatBus:
                     culprit = i
             wkc[i] = WKC_PER_DRIVE if delivered else 0
             inputs_fresh[i] = delivered
+        if delay:
+            in_flight.popleft()
+            in_flight.append(entering)
         self.working_counter = wkc_total
         if culprit >= 0 and self.stop_all_on_fault and _ENABLED in goals:
             self._quick_stop_all(culprit)
@@ -442,19 +481,27 @@ class EthercatBus:
         self._master_target = targets
         self._drive_target = list(targets)
         self._last_command_t = [t] * len(targets)
-        if -MAX_TORQUE_PERMILLE <= min(targets) and max(targets) <= MAX_TORQUE_PERMILLE:
+        if self.io_delay_cycles:
+            self._in_flight.append(list(targets))  # its own row: the buffers change in place
+            latched = self._in_flight.popleft()
+        else:
+            latched = targets
+        high = MAX_TORQUE_PERMILLE
+        commands_in_range = -high <= min(targets) and max(targets) <= high
+        if commands_in_range and (latched is targets or -high <= min(latched)
+                                  and max(latched) <= high):
             if any(self._flags):
                 self._invalidate()  # the limit bits clear
                 self._flags = [0] * len(targets)
                 self._seen_flags = [0] * len(targets)
-            return [k * step for k, step in zip(targets, scaling.torque_steps)]
+            return [k * step for k, step in zip(latched, scaling.torque_steps)]
         self._invalidate()  # clamped counts and limit bits change
-        limited = [-MAX_TORQUE_PERMILLE if k < -MAX_TORQUE_PERMILLE else
-                   MAX_TORQUE_PERMILLE if k > MAX_TORQUE_PERMILLE else k for k in targets]
+        if not commands_in_range:
+            self._clamped = [c + (not -high <= k <= high) for c, k in zip(self._clamped, targets)]
+        limited = [-high if k < -high else high if k > high else k for k in latched]
         self._flags = [SW_INTERNAL_LIMIT_ACTIVE if a != k else 0
-                       for a, k in zip(limited, targets)]
+                       for a, k in zip(limited, latched)]
         self._seen_flags = list(self._flags)
-        self._clamped = [c + (a != k) for c, a, k in zip(self._clamped, limited, targets)]
         return scaling.counts_to_torque(limited)
 
     def _quick_stop_all(self, culprit: int) -> None:

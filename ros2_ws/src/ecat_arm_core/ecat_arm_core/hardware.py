@@ -3,9 +3,18 @@
 :class:`ArmHardware` is what the ``hardware`` node (and the in-process runner) drives, one bus
 cycle of length ``h`` per :meth:`ArmHardware.step`::
 
-    state k (sensors at t_k)  ->  commands for cycle k  ->  bus exchange (CiA 402, PDO scaling,
-    frame loss, watchdog)  ->  applied motor torques tau_m  ->  actuators + links integrated
-    from t_k to t_{k+1} (eq. 1-2, see arm_world)  ->  state k+1
+    state s_k (sensors at t_k = k h)  ->  commands u_k  ->  bus exchange at t_k (CiA 402, PDO
+    scaling, frame loss, watchdogs)  ->  the drives apply tau_m = the targets of cycle k - d
+    ->  actuators + links integrated from t_k to t_{k+1} (eq. 1-2, see arm_world)  ->  s_{k+1}
+
+I/O delay ``d = io_delay_cycles`` (0..4, default 1): the command ``u_k`` answering the state of
+cycle ``k`` acts over ``[t_{k+d}, t_{k+d+1}]``, as on a DC-synchronous bus whose outputs are
+latched at a later SYNC0 than the inputs they answer (the RxPDO target of cycle ``k`` is latched
+at the SYNC0 of cycle ``k + d``; see :mod:`ecat_arm_core.bus`). It shows first in ``s_{k+d+1}``:
+a step of the command at cycle ``k`` moves the torque actual ``tau_m`` of ``s_{k+d+1}``.
+``d = 0`` is the zero-latency loop: ``u_k`` acts over ``[t_k, t_{k+1}]``. Before a drive
+produces torque (and after it stopped) the targets in flight are the hold value 0: the first
+``d`` cycles in Operation enabled apply zero torque.
 
 Sensors (all from the plant at t_k):
 
@@ -44,7 +53,7 @@ from numpy.typing import ArrayLike
 
 from ecat_arm_core.actuator import ACTUATORS, FlexibleJointActuator
 from ecat_arm_core.arm_world import DEFAULT_INITIAL_POSITIONS, ENVIRONMENTS, ArmWorld, ToolSpec
-from ecat_arm_core.bus import EthercatBus
+from ecat_arm_core.bus import MAX_IO_DELAY_CYCLES, EthercatBus
 from ecat_arm_core.cia402 import State
 from ecat_arm_core.parameters import ParamSpec, Value, defaults, joint_names, spec_table, validate
 from ecat_arm_core.pdo import rint
@@ -127,6 +136,9 @@ HARDWARE_PARAMETERS: tuple[ParamSpec, ...] = tuple(
               read_only=True),
     # The bus.
     ParamSpec('cycle_time', 0.001, 'bus cycle h (s)', 0.00025, 0.004, read_only=True),
+    ParamSpec('io_delay_cycles', 1, 'bus cycles from a state to the SYNC0 that applies the '
+              'command answering it: u_k acts over [t_(k+d), t_(k+d+1)]', 0,
+              MAX_IO_DELAY_CYCLES, read_only=True),
     ParamSpec('mode', 'lockstep', 'lockstep (simulated time) or realtime (wall clock)',
               choices=('lockstep', 'realtime'), read_only=True),
     ParamSpec('seed', 0, 'seed of sensor noise and frame losses', 0, 2**31 - 1, read_only=True),
@@ -266,7 +278,8 @@ class ArmHardware:
             frame_loss=float(values['fault.frame_loss']),  # type: ignore[arg-type]
             rng=bus_rng, names=JOINTS,
             dropout=(JOINTS.index(dropout_joint), dropout_time) if dropout_joint else None,
-            stop_all_on_fault=bool(values['fault.stop_all_on_fault']))
+            stop_all_on_fault=bool(values['fault.stop_all_on_fault']),
+            io_delay_cycles=int(values['io_delay_cycles']))  # type: ignore[arg-type]
         self.world = world_from_parameters(values)
         q0, _ = self.world.joint_state()
         self.actuator.reset(q0 + self.world.gravity_torques(q0) / self.actuator.stiffness, q=q0)

@@ -202,6 +202,34 @@ def test_a_command_step_reaches_the_motor_exactly_io_delay_cycles_later(delay):
     np.testing.assert_array_equal(np.delete(tau_m_step, 3, axis=1), np.delete(tau_m, 3, axis=1))
 
 
+def test_torque_actual_is_the_torque_the_plant_got_over_the_last_cycle():
+    """tau_m of s_(k+1) (/motor_states effort, 0x6077) is what the drive applied over
+    [t_k, t_(k+1)]: the command of cycle k - d, limited and quantised to 1 per mille."""
+    hw = ArmHardware({'io_delay_cycles': 2})
+    got: list[list[float]] = []
+    advance = hw.world.advance
+
+    def recording_advance(actuator, tau_m, dt, locked=None):  # type: ignore[no-untyped-def]
+        got.append(list(tau_m))
+        advance(actuator, tau_m, dt, locked)
+
+    hw.world.advance = recording_advance  # type: ignore[method-assign]
+    t = np.arange(40) * hw.cycle_time
+    commands = hw.world.gravity_torques() + 7.3 * np.sin(2 * np.pi * 25.0 * t)[:, None]
+    commands[20:, 5] = 55.0  # beyond joint 6's 40 Nm
+    states = _run(hw, commands)
+    step = hw.bus.scaling.torque_step
+    rated = 1000 * step
+    expected = np.clip(np.rint(commands / step) * step, -rated, rated)
+    for k, state in enumerate(states):
+        assert state.tau_m.tolist() == got[k]
+        # Operation enabled from cycle 3; its first two cycles latch the hold value 0.
+        np.testing.assert_array_equal(state.tau_m, expected[k - 2] if k >= 5 else 0.0)
+    assert states[-1].tau_m[5] == 40.0
+    np.testing.assert_array_equal(hw.bus.txpdo['torque_actual'] * step, states[-1].tau_m)
+    hw.close()
+
+
 def test_nan_command_faults_only_its_drive_and_limits_clamp():
     hw = ArmHardware({'fault.stop_all_on_fault': False})
     gravity = hw.world.gravity_torques()

@@ -176,7 +176,10 @@ class HardwareState:
 
     ``q``, ``dq``: link position (rad) and velocity (rad/s); ``tau``: sensed joint torque (Nm);
     ``qm``, ``vm``: motor position (link-referred, quantised encoder) and velocity (differenced
-    encoder); ``tau_m``: applied motor torque (torque actual); ``wrench`` (6,): F/T sensor
+    encoder); ``tau_m``: the torque actual value 0x6077, i.e. the motor torque the drive applied
+    over the last cycle [t_(k-1), t_k] (the target it latched after the I/O delay, limited and
+    quantised to 1 per mille of rated torque, zero while it produces no torque; as the master
+    read it, so a lost frame shows the previous value); ``wrench`` (6,): F/T sensor
     fx fy fz (N) tx ty tz (Nm) in the sensor frame; ``tool_position`` (3,): world position of
     the tool point (ground truth); ``friction``: true motor friction torque; ``contact_force``
     (3,): true force of the tool on the environment, world frame (N).

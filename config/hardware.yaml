@@ -13,6 +13,7 @@ hardware:
     seed: 0
     watchdog_timeout: 0.1    # sync-manager watchdog (s)
     auto_enable: true
+    link_encoder_resolution: 20  # link-side encoder (bits per link revolution)
     braked_joints: []
     environment:
       type: free             # free | rigid | elastic

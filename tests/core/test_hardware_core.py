@@ -34,7 +34,8 @@ def test_parameters_carry_the_design_defaults_with_ranges():
     for name in ('urdf', 'environment.type', 'environment.stiffness', 'environment.damping',
                  'cycle_time', 'io_delay_cycles', 'mode', 'seed', 'braked_joints',
                  'watchdog_timeout',
-                 'auto_enable', 'encoder_resolution', 'torque_sensor_resolution',
+                 'auto_enable', 'encoder_resolution', 'link_encoder_resolution',
+                 'torque_sensor_resolution',
                  'initial_positions', 'fault.frame_loss', 'fault.extra_sensor_noise',
                  'fault.dropout_joint', 'fault.dropout_time'):
         assert name in specs, name
@@ -48,6 +49,7 @@ def test_parameters_carry_the_design_defaults_with_ranges():
     assert specs['joint5.sensor_noise'].default == 0.05
     assert specs['cycle_time'].low == 0.00025 and specs['cycle_time'].high == 0.004
     assert specs['io_delay_cycles'].default == 1 and specs['io_delay_cycles'].high == 4
+    assert specs['link_encoder_resolution'].default == 20
     for spec in HARDWARE_PARAMETERS:
         if spec.kind in (int, float):
             assert spec.low is not None and spec.high is not None, spec.name
@@ -266,6 +268,48 @@ def test_sensor_noise_sigma_bias_and_encoder_quantisation():
     counts = np.array([s.vm for s in moving]) * hw.cycle_time / increment
     np.testing.assert_allclose(counts, np.rint(counts), atol=1e-6)
     assert np.abs(counts).max() > 100
+    hw.close()
+
+
+def test_sensed_torque_uses_the_links_actual_state_after_the_physics_step():
+    """tau = Km (qm - q) + Dj (qm' - q') with PyBullet's post-step q, q' (not the link position
+    the actuator integration assumed): checked noise-free to the sensor's resolution through
+    torque steps that press the tool on the rigid fixture."""
+    params = {f'{joint}.sensor_noise': 0.0 for joint in JOINTS}
+    params.update({'torque_sensor_resolution': 1e-6, 'environment.type': 'rigid',
+                   'environment.gap': 0.0})
+    hw = ArmHardware(params)
+    gravity = hw.world.gravity_torques()
+    off_actual, off_assumed = [], []
+    for k in range(300):
+        command = gravity.copy()
+        command[3] += 25.0 if (k // 100) % 2 else 5.0
+        hw.step(command, ALL)
+        q, dq = hw.world.joint_state()
+        actual = hw.actuator.stiffness * (hw.actuator.qm - q) \
+            + hw.actuator.joint_damping * (hw.actuator.vm - dq)
+        off_actual.append(np.abs(hw.state().tau - actual).max())
+        off_assumed.append(np.abs(hw.actuator.tau_spring - actual).max())
+    assert max(off_actual) <= 0.5e-6 + 1e-9
+    assert max(off_assumed) > 0.01  # the integration's assumed link differs in transients
+    hw.close()
+
+
+@pytest.mark.parametrize('bits', [20, 12])
+def test_link_position_and_velocity_come_from_a_link_encoder_of_its_resolution(bits):
+    hw = ArmHardware({'link_encoder_resolution': bits})
+    increment = 2 * np.pi / 2**bits
+    gravity = hw.world.gravity_torques()
+    t = np.arange(200) * hw.cycle_time
+    states = _run(hw, gravity + 30.0 * np.sin(2 * np.pi * 2.0 * t)[:, None])
+    q = np.array([s.q for s in states])
+    dq = np.array([s.dq for s in states])
+    np.testing.assert_allclose(q / increment, np.rint(q / increment), rtol=0, atol=1e-6)
+    np.testing.assert_allclose(dq[1:], np.diff(q, axis=0) / hw.cycle_time, rtol=0, atol=1e-9)
+    counts = dq * hw.cycle_time / increment
+    np.testing.assert_allclose(counts, np.rint(counts), atol=1e-6)
+    assert np.abs(q[-1] - hw.world.joint_state()[0]).max() <= increment / 2
+    assert np.abs(counts).max() >= 1
     hw.close()
 
 

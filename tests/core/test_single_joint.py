@@ -88,3 +88,15 @@ def test_motor_velocity_is_the_encoder_difference_over_a_cycle():
 def test_bad_rig_settings_are_refused(kwargs, match):
     with pytest.raises(ValueError, match=match):
         SingleJointRig(J4, braked=False, **kwargs)
+
+
+def test_elastic_rig_senses_the_torque_against_the_integrated_link():
+    rig = SingleJointRig(J4, braked=False, friction=False, sensor_noise=0.0, joint_damping=5.0)
+    rig.reset(0.0)
+    off_assumed = 0.0
+    for k in range(300):
+        rig.step(30.0 if k < 150 else 5.0)
+        qm, vm = float(rig.actuator.qm[0]), float(rig.actuator.vm[0])
+        assert rig.tau == J4.stiffness * (qm - rig.q) + 5.0 * (vm - rig.dq)
+        off_assumed = max(off_assumed, abs(float(rig.actuator.tau_spring[0]) - rig.tau))
+    assert off_assumed > 1e-3  # what the integration assumed for the link is not where it is

@@ -104,6 +104,8 @@ class FlexibleJointActuator:
         self._tau_spring = [0.0] * n
         self._tau_friction = [0.0] * n
         self._no_brakes = [False] * n
+        self._stiffness: list[float] = self.stiffness.tolist()
+        self._joint_damping: list[float] = self.joint_damping.tolist()
         # The last dt and its (sub-step count, sub-step, per-joint constants).
         self._steps_dt = math.nan
         self._steps: tuple[int, float, list[tuple]] = (0, 0.0, [])
@@ -121,8 +123,16 @@ class FlexibleJointActuator:
     @property
     def tau_spring(self) -> np.ndarray:
         """Transmitted joint torque ``Km e + Dj (qm' - q')`` at the end of the last advance
-        (Nm), (n,) (a copy)."""
+        (Nm), (n,) (a copy), against the link as the advance assumed it moved
+        (``q + dq dt``); :meth:`transmitted_torque_lists` takes the link's actual state."""
         return np.array(self._tau_spring)
+
+    def transmitted_torque_lists(self, q: list[float], dq: list[float]) -> list[float]:
+        """The joint torque ``tau = Km (qm - q) + Dj (qm' - q')`` of eq. (2) between the motor
+        as it is now and the link at ``q``, ``dq`` (n values each; e.g. the links' state after
+        the physics step): what a torque sensor on the flexspline reads."""
+        return [k * (qm - x) + d * (vm - v) for k, d, qm, vm, x, v in zip(
+            self._stiffness, self._joint_damping, self._qm, self._vm, q, dq, strict=True)]
 
     @property
     def tau_friction(self) -> np.ndarray:

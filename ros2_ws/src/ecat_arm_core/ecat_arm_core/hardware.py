@@ -16,14 +16,19 @@ a step of the command at cycle ``k`` moves the torque actual ``tau_m`` of ``s_{k
 produces torque (and after it stopped) the targets in flight are the hold value 0: the first
 ``d`` cycles in Operation enabled apply zero torque.
 
-Sensors (all from the plant at t_k):
+Sensors (all from the plant at t_k, i.e. after the physics step that ended there):
 
-- joint torque sensor ``tau = Km (qm - q) + Dj (qm' - q') + bias + noise``, noise white
-  Gaussian with sigma ``sensor_noise`` (+ ``fault.extra_sensor_noise``), quantised to
-  ``torque_sensor_resolution`` in the TxPDO;
+- joint torque sensor ``tau = Km (qm - q) + Dj (qm' - q') + bias + noise`` of the motor state
+  and PyBullet's actual link state ``q``, ``q'`` at t_k, noise white Gaussian with sigma
+  ``sensor_noise`` (+ ``fault.extra_sensor_noise``), quantised to ``torque_sensor_resolution``
+  in the TxPDO;
 - motor position ``qm`` (link-referred) quantised to ``encoder_resolution`` increments per
-  revolution; motor velocity the backward difference of the quantised position over one cycle;
-- link position from a link-side encoder of the same resolution, velocity by differencing;
+  revolution (a 19-bit motor encoder behind the 100:1 gear); motor velocity the backward
+  difference of the quantised position over one cycle;
+- link position from a link-side absolute encoder of ``link_encoder_resolution`` bits
+  (2^bits increments per link revolution, default 20: 6.0e-6 rad), link velocity the backward
+  difference of that over one cycle (steps of 2 pi / 2^bits / h, 6.0e-3 rad/s at 20 bits and
+  1 ms);
 - F/T sensor: the wrench of the environment on the tool (arm_world) + white noise;
 - ground truth for analysis: motor friction torque, contact force, tool point.
 
@@ -66,6 +71,8 @@ JOINTS = tuple(joint_names(7))
 _NOISE_BLOCK = 1000
 #: Link-referred encoder: a 19-bit motor encoder behind a 100:1 harmonic drive.
 DEFAULT_ENCODER_RESOLUTION = 2**19 * 100
+#: Link-side absolute encoder: 20 bits per link revolution.
+DEFAULT_LINK_ENCODER_BITS = 20
 
 
 def _joint_specs(joint: str) -> tuple[ParamSpec, ...]:
@@ -151,6 +158,9 @@ HARDWARE_PARAMETERS: tuple[ParamSpec, ...] = tuple(
     ParamSpec('encoder_resolution', DEFAULT_ENCODER_RESOLUTION,
               'position increments per link revolution (motor encoder x gear ratio)',
               1024, 2**30, read_only=True),
+    ParamSpec('link_encoder_resolution', DEFAULT_LINK_ENCODER_BITS,
+              'link-side encoder resolution (bits per link revolution)', 10, 32,
+              read_only=True),
     ParamSpec('torque_sensor_resolution', 0.01, 'joint torque sensor resolution (Nm per count)',
               1e-6, 1.0, read_only=True),
     # Fault injection.
@@ -298,6 +308,8 @@ class ArmHardware:
         self._ft_sigma = [float(values['ft_sensor.force_noise'])] * 3 \
             + [float(values['ft_sensor.torque_noise'])] * 3  # type: ignore[arg-type]
         self._angle_step = self.bus.scaling.angle_step
+        link_bits = int(values['link_encoder_resolution'])  # type: ignore[arg-type]
+        self._link_angle_step = 2.0 * np.pi / 2.0**link_bits
         self._tau_m = [0.0] * n
         # Slices of one cycle's data array: q, dq, tau, qm, vm, tau_m, wrench, tool_position,
         # friction, contact_force.
@@ -395,12 +407,13 @@ class ArmHardware:
 
     def _measure(self) -> HardwareState:
         h = self.cycle_time
-        step = self._angle_step
-        q_true, _ = self.world.joint_state_lists()
+        step, link_step = self._angle_step, self._link_angle_step
+        q_true, dq_true = self.world.joint_state_lists()
         # Encoder quantisation as the PDO scaling does it (rint of increments).
-        q_link = [rint(x / step) * step for x in q_true]
-        qm_true, _, tau_spring, tau_friction = self.actuator.state_lists()
+        q_link = [rint(x / link_step) * link_step for x in q_true]
+        qm_true, _, _, tau_friction = self.actuator.state_lists()
         qm_q = [rint(x / step) * step for x in qm_true]
+        tau_spring = self.actuator.transmitted_torque_lists(q_true, dq_true)
         # One row of draws per cycle: n joint torque sensors, then the six F/T channels.
         if not self._noise_rows:
             # Drawn for many cycles at once: the same numbers as one draw per cycle (the

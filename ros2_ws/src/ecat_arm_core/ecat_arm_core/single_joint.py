@@ -10,8 +10,9 @@ presses on an environment (paper eq. 3)::
 into ``link_steps`` link steps (2 kHz at h = 1 ms, like the arm's PyBullet rate) and each link
 step into actuator sub-steps (``substep``, 10 kHz), the link taking the averaged spring torque; the
 link is integrated semi-implicitly (implicit in ``B_e``, ``K_e``). The torque sensor reads the
-spring torque at the end of the cycle plus white noise (``sensor_noise``, Nm) rounded to
-``sensor_resolution``; the motor velocity is the difference of the encoder position (rounded to
+joint torque ``Km (qm - q) + Dj (qm' - q')`` of the motor and the link as integrated at the end
+of the cycle, plus white noise (``sensor_noise``, Nm), rounded to ``sensor_resolution``; the
+motor velocity is the difference of the encoder position (rounded to
 ``encoder_resolution``, link-referred rad) over one cycle. Deterministic for a given ``seed``.
 """
 from __future__ import annotations
@@ -120,7 +121,7 @@ class SingleJointRig:
                 self.dq = (d_l * self.dq + dt * (tau - k_e * self.q)) / (
                     d_l + dt * b_e + dt * dt * k_e)
                 self.q += dt * self.dq
-        self._tau = float(self.actuator.tau_spring[0])
+        self._tau = self.actuator.transmitted_torque_lists([self.q], [self.dq])[0]
         self.t += self.h
         encoder = self.encoder()
         self.v_m = (encoder - self._encoder) / self.h

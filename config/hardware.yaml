@@ -2,7 +2,8 @@
 # Every parameter and its range: `ecat-arm param list hardware` on a running graph, or
 # ecat_arm_core/hardware.py (HARDWARE_PARAMETERS). Per-joint plant parameters (joint1..joint7):
 # rotor_inertia, motor_damping, stiffness, coulomb_friction, static_friction, stribeck_velocity,
-# viscous_friction, joint_damping, torque_limit, sensor_noise, sensor_bias, urdf_joint; their
+# viscous_friction, joint_damping, torque_limit (rated torque 0x6076, Nm), max_torque (0x6072,
+# per mille of torque_limit, default 2000), sensor_noise, sensor_bias, urdf_joint; their
 # defaults are DESIGN.md §3's table (joint 4: F_s = 22 Nm, the paper's figure).
 hardware:
   ros__parameters:

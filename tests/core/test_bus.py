@@ -558,3 +558,24 @@ def test_io_delay_repeats_the_held_target_over_a_lost_frame():
 def test_io_delay_must_be_an_integer_up_to_four(delay):
     with pytest.raises(ValueError, match='io_delay_cycles'):
         EthercatBus(RATED, 1e-3, io_delay_cycles=delay)
+
+
+def test_max_torque_clamps_per_drive_above_the_rated_torque():
+    limits = [2000, 2000, 3000, 1000, 2500, 2000, 1500]  # per mille of rated
+    bus, t = _enabled_bus(max_torque=limits)
+    for k in range(2):  # the first cycle takes the per-drive loop, the second the steady one
+        torque = bus.exchange(t + k * 1e-3, np.full(N, 350.0))
+        assert torque.tolist() == pytest.approx([350.08, 350.08, 350.064, 176.0, 275.0, 80.0,
+                                                 60.0])
+    diag = bus.diagnostics()
+    assert [d['clamped_commands'] for d in diag] == [0, 0, 0, 2, 2, 2, 2]
+    assert [bool(d['statusword'] & 0x0800) for d in diag] == [False] * 3 + [True] * 4
+    assert bus.exchange(t + 2e-3, np.full(N, -80.0)).tolist() == pytest.approx(
+        [-80.0, -80.0, -80.08, -80.08, -79.97, -80.0, -60.0])
+    assert [bool(d['statusword'] & 0x0800) for d in bus.diagnostics()] == [False] * 6 + [True]
+
+
+@pytest.mark.parametrize('limits', [[0] * N, [32768] * N, [1500.5] * N, [1000] * (N - 1)])
+def test_max_torque_must_be_whole_per_mille_in_the_int16_range(limits):
+    with pytest.raises(ValueError, match='max_torque'):
+        EthercatBus(RATED, 1e-3, max_torque=limits)

@@ -167,12 +167,14 @@ steady_commands = st.lists(st.one_of(st.floats(-400.0, 400.0), st.sampled_from(_
     st.tuples(st.sampled_from(['enable', 'disable', 'reset'])),
 ), min_size=1, max_size=60), seed=st.integers(0, 2**32 - 1), stop_all=st.booleans(),
        dropout=st.one_of(st.none(), st.tuples(st.integers(0, N - 1), st.floats(0.0, 0.05))),
-       delay=st.sampled_from([0, 1, 3]))
+       delay=st.sampled_from([0, 1, 3]),
+       limits=st.sampled_from([None, [2000] * N, [1000, 2000, 3000, 1500, 2000, 1000, 2500]]))
 def test_steady_state_shortcut_gives_the_per_drive_loop_results(ops, seed, stop_all, dropout,
-                                                                 delay):
+                                                                 delay, limits):
     h = 1e-3
     buses = [cls(RATED, h, rng=np.random.default_rng(seed), dropout=dropout,
-                 stop_all_on_fault=stop_all, watchdog_timeout=0.005, io_delay_cycles=delay)
+                 stop_all_on_fault=stop_all, watchdog_timeout=0.005, io_delay_cycles=delay,
+                 max_torque=limits)
              for cls in (EthercatBus, _GenericBus)]
     for bus in buses:
         bus.enable()

@@ -50,6 +50,7 @@ def test_parameters_carry_the_design_defaults_with_ranges():
     assert specs['cycle_time'].low == 0.00025 and specs['cycle_time'].high == 0.004
     assert specs['io_delay_cycles'].default == 1 and specs['io_delay_cycles'].high == 4
     assert specs['link_encoder_resolution'].default == 20
+    assert specs['joint4.max_torque'].default == 2000  # per mille of the rated torque
     for spec in HARDWARE_PARAMETERS:
         if spec.kind in (int, float):
             assert spec.low is not None and spec.high is not None, spec.name
@@ -218,16 +219,16 @@ def test_torque_actual_is_the_torque_the_plant_got_over_the_last_cycle():
     hw.world.advance = recording_advance  # type: ignore[method-assign]
     t = np.arange(40) * hw.cycle_time
     commands = hw.world.gravity_torques() + 7.3 * np.sin(2 * np.pi * 25.0 * t)[:, None]
-    commands[20:, 5] = 55.0  # beyond joint 6's 40 Nm
+    commands[20:, 5] = 95.0  # beyond joint 6's max torque, 2 x 40 Nm
     states = _run(hw, commands)
     step = hw.bus.scaling.torque_step
-    rated = 1000 * step
-    expected = np.clip(np.rint(commands / step) * step, -rated, rated)
+    maximum = 2000 * step
+    expected = np.clip(np.rint(commands / step) * step, -maximum, maximum)
     for k, state in enumerate(states):
         assert state.tau_m.tolist() == got[k]
         # Operation enabled from cycle 3; its first two cycles latch the hold value 0.
         np.testing.assert_array_equal(state.tau_m, expected[k - 2] if k >= 5 else 0.0)
-    assert states[-1].tau_m[5] == 40.0
+    assert states[-1].tau_m[5] == 80.0
     np.testing.assert_array_equal(hw.bus.txpdo['torque_actual'] * step, states[-1].tau_m)
     hw.close()
 
@@ -238,14 +239,14 @@ def test_nan_command_faults_only_its_drive_and_limits_clamp():
     _run(hw, np.tile(gravity, (5, 1)))
     command = gravity.copy()
     command[4] = np.nan
-    command[5] = 1000.0  # joint 6 is rated 40 Nm
+    command[5] = 1000.0  # joint 6 is rated 40 Nm, its max torque is 80 Nm
     # The default I/O delay of one cycle: the clamped command acts in the next cycle.
     held, state = _run(hw, np.stack([command, command]))
     diagnostics = hw.diagnostics()
     assert diagnostics[4]['fault'] == 'non-finite target torque'
     assert diagnostics[5]['clamped_commands'] == 2 and diagnostics[5]['fault'] == ''
     assert held.tau_m[5] == pytest.approx(gravity[5], abs=0.02)
-    assert state.tau_m[5] == pytest.approx(40.0)
+    assert state.tau_m[5] == pytest.approx(80.0)
     assert all(d['fault'] == '' for i, d in enumerate(diagnostics) if i != 4)
     hw.close()
 

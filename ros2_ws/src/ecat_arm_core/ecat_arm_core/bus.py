@@ -96,8 +96,8 @@ from ecat_arm_core.pdo import PdoScaling, rint, rxpdo_image, txpdo_image
 
 #: Working counter of one drive that exchanged its process data (LRW: +1 read, +2 write).
 WKC_PER_DRIVE = 3
-#: The drive limits its target torque to the rated torque (max torque 0x6072 = 1000 per mille).
-MAX_TORQUE_PERMILLE = 1000
+#: Max torque 0x6072 of a drive unless set: the rated torque (1000 per mille).
+RATED_PERMILLE = 1000
 #: The longest I/O delay the bus models (cycles between a frame and the SYNC0 that applies it).
 MAX_IO_DELAY_CYCLES = 4
 
@@ -138,9 +138,10 @@ def _check_array(name: str, value: ArrayLike, n: int, dtype: type = float) -> np
 class EthercatBus:
     """Master, frame and drives of an n-axis EtherCAT torque bus (see the module docstring).
 
-    Parameters: ``rated_torque`` (n,) Nm (1000 per mille; the applied torque never exceeds it),
-    ``cycle_time`` h in s, ``encoder_resolution`` increments per revolution,
-    ``torque_sensor_resolution`` Nm per count, ``watchdog_timeout`` s, ``frame_loss``
+    Parameters: ``rated_torque`` (n,) Nm (0x6076, the 1000 per mille of the torque objects),
+    ``max_torque`` (n,) per mille of rated (0x6072, default 1000: the drive limits the target
+    it applies to +-max torque), ``cycle_time`` h in s, ``encoder_resolution`` increments per
+    revolution, ``torque_sensor_resolution`` Nm per count, ``watchdog_timeout`` s, ``frame_loss``
     probability per cycle, ``rng`` the generator of frame losses (default
     ``np.random.default_rng(0)``; pass a dedicated one so other random draws do not shift the
     loss pattern), ``dropout`` ``(drive index, time s)`` or None, ``names`` of the drives
@@ -159,9 +160,19 @@ class EthercatBus:
                  rng: np.random.Generator | None = None,
                  dropout: tuple[int, float] | None = None, names: Sequence[str] | None = None,
                  fault_reaction_cycles: int = 1, stop_all_on_fault: bool = False,
-                 io_delay_cycles: int = 0) -> None:
+                 io_delay_cycles: int = 0, max_torque: ArrayLike | None = None) -> None:
         self.scaling = PdoScaling(rated_torque, encoder_resolution, torque_sensor_resolution)
         n = self.scaling.size
+        limits = np.full(n, float(RATED_PERMILLE)) if max_torque is None \
+            else np.asarray(max_torque, dtype=float)
+        if limits.shape != (n,) or not np.all((limits >= 1) & (limits <= 32767)) \
+                or not np.array_equal(limits, np.rint(limits)):
+            raise ValueError(f'max_torque must be {n} whole per mille values in 1..32767, '
+                             f'got {max_torque!r}')
+        #: Max torque 0x6072 per drive, per mille of rated (integral floats).
+        self.max_torque: tuple[float, ...] = tuple(limits.tolist())
+        # Inside +-this no drive limits its target (the steady cycle's one comparison).
+        self._common_limit = min(self.max_torque)
         if isinstance(cycle_time, bool) or not isinstance(cycle_time, (int, float)) \
                 or not (math.isfinite(cycle_time) and cycle_time > 0.0):
             raise ValueError(f'cycle_time must be finite and > 0 s, got {cycle_time!r}')
@@ -325,9 +336,9 @@ class EthercatBus:
         ``command_nm`` (n,) are the target torques of this cycle, used for the drives with
         ``received[i]`` true (default: all); the others keep their previous target (zero when
         they are not in Operation enabled). A finite command is encoded to per mille
-        (saturating at the int16 range); the drive limits it to +-1000 per mille (rated torque)
-        and raises statusword bit 11 when the target it latches is limited; a command beyond
-        the rated torque is counted in ``clamped_commands``. A non-finite received command is
+        (saturating at the int16 range); the drive limits it to +-max torque (0x6072, per mille
+        of rated) and raises statusword bit 11 when the target it latches is limited; a command
+        beyond the max torque is counted in ``clamped_commands``. A non-finite received command is
         not sent: the target becomes 0 and the drive faults. The applied torque is the target
         the drive latches this cycle (the one its buffer held ``io_delay_cycles`` cycles ago),
         limited and quantised to 1 per mille of rated torque, and 0 unless the drive is in
@@ -386,6 +397,7 @@ class EthercatBus:
         applied = [0.0] * n
         delay = self.io_delay_cycles
         in_flight = self._in_flight
+        max_torque = self.max_torque
         entering = [0.0] * n  # the FIFO row this cycle's buffers enter (delay > 0)
         wkc_total = 0
         for i, drive in enumerate(drives):
@@ -401,7 +413,7 @@ class EthercatBus:
                 step, low, high = torque_fields[i]
                 target = rint((low if x < low else high if x > high else x) / step)
                 master_target[i] = target
-                if not -MAX_TORQUE_PERMILLE <= target <= MAX_TORQUE_PERMILLE:
+                if not -max_torque[i] <= target <= max_torque[i]:
                     self._clamped[i] += 1
             elif fresh:
                 self._rejected[i] += 1
@@ -443,8 +455,8 @@ class EthercatBus:
                 held = 0.0
                 for row in in_flight:
                     row[i] = 0.0
-            limited = -MAX_TORQUE_PERMILLE if held < -MAX_TORQUE_PERMILLE else \
-                MAX_TORQUE_PERMILLE if held > MAX_TORQUE_PERMILLE else held
+            high = max_torque[i]
+            limited = -high if held < -high else high if held > high else held
             flags[i] = (SW_WARNING if starved else 0) \
                 | (SW_INTERNAL_LIMIT_ACTIVE if torque_on and limited != held else 0)
             if torque_on:
@@ -486,22 +498,23 @@ class EthercatBus:
             latched = self._in_flight.popleft()
         else:
             latched = targets
-        high = MAX_TORQUE_PERMILLE
-        commands_in_range = -high <= min(targets) and max(targets) <= high
-        if commands_in_range and (latched is targets or -high <= min(latched)
-                                  and max(latched) <= high):
+        common = self._common_limit
+        if -common <= min(targets) and max(targets) <= common and (
+                latched is targets or -common <= min(latched) and max(latched) <= common):
             if any(self._flags):
                 self._invalidate()  # the limit bits clear
                 self._flags = [0] * len(targets)
                 self._seen_flags = [0] * len(targets)
             return [k * step for k, step in zip(latched, scaling.torque_steps)]
-        self._invalidate()  # clamped counts and limit bits change
-        if not commands_in_range:
-            self._clamped = [c + (not -high <= k <= high) for c, k in zip(self._clamped, targets)]
-        limited = [-high if k < -high else high if k > high else k for k in latched]
-        self._flags = [SW_INTERNAL_LIMIT_ACTIVE if a != k else 0
-                       for a, k in zip(limited, latched)]
-        self._seen_flags = list(self._flags)
+        limits = self.max_torque
+        clamped = [c + (not -m <= k <= m) for c, k, m in zip(self._clamped, targets, limits)]
+        limited = [-m if k < -m else m if k > m else k for k, m in zip(latched, limits)]
+        flags = [SW_INTERNAL_LIMIT_ACTIVE if a != k else 0 for a, k in zip(limited, latched)]
+        if clamped != self._clamped or flags != self._flags:
+            self._invalidate()  # clamped counts or limit bits change
+            self._clamped = clamped
+            self._flags = flags
+            self._seen_flags = list(flags)
         return scaling.counts_to_torque(limited)
 
     def _quick_stop_all(self, culprit: int) -> None:
@@ -574,7 +587,7 @@ class EthercatBus:
 
     def statuswords(self) -> np.ndarray:
         """Each drive's statusword (uint16): state bits, bit 7 warning (no new command in the
-        last cycle while enabled), bit 11 internal limit active (target limited to rated)."""
+        last cycle while enabled), bit 11 internal limit active (target limited to max torque)."""
         return np.array(self._statusword_list(), dtype=np.uint16)
 
     def _statusword_list(self) -> list[int]:

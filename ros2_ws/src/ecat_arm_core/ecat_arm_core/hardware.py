@@ -14,7 +14,9 @@ at the SYNC0 of cycle ``k + d``; see :mod:`ecat_arm_core.bus`). It shows first i
 a step of the command at cycle ``k`` moves the torque actual ``tau_m`` of ``s_{k+d+1}``.
 ``d = 0`` is the zero-latency loop: ``u_k`` acts over ``[t_k, t_{k+1}]``. Before a drive
 produces torque (and after it stopped) the targets in flight are the hold value 0: the first
-``d`` cycles in Operation enabled apply zero torque.
+``d`` cycles in Operation enabled apply zero torque. Each drive clamps the target it applies to
+its max torque 0x6072 (``jointN.max_torque``, per mille of the rated torque
+``jointN.torque_limit``, the 1000 per mille of the PDO torques; default 2000).
 
 Sensors (all from the plant at t_k, i.e. after the physics step that ended there):
 
@@ -71,6 +73,8 @@ JOINTS = tuple(joint_names(7))
 _NOISE_BLOCK = 1000
 #: Link-referred encoder: a 19-bit motor encoder behind a 100:1 harmonic drive.
 DEFAULT_ENCODER_RESOLUTION = 2**19 * 100
+#: Max torque 0x6072: twice the rated torque (real drives allow 200-300 %).
+DEFAULT_MAX_TORQUE_PERMILLE = 2000
 #: Link-side absolute encoder: 20 bits per link revolution.
 DEFAULT_LINK_ENCODER_BITS = 20
 
@@ -97,8 +101,12 @@ def _joint_specs(joint: str) -> tuple[ParamSpec, ...]:
                   'F_v: viscous friction on top of Bm (Nm s/rad)', 0.0, 1e3, read_only=True),
         ParamSpec(f'{joint}.joint_damping', dj, 'Dj: structural damping of the joint spring '
                   '(Nm s/rad)', 0.0, 1e3, read_only=True),
-        ParamSpec(f'{joint}.torque_limit', limit, 'rated = maximum motor torque of the drive (Nm)',
-                  1.0, 2000.0, read_only=True),
+        ParamSpec(f'{joint}.torque_limit', limit, 'rated torque 0x6076 of the drive (Nm): the '
+                  '1000 per mille of target torque and torque actual', 1.0, 2000.0,
+                  read_only=True),
+        ParamSpec(f'{joint}.max_torque', DEFAULT_MAX_TORQUE_PERMILLE, 'max torque 0x6072 (per '
+                  'mille of torque_limit): the drive clamps the target it applies there',
+                  1, 32767, read_only=True),
         ParamSpec(f'{joint}.sensor_noise', sigma, 'joint torque sensor noise sigma (Nm)',
                   0.0, 10.0, read_only=True),
         ParamSpec(f'{joint}.sensor_bias', 0.0, 'joint torque sensor offset (Nm)', -100.0, 100.0,
@@ -292,7 +300,8 @@ class ArmHardware:
             rng=bus_rng, names=JOINTS,
             dropout=(JOINTS.index(dropout_joint), dropout_time) if dropout_joint else None,
             stop_all_on_fault=bool(values['fault.stop_all_on_fault']),
-            io_delay_cycles=int(values['io_delay_cycles']))  # type: ignore[arg-type]
+            io_delay_cycles=int(values['io_delay_cycles']),  # type: ignore[arg-type]
+            max_torque=_per_joint(values, 'max_torque'))
         self.world = world_from_parameters(values)
         q0, _ = self.world.joint_state()
         self.actuator.reset(q0 + self.world.gravity_torques(q0) / self.actuator.stiffness, q=q0)

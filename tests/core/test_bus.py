@@ -579,3 +579,25 @@ def test_max_torque_clamps_per_drive_above_the_rated_torque():
 def test_max_torque_must_be_whole_per_mille_in_the_int16_range(limits):
     with pytest.raises(ValueError, match='max_torque'):
         EthercatBus(RATED, 1e-3, max_torque=limits)
+
+
+def test_txpdo_carries_statusword_bit_12_mode_display_and_error_code():
+    bus, t = _enabled_bus()
+    command = np.full(N, 3.0)
+    command[4] = math.nan
+    bus.exchange(t, command)
+    tx = bus.txpdo
+    assert tx['modes_of_operation_display'].tolist() == [10] * N
+    assert tx['error_code'].tolist() == [0] * 4 + [0xFF01] + [0] * 2
+    words = tx['statusword'].tolist()
+    assert words[0] == 0x1237  # Operation enabled in CST: follows the command value
+    assert words[4] & 0x4F == 0x0F and not words[4] & 0x1000  # reacting to its fault
+    assert [d['statusword'] & 0x1000 for d in bus.diagnostics()] == [0x1000] * 4 + [0] + [
+        0x1000] * 2
+    bus.frame_loss = 1.0  # the master keeps what it read last
+    bus.disable()
+    bus.exchange(t + 1e-3, np.zeros(N))
+    assert bus.txpdo['statusword'].tolist() == words
+    bus.frame_loss = 0.0
+    bus.exchange(t + 2e-3, np.zeros(N))
+    assert (bus.txpdo['statusword'] & 0x1000).tolist() == [0] * N

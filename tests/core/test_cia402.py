@@ -9,6 +9,7 @@ from ecat_arm_core.cia402 import (
     FAULT_SYNC_MANAGER_WATCHDOG,
     MODE_CST,
     STATUSWORD_PATTERN,
+    SW_DRIVE_FOLLOWS_COMMAND,
     SW_REMOTE,
     SW_VOLTAGE_ENABLED,
     TRANSITIONS,
@@ -17,6 +18,7 @@ from ecat_arm_core.cia402 import (
     State,
     decode_command,
     state_from_statusword,
+    statusword,
 )
 
 S = State
@@ -137,10 +139,18 @@ def test_power_up_reports_not_ready_then_switch_on_disabled():
 def test_full_statusword_values_include_voltage_and_remote_bits():
     assert _drive_in(S.READY_TO_SWITCH_ON).statusword == 0x0231
     assert _drive_in(S.SWITCHED_ON).statusword == 0x0233
-    assert _drive_in(S.OPERATION_ENABLED).statusword == 0x0237
+    assert _drive_in(S.OPERATION_ENABLED).statusword == 0x1237  # bit 12: follows the target
     assert _drive_in(S.QUICK_STOP_ACTIVE).statusword == 0x0217
     assert _faulted_drive().statusword == 0x0208
     assert _drive_in(S.OPERATION_ENABLED).statusword & (SW_REMOTE | SW_VOLTAGE_ENABLED) == 0x210
+
+
+def test_statusword_bit_12_reads_drive_follows_the_command_value_only_in_cst_operation():
+    assert statusword(S.OPERATION_ENABLED, MODE_CST) & SW_DRIVE_FOLLOWS_COMMAND
+    assert statusword(S.OPERATION_ENABLED, 9) == 0x0237  # enabled, not in CST: no torque input
+    for state in S:
+        if state is not S.OPERATION_ENABLED:
+            assert not statusword(state, MODE_CST) & SW_DRIVE_FOLLOWS_COMMAND, state
 
 
 def test_fault_reaction_lasts_configured_cycles_then_fault():

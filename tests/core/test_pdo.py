@@ -115,12 +115,12 @@ def test_quantize_generic_step_and_type():
 
 def test_image_layouts_are_packed_little_endian():
     assert RXPDO_DTYPE.itemsize == 5
-    assert TXPDO_DTYPE.itemsize == 16
+    assert TXPDO_DTYPE.itemsize == 19
     rx = rxpdo_image([0x0F, 0x06], [10, 10], [-2, 1000])
     assert rx.tobytes() == bytes([0x0F, 0x00, 0x0A, 0xFE, 0xFF, 0x06, 0x00, 0x0A, 0xE8, 0x03])
-    tx = txpdo_image([0x0237], [-1], [2], [-3], [258])
-    assert tx.tobytes() == bytes([0x37, 0x02, 0xFF, 0xFF, 0xFF, 0xFF, 0x02, 0, 0, 0,
-                                  0xFD, 0xFF, 0x02, 0x01, 0, 0])
+    tx = txpdo_image([0x1237], [10], [-1], [2], [-3], [258], [0x8250])
+    assert tx.tobytes() == bytes([0x37, 0x12, 0x0A, 0xFF, 0xFF, 0xFF, 0xFF, 0x02, 0, 0, 0,
+                                  0xFD, 0xFF, 0x02, 0x01, 0, 0, 0x50, 0x82])
 
 
 @pytest.mark.parametrize(('kwargs', 'message'), [

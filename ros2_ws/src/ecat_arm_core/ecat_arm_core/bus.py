@@ -84,12 +84,12 @@ from ecat_arm_core.cia402 import (
     FAULT_NON_FINITE_TARGET,
     FAULT_SYNC_MANAGER_WATCHDOG,
     MODE_CST,
-    STATUSWORD_VALUE,
     SW_INTERNAL_LIMIT_ACTIVE,
     SW_WARNING,
     Cia402Drive,
     Command,
     State,
+    statusword,
 )
 from ecat_arm_core.parameters import joint_names
 from ecat_arm_core.pdo import PdoScaling, rint, rxpdo_image, txpdo_image
@@ -227,6 +227,8 @@ class EthercatBus:
         # What the master last read back: state (from the statusword) and measurements.
         self._seen_state = [State.NOT_READY_TO_SWITCH_ON] * n
         self._seen_flags = [0] * n
+        self._seen_mode = [0] * n   # modes of operation display 0x6061
+        self._seen_error = [0] * n  # error code 0x603F
         # The master's input image, decoded: position, velocity, torque, sensor (None before the
         # first feedback).
         self._inputs: list[list[float]] | None = None
@@ -464,6 +466,8 @@ class EthercatBus:
             if delivered:
                 seen_states[i] = state
                 seen_flags[i] = flags[i]
+                self._seen_mode[i] = drive.mode_display
+                self._seen_error[i] = drive.fault_code
                 wkc_total += WKC_PER_DRIVE
                 if culprit < 0 and (state is _FAULT_REACTION_ACTIVE or state is _FAULT):
                     culprit = i
@@ -613,17 +617,20 @@ class EthercatBus:
 
     @property
     def txpdo(self) -> np.ndarray:
-        """The master's TxPDO input image (TXPDO_DTYPE, n): the statuswords it last read and the
-        measurements of the last :meth:`feedback` (zeros before)."""
-        words = [STATUSWORD_VALUE[s] | f
-                 for s, f in zip(self._seen_state, self._seen_flags, strict=True)]
+        """The master's TxPDO input image (TXPDO_DTYPE, n): the statuswords, modes of operation
+        display and error codes it last read, and the measurements of the last
+        :meth:`feedback` (zeros before)."""
+        words = [statusword(s, m) | f for s, m, f in zip(
+            self._seen_state, self._seen_mode, self._seen_flags, strict=True)]
         if self._inputs is None:
-            return txpdo_image(words, *[[0] * self.size] * 4)
+            zeros = [0] * self.size
+            return txpdo_image(words, self._seen_mode, zeros, zeros, zeros, zeros,
+                               self._seen_error)
         position, velocity, torque, sensor = self._inputs
         scaling = self.scaling
-        return txpdo_image(words, scaling.angle_to_counts(position),
+        return txpdo_image(words, self._seen_mode, scaling.angle_to_counts(position),
                            scaling.angle_to_counts(velocity), scaling.torque_to_counts(torque),
-                           scaling.sensor_torque_to_counts(sensor))
+                           scaling.sensor_torque_to_counts(sensor), self._seen_error)
 
     def _invalidate(self) -> None:
         """Something the diagnostics show may have changed."""

@@ -40,7 +40,8 @@ quick stop and lasts ``fault_reaction_cycles`` cycles, then the drive is in Faul
 The holding brake follows the standard's automatic brake control: it is released only in
 Operation enabled and closes in every other state (Quick stop active and the fault reaction
 included). Torque is produced only in Operation enabled with modes of operation display
-(0x6061) = Cyclic synchronous torque (CST, 10).
+(0x6061) = Cyclic synchronous torque (CST, 10); there statusword bit 12 reads 1, "drive follows
+the command value" (the target torque is the torque loop's input), and 0 in every other state.
 
 Fault codes are CiA 301 emergency error codes as reported in the error code object 0x603F.
 """
@@ -108,6 +109,9 @@ SW_VOLTAGE_ENABLED: Final = 1 << 4
 SW_WARNING: Final = 1 << 7
 SW_REMOTE: Final = 1 << 9
 SW_INTERNAL_LIMIT_ACTIVE: Final = 1 << 11
+#: Bit 12 in the cyclic synchronous modes: the drive follows the command value (its target
+#: torque is the input of the torque loop); 0 while it ignores the target.
+SW_DRIVE_FOLLOWS_COMMAND: Final = 1 << 12
 
 # States in which the power stage is supplied (statusword bit 4).
 _VOLTAGE_STATES: Final = frozenset({
@@ -150,6 +154,14 @@ FAULT_SYNC_MANAGER_WATCHDOG: Final = 0x8250  # RPDO timeout
 FAULT_NON_FINITE_TARGET: Final = 0xFF01      # device specific: invalid target torque
 FAULT_DRIVE_DROPPED_OUT: Final = 0x8100      # communication, generic
 FAULT_NON_FINITE_FEEDBACK: Final = 0x7300    # sensor, generic
+
+
+def statusword(state: State, mode_display: int) -> int:
+    """The statusword of a drive in ``state`` with modes of operation display
+    ``mode_display``: :data:`STATUSWORD_VALUE`, plus bit 12 (:data:`SW_DRIVE_FOLLOWS_COMMAND`)
+    when it applies its target torque (Operation enabled in CST)."""
+    follows = state is State.OPERATION_ENABLED and mode_display == MODE_CST
+    return STATUSWORD_VALUE[state] | (SW_DRIVE_FOLLOWS_COMMAND if follows else 0)
 
 
 def decode_command(controlword: int) -> Command | None:
@@ -258,12 +270,13 @@ class Cia402Drive:
 
     @property
     def statusword(self) -> int:
-        """Statusword 0x6041: the state's pattern, bit 4 voltage enabled, bit 9 remote.
+        """Statusword 0x6041: the state's pattern, bit 4 voltage enabled, bit 9 remote, bit 12
+        drive follows the command value (Operation enabled in CST, see :func:`statusword`).
 
         Bits 7 (warning) and 11 (internal limit active) depend on the process data and are
         added by the bus (see :data:`SW_WARNING`, :data:`SW_INTERNAL_LIMIT_ACTIVE`).
         """
-        return STATUSWORD_VALUE[self.state]
+        return statusword(self.state, self.mode_display)
 
     @property
     def torque_enabled(self) -> bool:

@@ -5,10 +5,12 @@ Each drive exchanges, every bus cycle, one RxPDO (master -> drive) and one TxPDO
 
     RxPDO (5 bytes)  controlword 0x6040 uint16 | modes of operation 0x6060 int8 |
                      target torque 0x6071 int16 [per mille of rated torque]
-    TxPDO (16 bytes) statusword 0x6041 uint16 | position actual 0x6064 int32 [increments] |
+    TxPDO (19 bytes) statusword 0x6041 uint16 | modes of operation display 0x6061 int8 |
+                     position actual 0x6064 int32 [increments] |
                      velocity actual 0x606C int32 [increments/s] |
                      torque actual 0x6077 int16 [per mille of rated torque] |
-                     joint torque sensor int32 [counts of the sensor resolution]
+                     joint torque sensor int32 [counts of the sensor resolution] |
+                     error code 0x603F uint16 [CiA 301 emergency code, 0 if none]
 
 Images for n drives are numpy structured arrays of :data:`RXPDO_DTYPE` / :data:`TXPDO_DTYPE`
 (``image.tobytes()`` is the process data of the frame).
@@ -58,8 +60,9 @@ def rint(x: float) -> float:
 RXPDO_DTYPE: Final = np.dtype([
     ('controlword', '<u2'), ('modes_of_operation', 'i1'), ('target_torque', '<i2')])
 TXPDO_DTYPE: Final = np.dtype([
-    ('statusword', '<u2'), ('position_actual', '<i4'), ('velocity_actual', '<i4'),
-    ('torque_actual', '<i2'), ('torque_sensor', '<i4')])
+    ('statusword', '<u2'), ('modes_of_operation_display', 'i1'), ('position_actual', '<i4'),
+    ('velocity_actual', '<i4'), ('torque_actual', '<i2'), ('torque_sensor', '<i4'),
+    ('error_code', '<u2')])
 
 PERMILLE: Final = 1000.0
 
@@ -100,16 +103,19 @@ def rxpdo_image(controlword: ArrayLike, modes_of_operation: ArrayLike,
     return image
 
 
-def txpdo_image(statusword: ArrayLike, position_actual: ArrayLike, velocity_actual: ArrayLike,
-                torque_actual: ArrayLike, torque_sensor: ArrayLike) -> np.ndarray:
-    """The TxPDO image (TXPDO_DTYPE) of n drives from its integer fields."""
+def txpdo_image(statusword: ArrayLike, modes_of_operation_display: ArrayLike,
+                position_actual: ArrayLike, velocity_actual: ArrayLike, torque_actual: ArrayLike,
+                torque_sensor: ArrayLike, error_code: ArrayLike) -> np.ndarray:
+    """The TxPDO image (TXPDO_DTYPE) of n drives from its integer fields (in its order)."""
     statusword = np.asarray(statusword)
     image = np.zeros(statusword.shape, dtype=TXPDO_DTYPE)
     image['statusword'] = statusword
+    image['modes_of_operation_display'] = modes_of_operation_display
     image['position_actual'] = position_actual
     image['velocity_actual'] = velocity_actual
     image['torque_actual'] = torque_actual
     image['torque_sensor'] = torque_sensor
+    image['error_code'] = error_code
     return image
 
 

@@ -13,6 +13,9 @@ hardware:
     mode: lockstep           # lockstep | realtime
     seed: 0
     watchdog_timeout: 0.1    # sync-manager watchdog (s)
+    quick_stop:
+      option_code: 6         # 0x605A: 6 = torque ramp to zero, then stay in Quick stop active
+      torque_slope: 10000.0  # ramp, per mille of rated torque per second (0x6087)
     auto_enable: true
     link_encoder_resolution: 20  # link-side encoder (bits per link revolution)
     braked_joints: []

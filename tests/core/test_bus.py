@@ -601,3 +601,45 @@ def test_txpdo_carries_statusword_bit_12_mode_display_and_error_code():
     bus.frame_loss = 0.0
     bus.exchange(t + 2e-3, np.zeros(N))
     assert (bus.txpdo['statusword'] & 0x1000).tolist() == [0] * N
+
+
+@pytest.mark.parametrize(('code', 'ramps', 'after'), [
+    (6, True, State.QUICK_STOP_ACTIVE), (2, True, State.SWITCH_ON_DISABLED),
+    (0, False, State.SWITCH_ON_DISABLED), (7, False, State.QUICK_STOP_ACTIVE)])
+def test_quick_stop_ramps_the_torque_to_zero_at_the_slope_per_option_code(code, ramps, after):
+    bus, t = _enabled_bus(stop_all_on_fault=True, quick_stop_option=code,
+                          quick_stop_slope=25_000.0)  # 25 per mille per 1 ms cycle
+    bus.exchange(t, np.full(N, 40.0))  # joint 4: 227 per mille of 176 Nm
+    command = np.full(N, 40.0)
+    command[0] = math.nan
+    bus.exchange(t + 1e-3, command)  # joint 1 faults; the master stops the others next cycle
+    torques, brakes, states = [], [], []
+    for k in range(2, 15):
+        torques.append(round(bus.exchange(t + k * 1e-3, np.full(N, 40.0))[3] / 0.176))
+        brakes.append(bool(bus.brake_engaged()[3]))
+        states.append(bus.states()[3])
+    if ramps:
+        assert torques == [202, 177, 152, 127, 102, 77, 52, 27, 2, 0, 0, 0, 0]
+        assert brakes == [False] * 9 + [True] * 4  # closes the cycle the torque is zero
+        assert states == [State.QUICK_STOP_ACTIVE] * 10 + [after] * 3
+    else:
+        assert torques == [0] * 13 and all(brakes)
+        assert states == [State.QUICK_STOP_ACTIVE] + [after] * 12
+    assert bus.diagnostics()[3]['cause'] == 'quick stop: joint1 faulted'
+
+
+def test_quick_stop_ramp_starts_from_the_torque_applied_last_under_io_delay():
+    bus, t = _enabled_bus(stop_all_on_fault=True, quick_stop_slope=100_000.0, io_delay_cycles=2)
+    for k, value in enumerate([-20.0, -20.0, -30.0, 50.0]):
+        bus.exchange(t + k * 1e-3, np.full(N, value))
+    command = np.full(N, 60.0)
+    command[6] = math.nan
+    bus.exchange(t + 4e-3, command)  # applies -30 (2 cycles old); 50 and 60 are in flight
+    ramp = [bus.exchange(t + k * 1e-3, np.full(N, 60.0))[2] for k in range(5, 9)]
+    # Joint 3 (176 Nm): from -170 per mille by 100 per cycle; nothing in flight is applied.
+    assert ramp == pytest.approx([-70 * 0.176, 0.0, 0.0, 0.0])
+
+
+def test_quick_stop_slope_must_be_positive():
+    with pytest.raises(ValueError, match='quick_stop_slope'):
+        EthercatBus(RATED, 1e-3, quick_stop_slope=0.0)

@@ -45,10 +45,10 @@ def _check_bus(bus: EthercatBus, torque: np.ndarray) -> None:
     assert np.all(np.abs(torque) <= RATED + 1e-9)
     steps = torque / bus.scaling.torque_step
     assert np.allclose(steps, np.rint(steps), atol=1e-9)  # quantised to 1 per mille
-    enabled = bus.operation_enabled()
-    assert np.all(torque[~enabled] == 0.0)
-    assert np.array_equal(bus.brake_engaged(), ~np.array(
-        [s is State.OPERATION_ENABLED for s in bus.states()]))
+    producing = bus.operation_enabled() | [d.quick_stopping for d in bus.drives]
+    assert np.all(torque[~producing] == 0.0)
+    assert np.array_equal(bus.brake_engaged(), ~producing)
+    assert all(d.state is State.QUICK_STOP_ACTIVE for d in bus.drives if d.quick_stopping)
     for word, state in zip(bus.statuswords().tolist(), bus.states(), strict=True):
         mask, value = STATUSWORD_PATTERN[state]
         assert word & mask == value
@@ -58,12 +58,16 @@ def _check_bus(bus: EthercatBus, torque: np.ndarray) -> None:
 @settings(max_examples=150, deadline=None)
 @given(ops=operations, seed=st.integers(0, 2**32 - 1),
        dropout=st.one_of(st.none(), st.tuples(st.integers(0, N - 1), st.floats(0.0, 0.2))),
-       reaction=st.integers(0, 3), delay=st.integers(0, 4))
+       reaction=st.integers(0, 3), delay=st.integers(0, 4), stop_code=st.integers(0, 8),
+       slope=st.sampled_from([math.inf, 50_000.0, 3_000.0]), stop_all=st.booleans())
 def test_bus_survives_arbitrary_inputs_with_bounded_finite_torque(ops, seed, dropout, reaction,
-                                                                   delay):
+                                                                   delay, stop_code, slope,
+                                                                   stop_all):
     h = 1e-3
     bus = EthercatBus(RATED, h, rng=np.random.default_rng(seed), dropout=dropout,
-                      fault_reaction_cycles=reaction, io_delay_cycles=delay)
+                      fault_reaction_cycles=reaction, io_delay_cycles=delay,
+                      quick_stop_option=stop_code, quick_stop_slope=slope,
+                      stop_all_on_fault=stop_all)
     k = 0
     for op in ops:
         kind = op[0]
@@ -138,7 +142,9 @@ def test_drive_follows_the_table_for_any_controlword_sequence(words, faults, rea
         mask, value = STATUSWORD_PATTERN[after]
         assert drive.statusword & mask == value
         assert drive.torque_enabled == (after is State.OPERATION_ENABLED)
-        assert drive.brake_engaged == (after is not State.OPERATION_ENABLED)
+        # Option 6: nothing ends the ramp here, so the brake stays open in Quick stop active.
+        assert drive.brake_engaged == (after not in (State.OPERATION_ENABLED,
+                                                     State.QUICK_STOP_ACTIVE))
         assert (drive.fault_code != 0) == drive.faulted
 
 
@@ -168,13 +174,14 @@ steady_commands = st.lists(st.one_of(st.floats(-400.0, 400.0), st.sampled_from(_
 ), min_size=1, max_size=60), seed=st.integers(0, 2**32 - 1), stop_all=st.booleans(),
        dropout=st.one_of(st.none(), st.tuples(st.integers(0, N - 1), st.floats(0.0, 0.05))),
        delay=st.sampled_from([0, 1, 3]),
-       limits=st.sampled_from([None, [2000] * N, [1000, 2000, 3000, 1500, 2000, 1000, 2500]]))
+       limits=st.sampled_from([None, [2000] * N, [1000, 2000, 3000, 1500, 2000, 1000, 2500]]),
+       stop=st.sampled_from([(6, math.inf), (6, 20_000.0), (2, 40_000.0)]))
 def test_steady_state_shortcut_gives_the_per_drive_loop_results(ops, seed, stop_all, dropout,
-                                                                 delay, limits):
+                                                                 delay, limits, stop):
     h = 1e-3
     buses = [cls(RATED, h, rng=np.random.default_rng(seed), dropout=dropout,
                  stop_all_on_fault=stop_all, watchdog_timeout=0.005, io_delay_cycles=delay,
-                 max_torque=limits)
+                 max_torque=limits, quick_stop_option=stop[0], quick_stop_slope=stop[1])
              for cls in (EthercatBus, _GenericBus)]
     for bus in buses:
         bus.enable()

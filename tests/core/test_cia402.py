@@ -212,7 +212,50 @@ def test_torque_and_brake_gating_per_state(state):
     drive = _drive_in(state)
     enabled = state is S.OPERATION_ENABLED
     assert drive.torque_enabled is enabled
+    # Quick stop active (option 6): the brake stays open while the torque ramps down.
+    assert drive.brake_engaged is not (enabled or state is S.QUICK_STOP_ACTIVE)
+    drive.quick_stop_done()
     assert drive.brake_engaged is not enabled
+
+
+@pytest.mark.parametrize(('code', 'ramps', 'after'), [
+    (0, False, S.SWITCH_ON_DISABLED), (1, True, S.SWITCH_ON_DISABLED),
+    (2, True, S.SWITCH_ON_DISABLED), (3, False, S.SWITCH_ON_DISABLED),
+    (4, False, S.SWITCH_ON_DISABLED), (5, True, S.QUICK_STOP_ACTIVE),
+    (6, True, S.QUICK_STOP_ACTIVE), (7, False, S.QUICK_STOP_ACTIVE),
+    (8, False, S.QUICK_STOP_ACTIVE)])
+def test_quick_stop_follows_its_option_code(code, ramps, after):
+    drive = Cia402Drive('joint4', quick_stop_option=code)
+    drive.step(0x00, MODE_CST)
+    for word in _PATH[S.OPERATION_ENABLED]:
+        drive.step(word, MODE_CST)
+    assert drive.step(0x02, MODE_CST) is S.QUICK_STOP_ACTIVE  # [11]
+    assert drive.quick_stopping is ramps and drive.brake_engaged is not ramps
+    if ramps:
+        for _ in range(3):  # the ramp runs as long as the torque is not zero
+            assert drive.step(0x02, MODE_CST) is S.QUICK_STOP_ACTIVE and drive.quick_stopping
+        drive.quick_stop_done()
+        assert drive.brake_engaged and not drive.quick_stopping
+    assert [drive.step(0x02, MODE_CST) for _ in range(3)] == [after] * 3
+    assert drive.brake_engaged and not drive.torque_enabled
+    if after is S.QUICK_STOP_ACTIVE:
+        assert drive.step(0x0F, MODE_CST) is S.OPERATION_ENABLED  # [16]
+
+
+def test_leaving_quick_stop_active_ends_its_ramp():
+    drive = _drive_in(S.QUICK_STOP_ACTIVE)
+    assert drive.quick_stopping
+    assert drive.step(0x00, MODE_CST) is S.SWITCH_ON_DISABLED  # [12] mid-ramp
+    assert not drive.quick_stopping and drive.brake_engaged
+    drive = _drive_in(S.QUICK_STOP_ACTIVE)
+    drive.fault(FAULT_SYNC_MANAGER_WATCHDOG, 'sync manager watchdog')
+    assert not drive.quick_stopping and drive.brake_engaged
+
+
+@pytest.mark.parametrize('code', [-1, 9, True, 6.0])
+def test_quick_stop_option_code_must_be_0_to_8(code):
+    with pytest.raises(ValueError, match='quick stop option code'):
+        Cia402Drive('joint4', quick_stop_option=code)
 
 
 def test_torque_only_in_cst_mode():

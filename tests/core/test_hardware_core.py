@@ -330,15 +330,22 @@ def test_a_fault_quick_stops_every_drive_and_reset_enable_recovers_them():
     hw = ArmHardware({})  # fault.stop_all_on_fault defaults to true
     assert hw.parameters['fault.stop_all_on_fault'] is True
     gravity = hw.world.gravity_torques()
-    _run(hw, np.tile(gravity, (5, 1)))
+    held = _run(hw, np.tile(gravity, (6, 1)))[-1].tau_m
     bad = gravity.copy()
     bad[3] = np.nan
     _run(hw, bad[None, :])
-    qm_stopped = _run(hw, np.tile(gravity, (1, 1)))[-1].qm
-    states = _run(hw, np.tile(gravity + 30.0, (50, 1)))  # pushes that must not move anything
+    states = _run(hw, np.tile(gravity + 30.0, (90, 1)))  # pushes that must not move anything
     assert not hw.commanded_joints().any()
-    assert all(np.all(s.tau_m == 0.0) for s in states)
-    np.testing.assert_array_equal(states[-1].qm, qm_stopped)  # every brake holds its motor
+    # Quick stop option 6: each torque ramps from its hold to zero by 10 000 per mille per
+    # second (10 per cycle), starting with the cycle of the stop, then the brake closes.
+    step = hw.bus.scaling.torque_step
+    start = np.rint(held / step)
+    for j, state in enumerate(states[:60]):
+        ramp = np.sign(start) * np.maximum(np.abs(start) - 10 * (j + 1), 0) * step
+        np.testing.assert_array_equal(np.delete(state.tau_m, 3), np.delete(ramp, 3))
+    assert state.tau_m[3] == 0.0 and start[1] == 118  # joint 2 ramped for 12 cycles
+    assert all(np.all(s.tau_m == 0.0) for s in states[60:])
+    np.testing.assert_array_equal(states[-1].qm, states[60].qm)  # every brake holds its motor
     diagnostics = hw.diagnostics()
     assert [d['state'] for d in diagnostics] == ['Quick stop active'] * 3 + ['Fault'] + [
         'Quick stop active'] * 3

@@ -53,12 +53,19 @@ Fault: torque zero and brake closed from the cycle the fault is raised.
 Stop-all policy (``stop_all_on_fault``): when the master sees a drive fault (its statusword
 reads Fault reaction active or Fault, or the drive dropped off the bus), it sends every other
 drive it is enabling or holding enabled the Quick stop command (0x02) from the next cycle on:
-Operation enabled -> Quick stop active [11] (torque zero, brake closed), Ready to switch on /
-Switched on -> Switch on disabled [7, 10]. The drives stay there, their diagnostics' ``cause``
-reading e.g. ``'quick stop: joint4 faulted'``, until :meth:`enable` (after
-:meth:`reset_faults` of the faulted drive): Quick stop active -0x00-> Switch on disabled, then
-the enable sequence. The one cycle between the fault and the others' stop is the master's
-reaction time (it reads the statusword in one frame and answers in the next).
+Operation enabled -> Quick stop active [11], Ready to switch on / Switched on -> Switch on
+disabled [7, 10]. The drives stay there, their diagnostics' ``cause`` reading e.g.
+``'quick stop: joint4 faulted'``, until :meth:`enable` (after :meth:`reset_faults` of the
+faulted drive): Quick stop active -0x00-> Switch on disabled, then the enable sequence. The one
+cycle between the fault and the others' stop is the master's reaction time (it reads the
+statusword in one frame and answers in the next).
+
+Quick stop (option code ``quick_stop_option``, 0x605A, see :mod:`ecat_arm_core.cia402`): a
+code with a ramp takes the torque from what the drive applied in its last cycle of Operation
+enabled to zero by ``quick_stop_slope`` per mille of rated torque per second (the torque slope
+0x6087; ``inf``: at once), one step per cycle starting with the cycle of [11], brake open; the
+cycle the torque reaches zero the brake closes. Codes 1, 2 then go to Switch on disabled, 5, 6
+stay in Quick stop active; the codes without ramp remove the torque in the cycle of [11].
 
 Frame loss: each cycle the whole frame is lost with probability ``frame_loss``, drawn from
 ``rng`` only (one uniform draw per cycle when ``frame_loss > 0``; same generator state, same
@@ -160,7 +167,8 @@ class EthercatBus:
                  rng: np.random.Generator | None = None,
                  dropout: tuple[int, float] | None = None, names: Sequence[str] | None = None,
                  fault_reaction_cycles: int = 1, stop_all_on_fault: bool = False,
-                 io_delay_cycles: int = 0, max_torque: ArrayLike | None = None) -> None:
+                 io_delay_cycles: int = 0, max_torque: ArrayLike | None = None,
+                 quick_stop_option: int = 6, quick_stop_slope: float = math.inf) -> None:
         self.scaling = PdoScaling(rated_torque, encoder_resolution, torque_sensor_resolution)
         n = self.scaling.size
         limits = np.full(n, float(RATED_PERMILLE)) if max_torque is None \
@@ -195,6 +203,12 @@ class EthercatBus:
             raise ValueError(f'io_delay_cycles must be an integer in 0..{MAX_IO_DELAY_CYCLES}, '
                              f'got {io_delay_cycles!r}')
         self.io_delay_cycles = io_delay_cycles
+        if isinstance(quick_stop_slope, bool) or not isinstance(quick_stop_slope, (int, float)) \
+                or not quick_stop_slope > 0.0:
+            raise ValueError(f'quick_stop_slope must be > 0 per mille per second (inf: at once), '
+                             f'got {quick_stop_slope!r}')
+        # The quick stop ramp's step per cycle, per mille of rated torque.
+        self._ramp_step = float(quick_stop_slope) * float(cycle_time)
         if not isinstance(stop_all_on_fault, bool):
             raise ValueError(f'stop_all_on_fault must be a bool, got {stop_all_on_fault!r}')
         self.stop_all_on_fault = stop_all_on_fault
@@ -202,7 +216,8 @@ class EthercatBus:
         self.watchdog_timeout = float(watchdog_timeout)
         self.frame_loss = frame_loss
         self.names = names
-        self.drives = tuple(Cia402Drive(name, fault_reaction_cycles) for name in names)
+        self.drives = tuple(Cia402Drive(name, fault_reaction_cycles, quick_stop_option)
+                            for name in names)
         self._rng = np.random.default_rng(0) if rng is None else rng
         self._dropout = dropout
         self._trip_after = self.watchdog_timeout - 0.5 * self.cycle_time
@@ -221,6 +236,9 @@ class EthercatBus:
         self._master_target: list[float] = [0.0] * n  # per mille (integral)
         self._drive_controlword = [0] * n
         self._drive_target: list[float] = [0.0] * n
+        # What each drive applied in the last cycle and its quick stop ramp (per mille).
+        self._last_applied: list[float] = [0.0] * n
+        self._ramp = [0.0] * n
         # Targets in flight, oldest first: row j is latched j + 1 cycles from now (per mille).
         self._in_flight: collections.deque[list[float]] = collections.deque(
             [0.0] * n for _ in range(io_delay_cycles))
@@ -463,6 +481,14 @@ class EthercatBus:
                 | (SW_INTERNAL_LIMIT_ACTIVE if torque_on and limited != held else 0)
             if torque_on:
                 applied[i] = limited
+            elif drive.quick_stopping:  # the torque ramps to zero from what it applied last
+                ramp = self._last_applied[i] if was_enabled else self._ramp[i]
+                down = self._ramp_step
+                ramp = ramp - down if ramp > down else ramp + down if ramp < -down else 0.0
+                self._ramp[i] = ramp
+                applied[i] = rint(ramp)
+                if ramp == 0.0:
+                    drive.quick_stop_done()
             if delivered:
                 seen_states[i] = state
                 seen_flags[i] = flags[i]
@@ -476,6 +502,7 @@ class EthercatBus:
         if delay:
             in_flight.popleft()
             in_flight.append(entering)
+        self._last_applied = applied
         self.working_counter = wkc_total
         if culprit >= 0 and self.stop_all_on_fault and _ENABLED in goals:
             self._quick_stop_all(culprit)
@@ -509,6 +536,7 @@ class EthercatBus:
                 self._invalidate()  # the limit bits clear
                 self._flags = [0] * len(targets)
                 self._seen_flags = [0] * len(targets)
+            self._last_applied = list(latched)  # its own copy: the targets change in place
             return [k * step for k, step in zip(latched, scaling.torque_steps)]
         limits = self.max_torque
         clamped = [c + (not -m <= k <= m) for c, k, m in zip(self._clamped, targets, limits)]
@@ -519,6 +547,7 @@ class EthercatBus:
             self._clamped = clamped
             self._flags = flags
             self._seen_flags = list(flags)
+        self._last_applied = limited
         return scaling.counts_to_torque(limited)
 
     def _quick_stop_all(self, culprit: int) -> None:
@@ -607,8 +636,9 @@ class EthercatBus:
                          for d in self.drives])
 
     def brake_engaged(self) -> np.ndarray:
-        """bool (n,): the holding brake is closed (every state but Operation enabled)."""
-        return np.array([d.state is not _OPERATION_ENABLED for d in self.drives])
+        """bool (n,): the holding brake is closed (every state but Operation enabled and a
+        running quick stop ramp)."""
+        return np.array([d.brake_engaged for d in self.drives])
 
     @property
     def rxpdo(self) -> np.ndarray:
@@ -648,7 +678,8 @@ class EthercatBus:
         if self._signature is None:
             drives = self.drives
             signature = (
-                tuple([(d.state, d.mode_display, d.fault_code, d.fault_cause) for d in drives]),
+                tuple([(d.state, d.mode_display, d.fault_code, d.fault_cause, d.brake_engaged)
+                       for d in drives]),
                 tuple(self._flags), tuple(self._stop_cause), tuple(self._on_bus),
                 tuple(self._wkc), self.lost_frames, tuple(self._missed), tuple(self._clamped),
                 tuple(self._rejected), tuple(self._watchdog_trips))
@@ -677,7 +708,7 @@ class EthercatBus:
             'fault_cause': d.fault_cause,
             'cause': d.fault_cause or stop_cause,
             'on_bus': on_bus,
-            'brake_engaged': d.state is not _OPERATION_ENABLED,
+            'brake_engaged': d.brake_engaged,
             'working_counter': wkc,
             'lost_frames': lost,
             'missed_commands': missed,

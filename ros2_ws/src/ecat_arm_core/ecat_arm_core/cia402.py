@@ -33,13 +33,28 @@ a command that has no row for the current state is ignored, as the standard requ
     any state --fault [13]--> Fault reaction active --(automatic) [14]--> Fault
     Fault --Fault reset edge [15]--> Switch on disabled
 
-Quick stop follows option code 6 of 0x605A (stop, then stay in Quick stop active until the
-master sends Disable voltage or Enable operation). The fault reaction stops the drive like a
-quick stop and lasts ``fault_reaction_cycles`` cycles, then the drive is in Fault.
+Quick stop [11] runs the quick stop function of the quick stop option code 0x605A
+(:data:`QUICK_STOP_OPTIONS`); for a torque drive slowing down is a torque ramp to zero::
 
-The holding brake follows the standard's automatic brake control: it is released only in
-Operation enabled and closes in every other state (Quick stop active and the fault reaction
-included). Torque is produced only in Operation enabled with modes of operation display
+    code  stop                                         then
+    0     disable drive function: torque off at once   Switch on disabled [12, automatic]
+    1, 2  slow-down / quick-stop ramp: torque ramp      Switch on disabled [12, automatic]
+    3, 4  current / voltage limit: torque off at once   Switch on disabled [12, automatic]
+    5, 6  slow-down / quick-stop ramp: torque ramp      stay in Quick stop active
+    7, 8  current / voltage limit: torque off at once   stay in Quick stop active
+
+The ramp itself (its slope, the torque it starts from) is run by whoever applies the torque
+(the bus), which calls :meth:`Cia402Drive.quick_stop_done` when the torque is zero; a code
+without ramp is done in the cycle of [11]. From the cycle after the stop is done the drive is in
+Switch on disabled (codes 0-4), or it stays in Quick stop active until the master sends Disable
+voltage [12] or Enable operation [16] (codes 5-8; these leave a running ramp too). The fault
+reaction stops the drive at once and lasts ``fault_reaction_cycles`` cycles, then the drive is
+in Fault.
+
+The holding brake follows the standard's automatic brake control: it is released in Operation
+enabled and while a quick stop ramp still produces torque, and closes in every other state
+(the fault reaction included). The target torque is used only in Operation enabled with modes
+of operation display
 (0x6061) = Cyclic synchronous torque (CST, 10); there statusword bit 12 reads 1, "drive follows
 the command value" (the target torque is the torque loop's input), and 0 in every other state.
 
@@ -147,6 +162,13 @@ TRANSITIONS: Final[dict[tuple[State, Command], tuple[State, str]]] = {
 # States the drive leaves without a command.
 _AUTOMATIC_STATES: Final = frozenset({State.NOT_READY_TO_SWITCH_ON, State.FAULT_REACTION_ACTIVE})
 
+#: Quick stop option code 0x605A -> (the torque ramps to zero, Switch on disabled afterwards);
+#: the codes without a ramp remove the torque at once (see the module docstring).
+QUICK_STOP_OPTIONS: Final[dict[int, tuple[bool, bool]]] = {
+    0: (False, True), 1: (True, True), 2: (True, True), 3: (False, True), 4: (False, True),
+    5: (True, False), 6: (True, False), 7: (False, False), 8: (False, False),
+}
+
 MODE_CST: Final = 10  # modes of operation 0x6060: cyclic synchronous torque
 
 # CiA 301 emergency error codes (0x603F) of the faults the emulation raises.
@@ -192,13 +214,21 @@ class Cia402Drive:
     ``fault_reaction_cycles`` cycles (0: Fault at once) and Fault afterwards.
     """
 
-    def __init__(self, name: str = 'drive', fault_reaction_cycles: int = 1) -> None:
+    def __init__(self, name: str = 'drive', fault_reaction_cycles: int = 1,
+                 quick_stop_option: int = 6) -> None:
         if isinstance(fault_reaction_cycles, bool) or not isinstance(fault_reaction_cycles, int) \
                 or fault_reaction_cycles < 0:
             raise ValueError(f'{name}: fault_reaction_cycles must be an integer >= 0, '
                              f'got {fault_reaction_cycles!r}')
+        if isinstance(quick_stop_option, bool) or not isinstance(quick_stop_option, int) \
+                or quick_stop_option not in QUICK_STOP_OPTIONS:
+            raise ValueError(f'{name}: quick stop option code must be one of 0..8, '
+                             f'got {quick_stop_option!r}')
         self.name = name
         self.fault_reaction_cycles = fault_reaction_cycles
+        self.quick_stop_option = quick_stop_option
+        #: The quick stop ramps the torque (else it removes it at once), see 0x605A.
+        self.quick_stop_ramps, self._disable_after_stop = QUICK_STOP_OPTIONS[quick_stop_option]
         self.state = State.NOT_READY_TO_SWITCH_ON
         self.mode_display = 0
         self.fault_code = 0
@@ -206,6 +236,10 @@ class Cia402Drive:
         self._reaction_cycles_left = 0
         self._fault_reset_bit = False
         self._settled_controlword: int | None = None
+        # In Quick stop active: the quick stop function still produces torque (ramp running).
+        self._stopping = False
+        # In Quick stop active: the stop is done and the option code disables the drive.
+        self._disable_pending = False
 
     def step(self, controlword: int, mode_of_operation: int) -> State:
         """Advance one cycle with the buffered RxPDO; returns the new state.
@@ -236,15 +270,33 @@ class Cia402Drive:
                 self.state = State.SWITCH_ON_DISABLED  # [15]
                 self.fault_code = 0
                 self.fault_cause = ''
+        elif self._disable_pending:
+            self.state = State.SWITCH_ON_DISABLED  # [12] the quick stop is done
         else:
             command = decode_command(int(controlword))
             if command is not None:
                 self.state = TRANSITIONS.get((state, command), (state, ''))[0]
+        if self.state is not state:
+            # [11] starts the quick stop function: a ramp runs until quick_stop_done(), a stop
+            # at once is done now.
+            stops = self.state is State.QUICK_STOP_ACTIVE
+            self._stopping = stops and self.quick_stop_ramps
+            self._disable_pending = stops and not self.quick_stop_ramps \
+                and self._disable_after_stop
         # A word that changed nothing changes nothing when repeated (no edge, no command row),
         # except where the drive moves on its own.
         settles = self.state is state and state not in _AUTOMATIC_STATES
         self._settled_controlword = int(controlword) if settles else None
         return self.state
+
+    def quick_stop_done(self) -> None:
+        """The quick stop ramp has brought the torque to zero: the brake closes now, and codes
+        1 and 2 take the drive to Switch on disabled at the next :meth:`step`. (A code without
+        ramp is done in the cycle of [11] itself.)"""
+        if self.state is State.QUICK_STOP_ACTIVE and self._stopping:
+            self._stopping = False
+            self._disable_pending = self._disable_after_stop
+            self._settled_controlword = None
 
     def holds(self, controlword: int, mode_of_operation: int) -> bool:
         """True when :meth:`step` with this buffer would change nothing: the drive already
@@ -261,6 +313,7 @@ class Cia402Drive:
             return
         self.state = State.FAULT_REACTION_ACTIVE
         self._settled_controlword = None
+        self._stopping = self._disable_pending = False
         self.fault_code = int(code)
         self.fault_cause = cause
         # The step() of the cycle that raised the fault counts as the first reaction cycle.
@@ -284,9 +337,15 @@ class Cia402Drive:
         return self.state is State.OPERATION_ENABLED and self.mode_display == MODE_CST
 
     @property
+    def quick_stopping(self) -> bool:
+        """True in Quick stop active while the quick stop function still produces torque."""
+        return self._stopping
+
+    @property
     def brake_engaged(self) -> bool:
-        """True when the holding brake is closed (every state but Operation enabled)."""
-        return self.state is not State.OPERATION_ENABLED
+        """True when the holding brake is closed: every state but Operation enabled and a
+        running quick stop ramp."""
+        return self.state is not State.OPERATION_ENABLED and not self._stopping
 
     @property
     def faulted(self) -> bool:

@@ -34,11 +34,12 @@ Sensors (all from the plant at t_k, i.e. after the physics step that ended there
 - F/T sensor: the wrench of the environment on the tool (arm_world) + white noise;
 - ground truth for analysis: motor friction torque, contact force, tool point.
 
-Brakes: a drive that is not in Operation enabled has its holding brake closed, which locks the
-motor (``qm`` fixed); the link then rests on the joint spring, and its torque sensor reads the
-reaction. Joints listed in ``braked_joints`` keep their brake closed for the whole run; the
-master sends their drives a zero target every cycle (so their watchdog never trips) and the
-lock-step does not wait for their commands.
+Brakes: a drive that is not in Operation enabled (nor ramping its torque down in a quick stop,
+``quick_stop.*``) has its holding brake closed, which locks the motor (``qm`` fixed); the link
+then rests on the joint spring, and its torque sensor reads the reaction. Joints listed in
+``braked_joints`` keep their brake closed for the whole run; the master sends their drives a
+zero target every cycle (so their watchdog never trips) and the lock-step does not wait for
+their commands.
 
 At construction the links rest at ``initial_positions`` and the motors are wound so that the
 springs carry gravity (``qm = q + g(q)/Km``): the arm starts in static equilibrium, brakes closed.
@@ -61,7 +62,6 @@ from numpy.typing import ArrayLike
 from ecat_arm_core.actuator import ACTUATORS, FlexibleJointActuator
 from ecat_arm_core.arm_world import DEFAULT_INITIAL_POSITIONS, ENVIRONMENTS, ArmWorld, ToolSpec
 from ecat_arm_core.bus import MAX_IO_DELAY_CYCLES, EthercatBus
-from ecat_arm_core.cia402 import State
 from ecat_arm_core.parameters import ParamSpec, Value, defaults, joint_names, spec_table, validate
 from ecat_arm_core.pdo import rint
 
@@ -161,6 +161,13 @@ HARDWARE_PARAMETERS: tuple[ParamSpec, ...] = tuple(
               choices=JOINTS, item_type=str, read_only=True),
     ParamSpec('watchdog_timeout', 0.1, 'sync-manager watchdog (s), at least two cycles',
               0.0005, 10.0, read_only=True),
+    ParamSpec('quick_stop.option_code', 6, 'quick stop option code 0x605A of every drive: 0 '
+              'torque off, 1/2 torque ramp, 3/4 torque off, each then Switch on disabled; 5/6 '
+              'ramp, 7/8 torque off, each then staying in Quick stop active', 0, 8,
+              read_only=True),
+    ParamSpec('quick_stop.torque_slope', 10000.0, 'quick stop torque ramp (per mille of rated '
+              'torque per second, 0x6087): rated torque to zero in 0.1 s', 1.0, 1e7,
+              read_only=True),
     ParamSpec('auto_enable', True, 'enable every drive at start (else wait for ~/enable)',
               read_only=True),
     ParamSpec('encoder_resolution', DEFAULT_ENCODER_RESOLUTION,
@@ -184,7 +191,6 @@ HARDWARE_PARAMETERS: tuple[ParamSpec, ...] = tuple(
               'enabled drive (brakes close) until reset_faults + enable', read_only=True),
 )
 _SPECS = spec_table(HARDWARE_PARAMETERS)
-_OPERATION_ENABLED = State.OPERATION_ENABLED
 
 
 @dataclass
@@ -301,7 +307,9 @@ class ArmHardware:
             dropout=(JOINTS.index(dropout_joint), dropout_time) if dropout_joint else None,
             stop_all_on_fault=bool(values['fault.stop_all_on_fault']),
             io_delay_cycles=int(values['io_delay_cycles']),  # type: ignore[arg-type]
-            max_torque=_per_joint(values, 'max_torque'))
+            max_torque=_per_joint(values, 'max_torque'),
+            quick_stop_option=int(values['quick_stop.option_code']),  # type: ignore[arg-type]
+            quick_stop_slope=float(values['quick_stop.torque_slope']))  # type: ignore[arg-type]
         self.world = world_from_parameters(values)
         q0, _ = self.world.joint_state()
         self.actuator.reset(q0 + self.world.gravity_torques(q0) / self.actuator.stiffness, q=q0)
@@ -408,7 +416,7 @@ class ArmHardware:
         if bus.steady:
             locked = braked if self._any_braked else None
         else:
-            locked = [d.state is not _OPERATION_ENABLED or b for d, b in zip(bus.drives, braked)]
+            locked = [d.brake_engaged or b for d, b in zip(bus.drives, braked)]
         self.world.advance(self.actuator, applied, h, locked)
         self._tau_m = applied
         self.cycle += 1

@@ -12,7 +12,8 @@ hardware:
     io_delay_cycles: 1       # the command answering the state of cycle k acts over [t_k+d, t_k+d+1]
     mode: lockstep           # lockstep | realtime
     seed: 0
-    watchdog_timeout: 0.1    # sync-manager watchdog (s)
+    watchdog_timeout: 0.1    # ESC sync-manager watchdog (s): no frame wrote the outputs -> SAFE-OP, 0x001B
+    command_timeout: 0.1     # drive command timeout (s): no new target while enabled -> fault 0x8250
     quick_stop:
       option_code: 6         # 0x605A: 6 = torque ramp to zero, then stay in Quick stop active
       torque_slope: 10000.0  # ramp, per mille of rated torque per second (0x6087)

@@ -117,7 +117,7 @@ def test_not_received_drive_keeps_previous_target_and_warns():
 
 
 @pytest.mark.parametrize('h', [1e-3, 0.25e-3])
-def test_watchdog_trips_within_timeout_of_the_last_command(h):
+def test_command_timeout_trips_within_timeout_of_the_last_command(h):
     bus, t = _enabled_bus(h)
     received = np.ones(N, dtype=bool)
     cycles = 0
@@ -138,24 +138,66 @@ def test_watchdog_trips_within_timeout_of_the_last_command(h):
     assert bus.brake_engaged().tolist() == [False, False, True, False, False, False, False]
     diag = bus.diagnostics()[2]
     assert diag['name'] == 'joint3'
-    assert diag['fault_cause'] == 'sync manager watchdog' and diag['fault_code'] == 0x8250
-    assert diag['watchdog_trips'] == 1
+    assert diag['fault_cause'] == 'command timeout' and diag['fault_code'] == 0x8250
+    assert diag['command_timeouts'] == 1 and diag['watchdog_trips'] == 0
+    assert diag['al_state'] == 'OP'  # frames kept coming: the ESC is content
     assert diag['missed_commands'] == round(0.1 / h)
     bus.exchange(tripped_at + h, np.full(N, 3.0), received)
     assert bus.states()[2] is State.FAULT
 
 
-def test_watchdog_counts_lost_frames_too():
+def test_sm_watchdog_drops_the_slaves_to_safe_op_after_the_timeout_without_frames():
     bus, t = _enabled_bus()
+    bus.exchange(t, np.full(N, 6.0))
     bus.frame_loss = 1.0
-    trips = []
-    for k in range(150):
-        bus.exchange(t + k * 1e-3, np.ones(N))
+    trips, torques = [], []
+    for k in range(1, 150):
+        torques.append(bus.exchange(t + k * 1e-3, np.ones(N))[6])
         trips.append(bus.diagnostics()[0]['watchdog_trips'])
-    # The last command arrived at t - 1 ms (while enabling): the trip comes 100 ms later.
-    assert trips.index(1) == 99
-    assert all(s is State.FAULT for s in bus.states())
-    assert bus.lost_frames == 150 and bus.working_counter == 0
+    # The last frame wrote the outputs at t: the trip comes 100 ms later; until then the
+    # drives hold their target.
+    assert trips.index(1) == 99 and trips[-1] == 1
+    assert torques[:99] == pytest.approx([6.0] * 99) and torques[99:] == [0.0] * 50
+    diag = bus.diagnostics()
+    assert all(d['al_state'] == 'SAFE-OP + ERR' and d['al_status_code'] == 0x001B
+               and d['cause'] == 'sync manager watchdog' for d in diag)
+    # Outputs to zero: Disable voltage, the drives are off with their brakes closed, no
+    # drive fault (the drive's own command timeout did not trip: its slave left OP first).
+    assert all(s is State.SWITCH_ON_DISABLED for s in bus.states()) and bus.brake_engaged().all()
+    assert all(d['fault_code'] == 0 and d['command_timeouts'] == 0 for d in diag)
+    assert bus.lost_frames == 149 and bus.working_counter == 0
+    bus.frame_loss = 0.0
+    bus.exchange(t + 0.150, np.ones(N))
+    assert bus.working_counter == N  # SAFE-OP: inputs read, no outputs written
+    assert not bus.enable()[0]
+    ok, message = bus.reset_faults()
+    assert ok and 'joint1' in message
+    bus.exchange(t + 0.151, np.ones(N))  # acknowledged: back to OP
+    assert bus.working_counter == 3 * N
+    assert [d['al_state'] for d in bus.diagnostics()] == ['OP'] * N
+    assert [d['al_status_code'] for d in bus.diagnostics()] == [0] * N
+    assert bus.enable()[0]
+    for k in range(152, 155):
+        torque = bus.exchange(t + k * 1e-3, np.ones(N))
+    assert bus.operation_enabled().all() and torque[6] == pytest.approx(1.0)
+
+
+def test_sm_watchdog_trips_in_any_drive_state_and_stops_the_others():
+    bus = EthercatBus(RATED, 1e-3, watchdog_timeout=0.01, stop_all_on_fault=True)
+    bus.enable()
+    k = 0
+    while not bus.operation_enabled().all():
+        bus.exchange(k * 1e-3, np.zeros(N))
+        k += 1
+    bus.disable()
+    bus.exchange(k * 1e-3, np.zeros(N))
+    k += 1
+    assert all(s is State.SWITCH_ON_DISABLED for s in bus.states())
+    bus.frame_loss = 1.0
+    for _ in range(12):
+        bus.exchange(k * 1e-3, np.zeros(N))
+        k += 1
+    assert [d['al_status_code'] for d in bus.diagnostics()] == [0x001B] * N
 
 
 def test_watchdog_restarts_when_drive_is_enabled_again():
@@ -267,11 +309,12 @@ def test_reset_faults_then_enable_recovers_a_faulted_drive():
 
 
 def test_reset_fault_edge_follows_the_statusword_and_survives_a_lost_frame():
-    bus, t = _enabled_bus(watchdog_timeout=0.01)
+    bus, t = _enabled_bus(command_timeout=0.01, watchdog_timeout=1.0)
     bus.frame_loss = 1.0
-    for k in range(15):  # all drives trip their watchdog
+    for k in range(15):  # all drives trip their command timeout (lost frames bring nothing new)
         bus.exchange(t + k * 1e-3, np.zeros(N))
     assert all(s is State.FAULT for s in bus.states())
+    assert [d['al_state'] for d in bus.diagnostics()] == ['OP'] * N
     bus.frame_loss = 0.0
     assert bus.reset_faults()[0]
     words, states = [], []
@@ -383,14 +426,14 @@ def test_stop_all_on_fault_quick_stops_the_other_drives_one_cycle_later():
 
 
 def test_reset_faults_and_enable_bring_every_drive_back_after_a_stop_all():
-    bus, t = _enabled_bus(stop_all_on_fault=True, watchdog_timeout=0.01)
+    bus, t = _enabled_bus(stop_all_on_fault=True, command_timeout=0.01)
     silent = np.ones(N, dtype=bool)
     silent[5] = False
     k = 0
     while bus.states()[5] is not State.FAULT:
         bus.exchange(t + k * 1e-3, np.full(N, 5.0), silent)
         k += 1
-    assert bus.diagnostics()[5]['fault_cause'] == 'sync manager watchdog'
+    assert bus.diagnostics()[5]['fault_cause'] == 'command timeout'
     assert bus.diagnostics()[0]['cause'] == 'quick stop: joint6 faulted'
     assert bus.reset_faults()[0]
     for _ in range(3):
@@ -459,7 +502,7 @@ def test_on_grid_feedback_reads_the_same_input_image():
 
 
 def test_diagnostics_version_moves_exactly_when_the_diagnostics_change():
-    bus = EthercatBus(RATED, 1e-3, frame_loss=0.0, watchdog_timeout=0.004)
+    bus = EthercatBus(RATED, 1e-3, frame_loss=0.0, command_timeout=0.004)
     versions, snapshots = [bus.diagnostics_version], [bus.diagnostics()]
 
     def cycle(k: int, command: float = 1.0, received: bool = True) -> None:
@@ -478,11 +521,11 @@ def test_diagnostics_version_moves_exactly_when_the_diagnostics_change():
     cycle(21, command=500.0)  # the clamp counters count again
     cycle(22)  # the limit bits clear
     assert versions[-3:] == [steady + 1, steady + 2, steady + 3]
-    for k in range(23, 30):  # starved: missed commands count, the watchdog trips
+    for k in range(23, 30):  # starved: missed commands count, the command timeout trips
         cycle(k, received=False)
     bus.frame_loss = 1.0
     cycle(30)
-    assert [d['watchdog_trips'] for d in bus.diagnostics()] == [1] * N
+    assert [d['command_timeouts'] for d in bus.diagnostics()] == [1] * N
     assert bus.diagnostics()[0]['lost_frames'] == 1
     bus.frame_loss = 0.0
     for k in range(31, 35):  # faulted: every cycle takes the per-drive loop, nothing changes

@@ -52,7 +52,7 @@ def _check_bus(bus: EthercatBus, torque: np.ndarray) -> None:
     for word, state in zip(bus.statuswords().tolist(), bus.states(), strict=True):
         mask, value = STATUSWORD_PATTERN[state]
         assert word & mask == value
-    assert bus.working_counter in range(0, bus.expected_working_counter + 1, 3)
+    assert 0 <= bus.working_counter <= bus.expected_working_counter  # 3 per drive, 1 in SAFE-OP
 
 
 @settings(max_examples=150, deadline=None)
@@ -74,7 +74,7 @@ def test_bus_survives_arbitrary_inputs_with_bounded_finite_torque(ops, seed, dro
         if kind == 'exchange':
             _check_bus(bus, bus.exchange(k * h, op[1], op[2]))
             k += 1
-        elif kind == 'idle':  # cycles without new commands: the watchdog may trip
+        elif kind == 'idle':  # cycles without new commands: the command timeout may trip
             for _ in range(op[1]):
                 _check_bus(bus, bus.exchange(k * h, np.zeros(N), np.zeros(N, dtype=bool)))
                 k += 1
@@ -135,7 +135,7 @@ def test_drive_follows_the_table_for_any_controlword_sequence(words, faults, rea
     reference = _ReferenceDrive(reaction)
     for word, inject in zip(words, faults, strict=False):
         if inject:
-            drive.fault(0x8250, 'sync manager watchdog')
+            drive.fault(0x8250, 'command timeout')
             reference.fault()
         after = drive.step(word, MODE_CST)
         assert after is reference.step(word)
@@ -180,7 +180,8 @@ def test_steady_state_shortcut_gives_the_per_drive_loop_results(ops, seed, stop_
                                                                  delay, limits, stop):
     h = 1e-3
     buses = [cls(RATED, h, rng=np.random.default_rng(seed), dropout=dropout,
-                 stop_all_on_fault=stop_all, watchdog_timeout=0.005, io_delay_cycles=delay,
+                 stop_all_on_fault=stop_all, watchdog_timeout=0.003, command_timeout=0.005,
+                 io_delay_cycles=delay,
                  max_torque=limits, quick_stop_option=stop[0], quick_stop_slope=stop[1])
              for cls in (EthercatBus, _GenericBus)]
     for bus in buses:

@@ -6,7 +6,7 @@ import itertools
 import pytest
 
 from ecat_arm_core.cia402 import (
-    FAULT_SYNC_MANAGER_WATCHDOG,
+    FAULT_COMMAND_TIMEOUT,
     MODE_CST,
     STATUSWORD_PATTERN,
     SW_DRIVE_FOLLOWS_COMMAND,
@@ -67,7 +67,7 @@ def _drive_in(state: State) -> Cia402Drive:
 
 def _faulted_drive() -> Cia402Drive:
     drive = _drive_in(S.OPERATION_ENABLED)
-    drive.fault(FAULT_SYNC_MANAGER_WATCHDOG, 'sync manager watchdog')
+    drive.fault(FAULT_COMMAND_TIMEOUT, 'command timeout')
     drive.step(0x0F, MODE_CST)
     drive.step(0x0F, MODE_CST)
     assert drive.state is S.FAULT
@@ -158,11 +158,11 @@ def test_fault_reaction_lasts_configured_cycles_then_fault():
     drive.step(0, MODE_CST)
     for word in _PATH[S.OPERATION_ENABLED]:
         drive.step(word, MODE_CST)
-    drive.fault(FAULT_SYNC_MANAGER_WATCHDOG, 'sync manager watchdog')
+    drive.fault(FAULT_COMMAND_TIMEOUT, 'command timeout')
     seen = [drive.step(0x0F, MODE_CST) for _ in range(5)]
     assert seen == [S.FAULT_REACTION_ACTIVE] * 3 + [S.FAULT] * 2
     assert drive.fault_code == 0x8250
-    assert drive.fault_cause == 'sync manager watchdog'
+    assert drive.fault_cause == 'command timeout'
     assert not drive.torque_enabled and drive.brake_engaged
 
 
@@ -179,7 +179,7 @@ def test_fault_reset_needs_a_rising_edge_of_bit7():
     drive.step(0x80, MODE_CST)  # edge: reset
     assert drive.state is S.SWITCH_ON_DISABLED
     assert drive.fault_code == 0 and drive.fault_cause == ''
-    drive.fault(FAULT_SYNC_MANAGER_WATCHDOG, 'sync manager watchdog')
+    drive.fault(FAULT_COMMAND_TIMEOUT, 'command timeout')
     for _ in range(4):  # bit 7 held high: no new edge, the second fault stays
         drive.step(0x80, MODE_CST)
     assert drive.state is S.FAULT
@@ -191,7 +191,7 @@ def test_fault_reset_needs_a_rising_edge_of_bit7():
 
 def test_fault_reset_edge_during_fault_reaction_is_ignored():
     drive = _drive_in(S.OPERATION_ENABLED)
-    drive.fault(FAULT_SYNC_MANAGER_WATCHDOG, 'sync manager watchdog')
+    drive.fault(FAULT_COMMAND_TIMEOUT, 'command timeout')
     drive.step(0x80, MODE_CST)
     assert drive.state is S.FAULT_REACTION_ACTIVE
     drive.step(0x80, MODE_CST)
@@ -204,7 +204,7 @@ def test_commands_in_fault_are_ignored_and_first_fault_is_kept():
     for word in (0x06, 0x07, 0x0F, 0x00, 0x02):
         drive.step(word, MODE_CST)
         assert drive.state is S.FAULT
-    assert drive.fault_cause == 'sync manager watchdog'
+    assert drive.fault_cause == 'command timeout'
 
 
 @pytest.mark.parametrize('state', list(_PATH))
@@ -248,7 +248,7 @@ def test_leaving_quick_stop_active_ends_its_ramp():
     assert drive.step(0x00, MODE_CST) is S.SWITCH_ON_DISABLED  # [12] mid-ramp
     assert not drive.quick_stopping and drive.brake_engaged
     drive = _drive_in(S.QUICK_STOP_ACTIVE)
-    drive.fault(FAULT_SYNC_MANAGER_WATCHDOG, 'sync manager watchdog')
+    drive.fault(FAULT_COMMAND_TIMEOUT, 'command timeout')
     assert not drive.quick_stopping and drive.brake_engaged
 
 

@@ -64,6 +64,7 @@ def test_parameters_carry_the_design_defaults_with_ranges():
     ({'braked_joints': ['joint9']}, 'items must be among'),
     ({'initial_positions': [0.0] * 6}, 'must have 7 values'),
     ({'cycle_time': 0.004, 'watchdog_timeout': 0.005}, 'at least two cycles'),
+    ({'cycle_time': 0.004, 'command_timeout': 0.005}, 'command_timeout=0.005 must be at least'),
 ])
 def test_bad_parameters_are_refused_with_a_reason(params, message):
     with pytest.raises(ValueError, match=message):
@@ -156,7 +157,7 @@ def test_braked_joints_hold_their_motors_and_are_not_waited_for():
 
 
 def test_enable_sequence_and_watchdog_fault_close_the_brake():
-    hw = ArmHardware({'auto_enable': False, 'watchdog_timeout': 0.02})
+    hw = ArmHardware({'auto_enable': False, 'command_timeout': 0.02})
     gravity = hw.world.gravity_torques()
     _run(hw, np.tile(gravity, (5, 1)))
     assert not hw.commanded_joints().any()
@@ -164,12 +165,12 @@ def test_enable_sequence_and_watchdog_fault_close_the_brake():
     assert ok
     _run(hw, np.tile(gravity, (4, 1)))
     assert hw.commanded_joints().all()
-    # Joint 3 goes silent: its watchdog trips after 20 ms and its brake locks the motor.
+    # Joint 3 goes silent: its command timeout trips after 20 ms and its brake locks the motor.
     silent = ALL.copy()
     silent[2] = False
     _run(hw, np.tile(gravity, (30, 1)), received=silent)
     joint3 = hw.diagnostics()[2]
-    assert joint3['fault'] == 'sync manager watchdog'
+    assert joint3['fault'] == 'command timeout'
     assert not hw.commanded_joints()[2]
     held = hw.actuator.qm[2]
     _run(hw, np.tile(gravity, (20, 1)))
@@ -230,6 +231,36 @@ def test_torque_actual_is_the_torque_the_plant_got_over_the_last_cycle():
         np.testing.assert_array_equal(state.tau_m, expected[k - 2] if k >= 5 else 0.0)
     assert states[-1].tau_m[5] == 80.0
     np.testing.assert_array_equal(hw.bus.txpdo['torque_actual'] * step, states[-1].tau_m)
+    hw.close()
+
+
+def test_frames_lost_for_the_watchdog_time_drop_every_slave_to_safe_op():
+    hw = ArmHardware({'watchdog_timeout': 0.02, 'command_timeout': 0.05})
+    gravity = hw.world.gravity_torques()
+    push = gravity.copy()
+    push[3] += 30.0  # beyond joint 4's stiction: its motor turns while the drive holds it
+    _run(hw, np.tile(push, (10, 1)))
+    hw.bus.frame_loss = 1.0
+    trips, qm = [], []
+    for _ in range(30):
+        _run(hw, gravity[None, :])
+        trips.append(hw.diagnostics()[0]['watchdog_trips'])
+        qm.append(hw.actuator.qm)
+    assert trips.index(1) == 19  # 20 ms after the last frame that wrote the outputs
+    diagnostics = hw.diagnostics()
+    assert all(d['fault'] == 'sync manager watchdog' and d['al_status_code'] == 0x001B
+               and d['command_timeouts'] == 0 for d in diagnostics)
+    assert not hw.commanded_joints().any()
+    assert qm[18][3] != qm[17][3]  # still held at the last target until the trip
+    np.testing.assert_array_equal(qm[-1], qm[19])  # outputs zero: every brake holds
+    hw.bus.frame_loss = 0.0
+    assert not hw.enable()[0]
+    assert hw.reset_faults()[0]
+    _run(hw, np.tile(gravity, (2, 1)))
+    assert hw.enable()[0]
+    _run(hw, np.tile(gravity, (5, 1)))
+    assert hw.commanded_joints().all()
+    assert all(d['fault'] == '' and d['al_state'] == 'OP' for d in hw.diagnostics())
     hw.close()
 
 
@@ -363,13 +394,13 @@ def test_a_fault_quick_stops_every_drive_and_reset_enable_recovers_them():
 
 
 def test_stop_all_off_leaves_the_other_drives_running():
-    hw = ArmHardware({'fault.stop_all_on_fault': False, 'watchdog_timeout': 0.02})
+    hw = ArmHardware({'fault.stop_all_on_fault': False, 'command_timeout': 0.02})
     gravity = hw.world.gravity_torques() + 2.0  # the 2 Nm stay inside every stick band
     silent = ALL.copy()
     silent[1] = False
     _run(hw, np.tile(gravity, (5, 1)))
     states = _run(hw, np.tile(gravity, (40, 1)), received=silent)
-    assert hw.diagnostics()[1]['fault'] == 'sync manager watchdog'
+    assert hw.diagnostics()[1]['fault'] == 'command timeout'
     np.testing.assert_array_equal(hw.commanded_joints(), silent)
     assert np.all(states[-1].tau_m[silent] != 0.0) and states[-1].tau_m[1] == 0.0
     hw.close()
@@ -412,9 +443,9 @@ def test_first_state_already_reads_the_gravity_load() -> None:
 
 def test_diagnostics_version_and_commanded_joints_follow_the_drives():
     """diagnostics_version moves exactly when diagnostics() changes (over an enable sequence, a
-    steady stretch, a watchdog trip with the stop-all and a frame loss); commanded_joints()
+    steady stretch, a command timeout with the stop-all and a frame loss); commanded_joints()
     reads the drive states at every version, as a fresh array."""
-    hw = ArmHardware({'auto_enable': False, 'watchdog_timeout': 0.005, 'braked_joints':
+    hw = ArmHardware({'auto_enable': False, 'command_timeout': 0.005, 'braked_joints':
                       ['joint7']})
     gravity = hw.world.gravity_torques()
     versions, snapshots, commanded = [], [], []
@@ -435,8 +466,9 @@ def test_diagnostics_version_and_commanded_joints_follow_the_drives():
         assert (before != after) == (v1 == v0 + 1) and v1 - v0 in (0, 1)
     assert versions[10:20] == [versions[10]] * 10  # enabled and steady
     assert commanded[5].tolist() == [True] * 6 + [False]  # joint7 is braked
-    # Joint 3's watchdog trips and the stop-all quick-stops the others: nobody is waited for.
-    assert snapshots[-1][2]['fault'] == 'sync manager watchdog'
+    # Joint 3's command timeout trips and the stop-all quick-stops the others: nobody is
+    # waited for.
+    assert snapshots[-1][2]['fault'] == 'command timeout'
     assert [d['state'] for d in snapshots[-1]] == ['Quick stop active'] * 2 + ['Fault'] \
         + ['Quick stop active'] * 4
     assert not commanded[-1].any()

@@ -35,12 +35,25 @@ disabled in the 3rd. A faulted drive drops the enable goal (it is never re-enabl
 automatically); after :meth:`reset_faults` it waits in Switch on disabled for :meth:`enable`.
 Lost frames delay these sequences by the cycles lost.
 
-Faults the bus raises (CiA 301 code in 0x603F, cause text):
+Sync-manager watchdog of the EtherCAT slave controller (ESC): each slave is in AL state OP;
+when no frame has written its output sync manager (SM2) for ``watchdog_timeout`` (lost frames;
+in any CiA 402 state) it trips at the first cycle with ``t - t_last_write >= watchdog_timeout -
+cycle_time/2``: the slave drops to SAFE-OP with the error flag, AL status code 0x001B (sync
+manager watchdog), and its outputs go to their safe value, zero: controlword 0x0000 (Disable
+voltage: Switch on disabled, torque off, brake closed) and target torque 0. In SAFE-OP the
+frame still reads its inputs (working counter 1 instead of 3) but writes no outputs.
+:meth:`reset_faults` acknowledges the error and requests OP again (at the next delivered frame);
+:meth:`enable` is refused until then. Diagnostics: ``al_state``, ``al_status_code``,
+``watchdog_trips``, ``cause`` ``'sync manager watchdog'``.
 
-- ``0x8250 'sync manager watchdog'``: a drive in Operation enabled got no new target torque for
-  ``watchdog_timeout`` (received false or frame lost). It trips at the first cycle with
-  ``t - t_last_command >= watchdog_timeout - cycle_time/2``, i.e. within the timeout +- 1 cycle.
-  In every other state the target is not used and the watchdog timer restarts.
+Faults the drives raise (CiA 301 code in 0x603F, cause text):
+
+- ``0x8250 'command timeout'``: the drive's command timeout: a drive in Operation enabled got no
+  new target torque for ``command_timeout`` (received false, e.g. its servo stopped sending, or
+  frame lost; a master marks a fresh command, e.g. with the output cycle counter of controlword
+  bits 5-6). It trips at the first cycle with ``t - t_last_command >= command_timeout -
+  cycle_time/2``, i.e. within the timeout +- 1 cycle. In every other state the target is not
+  used and the timer restarts. Diagnostics: ``command_timeouts``.
 - ``0xFF01 'non-finite target torque'``: a received NaN/inf command (the master refuses to
   encode it; the drive faults, the other drives go on).
 - ``0x8100 'drive dropped out'``: the ``dropout`` drive leaves the bus at its time; it no longer
@@ -86,10 +99,10 @@ from numpy.typing import ArrayLike
 from ecat_arm_core.cia402 import (
     CONTROLWORD,
     CW_FAULT_RESET,
+    FAULT_COMMAND_TIMEOUT,
     FAULT_DRIVE_DROPPED_OUT,
     FAULT_NON_FINITE_FEEDBACK,
     FAULT_NON_FINITE_TARGET,
-    FAULT_SYNC_MANAGER_WATCHDOG,
     MODE_CST,
     SW_INTERNAL_LIMIT_ACTIVE,
     SW_WARNING,
@@ -103,6 +116,10 @@ from ecat_arm_core.pdo import PdoScaling, rint, rxpdo_image, txpdo_image
 
 #: Working counter of one drive that exchanged its process data (LRW: +1 read, +2 write).
 WKC_PER_DRIVE = 3
+#: ... of a drive in SAFE-OP: it reads its inputs and writes no outputs.
+WKC_READ_ONLY = 1
+#: AL status code of the sync-manager watchdog (ETG.1000.6).
+AL_STATUS_SM_WATCHDOG = 0x001B
 #: Max torque 0x6072 of a drive unless set: the rated torque (1000 per mille).
 RATED_PERMILLE = 1000
 #: The longest I/O delay the bus models (cycles between a frame and the SYNC0 that applies it).
@@ -148,7 +165,8 @@ class EthercatBus:
     Parameters: ``rated_torque`` (n,) Nm (0x6076, the 1000 per mille of the torque objects),
     ``max_torque`` (n,) per mille of rated (0x6072, default 1000: the drive limits the target
     it applies to +-max torque), ``cycle_time`` h in s, ``encoder_resolution`` increments per
-    revolution, ``torque_sensor_resolution`` Nm per count, ``watchdog_timeout`` s, ``frame_loss``
+    revolution, ``torque_sensor_resolution`` Nm per count, ``watchdog_timeout`` s (the ESC's
+    sync-manager watchdog), ``command_timeout`` s (the drives'), ``frame_loss``
     probability per cycle, ``rng`` the generator of frame losses (default
     ``np.random.default_rng(0)``; pass a dedicated one so other random draws do not shift the
     loss pattern), ``dropout`` ``(drive index, time s)`` or None, ``names`` of the drives
@@ -163,7 +181,8 @@ class EthercatBus:
 
     def __init__(self, rated_torque: ArrayLike, cycle_time: float, *,
                  encoder_resolution: int = 2**19, torque_sensor_resolution: float = 0.01,
-                 watchdog_timeout: float = 0.1, frame_loss: float = 0.0,
+                 watchdog_timeout: float = 0.1, command_timeout: float = 0.1,
+                 frame_loss: float = 0.0,
                  rng: np.random.Generator | None = None,
                  dropout: tuple[int, float] | None = None, names: Sequence[str] | None = None,
                  fault_reaction_cycles: int = 1, stop_all_on_fault: bool = False,
@@ -184,10 +203,12 @@ class EthercatBus:
         if isinstance(cycle_time, bool) or not isinstance(cycle_time, (int, float)) \
                 or not (math.isfinite(cycle_time) and cycle_time > 0.0):
             raise ValueError(f'cycle_time must be finite and > 0 s, got {cycle_time!r}')
-        if isinstance(watchdog_timeout, bool) or not isinstance(watchdog_timeout, (int, float)) \
-                or not (math.isfinite(watchdog_timeout) and watchdog_timeout >= 2.0 * cycle_time):
-            raise ValueError(f'watchdog_timeout must be finite and at least two cycles '
-                             f'({2.0 * cycle_time:g} s), got {watchdog_timeout!r}')
+        for name, timeout in (('watchdog_timeout', watchdog_timeout),
+                              ('command_timeout', command_timeout)):
+            if isinstance(timeout, bool) or not isinstance(timeout, (int, float)) \
+                    or not (math.isfinite(timeout) and timeout >= 2.0 * cycle_time):
+                raise ValueError(f'{name} must be finite and at least two cycles '
+                                 f'({2.0 * cycle_time:g} s), got {timeout!r}')
         names = tuple(joint_names(n)) if names is None else tuple(names)
         if len(names) != n or len(set(names)) != n:
             raise ValueError(f'names must be {n} distinct names, got {list(names)}')
@@ -214,13 +235,15 @@ class EthercatBus:
         self.stop_all_on_fault = stop_all_on_fault
         self.cycle_time = float(cycle_time)
         self.watchdog_timeout = float(watchdog_timeout)
+        self.command_timeout = float(command_timeout)
         self.frame_loss = frame_loss
         self.names = names
         self.drives = tuple(Cia402Drive(name, fault_reaction_cycles, quick_stop_option)
                             for name in names)
         self._rng = np.random.default_rng(0) if rng is None else rng
         self._dropout = dropout
-        self._trip_after = self.watchdog_timeout - 0.5 * self.cycle_time
+        self._watchdog_after = self.watchdog_timeout - 0.5 * self.cycle_time
+        self._command_after = self.command_timeout - 0.5 * self.cycle_time
         self._goal = [_Goal.DISABLED] * n
         # Set after a cycle in which every drive stayed enabled and delivered (see _steady_cycle).
         self._steady = False
@@ -253,6 +276,12 @@ class EthercatBus:
         self._inputs_fresh = [True] * n
         self._on_bus = [True] * n
         self._last_command_t = [0.0] * n
+        # ESC per slave: in OP (else SAFE-OP with the error flag), its AL status code, when a
+        # frame last wrote its outputs (None before the first cycle), an acknowledge pending.
+        self._al_op = [True] * n
+        self._al_status_code = [0] * n
+        self._last_output_t: list[float] | None = None
+        self._al_acknowledge = [False] * n
         self._flags = [0] * n   # statusword bits 7 and 11 of the last cycle
         self._t_last: float | None = None
         self.cycles = 0
@@ -264,6 +293,7 @@ class EthercatBus:
         self._clamped = [0] * n
         self._rejected = [0] * n
         self._watchdog_trips = [0] * n
+        self._command_timeouts = [0] * n
 
     @property
     def size(self) -> int:
@@ -290,12 +320,14 @@ class EthercatBus:
     # -- device control --------------------------------------------------------------------
 
     def enable(self) -> tuple[bool, str]:
-        """Request Operation enabled for every drive (refused while any drive is faulted)."""
-        faulted = [d for d in self.drives if d.faulted]
+        """Request Operation enabled for every drive (refused while any drive is faulted or its
+        slave is in SAFE-OP after a sync-manager watchdog)."""
+        faulted = [f'{d.name} in {d.state.value} ({d.fault_cause})' for d in self.drives
+                   if d.faulted]
+        faulted += [f'{name} in SAFE-OP (AL status 0x{code:04X})' for name, code, op in zip(
+            self.names, self._al_status_code, self._al_op, strict=True) if not op]
         if faulted:
-            listing = ', '.join(f'{d.name} in {d.state.value} ({d.fault_cause})'
-                                for d in faulted)
-            return False, f'not enabled: {listing}; reset faults first'
+            return False, f'not enabled: {", ".join(faulted)}; reset faults first'
         self._goal = [_Goal.ENABLED] * self.size
         self._steady = False
         self._invalidate()
@@ -313,11 +345,16 @@ class EthercatBus:
         return True, f'disabling {self.size} drives: Switch on disabled at the next bus cycle'
 
     def reset_faults(self) -> tuple[bool, str]:
-        """Reset every faulted drive that is on the bus (rising edge of controlword bit 7)."""
+        """Reset every faulted drive that is on the bus (rising edge of controlword bit 7) and
+        acknowledge the AL error of every slave in SAFE-OP (back to OP at the next frame)."""
         unreachable = [d.name for d, on in zip(self.drives, self._on_bus, strict=True) if not on]
         resetting = [i for i, d in enumerate(self.drives) if d.faulted and self._on_bus[i]]
         for i in resetting:
             self._goal[i] = _Goal.RESET
+        acknowledging = [i for i, op in enumerate(self._al_op) if not op and self._on_bus[i]]
+        for i in acknowledging:
+            self._al_acknowledge[i] = True
+        resetting = sorted(set(resetting) | set(acknowledging))
         self._steady = False
         self._invalidate()
         names = ', '.join(self.names[i] for i in resetting)
@@ -382,6 +419,8 @@ class EthercatBus:
             raise ValueError(f'command_nm and received must have {n} values each')
         self._t_last = t
         self.cycles += 1
+        if self._last_output_t is None:  # the frame that brought the slaves to OP wrote them
+            self._last_output_t = [t] * n
         drives = self.drives
         culprit = -1  # a drive the master sees faulted this cycle (stop_all_on_fault)
 
@@ -405,6 +444,9 @@ class EthercatBus:
         drive_controlword = self._drive_controlword
         drive_target = self._drive_target
         last_command_t = self._last_command_t
+        last_output_t = self._last_output_t
+        al_op = self._al_op
+        al_acknowledge = self._al_acknowledge
         flags = self._flags
         seen_flags = self._seen_flags
         master_controlword = self._master_controlword
@@ -442,23 +484,40 @@ class EthercatBus:
             elif seen is not _OPERATION_ENABLED:
                 master_target[i] = 0
 
-            # The frame reaches the drives on the bus unless it is lost.
+            # The frame reaches the drives on the bus unless it is lost; it writes the outputs
+            # of the slaves in OP.
             delivered = on_bus[i] and not lost
-            if delivered:
+            if delivered and al_acknowledge[i]:  # the master acknowledged: SAFE-OP -> OP
+                al_acknowledge[i] = False
+                al_op[i] = True
+                self._al_status_code[i] = 0
+            outputs = delivered and al_op[i]
+            if outputs:
                 drive_controlword[i] = word
                 drive_target[i] = master_target[i]
-            new_command = accepted and delivered
+                last_output_t[i] = t
+            elif al_op[i] and on_bus[i] and t - last_output_t[i] >= self._watchdog_after:
+                # The ESC's sync-manager watchdog: SAFE-OP + error, outputs to their safe value.
+                al_op[i] = False
+                self._al_status_code[i] = AL_STATUS_SM_WATCHDOG
+                self._watchdog_trips[i] += 1
+                goals[i] = _Goal.DISABLED  # never re-enabled without reset_faults and enable
+                drive_controlword[i] = 0
+                drive_target[i] = 0.0
+                if culprit < 0:
+                    culprit = i
+            new_command = accepted and outputs
 
-            # Sync-manager watchdog of a drive that uses its target (Operation enabled).
+            # The drive's command timeout, while it uses its target (Operation enabled).
             was_enabled = drive.state is _OPERATION_ENABLED
-            starved = was_enabled and not new_command
+            starved = was_enabled and not new_command and al_op[i]
             if new_command:
                 last_command_t[i] = t
             elif starved:
                 self._missed[i] += 1
-                if t - last_command_t[i] >= self._trip_after:
-                    self._watchdog_trips[i] += 1
-                    drive.fault(FAULT_SYNC_MANAGER_WATCHDOG, 'sync manager watchdog')
+                if t - last_command_t[i] >= self._command_after:
+                    self._command_timeouts[i] += 1
+                    drive.fault(FAULT_COMMAND_TIMEOUT, 'command timeout')
 
             state = drive.step(drive_controlword[i], MODE_CST)
             enabled = state is _OPERATION_ENABLED
@@ -494,10 +553,10 @@ class EthercatBus:
                 seen_flags[i] = flags[i]
                 self._seen_mode[i] = drive.mode_display
                 self._seen_error[i] = drive.fault_code
-                wkc_total += WKC_PER_DRIVE
+                wkc_total += WKC_PER_DRIVE if outputs else WKC_READ_ONLY
                 if culprit < 0 and (state is _FAULT_REACTION_ACTIVE or state is _FAULT):
                     culprit = i
-            wkc[i] = WKC_PER_DRIVE if delivered else 0
+            wkc[i] = WKC_PER_DRIVE if outputs else WKC_READ_ONLY if delivered else 0
             inputs_fresh[i] = delivered
         if delay:
             in_flight.popleft()
@@ -524,6 +583,7 @@ class EthercatBus:
         self._master_target = targets
         self._drive_target = list(targets)
         self._last_command_t = [t] * len(targets)
+        self._last_output_t = [t] * len(targets)
         if self.io_delay_cycles:
             self._in_flight.append(list(targets))  # its own row: the buffers change in place
             latched = self._in_flight.popleft()
@@ -555,7 +615,7 @@ class EthercatBus:
         Quick stop command from the next cycle on (brake closes, torque zero)."""
         cause = f'quick stop: {self.names[culprit]} faulted'
         for i, goal in enumerate(self._goal):
-            if goal is _ENABLED and not self.drives[i].faulted:
+            if goal is _ENABLED and not self.drives[i].faulted and self._al_op[i]:
                 self._goal[i] = _Goal.QUICK_STOP
                 self._stop_cause[i] = cause
 
@@ -682,7 +742,8 @@ class EthercatBus:
                        for d in drives]),
                 tuple(self._flags), tuple(self._stop_cause), tuple(self._on_bus),
                 tuple(self._wkc), self.lost_frames, tuple(self._missed), tuple(self._clamped),
-                tuple(self._rejected), tuple(self._watchdog_trips))
+                tuple(self._rejected), tuple(self._watchdog_trips), tuple(self._al_op),
+                tuple(self._al_status_code), tuple(self._command_timeouts))
             if signature != self._last_signature:
                 self._diagnostics_version += 1
                 self._last_signature = signature
@@ -691,11 +752,13 @@ class EthercatBus:
 
     def diagnostics(self) -> list[dict]:
         """Per drive: name, state, statusword, mode_of_operation, fault_code, fault_cause,
-        cause (the fault cause, else why the master quick-stopped the drive, e.g.
-        'quick stop: joint4 faulted', else empty),
-        on_bus, brake_engaged, working_counter (its share of the last cycle, 0 or 3),
-        lost_frames (bus total), missed_commands (cycles in Operation enabled without a new
-        command), clamped_commands, rejected_commands (non-finite), watchdog_trips."""
+        cause (the fault cause, else 'sync manager watchdog' while its slave is in SAFE-OP,
+        else why the master quick-stopped the drive, e.g. 'quick stop: joint4 faulted', else
+        empty), al_state ('OP' or 'SAFE-OP + ERR'), al_status_code (0x001B after the ESC's
+        watchdog), on_bus, brake_engaged, working_counter (its share of the last cycle: 3, 1 in
+        SAFE-OP, 0 if lost), lost_frames (bus total), missed_commands (cycles in Operation
+        enabled without a new command), clamped_commands, rejected_commands (non-finite),
+        watchdog_trips (the ESC's sync-manager watchdog), command_timeouts (the drive's)."""
         if self._diagnostics is not None:
             return [dict(entry) for entry in self._diagnostics]
         lost = self.lost_frames
@@ -706,7 +769,9 @@ class EthercatBus:
             'mode_of_operation': d.mode_display,
             'fault_code': d.fault_code,
             'fault_cause': d.fault_cause,
-            'cause': d.fault_cause or stop_cause,
+            'cause': d.fault_cause or (stop_cause if op else 'sync manager watchdog'),
+            'al_state': 'OP' if op else 'SAFE-OP + ERR',
+            'al_status_code': code,
             'on_bus': on_bus,
             'brake_engaged': d.brake_engaged,
             'working_counter': wkc,
@@ -715,7 +780,10 @@ class EthercatBus:
             'clamped_commands': clamped,
             'rejected_commands': rejected,
             'watchdog_trips': trips,
-        } for d, word, stop_cause, on_bus, wkc, missed, clamped, rejected, trips in zip(
-            self.drives, self._statusword_list(), self._stop_cause, self._on_bus, self._wkc,
-            self._missed, self._clamped, self._rejected, self._watchdog_trips)]
+            'command_timeouts': timeouts,
+        } for d, word, stop_cause, op, code, on_bus, wkc, missed, clamped, rejected, trips,
+            timeouts in zip(
+            self.drives, self._statusword_list(), self._stop_cause, self._al_op,
+            self._al_status_code, self._on_bus, self._wkc, self._missed, self._clamped,
+            self._rejected, self._watchdog_trips, self._command_timeouts, strict=True)]
         return [dict(entry) for entry in self._diagnostics]

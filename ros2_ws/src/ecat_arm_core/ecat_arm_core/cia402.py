@@ -172,7 +172,7 @@ QUICK_STOP_OPTIONS: Final[dict[int, tuple[bool, bool]]] = {
 MODE_CST: Final = 10  # modes of operation 0x6060: cyclic synchronous torque
 
 # CiA 301 emergency error codes (0x603F) of the faults the emulation raises.
-FAULT_SYNC_MANAGER_WATCHDOG: Final = 0x8250  # RPDO timeout
+FAULT_COMMAND_TIMEOUT: Final = 0x8250        # RPDO timeout: no new target torque in time
 FAULT_NON_FINITE_TARGET: Final = 0xFF01      # device specific: invalid target torque
 FAULT_DRIVE_DROPPED_OUT: Final = 0x8100      # communication, generic
 FAULT_NON_FINITE_FEEDBACK: Final = 0x7300    # sensor, generic

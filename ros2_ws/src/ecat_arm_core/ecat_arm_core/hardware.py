@@ -38,7 +38,7 @@ Brakes: a drive that is not in Operation enabled (nor ramping its torque down in
 ``quick_stop.*``) has its holding brake closed, which locks the motor (``qm`` fixed); the link
 then rests on the joint spring, and its torque sensor reads the reaction. Joints listed in
 ``braked_joints`` keep their brake closed for the whole run; the master sends their drives a
-zero target every cycle (so their watchdog never trips) and the lock-step does not wait for
+zero target every cycle (so their command timeout never trips) and the lock-step does not wait for
 their commands.
 
 At construction the links rest at ``initial_positions`` and the motors are wound so that the
@@ -159,7 +159,11 @@ HARDWARE_PARAMETERS: tuple[ParamSpec, ...] = tuple(
     ParamSpec('seed', 0, 'seed of sensor noise and frame losses', 0, 2**31 - 1, read_only=True),
     ParamSpec('braked_joints', [], 'joints held by their brake for the whole run',
               choices=JOINTS, item_type=str, read_only=True),
-    ParamSpec('watchdog_timeout', 0.1, 'sync-manager watchdog (s), at least two cycles',
+    ParamSpec('watchdog_timeout', 0.1, 'ESC sync-manager watchdog (s, at least two cycles): no '
+              'frame wrote a drive\'s outputs for this long -> SAFE-OP, AL status 0x001B, '
+              'outputs zero', 0.0005, 10.0, read_only=True),
+    ParamSpec('command_timeout', 0.1, 'drive command timeout (s, at least two cycles): '
+              'Operation enabled without a new target for this long -> fault 0x8250',
               0.0005, 10.0, read_only=True),
     ParamSpec('quick_stop.option_code', 6, 'quick stop option code 0x605A of every drive: 0 '
               'torque off, 1/2 torque ramp, 3/4 torque off, each then Switch on disabled; 5/6 '
@@ -240,9 +244,10 @@ def resolve_parameters(params: Mapping[str, Value]) -> dict[str, Value]:
         raise ValueError(f'hardware: initial_positions must have {len(JOINTS)} values, got '
                          f'{values["initial_positions"]}')
     cycle = float(values['cycle_time'])  # type: ignore[arg-type]
-    if float(values['watchdog_timeout']) < 2.0 * cycle:  # type: ignore[arg-type]
-        raise ValueError(f'hardware: watchdog_timeout={values["watchdog_timeout"]:g} must be '
-                         f'at least two cycles ({2.0 * cycle:g} s)')
+    for name in ('watchdog_timeout', 'command_timeout'):
+        if float(values[name]) < 2.0 * cycle:  # type: ignore[arg-type]
+            raise ValueError(f'hardware: {name}={values[name]:g} must be at least two cycles '
+                             f'({2.0 * cycle:g} s)')
     return values
 
 
@@ -302,6 +307,7 @@ class ArmHardware:
             encoder_resolution=int(values['encoder_resolution']),  # type: ignore[arg-type]
             torque_sensor_resolution=float(values['torque_sensor_resolution']),  # type: ignore
             watchdog_timeout=float(values['watchdog_timeout']),  # type: ignore[arg-type]
+            command_timeout=float(values['command_timeout']),  # type: ignore[arg-type]
             frame_loss=float(values['fault.frame_loss']),  # type: ignore[arg-type]
             rng=bus_rng, names=JOINTS,
             dropout=(JOINTS.index(dropout_joint), dropout_time) if dropout_joint else None,
@@ -380,11 +386,14 @@ class ArmHardware:
 
     def diagnostics(self) -> list[dict]:
         """Per drive: the bus's diagnostics (name, state, statusword, fault_code, fault_cause,
-        working_counter, lost_frames, missed_commands, clamped_commands, ...) plus ``fault``
-        (the cause text, empty when healthy) and ``braked`` (held by configuration)."""
+        al_state, al_status_code, working_counter, lost_frames, missed_commands,
+        clamped_commands, watchdog_trips, command_timeouts, ...) plus ``fault`` (the drive's
+        fault cause, or 'sync manager watchdog' while its slave is in SAFE-OP; empty when
+        healthy) and ``braked`` (held by configuration)."""
         out = self.bus.diagnostics()
         for entry, braked in zip(out, self._braked_list, strict=True):
-            entry['fault'] = entry['fault_cause']
+            entry['fault'] = entry['fault_cause'] or (
+                entry['cause'] if entry['al_state'] != 'OP' else '')
             entry['braked'] = braked
         return out
 
@@ -396,7 +405,7 @@ class ArmHardware:
 
     def step(self, command: ArrayLike, received: ArrayLike) -> None:
         """Apply the motor torque commands (Nm) of the drives with ``received[i]`` through the
-        bus (quantisation, clamp, NaN -> fault, frame loss, watchdog), then integrate the plant
+        bus (quantisation, clamp, NaN -> fault, frame loss, watchdogs), then integrate the plant
         from t_k to t_{k+1}."""
         commands = np.asarray(command, dtype=float)
         fresh = np.asarray(received, dtype=bool)

@@ -117,7 +117,7 @@ def test_not_received_drive_keeps_previous_target_and_warns():
 
 
 @pytest.mark.parametrize('h', [1e-3, 0.25e-3])
-def test_watchdog_trips_within_timeout_of_the_last_command(h):
+def test_command_timeout_trips_within_timeout_of_the_last_command(h):
     bus, t = _enabled_bus(h)
     received = np.ones(N, dtype=bool)
     cycles = 0
@@ -138,24 +138,66 @@ def test_watchdog_trips_within_timeout_of_the_last_command(h):
     assert bus.brake_engaged().tolist() == [False, False, True, False, False, False, False]
     diag = bus.diagnostics()[2]
     assert diag['name'] == 'joint3'
-    assert diag['fault_cause'] == 'sync manager watchdog' and diag['fault_code'] == 0x8250
-    assert diag['watchdog_trips'] == 1
+    assert diag['fault_cause'] == 'command timeout' and diag['fault_code'] == 0x8250
+    assert diag['command_timeouts'] == 1 and diag['watchdog_trips'] == 0
+    assert diag['al_state'] == 'OP'  # frames kept coming: the ESC is content
     assert diag['missed_commands'] == round(0.1 / h)
     bus.exchange(tripped_at + h, np.full(N, 3.0), received)
     assert bus.states()[2] is State.FAULT
 
 
-def test_watchdog_counts_lost_frames_too():
+def test_sm_watchdog_drops_the_slaves_to_safe_op_after_the_timeout_without_frames():
     bus, t = _enabled_bus()
+    bus.exchange(t, np.full(N, 6.0))
     bus.frame_loss = 1.0
-    trips = []
-    for k in range(150):
-        bus.exchange(t + k * 1e-3, np.ones(N))
+    trips, torques = [], []
+    for k in range(1, 150):
+        torques.append(bus.exchange(t + k * 1e-3, np.ones(N))[6])
         trips.append(bus.diagnostics()[0]['watchdog_trips'])
-    # The last command arrived at t - 1 ms (while enabling): the trip comes 100 ms later.
-    assert trips.index(1) == 99
-    assert all(s is State.FAULT for s in bus.states())
-    assert bus.lost_frames == 150 and bus.working_counter == 0
+    # The last frame wrote the outputs at t: the trip comes 100 ms later; until then the
+    # drives hold their target.
+    assert trips.index(1) == 99 and trips[-1] == 1
+    assert torques[:99] == pytest.approx([6.0] * 99) and torques[99:] == [0.0] * 50
+    diag = bus.diagnostics()
+    assert all(d['al_state'] == 'SAFE-OP + ERR' and d['al_status_code'] == 0x001B
+               and d['cause'] == 'sync manager watchdog' for d in diag)
+    # Outputs to zero: Disable voltage, the drives are off with their brakes closed, no
+    # drive fault (the drive's own command timeout did not trip: its slave left OP first).
+    assert all(s is State.SWITCH_ON_DISABLED for s in bus.states()) and bus.brake_engaged().all()
+    assert all(d['fault_code'] == 0 and d['command_timeouts'] == 0 for d in diag)
+    assert bus.lost_frames == 149 and bus.working_counter == 0
+    bus.frame_loss = 0.0
+    bus.exchange(t + 0.150, np.ones(N))
+    assert bus.working_counter == N  # SAFE-OP: inputs read, no outputs written
+    assert not bus.enable()[0]
+    ok, message = bus.reset_faults()
+    assert ok and 'joint1' in message
+    bus.exchange(t + 0.151, np.ones(N))  # acknowledged: back to OP
+    assert bus.working_counter == 3 * N
+    assert [d['al_state'] for d in bus.diagnostics()] == ['OP'] * N
+    assert [d['al_status_code'] for d in bus.diagnostics()] == [0] * N
+    assert bus.enable()[0]
+    for k in range(152, 155):
+        torque = bus.exchange(t + k * 1e-3, np.ones(N))
+    assert bus.operation_enabled().all() and torque[6] == pytest.approx(1.0)
+
+
+def test_sm_watchdog_trips_in_any_drive_state_and_stops_the_others():
+    bus = EthercatBus(RATED, 1e-3, watchdog_timeout=0.01, stop_all_on_fault=True)
+    bus.enable()
+    k = 0
+    while not bus.operation_enabled().all():
+        bus.exchange(k * 1e-3, np.zeros(N))
+        k += 1
+    bus.disable()
+    bus.exchange(k * 1e-3, np.zeros(N))
+    k += 1
+    assert all(s is State.SWITCH_ON_DISABLED for s in bus.states())
+    bus.frame_loss = 1.0
+    for _ in range(12):
+        bus.exchange(k * 1e-3, np.zeros(N))
+        k += 1
+    assert [d['al_status_code'] for d in bus.diagnostics()] == [0x001B] * N
 
 
 def test_watchdog_restarts_when_drive_is_enabled_again():
@@ -267,11 +309,12 @@ def test_reset_faults_then_enable_recovers_a_faulted_drive():
 
 
 def test_reset_fault_edge_follows_the_statusword_and_survives_a_lost_frame():
-    bus, t = _enabled_bus(watchdog_timeout=0.01)
+    bus, t = _enabled_bus(command_timeout=0.01, watchdog_timeout=1.0)
     bus.frame_loss = 1.0
-    for k in range(15):  # all drives trip their watchdog
+    for k in range(15):  # all drives trip their command timeout (lost frames bring nothing new)
         bus.exchange(t + k * 1e-3, np.zeros(N))
     assert all(s is State.FAULT for s in bus.states())
+    assert [d['al_state'] for d in bus.diagnostics()] == ['OP'] * N
     bus.frame_loss = 0.0
     assert bus.reset_faults()[0]
     words, states = [], []
@@ -383,14 +426,14 @@ def test_stop_all_on_fault_quick_stops_the_other_drives_one_cycle_later():
 
 
 def test_reset_faults_and_enable_bring_every_drive_back_after_a_stop_all():
-    bus, t = _enabled_bus(stop_all_on_fault=True, watchdog_timeout=0.01)
+    bus, t = _enabled_bus(stop_all_on_fault=True, command_timeout=0.01)
     silent = np.ones(N, dtype=bool)
     silent[5] = False
     k = 0
     while bus.states()[5] is not State.FAULT:
         bus.exchange(t + k * 1e-3, np.full(N, 5.0), silent)
         k += 1
-    assert bus.diagnostics()[5]['fault_cause'] == 'sync manager watchdog'
+    assert bus.diagnostics()[5]['fault_cause'] == 'command timeout'
     assert bus.diagnostics()[0]['cause'] == 'quick stop: joint6 faulted'
     assert bus.reset_faults()[0]
     for _ in range(3):
@@ -459,7 +502,7 @@ def test_on_grid_feedback_reads_the_same_input_image():
 
 
 def test_diagnostics_version_moves_exactly_when_the_diagnostics_change():
-    bus = EthercatBus(RATED, 1e-3, frame_loss=0.0, watchdog_timeout=0.004)
+    bus = EthercatBus(RATED, 1e-3, frame_loss=0.0, command_timeout=0.004)
     versions, snapshots = [bus.diagnostics_version], [bus.diagnostics()]
 
     def cycle(k: int, command: float = 1.0, received: bool = True) -> None:
@@ -478,11 +521,11 @@ def test_diagnostics_version_moves_exactly_when_the_diagnostics_change():
     cycle(21, command=500.0)  # the clamp counters count again
     cycle(22)  # the limit bits clear
     assert versions[-3:] == [steady + 1, steady + 2, steady + 3]
-    for k in range(23, 30):  # starved: missed commands count, the watchdog trips
+    for k in range(23, 30):  # starved: missed commands count, the command timeout trips
         cycle(k, received=False)
     bus.frame_loss = 1.0
     cycle(30)
-    assert [d['watchdog_trips'] for d in bus.diagnostics()] == [1] * N
+    assert [d['command_timeouts'] for d in bus.diagnostics()] == [1] * N
     assert bus.diagnostics()[0]['lost_frames'] == 1
     bus.frame_loss = 0.0
     for k in range(31, 35):  # faulted: every cycle takes the per-drive loop, nothing changes
@@ -491,3 +534,155 @@ def test_diagnostics_version_moves_exactly_when_the_diagnostics_change():
     for before, after, v0, v1 in zip(snapshots, snapshots[1:], versions, versions[1:]):
         assert (before != after) == (v1 == v0 + 1) and v1 - v0 in (0, 1)
     assert versions[-1] == versions[0] + sum(a != b for a, b in zip(snapshots, snapshots[1:]))
+
+
+def test_io_delay_applies_each_target_exactly_d_cycles_after_its_frame():
+    bus, t = _enabled_bus(io_delay_cycles=2)
+    commands = [np.full(N, 1.76 * k) for k in range(1, 7)]  # 10, 20, ... per mille on joint 3
+    applied = [bus.exchange(t + k * 1e-3, c)[2] for k, c in enumerate(commands)]
+    # The first two cycles latch what was in flight while enabling (the hold value 0 here,
+    # since the 4th cycle only just entered Operation enabled), then cycle k applies k - 2.
+    assert applied == pytest.approx([1.76 * 0, 1.76 * 0, 1.76, 3.52, 5.28, 7.04])
+    # The RxPDO the drive holds is this cycle's: the delay is between buffer and SYNC0 latch.
+    assert bus.rxpdo['target_torque'][2] == 60
+    assert bus.steady  # the later cycles took the steady-state path
+
+
+def test_io_delay_starts_from_zero_when_the_drive_enters_operation_enabled():
+    bus = EthercatBus(RATED, 1e-3, io_delay_cycles=1)
+    bus.enable()
+    torques = [bus.exchange(k * 1e-3, np.full(N, 8.0))[5] for k in range(6)]
+    # Operation enabled from the 4th cycle; its first cycle latches the hold value 0, not the
+    # target written while enabling.
+    assert torques == pytest.approx([0.0, 0.0, 0.0, 0.0, 8.0, 8.0])
+
+
+def test_io_delay_fifo_is_emptied_by_a_stop_and_reenabling_starts_clean():
+    bus, t = _enabled_bus(io_delay_cycles=3, stop_all_on_fault=True)
+    k = 0
+    for _ in range(5):
+        bus.exchange(t + k * 1e-3, np.full(N, 30.0))
+        k += 1
+    command = np.full(N, 30.0)
+    command[0] = math.nan  # joint 1 faults, the others quick-stop at the next cycle
+    torque = bus.exchange(t + k * 1e-3, command)
+    k += 1
+    assert torque[0] == 0.0 and torque[1] == pytest.approx(30.08)
+    for _ in range(3):  # the targets still in flight are never applied
+        assert not bus.exchange(t + k * 1e-3, np.full(N, 30.0)).any()
+        k += 1
+    assert bus.reset_faults()[0]
+    for _ in range(3):
+        bus.exchange(t + k * 1e-3, np.full(N, 30.0))
+        k += 1
+    assert bus.enable()[0]
+    torques, enabled = [], []
+    for _ in range(9):
+        torques.append(bus.exchange(t + k * 1e-3, np.full(N, -12.0))[1])
+        enabled.append(bus.states()[1] is State.OPERATION_ENABLED)
+        k += 1
+    # Quick stop active -0x00-> Switch on disabled -> Ready -> Switched on -> Operation enabled
+    # in the 4th cycle; then three cycles of the hold value, not the 30 Nm of before the stop.
+    assert enabled == [False] * 3 + [True] * 6
+    assert torques == pytest.approx([0.0] * 6 + [-12.16] * 3)
+
+
+def test_io_delay_repeats_the_held_target_over_a_lost_frame():
+    bus, t = _enabled_bus(io_delay_cycles=1)
+    bus.exchange(t, np.full(N, 4.0))
+    bus.frame_loss = 1.0
+    bus.exchange(t + 1e-3, np.full(N, -4.0))  # lost: the buffer keeps 4 Nm
+    bus.frame_loss = 0.0
+    torques = [bus.exchange(t + k * 1e-3, np.full(N, -4.0))[6] for k in (2, 3)]
+    assert torques == pytest.approx([4.0, -4.0])
+
+
+@pytest.mark.parametrize('delay', [-1, 5, 1.0, True])
+def test_io_delay_must_be_an_integer_up_to_four(delay):
+    with pytest.raises(ValueError, match='io_delay_cycles'):
+        EthercatBus(RATED, 1e-3, io_delay_cycles=delay)
+
+
+def test_max_torque_clamps_per_drive_above_the_rated_torque():
+    limits = [2000, 2000, 3000, 1000, 2500, 2000, 1500]  # per mille of rated
+    bus, t = _enabled_bus(max_torque=limits)
+    for k in range(2):  # the first cycle takes the per-drive loop, the second the steady one
+        torque = bus.exchange(t + k * 1e-3, np.full(N, 350.0))
+        assert torque.tolist() == pytest.approx([350.08, 350.08, 350.064, 176.0, 275.0, 80.0,
+                                                 60.0])
+    diag = bus.diagnostics()
+    assert [d['clamped_commands'] for d in diag] == [0, 0, 0, 2, 2, 2, 2]
+    assert [bool(d['statusword'] & 0x0800) for d in diag] == [False] * 3 + [True] * 4
+    assert bus.exchange(t + 2e-3, np.full(N, -80.0)).tolist() == pytest.approx(
+        [-80.0, -80.0, -80.08, -80.08, -79.97, -80.0, -60.0])
+    assert [bool(d['statusword'] & 0x0800) for d in bus.diagnostics()] == [False] * 6 + [True]
+
+
+@pytest.mark.parametrize('limits', [[0] * N, [32768] * N, [1500.5] * N, [1000] * (N - 1)])
+def test_max_torque_must_be_whole_per_mille_in_the_int16_range(limits):
+    with pytest.raises(ValueError, match='max_torque'):
+        EthercatBus(RATED, 1e-3, max_torque=limits)
+
+
+def test_txpdo_carries_statusword_bit_12_mode_display_and_error_code():
+    bus, t = _enabled_bus()
+    command = np.full(N, 3.0)
+    command[4] = math.nan
+    bus.exchange(t, command)
+    tx = bus.txpdo
+    assert tx['modes_of_operation_display'].tolist() == [10] * N
+    assert tx['error_code'].tolist() == [0] * 4 + [0xFF01] + [0] * 2
+    words = tx['statusword'].tolist()
+    assert words[0] == 0x1237  # Operation enabled in CST: follows the command value
+    assert words[4] & 0x4F == 0x0F and not words[4] & 0x1000  # reacting to its fault
+    assert [d['statusword'] & 0x1000 for d in bus.diagnostics()] == [0x1000] * 4 + [0] + [
+        0x1000] * 2
+    bus.frame_loss = 1.0  # the master keeps what it read last
+    bus.disable()
+    bus.exchange(t + 1e-3, np.zeros(N))
+    assert bus.txpdo['statusword'].tolist() == words
+    bus.frame_loss = 0.0
+    bus.exchange(t + 2e-3, np.zeros(N))
+    assert (bus.txpdo['statusword'] & 0x1000).tolist() == [0] * N
+
+
+@pytest.mark.parametrize(('code', 'ramps', 'after'), [
+    (6, True, State.QUICK_STOP_ACTIVE), (2, True, State.SWITCH_ON_DISABLED),
+    (0, False, State.SWITCH_ON_DISABLED), (7, False, State.QUICK_STOP_ACTIVE)])
+def test_quick_stop_ramps_the_torque_to_zero_at_the_slope_per_option_code(code, ramps, after):
+    bus, t = _enabled_bus(stop_all_on_fault=True, quick_stop_option=code,
+                          quick_stop_slope=25_000.0)  # 25 per mille per 1 ms cycle
+    bus.exchange(t, np.full(N, 40.0))  # joint 4: 227 per mille of 176 Nm
+    command = np.full(N, 40.0)
+    command[0] = math.nan
+    bus.exchange(t + 1e-3, command)  # joint 1 faults; the master stops the others next cycle
+    torques, brakes, states = [], [], []
+    for k in range(2, 15):
+        torques.append(round(bus.exchange(t + k * 1e-3, np.full(N, 40.0))[3] / 0.176))
+        brakes.append(bool(bus.brake_engaged()[3]))
+        states.append(bus.states()[3])
+    if ramps:
+        assert torques == [202, 177, 152, 127, 102, 77, 52, 27, 2, 0, 0, 0, 0]
+        assert brakes == [False] * 9 + [True] * 4  # closes the cycle the torque is zero
+        assert states == [State.QUICK_STOP_ACTIVE] * 10 + [after] * 3
+    else:
+        assert torques == [0] * 13 and all(brakes)
+        assert states == [State.QUICK_STOP_ACTIVE] + [after] * 12
+    assert bus.diagnostics()[3]['cause'] == 'quick stop: joint1 faulted'
+
+
+def test_quick_stop_ramp_starts_from_the_torque_applied_last_under_io_delay():
+    bus, t = _enabled_bus(stop_all_on_fault=True, quick_stop_slope=100_000.0, io_delay_cycles=2)
+    for k, value in enumerate([-20.0, -20.0, -30.0, 50.0]):
+        bus.exchange(t + k * 1e-3, np.full(N, value))
+    command = np.full(N, 60.0)
+    command[6] = math.nan
+    bus.exchange(t + 4e-3, command)  # applies -30 (2 cycles old); 50 and 60 are in flight
+    ramp = [bus.exchange(t + k * 1e-3, np.full(N, 60.0))[2] for k in range(5, 9)]
+    # Joint 3 (176 Nm): from -170 per mille by 100 per cycle; nothing in flight is applied.
+    assert ramp == pytest.approx([-70 * 0.176, 0.0, 0.0, 0.0])
+
+
+def test_quick_stop_slope_must_be_positive():
+    with pytest.raises(ValueError, match='quick_stop_slope'):
+        EthercatBus(RATED, 1e-3, quick_stop_slope=0.0)

@@ -45,31 +45,36 @@ def _check_bus(bus: EthercatBus, torque: np.ndarray) -> None:
     assert np.all(np.abs(torque) <= RATED + 1e-9)
     steps = torque / bus.scaling.torque_step
     assert np.allclose(steps, np.rint(steps), atol=1e-9)  # quantised to 1 per mille
-    enabled = bus.operation_enabled()
-    assert np.all(torque[~enabled] == 0.0)
-    assert np.array_equal(bus.brake_engaged(), ~np.array(
-        [s is State.OPERATION_ENABLED for s in bus.states()]))
+    producing = bus.operation_enabled() | [d.quick_stopping for d in bus.drives]
+    assert np.all(torque[~producing] == 0.0)
+    assert np.array_equal(bus.brake_engaged(), ~producing)
+    assert all(d.state is State.QUICK_STOP_ACTIVE for d in bus.drives if d.quick_stopping)
     for word, state in zip(bus.statuswords().tolist(), bus.states(), strict=True):
         mask, value = STATUSWORD_PATTERN[state]
         assert word & mask == value
-    assert bus.working_counter in range(0, bus.expected_working_counter + 1, 3)
+    assert 0 <= bus.working_counter <= bus.expected_working_counter  # 3 per drive, 1 in SAFE-OP
 
 
 @settings(max_examples=150, deadline=None)
 @given(ops=operations, seed=st.integers(0, 2**32 - 1),
        dropout=st.one_of(st.none(), st.tuples(st.integers(0, N - 1), st.floats(0.0, 0.2))),
-       reaction=st.integers(0, 3))
-def test_bus_survives_arbitrary_inputs_with_bounded_finite_torque(ops, seed, dropout, reaction):
+       reaction=st.integers(0, 3), delay=st.integers(0, 4), stop_code=st.integers(0, 8),
+       slope=st.sampled_from([math.inf, 50_000.0, 3_000.0]), stop_all=st.booleans())
+def test_bus_survives_arbitrary_inputs_with_bounded_finite_torque(ops, seed, dropout, reaction,
+                                                                   delay, stop_code, slope,
+                                                                   stop_all):
     h = 1e-3
     bus = EthercatBus(RATED, h, rng=np.random.default_rng(seed), dropout=dropout,
-                      fault_reaction_cycles=reaction)
+                      fault_reaction_cycles=reaction, io_delay_cycles=delay,
+                      quick_stop_option=stop_code, quick_stop_slope=slope,
+                      stop_all_on_fault=stop_all)
     k = 0
     for op in ops:
         kind = op[0]
         if kind == 'exchange':
             _check_bus(bus, bus.exchange(k * h, op[1], op[2]))
             k += 1
-        elif kind == 'idle':  # cycles without new commands: the watchdog may trip
+        elif kind == 'idle':  # cycles without new commands: the command timeout may trip
             for _ in range(op[1]):
                 _check_bus(bus, bus.exchange(k * h, np.zeros(N), np.zeros(N, dtype=bool)))
                 k += 1
@@ -130,14 +135,16 @@ def test_drive_follows_the_table_for_any_controlword_sequence(words, faults, rea
     reference = _ReferenceDrive(reaction)
     for word, inject in zip(words, faults, strict=False):
         if inject:
-            drive.fault(0x8250, 'sync manager watchdog')
+            drive.fault(0x8250, 'command timeout')
             reference.fault()
         after = drive.step(word, MODE_CST)
         assert after is reference.step(word)
         mask, value = STATUSWORD_PATTERN[after]
         assert drive.statusword & mask == value
         assert drive.torque_enabled == (after is State.OPERATION_ENABLED)
-        assert drive.brake_engaged == (after is not State.OPERATION_ENABLED)
+        # Option 6: nothing ends the ramp here, so the brake stays open in Quick stop active.
+        assert drive.brake_engaged == (after not in (State.OPERATION_ENABLED,
+                                                     State.QUICK_STOP_ACTIVE))
         assert (drive.fault_code != 0) == drive.faulted
 
 
@@ -165,11 +172,17 @@ steady_commands = st.lists(st.one_of(st.floats(-400.0, 400.0), st.sampled_from(_
     st.tuples(st.just('loss'), st.sampled_from([0.0, 0.3])),
     st.tuples(st.sampled_from(['enable', 'disable', 'reset'])),
 ), min_size=1, max_size=60), seed=st.integers(0, 2**32 - 1), stop_all=st.booleans(),
-       dropout=st.one_of(st.none(), st.tuples(st.integers(0, N - 1), st.floats(0.0, 0.05))))
-def test_steady_state_shortcut_gives_the_per_drive_loop_results(ops, seed, stop_all, dropout):
+       dropout=st.one_of(st.none(), st.tuples(st.integers(0, N - 1), st.floats(0.0, 0.05))),
+       delay=st.sampled_from([0, 1, 3]),
+       limits=st.sampled_from([None, [2000] * N, [1000, 2000, 3000, 1500, 2000, 1000, 2500]]),
+       stop=st.sampled_from([(6, math.inf), (6, 20_000.0), (2, 40_000.0)]))
+def test_steady_state_shortcut_gives_the_per_drive_loop_results(ops, seed, stop_all, dropout,
+                                                                 delay, limits, stop):
     h = 1e-3
     buses = [cls(RATED, h, rng=np.random.default_rng(seed), dropout=dropout,
-                 stop_all_on_fault=stop_all, watchdog_timeout=0.005)
+                 stop_all_on_fault=stop_all, watchdog_timeout=0.003, command_timeout=0.005,
+                 io_delay_cycles=delay,
+                 max_torque=limits, quick_stop_option=stop[0], quick_stop_slope=stop[1])
              for cls in (EthercatBus, _GenericBus)]
     for bus in buses:
         bus.enable()

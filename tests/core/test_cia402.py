@@ -6,9 +6,10 @@ import itertools
 import pytest
 
 from ecat_arm_core.cia402 import (
-    FAULT_SYNC_MANAGER_WATCHDOG,
+    FAULT_COMMAND_TIMEOUT,
     MODE_CST,
     STATUSWORD_PATTERN,
+    SW_DRIVE_FOLLOWS_COMMAND,
     SW_REMOTE,
     SW_VOLTAGE_ENABLED,
     TRANSITIONS,
@@ -17,6 +18,7 @@ from ecat_arm_core.cia402 import (
     State,
     decode_command,
     state_from_statusword,
+    statusword,
 )
 
 S = State
@@ -65,7 +67,7 @@ def _drive_in(state: State) -> Cia402Drive:
 
 def _faulted_drive() -> Cia402Drive:
     drive = _drive_in(S.OPERATION_ENABLED)
-    drive.fault(FAULT_SYNC_MANAGER_WATCHDOG, 'sync manager watchdog')
+    drive.fault(FAULT_COMMAND_TIMEOUT, 'command timeout')
     drive.step(0x0F, MODE_CST)
     drive.step(0x0F, MODE_CST)
     assert drive.state is S.FAULT
@@ -137,10 +139,18 @@ def test_power_up_reports_not_ready_then_switch_on_disabled():
 def test_full_statusword_values_include_voltage_and_remote_bits():
     assert _drive_in(S.READY_TO_SWITCH_ON).statusword == 0x0231
     assert _drive_in(S.SWITCHED_ON).statusword == 0x0233
-    assert _drive_in(S.OPERATION_ENABLED).statusword == 0x0237
+    assert _drive_in(S.OPERATION_ENABLED).statusword == 0x1237  # bit 12: follows the target
     assert _drive_in(S.QUICK_STOP_ACTIVE).statusword == 0x0217
     assert _faulted_drive().statusword == 0x0208
     assert _drive_in(S.OPERATION_ENABLED).statusword & (SW_REMOTE | SW_VOLTAGE_ENABLED) == 0x210
+
+
+def test_statusword_bit_12_reads_drive_follows_the_command_value_only_in_cst_operation():
+    assert statusword(S.OPERATION_ENABLED, MODE_CST) & SW_DRIVE_FOLLOWS_COMMAND
+    assert statusword(S.OPERATION_ENABLED, 9) == 0x0237  # enabled, not in CST: no torque input
+    for state in S:
+        if state is not S.OPERATION_ENABLED:
+            assert not statusword(state, MODE_CST) & SW_DRIVE_FOLLOWS_COMMAND, state
 
 
 def test_fault_reaction_lasts_configured_cycles_then_fault():
@@ -148,11 +158,11 @@ def test_fault_reaction_lasts_configured_cycles_then_fault():
     drive.step(0, MODE_CST)
     for word in _PATH[S.OPERATION_ENABLED]:
         drive.step(word, MODE_CST)
-    drive.fault(FAULT_SYNC_MANAGER_WATCHDOG, 'sync manager watchdog')
+    drive.fault(FAULT_COMMAND_TIMEOUT, 'command timeout')
     seen = [drive.step(0x0F, MODE_CST) for _ in range(5)]
     assert seen == [S.FAULT_REACTION_ACTIVE] * 3 + [S.FAULT] * 2
     assert drive.fault_code == 0x8250
-    assert drive.fault_cause == 'sync manager watchdog'
+    assert drive.fault_cause == 'command timeout'
     assert not drive.torque_enabled and drive.brake_engaged
 
 
@@ -169,7 +179,7 @@ def test_fault_reset_needs_a_rising_edge_of_bit7():
     drive.step(0x80, MODE_CST)  # edge: reset
     assert drive.state is S.SWITCH_ON_DISABLED
     assert drive.fault_code == 0 and drive.fault_cause == ''
-    drive.fault(FAULT_SYNC_MANAGER_WATCHDOG, 'sync manager watchdog')
+    drive.fault(FAULT_COMMAND_TIMEOUT, 'command timeout')
     for _ in range(4):  # bit 7 held high: no new edge, the second fault stays
         drive.step(0x80, MODE_CST)
     assert drive.state is S.FAULT
@@ -181,7 +191,7 @@ def test_fault_reset_needs_a_rising_edge_of_bit7():
 
 def test_fault_reset_edge_during_fault_reaction_is_ignored():
     drive = _drive_in(S.OPERATION_ENABLED)
-    drive.fault(FAULT_SYNC_MANAGER_WATCHDOG, 'sync manager watchdog')
+    drive.fault(FAULT_COMMAND_TIMEOUT, 'command timeout')
     drive.step(0x80, MODE_CST)
     assert drive.state is S.FAULT_REACTION_ACTIVE
     drive.step(0x80, MODE_CST)
@@ -194,7 +204,7 @@ def test_commands_in_fault_are_ignored_and_first_fault_is_kept():
     for word in (0x06, 0x07, 0x0F, 0x00, 0x02):
         drive.step(word, MODE_CST)
         assert drive.state is S.FAULT
-    assert drive.fault_cause == 'sync manager watchdog'
+    assert drive.fault_cause == 'command timeout'
 
 
 @pytest.mark.parametrize('state', list(_PATH))
@@ -202,7 +212,50 @@ def test_torque_and_brake_gating_per_state(state):
     drive = _drive_in(state)
     enabled = state is S.OPERATION_ENABLED
     assert drive.torque_enabled is enabled
+    # Quick stop active (option 6): the brake stays open while the torque ramps down.
+    assert drive.brake_engaged is not (enabled or state is S.QUICK_STOP_ACTIVE)
+    drive.quick_stop_done()
     assert drive.brake_engaged is not enabled
+
+
+@pytest.mark.parametrize(('code', 'ramps', 'after'), [
+    (0, False, S.SWITCH_ON_DISABLED), (1, True, S.SWITCH_ON_DISABLED),
+    (2, True, S.SWITCH_ON_DISABLED), (3, False, S.SWITCH_ON_DISABLED),
+    (4, False, S.SWITCH_ON_DISABLED), (5, True, S.QUICK_STOP_ACTIVE),
+    (6, True, S.QUICK_STOP_ACTIVE), (7, False, S.QUICK_STOP_ACTIVE),
+    (8, False, S.QUICK_STOP_ACTIVE)])
+def test_quick_stop_follows_its_option_code(code, ramps, after):
+    drive = Cia402Drive('joint4', quick_stop_option=code)
+    drive.step(0x00, MODE_CST)
+    for word in _PATH[S.OPERATION_ENABLED]:
+        drive.step(word, MODE_CST)
+    assert drive.step(0x02, MODE_CST) is S.QUICK_STOP_ACTIVE  # [11]
+    assert drive.quick_stopping is ramps and drive.brake_engaged is not ramps
+    if ramps:
+        for _ in range(3):  # the ramp runs as long as the torque is not zero
+            assert drive.step(0x02, MODE_CST) is S.QUICK_STOP_ACTIVE and drive.quick_stopping
+        drive.quick_stop_done()
+        assert drive.brake_engaged and not drive.quick_stopping
+    assert [drive.step(0x02, MODE_CST) for _ in range(3)] == [after] * 3
+    assert drive.brake_engaged and not drive.torque_enabled
+    if after is S.QUICK_STOP_ACTIVE:
+        assert drive.step(0x0F, MODE_CST) is S.OPERATION_ENABLED  # [16]
+
+
+def test_leaving_quick_stop_active_ends_its_ramp():
+    drive = _drive_in(S.QUICK_STOP_ACTIVE)
+    assert drive.quick_stopping
+    assert drive.step(0x00, MODE_CST) is S.SWITCH_ON_DISABLED  # [12] mid-ramp
+    assert not drive.quick_stopping and drive.brake_engaged
+    drive = _drive_in(S.QUICK_STOP_ACTIVE)
+    drive.fault(FAULT_COMMAND_TIMEOUT, 'command timeout')
+    assert not drive.quick_stopping and drive.brake_engaged
+
+
+@pytest.mark.parametrize('code', [-1, 9, True, 6.0])
+def test_quick_stop_option_code_must_be_0_to_8(code):
+    with pytest.raises(ValueError, match='quick stop option code'):
+        Cia402Drive('joint4', quick_stop_option=code)
 
 
 def test_torque_only_in_cst_mode():

@@ -9,6 +9,17 @@ process data images (:mod:`ecat_arm_core.pdo`) and the master's device control. 
     tau_applied = bus.exchange(t_k, command_nm, received)              # RxPDO, state machines
     ...                                                                # integrate with tau_applied
 
+I/O delay: the target torque a frame writes in cycle ``k`` is latched by the drive at the SYNC0
+of cycle ``k + d`` (``d = io_delay_cycles``, 0..4) and acts over ``[t_{k+d}, t_{k+d+1}]``:
+:meth:`exchange` at ``t_k`` returns the target of cycle ``k - d``. Each drive keeps a FIFO of
+the ``d`` targets in flight (what its RxPDO buffer held in each of the last ``d`` cycles; a
+lost frame leaves the buffer, hence the FIFO entry, at the previous target). While a drive
+does not produce torque (any state but Operation enabled in CST: enabling, quick stop, fault)
+its FIFO holds the hold value 0, so the first ``d`` cycles after (re-)entering Operation
+enabled apply zero torque and no target queued before it left Operation enabled is ever
+applied. The controlword and the state machine are not delayed. ``d = 0``: the target acts in
+the cycle it arrives.
+
 Device control: :meth:`enable`, :meth:`disable` and :meth:`reset_faults` set the master's goal
 and return at once; the master then writes the controlword sequence over the next cycles, one
 step per cycle as it reads each drive's statusword back (as an EtherCAT master's CiA 402 driver
@@ -24,12 +35,25 @@ disabled in the 3rd. A faulted drive drops the enable goal (it is never re-enabl
 automatically); after :meth:`reset_faults` it waits in Switch on disabled for :meth:`enable`.
 Lost frames delay these sequences by the cycles lost.
 
-Faults the bus raises (CiA 301 code in 0x603F, cause text):
+Sync-manager watchdog of the EtherCAT slave controller (ESC): each slave is in AL state OP;
+when no frame has written its output sync manager (SM2) for ``watchdog_timeout`` (lost frames;
+in any CiA 402 state) it trips at the first cycle with ``t - t_last_write >= watchdog_timeout -
+cycle_time/2``: the slave drops to SAFE-OP with the error flag, AL status code 0x001B (sync
+manager watchdog), and its outputs go to their safe value, zero: controlword 0x0000 (Disable
+voltage: Switch on disabled, torque off, brake closed) and target torque 0. In SAFE-OP the
+frame still reads its inputs (working counter 1 instead of 3) but writes no outputs.
+:meth:`reset_faults` acknowledges the error and requests OP again (at the next delivered frame);
+:meth:`enable` is refused until then. Diagnostics: ``al_state``, ``al_status_code``,
+``watchdog_trips``, ``cause`` ``'sync manager watchdog'``.
 
-- ``0x8250 'sync manager watchdog'``: a drive in Operation enabled got no new target torque for
-  ``watchdog_timeout`` (received false or frame lost). It trips at the first cycle with
-  ``t - t_last_command >= watchdog_timeout - cycle_time/2``, i.e. within the timeout +- 1 cycle.
-  In every other state the target is not used and the watchdog timer restarts.
+Faults the drives raise (CiA 301 code in 0x603F, cause text):
+
+- ``0x8250 'command timeout'``: the drive's command timeout: a drive in Operation enabled got no
+  new target torque for ``command_timeout`` (received false, e.g. its servo stopped sending, or
+  frame lost; a master marks a fresh command, e.g. with the output cycle counter of controlword
+  bits 5-6). It trips at the first cycle with ``t - t_last_command >= command_timeout -
+  cycle_time/2``, i.e. within the timeout +- 1 cycle. In every other state the target is not
+  used and the timer restarts. Diagnostics: ``command_timeouts``.
 - ``0xFF01 'non-finite target torque'``: a received NaN/inf command (the master refuses to
   encode it; the drive faults, the other drives go on).
 - ``0x8100 'drive dropped out'``: the ``dropout`` drive leaves the bus at its time; it no longer
@@ -42,12 +66,19 @@ Fault: torque zero and brake closed from the cycle the fault is raised.
 Stop-all policy (``stop_all_on_fault``): when the master sees a drive fault (its statusword
 reads Fault reaction active or Fault, or the drive dropped off the bus), it sends every other
 drive it is enabling or holding enabled the Quick stop command (0x02) from the next cycle on:
-Operation enabled -> Quick stop active [11] (torque zero, brake closed), Ready to switch on /
-Switched on -> Switch on disabled [7, 10]. The drives stay there, their diagnostics' ``cause``
-reading e.g. ``'quick stop: joint4 faulted'``, until :meth:`enable` (after
-:meth:`reset_faults` of the faulted drive): Quick stop active -0x00-> Switch on disabled, then
-the enable sequence. The one cycle between the fault and the others' stop is the master's
-reaction time (it reads the statusword in one frame and answers in the next).
+Operation enabled -> Quick stop active [11], Ready to switch on / Switched on -> Switch on
+disabled [7, 10]. The drives stay there, their diagnostics' ``cause`` reading e.g.
+``'quick stop: joint4 faulted'``, until :meth:`enable` (after :meth:`reset_faults` of the
+faulted drive): Quick stop active -0x00-> Switch on disabled, then the enable sequence. The one
+cycle between the fault and the others' stop is the master's reaction time (it reads the
+statusword in one frame and answers in the next).
+
+Quick stop (option code ``quick_stop_option``, 0x605A, see :mod:`ecat_arm_core.cia402`): a
+code with a ramp takes the torque from what the drive applied in its last cycle of Operation
+enabled to zero by ``quick_stop_slope`` per mille of rated torque per second (the torque slope
+0x6087; ``inf``: at once), one step per cycle starting with the cycle of [11], brake open; the
+cycle the torque reaches zero the brake closes. Codes 1, 2 then go to Switch on disabled, 5, 6
+stay in Quick stop active; the codes without ramp remove the torque in the cycle of [11].
 
 Frame loss: each cycle the whole frame is lost with probability ``frame_loss``, drawn from
 ``rng`` only (one uniform draw per cycle when ``frame_loss > 0``; same generator state, same
@@ -57,6 +88,7 @@ and the next :meth:`feedback` returns the previous input image.
 """
 from __future__ import annotations
 
+import collections
 import enum
 import math
 from collections.abc import Sequence
@@ -67,25 +99,31 @@ from numpy.typing import ArrayLike
 from ecat_arm_core.cia402 import (
     CONTROLWORD,
     CW_FAULT_RESET,
+    FAULT_COMMAND_TIMEOUT,
     FAULT_DRIVE_DROPPED_OUT,
     FAULT_NON_FINITE_FEEDBACK,
     FAULT_NON_FINITE_TARGET,
-    FAULT_SYNC_MANAGER_WATCHDOG,
     MODE_CST,
-    STATUSWORD_VALUE,
     SW_INTERNAL_LIMIT_ACTIVE,
     SW_WARNING,
     Cia402Drive,
     Command,
     State,
+    statusword,
 )
 from ecat_arm_core.parameters import joint_names
 from ecat_arm_core.pdo import PdoScaling, rint, rxpdo_image, txpdo_image
 
 #: Working counter of one drive that exchanged its process data (LRW: +1 read, +2 write).
 WKC_PER_DRIVE = 3
-#: The drive limits its target torque to the rated torque (max torque 0x6072 = 1000 per mille).
-MAX_TORQUE_PERMILLE = 1000
+#: ... of a drive in SAFE-OP: it reads its inputs and writes no outputs.
+WKC_READ_ONLY = 1
+#: AL status code of the sync-manager watchdog (ETG.1000.6).
+AL_STATUS_SM_WATCHDOG = 0x001B
+#: Max torque 0x6072 of a drive unless set: the rated torque (1000 per mille).
+RATED_PERMILLE = 1000
+#: The longest I/O delay the bus models (cycles between a frame and the SYNC0 that applies it).
+MAX_IO_DELAY_CYCLES = 4
 
 
 class _Goal(enum.Enum):
@@ -124,14 +162,17 @@ def _check_array(name: str, value: ArrayLike, n: int, dtype: type = float) -> np
 class EthercatBus:
     """Master, frame and drives of an n-axis EtherCAT torque bus (see the module docstring).
 
-    Parameters: ``rated_torque`` (n,) Nm (1000 per mille; the applied torque never exceeds it),
-    ``cycle_time`` h in s, ``encoder_resolution`` increments per revolution,
-    ``torque_sensor_resolution`` Nm per count, ``watchdog_timeout`` s, ``frame_loss``
+    Parameters: ``rated_torque`` (n,) Nm (0x6076, the 1000 per mille of the torque objects),
+    ``max_torque`` (n,) per mille of rated (0x6072, default 1000: the drive limits the target
+    it applies to +-max torque), ``cycle_time`` h in s, ``encoder_resolution`` increments per
+    revolution, ``torque_sensor_resolution`` Nm per count, ``watchdog_timeout`` s (the ESC's
+    sync-manager watchdog), ``command_timeout`` s (the drives'), ``frame_loss``
     probability per cycle, ``rng`` the generator of frame losses (default
     ``np.random.default_rng(0)``; pass a dedicated one so other random draws do not shift the
     loss pattern), ``dropout`` ``(drive index, time s)`` or None, ``names`` of the drives
     (default joint1..jointN), ``fault_reaction_cycles`` per fault, ``stop_all_on_fault`` the
-    master's stop-all policy (see the module docstring).
+    master's stop-all policy, ``io_delay_cycles`` the cycles between a frame and the SYNC0 at
+    which the drive applies its target (see the module docstring).
 
     ``drives`` are the :class:`Cia402Drive` objects (read their state; change it only through
     the bus). ``cycles``, ``lost_frames``, ``working_counter`` (last cycle) and
@@ -140,19 +181,34 @@ class EthercatBus:
 
     def __init__(self, rated_torque: ArrayLike, cycle_time: float, *,
                  encoder_resolution: int = 2**19, torque_sensor_resolution: float = 0.01,
-                 watchdog_timeout: float = 0.1, frame_loss: float = 0.0,
+                 watchdog_timeout: float = 0.1, command_timeout: float = 0.1,
+                 frame_loss: float = 0.0,
                  rng: np.random.Generator | None = None,
                  dropout: tuple[int, float] | None = None, names: Sequence[str] | None = None,
-                 fault_reaction_cycles: int = 1, stop_all_on_fault: bool = False) -> None:
+                 fault_reaction_cycles: int = 1, stop_all_on_fault: bool = False,
+                 io_delay_cycles: int = 0, max_torque: ArrayLike | None = None,
+                 quick_stop_option: int = 6, quick_stop_slope: float = math.inf) -> None:
         self.scaling = PdoScaling(rated_torque, encoder_resolution, torque_sensor_resolution)
         n = self.scaling.size
+        limits = np.full(n, float(RATED_PERMILLE)) if max_torque is None \
+            else np.asarray(max_torque, dtype=float)
+        if limits.shape != (n,) or not np.all((limits >= 1) & (limits <= 32767)) \
+                or not np.array_equal(limits, np.rint(limits)):
+            raise ValueError(f'max_torque must be {n} whole per mille values in 1..32767, '
+                             f'got {max_torque!r}')
+        #: Max torque 0x6072 per drive, per mille of rated (integral floats).
+        self.max_torque: tuple[float, ...] = tuple(limits.tolist())
+        # Inside +-this no drive limits its target (the steady cycle's one comparison).
+        self._common_limit = min(self.max_torque)
         if isinstance(cycle_time, bool) or not isinstance(cycle_time, (int, float)) \
                 or not (math.isfinite(cycle_time) and cycle_time > 0.0):
             raise ValueError(f'cycle_time must be finite and > 0 s, got {cycle_time!r}')
-        if isinstance(watchdog_timeout, bool) or not isinstance(watchdog_timeout, (int, float)) \
-                or not (math.isfinite(watchdog_timeout) and watchdog_timeout >= 2.0 * cycle_time):
-            raise ValueError(f'watchdog_timeout must be finite and at least two cycles '
-                             f'({2.0 * cycle_time:g} s), got {watchdog_timeout!r}')
+        for name, timeout in (('watchdog_timeout', watchdog_timeout),
+                              ('command_timeout', command_timeout)):
+            if isinstance(timeout, bool) or not isinstance(timeout, (int, float)) \
+                    or not (math.isfinite(timeout) and timeout >= 2.0 * cycle_time):
+                raise ValueError(f'{name} must be finite and at least two cycles '
+                                 f'({2.0 * cycle_time:g} s), got {timeout!r}')
         names = tuple(joint_names(n)) if names is None else tuple(names)
         if len(names) != n or len(set(names)) != n:
             raise ValueError(f'names must be {n} distinct names, got {list(names)}')
@@ -163,17 +219,31 @@ class EthercatBus:
                 raise ValueError(f'dropout must be (drive index in 0..{n - 1}, finite time), '
                                  f'got {dropout!r}')
             dropout = (int(index), float(at))
+        if isinstance(io_delay_cycles, bool) or not isinstance(io_delay_cycles, int) \
+                or not 0 <= io_delay_cycles <= MAX_IO_DELAY_CYCLES:
+            raise ValueError(f'io_delay_cycles must be an integer in 0..{MAX_IO_DELAY_CYCLES}, '
+                             f'got {io_delay_cycles!r}')
+        self.io_delay_cycles = io_delay_cycles
+        if isinstance(quick_stop_slope, bool) or not isinstance(quick_stop_slope, (int, float)) \
+                or not quick_stop_slope > 0.0:
+            raise ValueError(f'quick_stop_slope must be > 0 per mille per second (inf: at once), '
+                             f'got {quick_stop_slope!r}')
+        # The quick stop ramp's step per cycle, per mille of rated torque.
+        self._ramp_step = float(quick_stop_slope) * float(cycle_time)
         if not isinstance(stop_all_on_fault, bool):
             raise ValueError(f'stop_all_on_fault must be a bool, got {stop_all_on_fault!r}')
         self.stop_all_on_fault = stop_all_on_fault
         self.cycle_time = float(cycle_time)
         self.watchdog_timeout = float(watchdog_timeout)
+        self.command_timeout = float(command_timeout)
         self.frame_loss = frame_loss
         self.names = names
-        self.drives = tuple(Cia402Drive(name, fault_reaction_cycles) for name in names)
+        self.drives = tuple(Cia402Drive(name, fault_reaction_cycles, quick_stop_option)
+                            for name in names)
         self._rng = np.random.default_rng(0) if rng is None else rng
         self._dropout = dropout
-        self._trip_after = self.watchdog_timeout - 0.5 * self.cycle_time
+        self._watchdog_after = self.watchdog_timeout - 0.5 * self.cycle_time
+        self._command_after = self.command_timeout - 0.5 * self.cycle_time
         self._goal = [_Goal.DISABLED] * n
         # Set after a cycle in which every drive stayed enabled and delivered (see _steady_cycle).
         self._steady = False
@@ -189,15 +259,29 @@ class EthercatBus:
         self._master_target: list[float] = [0.0] * n  # per mille (integral)
         self._drive_controlword = [0] * n
         self._drive_target: list[float] = [0.0] * n
+        # What each drive applied in the last cycle and its quick stop ramp (per mille).
+        self._last_applied: list[float] = [0.0] * n
+        self._ramp = [0.0] * n
+        # Targets in flight, oldest first: row j is latched j + 1 cycles from now (per mille).
+        self._in_flight: collections.deque[list[float]] = collections.deque(
+            [0.0] * n for _ in range(io_delay_cycles))
         # What the master last read back: state (from the statusword) and measurements.
         self._seen_state = [State.NOT_READY_TO_SWITCH_ON] * n
         self._seen_flags = [0] * n
+        self._seen_mode = [0] * n   # modes of operation display 0x6061
+        self._seen_error = [0] * n  # error code 0x603F
         # The master's input image, decoded: position, velocity, torque, sensor (None before the
         # first feedback).
         self._inputs: list[list[float]] | None = None
         self._inputs_fresh = [True] * n
         self._on_bus = [True] * n
         self._last_command_t = [0.0] * n
+        # ESC per slave: in OP (else SAFE-OP with the error flag), its AL status code, when a
+        # frame last wrote its outputs (None before the first cycle), an acknowledge pending.
+        self._al_op = [True] * n
+        self._al_status_code = [0] * n
+        self._last_output_t: list[float] | None = None
+        self._al_acknowledge = [False] * n
         self._flags = [0] * n   # statusword bits 7 and 11 of the last cycle
         self._t_last: float | None = None
         self.cycles = 0
@@ -209,6 +293,7 @@ class EthercatBus:
         self._clamped = [0] * n
         self._rejected = [0] * n
         self._watchdog_trips = [0] * n
+        self._command_timeouts = [0] * n
 
     @property
     def size(self) -> int:
@@ -235,12 +320,14 @@ class EthercatBus:
     # -- device control --------------------------------------------------------------------
 
     def enable(self) -> tuple[bool, str]:
-        """Request Operation enabled for every drive (refused while any drive is faulted)."""
-        faulted = [d for d in self.drives if d.faulted]
+        """Request Operation enabled for every drive (refused while any drive is faulted or its
+        slave is in SAFE-OP after a sync-manager watchdog)."""
+        faulted = [f'{d.name} in {d.state.value} ({d.fault_cause})' for d in self.drives
+                   if d.faulted]
+        faulted += [f'{name} in SAFE-OP (AL status 0x{code:04X})' for name, code, op in zip(
+            self.names, self._al_status_code, self._al_op, strict=True) if not op]
         if faulted:
-            listing = ', '.join(f'{d.name} in {d.state.value} ({d.fault_cause})'
-                                for d in faulted)
-            return False, f'not enabled: {listing}; reset faults first'
+            return False, f'not enabled: {", ".join(faulted)}; reset faults first'
         self._goal = [_Goal.ENABLED] * self.size
         self._steady = False
         self._invalidate()
@@ -258,11 +345,16 @@ class EthercatBus:
         return True, f'disabling {self.size} drives: Switch on disabled at the next bus cycle'
 
     def reset_faults(self) -> tuple[bool, str]:
-        """Reset every faulted drive that is on the bus (rising edge of controlword bit 7)."""
+        """Reset every faulted drive that is on the bus (rising edge of controlword bit 7) and
+        acknowledge the AL error of every slave in SAFE-OP (back to OP at the next frame)."""
         unreachable = [d.name for d, on in zip(self.drives, self._on_bus, strict=True) if not on]
         resetting = [i for i, d in enumerate(self.drives) if d.faulted and self._on_bus[i]]
         for i in resetting:
             self._goal[i] = _Goal.RESET
+        acknowledging = [i for i, op in enumerate(self._al_op) if not op and self._on_bus[i]]
+        for i in acknowledging:
+            self._al_acknowledge[i] = True
+        resetting = sorted(set(resetting) | set(acknowledging))
         self._steady = False
         self._invalidate()
         names = ', '.join(self.names[i] for i in resetting)
@@ -301,12 +393,13 @@ class EthercatBus:
         ``command_nm`` (n,) are the target torques of this cycle, used for the drives with
         ``received[i]`` true (default: all); the others keep their previous target (zero when
         they are not in Operation enabled). A finite command is encoded to per mille
-        (saturating at the int16 range); the drive limits it to +-1000 per mille (rated torque)
-        and raises statusword bit 11; a command beyond the rated torque is counted in
-        ``clamped_commands``. A non-finite received command is not sent: the target becomes 0
-        and the drive faults. The applied torque is the drive's target, limited and quantised
-        to 1 per mille of rated torque, and 0 unless the drive is in Operation enabled in CST
-        mode. ``t`` must increase from call to call.
+        (saturating at the int16 range); the drive limits it to +-max torque (0x6072, per mille
+        of rated) and raises statusword bit 11 when the target it latches is limited; a command
+        beyond the max torque is counted in ``clamped_commands``. A non-finite received command is
+        not sent: the target becomes 0 and the drive faults. The applied torque is the target
+        the drive latches this cycle (the one its buffer held ``io_delay_cycles`` cycles ago),
+        limited and quantised to 1 per mille of rated torque, and 0 unless the drive is in
+        Operation enabled in CST mode. ``t`` must increase from call to call.
         """
         n = self.size
         command = _check_array('command_nm', command_nm, n).tolist()
@@ -326,6 +419,8 @@ class EthercatBus:
             raise ValueError(f'command_nm and received must have {n} values each')
         self._t_last = t
         self.cycles += 1
+        if self._last_output_t is None:  # the frame that brought the slaves to OP wrote them
+            self._last_output_t = [t] * n
         drives = self.drives
         culprit = -1  # a drive the master sees faulted this cycle (stop_all_on_fault)
 
@@ -349,6 +444,9 @@ class EthercatBus:
         drive_controlword = self._drive_controlword
         drive_target = self._drive_target
         last_command_t = self._last_command_t
+        last_output_t = self._last_output_t
+        al_op = self._al_op
+        al_acknowledge = self._al_acknowledge
         flags = self._flags
         seen_flags = self._seen_flags
         master_controlword = self._master_controlword
@@ -359,6 +457,10 @@ class EthercatBus:
         torque_fields = self.scaling.torque_fields
         isfinite = math.isfinite
         applied = [0.0] * n
+        delay = self.io_delay_cycles
+        in_flight = self._in_flight
+        max_torque = self.max_torque
+        entering = [0.0] * n  # the FIFO row this cycle's buffers enter (delay > 0)
         wkc_total = 0
         for i, drive in enumerate(drives):
             # Master side: controlword from the last statusword read, target from the command.
@@ -373,7 +475,7 @@ class EthercatBus:
                 step, low, high = torque_fields[i]
                 target = rint((low if x < low else high if x > high else x) / step)
                 master_target[i] = target
-                if not -MAX_TORQUE_PERMILLE <= target <= MAX_TORQUE_PERMILLE:
+                if not -max_torque[i] <= target <= max_torque[i]:
                     self._clamped[i] += 1
             elif fresh:
                 self._rejected[i] += 1
@@ -382,45 +484,84 @@ class EthercatBus:
             elif seen is not _OPERATION_ENABLED:
                 master_target[i] = 0
 
-            # The frame reaches the drives on the bus unless it is lost.
+            # The frame reaches the drives on the bus unless it is lost; it writes the outputs
+            # of the slaves in OP.
             delivered = on_bus[i] and not lost
-            if delivered:
+            if delivered and al_acknowledge[i]:  # the master acknowledged: SAFE-OP -> OP
+                al_acknowledge[i] = False
+                al_op[i] = True
+                self._al_status_code[i] = 0
+            outputs = delivered and al_op[i]
+            if outputs:
                 drive_controlword[i] = word
                 drive_target[i] = master_target[i]
-            new_command = accepted and delivered
+                last_output_t[i] = t
+            elif al_op[i] and on_bus[i] and t - last_output_t[i] >= self._watchdog_after:
+                # The ESC's sync-manager watchdog: SAFE-OP + error, outputs to their safe value.
+                al_op[i] = False
+                self._al_status_code[i] = AL_STATUS_SM_WATCHDOG
+                self._watchdog_trips[i] += 1
+                goals[i] = _Goal.DISABLED  # never re-enabled without reset_faults and enable
+                drive_controlword[i] = 0
+                drive_target[i] = 0.0
+                if culprit < 0:
+                    culprit = i
+            new_command = accepted and outputs
 
-            # Sync-manager watchdog of a drive that uses its target (Operation enabled).
+            # The drive's command timeout, while it uses its target (Operation enabled).
             was_enabled = drive.state is _OPERATION_ENABLED
-            starved = was_enabled and not new_command
+            starved = was_enabled and not new_command and al_op[i]
             if new_command:
                 last_command_t[i] = t
             elif starved:
                 self._missed[i] += 1
-                if t - last_command_t[i] >= self._trip_after:
-                    self._watchdog_trips[i] += 1
-                    drive.fault(FAULT_SYNC_MANAGER_WATCHDOG, 'sync manager watchdog')
+                if t - last_command_t[i] >= self._command_after:
+                    self._command_timeouts[i] += 1
+                    drive.fault(FAULT_COMMAND_TIMEOUT, 'command timeout')
 
             state = drive.step(drive_controlword[i], MODE_CST)
             enabled = state is _OPERATION_ENABLED
             if not (was_enabled and enabled):
                 last_command_t[i] = t  # the window opens on entering Operation enabled
 
-            held = drive_target[i]
-            limited = -MAX_TORQUE_PERMILLE if held < -MAX_TORQUE_PERMILLE else \
-                MAX_TORQUE_PERMILLE if held > MAX_TORQUE_PERMILLE else held
             torque_on = enabled and drive.mode_display == MODE_CST
+            if not delay:
+                held = drive_target[i]
+            elif torque_on:
+                held = in_flight[0][i]  # latched now: the buffer of `delay` cycles ago
+                entering[i] = drive_target[i]
+            else:  # no torque: nothing in flight survives (the FIFO holds the hold value 0)
+                held = 0.0
+                for row in in_flight:
+                    row[i] = 0.0
+            high = max_torque[i]
+            limited = -high if held < -high else high if held > high else held
             flags[i] = (SW_WARNING if starved else 0) \
                 | (SW_INTERNAL_LIMIT_ACTIVE if torque_on and limited != held else 0)
             if torque_on:
                 applied[i] = limited
+            elif drive.quick_stopping:  # the torque ramps to zero from what it applied last
+                ramp = self._last_applied[i] if was_enabled else self._ramp[i]
+                down = self._ramp_step
+                ramp = ramp - down if ramp > down else ramp + down if ramp < -down else 0.0
+                self._ramp[i] = ramp
+                applied[i] = rint(ramp)
+                if ramp == 0.0:
+                    drive.quick_stop_done()
             if delivered:
                 seen_states[i] = state
                 seen_flags[i] = flags[i]
-                wkc_total += WKC_PER_DRIVE
+                self._seen_mode[i] = drive.mode_display
+                self._seen_error[i] = drive.fault_code
+                wkc_total += WKC_PER_DRIVE if outputs else WKC_READ_ONLY
                 if culprit < 0 and (state is _FAULT_REACTION_ACTIVE or state is _FAULT):
                     culprit = i
-            wkc[i] = WKC_PER_DRIVE if delivered else 0
+            wkc[i] = WKC_PER_DRIVE if outputs else WKC_READ_ONLY if delivered else 0
             inputs_fresh[i] = delivered
+        if delay:
+            in_flight.popleft()
+            in_flight.append(entering)
+        self._last_applied = applied
         self.working_counter = wkc_total
         if culprit >= 0 and self.stop_all_on_fault and _ENABLED in goals:
             self._quick_stop_all(culprit)
@@ -442,19 +583,31 @@ class EthercatBus:
         self._master_target = targets
         self._drive_target = list(targets)
         self._last_command_t = [t] * len(targets)
-        if -MAX_TORQUE_PERMILLE <= min(targets) and max(targets) <= MAX_TORQUE_PERMILLE:
+        self._last_output_t = [t] * len(targets)
+        if self.io_delay_cycles:
+            self._in_flight.append(list(targets))  # its own row: the buffers change in place
+            latched = self._in_flight.popleft()
+        else:
+            latched = targets
+        common = self._common_limit
+        if -common <= min(targets) and max(targets) <= common and (
+                latched is targets or -common <= min(latched) and max(latched) <= common):
             if any(self._flags):
                 self._invalidate()  # the limit bits clear
                 self._flags = [0] * len(targets)
                 self._seen_flags = [0] * len(targets)
-            return [k * step for k, step in zip(targets, scaling.torque_steps)]
-        self._invalidate()  # clamped counts and limit bits change
-        limited = [-MAX_TORQUE_PERMILLE if k < -MAX_TORQUE_PERMILLE else
-                   MAX_TORQUE_PERMILLE if k > MAX_TORQUE_PERMILLE else k for k in targets]
-        self._flags = [SW_INTERNAL_LIMIT_ACTIVE if a != k else 0
-                       for a, k in zip(limited, targets)]
-        self._seen_flags = list(self._flags)
-        self._clamped = [c + (a != k) for c, a, k in zip(self._clamped, limited, targets)]
+            self._last_applied = list(latched)  # its own copy: the targets change in place
+            return [k * step for k, step in zip(latched, scaling.torque_steps)]
+        limits = self.max_torque
+        clamped = [c + (not -m <= k <= m) for c, k, m in zip(self._clamped, targets, limits)]
+        limited = [-m if k < -m else m if k > m else k for k, m in zip(latched, limits)]
+        flags = [SW_INTERNAL_LIMIT_ACTIVE if a != k else 0 for a, k in zip(limited, latched)]
+        if clamped != self._clamped or flags != self._flags:
+            self._invalidate()  # clamped counts or limit bits change
+            self._clamped = clamped
+            self._flags = flags
+            self._seen_flags = list(flags)
+        self._last_applied = limited
         return scaling.counts_to_torque(limited)
 
     def _quick_stop_all(self, culprit: int) -> None:
@@ -462,7 +615,7 @@ class EthercatBus:
         Quick stop command from the next cycle on (brake closes, torque zero)."""
         cause = f'quick stop: {self.names[culprit]} faulted'
         for i, goal in enumerate(self._goal):
-            if goal is _ENABLED and not self.drives[i].faulted:
+            if goal is _ENABLED and not self.drives[i].faulted and self._al_op[i]:
                 self._goal[i] = _Goal.QUICK_STOP
                 self._stop_cause[i] = cause
 
@@ -527,7 +680,7 @@ class EthercatBus:
 
     def statuswords(self) -> np.ndarray:
         """Each drive's statusword (uint16): state bits, bit 7 warning (no new command in the
-        last cycle while enabled), bit 11 internal limit active (target limited to rated)."""
+        last cycle while enabled), bit 11 internal limit active (target limited to max torque)."""
         return np.array(self._statusword_list(), dtype=np.uint16)
 
     def _statusword_list(self) -> list[int]:
@@ -543,8 +696,9 @@ class EthercatBus:
                          for d in self.drives])
 
     def brake_engaged(self) -> np.ndarray:
-        """bool (n,): the holding brake is closed (every state but Operation enabled)."""
-        return np.array([d.state is not _OPERATION_ENABLED for d in self.drives])
+        """bool (n,): the holding brake is closed (every state but Operation enabled and a
+        running quick stop ramp)."""
+        return np.array([d.brake_engaged for d in self.drives])
 
     @property
     def rxpdo(self) -> np.ndarray:
@@ -553,17 +707,20 @@ class EthercatBus:
 
     @property
     def txpdo(self) -> np.ndarray:
-        """The master's TxPDO input image (TXPDO_DTYPE, n): the statuswords it last read and the
-        measurements of the last :meth:`feedback` (zeros before)."""
-        words = [STATUSWORD_VALUE[s] | f
-                 for s, f in zip(self._seen_state, self._seen_flags, strict=True)]
+        """The master's TxPDO input image (TXPDO_DTYPE, n): the statuswords, modes of operation
+        display and error codes it last read, and the measurements of the last
+        :meth:`feedback` (zeros before)."""
+        words = [statusword(s, m) | f for s, m, f in zip(
+            self._seen_state, self._seen_mode, self._seen_flags, strict=True)]
         if self._inputs is None:
-            return txpdo_image(words, *[[0] * self.size] * 4)
+            zeros = [0] * self.size
+            return txpdo_image(words, self._seen_mode, zeros, zeros, zeros, zeros,
+                               self._seen_error)
         position, velocity, torque, sensor = self._inputs
         scaling = self.scaling
-        return txpdo_image(words, scaling.angle_to_counts(position),
+        return txpdo_image(words, self._seen_mode, scaling.angle_to_counts(position),
                            scaling.angle_to_counts(velocity), scaling.torque_to_counts(torque),
-                           scaling.sensor_torque_to_counts(sensor))
+                           scaling.sensor_torque_to_counts(sensor), self._seen_error)
 
     def _invalidate(self) -> None:
         """Something the diagnostics show may have changed."""
@@ -581,10 +738,12 @@ class EthercatBus:
         if self._signature is None:
             drives = self.drives
             signature = (
-                tuple([(d.state, d.mode_display, d.fault_code, d.fault_cause) for d in drives]),
+                tuple([(d.state, d.mode_display, d.fault_code, d.fault_cause, d.brake_engaged)
+                       for d in drives]),
                 tuple(self._flags), tuple(self._stop_cause), tuple(self._on_bus),
                 tuple(self._wkc), self.lost_frames, tuple(self._missed), tuple(self._clamped),
-                tuple(self._rejected), tuple(self._watchdog_trips))
+                tuple(self._rejected), tuple(self._watchdog_trips), tuple(self._al_op),
+                tuple(self._al_status_code), tuple(self._command_timeouts))
             if signature != self._last_signature:
                 self._diagnostics_version += 1
                 self._last_signature = signature
@@ -593,11 +752,13 @@ class EthercatBus:
 
     def diagnostics(self) -> list[dict]:
         """Per drive: name, state, statusword, mode_of_operation, fault_code, fault_cause,
-        cause (the fault cause, else why the master quick-stopped the drive, e.g.
-        'quick stop: joint4 faulted', else empty),
-        on_bus, brake_engaged, working_counter (its share of the last cycle, 0 or 3),
-        lost_frames (bus total), missed_commands (cycles in Operation enabled without a new
-        command), clamped_commands, rejected_commands (non-finite), watchdog_trips."""
+        cause (the fault cause, else 'sync manager watchdog' while its slave is in SAFE-OP,
+        else why the master quick-stopped the drive, e.g. 'quick stop: joint4 faulted', else
+        empty), al_state ('OP' or 'SAFE-OP + ERR'), al_status_code (0x001B after the ESC's
+        watchdog), on_bus, brake_engaged, working_counter (its share of the last cycle: 3, 1 in
+        SAFE-OP, 0 if lost), lost_frames (bus total), missed_commands (cycles in Operation
+        enabled without a new command), clamped_commands, rejected_commands (non-finite),
+        watchdog_trips (the ESC's sync-manager watchdog), command_timeouts (the drive's)."""
         if self._diagnostics is not None:
             return [dict(entry) for entry in self._diagnostics]
         lost = self.lost_frames
@@ -608,16 +769,21 @@ class EthercatBus:
             'mode_of_operation': d.mode_display,
             'fault_code': d.fault_code,
             'fault_cause': d.fault_cause,
-            'cause': d.fault_cause or stop_cause,
+            'cause': d.fault_cause or (stop_cause if op else 'sync manager watchdog'),
+            'al_state': 'OP' if op else 'SAFE-OP + ERR',
+            'al_status_code': code,
             'on_bus': on_bus,
-            'brake_engaged': d.state is not _OPERATION_ENABLED,
+            'brake_engaged': d.brake_engaged,
             'working_counter': wkc,
             'lost_frames': lost,
             'missed_commands': missed,
             'clamped_commands': clamped,
             'rejected_commands': rejected,
             'watchdog_trips': trips,
-        } for d, word, stop_cause, on_bus, wkc, missed, clamped, rejected, trips in zip(
-            self.drives, self._statusword_list(), self._stop_cause, self._on_bus, self._wkc,
-            self._missed, self._clamped, self._rejected, self._watchdog_trips)]
+            'command_timeouts': timeouts,
+        } for d, word, stop_cause, op, code, on_bus, wkc, missed, clamped, rejected, trips,
+            timeouts in zip(
+            self.drives, self._statusword_list(), self._stop_cause, self._al_op,
+            self._al_status_code, self._on_bus, self._wkc, self._missed, self._clamped,
+            self._rejected, self._watchdog_trips, self._command_timeouts, strict=True)]
         return [dict(entry) for entry in self._diagnostics]

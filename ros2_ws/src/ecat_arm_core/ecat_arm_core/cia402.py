@@ -33,14 +33,30 @@ a command that has no row for the current state is ignored, as the standard requ
     any state --fault [13]--> Fault reaction active --(automatic) [14]--> Fault
     Fault --Fault reset edge [15]--> Switch on disabled
 
-Quick stop follows option code 6 of 0x605A (stop, then stay in Quick stop active until the
-master sends Disable voltage or Enable operation). The fault reaction stops the drive like a
-quick stop and lasts ``fault_reaction_cycles`` cycles, then the drive is in Fault.
+Quick stop [11] runs the quick stop function of the quick stop option code 0x605A
+(:data:`QUICK_STOP_OPTIONS`); for a torque drive slowing down is a torque ramp to zero::
 
-The holding brake follows the standard's automatic brake control: it is released only in
-Operation enabled and closes in every other state (Quick stop active and the fault reaction
-included). Torque is produced only in Operation enabled with modes of operation display
-(0x6061) = Cyclic synchronous torque (CST, 10).
+    code  stop                                         then
+    0     disable drive function: torque off at once   Switch on disabled [12, automatic]
+    1, 2  slow-down / quick-stop ramp: torque ramp      Switch on disabled [12, automatic]
+    3, 4  current / voltage limit: torque off at once   Switch on disabled [12, automatic]
+    5, 6  slow-down / quick-stop ramp: torque ramp      stay in Quick stop active
+    7, 8  current / voltage limit: torque off at once   stay in Quick stop active
+
+The ramp itself (its slope, the torque it starts from) is run by whoever applies the torque
+(the bus), which calls :meth:`Cia402Drive.quick_stop_done` when the torque is zero; a code
+without ramp is done in the cycle of [11]. From the cycle after the stop is done the drive is in
+Switch on disabled (codes 0-4), or it stays in Quick stop active until the master sends Disable
+voltage [12] or Enable operation [16] (codes 5-8; these leave a running ramp too). The fault
+reaction stops the drive at once and lasts ``fault_reaction_cycles`` cycles, then the drive is
+in Fault.
+
+The holding brake follows the standard's automatic brake control: it is released in Operation
+enabled and while a quick stop ramp still produces torque, and closes in every other state
+(the fault reaction included). The target torque is used only in Operation enabled with modes
+of operation display
+(0x6061) = Cyclic synchronous torque (CST, 10); there statusword bit 12 reads 1, "drive follows
+the command value" (the target torque is the torque loop's input), and 0 in every other state.
 
 Fault codes are CiA 301 emergency error codes as reported in the error code object 0x603F.
 """
@@ -108,6 +124,9 @@ SW_VOLTAGE_ENABLED: Final = 1 << 4
 SW_WARNING: Final = 1 << 7
 SW_REMOTE: Final = 1 << 9
 SW_INTERNAL_LIMIT_ACTIVE: Final = 1 << 11
+#: Bit 12 in the cyclic synchronous modes: the drive follows the command value (its target
+#: torque is the input of the torque loop); 0 while it ignores the target.
+SW_DRIVE_FOLLOWS_COMMAND: Final = 1 << 12
 
 # States in which the power stage is supplied (statusword bit 4).
 _VOLTAGE_STATES: Final = frozenset({
@@ -143,13 +162,28 @@ TRANSITIONS: Final[dict[tuple[State, Command], tuple[State, str]]] = {
 # States the drive leaves without a command.
 _AUTOMATIC_STATES: Final = frozenset({State.NOT_READY_TO_SWITCH_ON, State.FAULT_REACTION_ACTIVE})
 
+#: Quick stop option code 0x605A -> (the torque ramps to zero, Switch on disabled afterwards);
+#: the codes without a ramp remove the torque at once (see the module docstring).
+QUICK_STOP_OPTIONS: Final[dict[int, tuple[bool, bool]]] = {
+    0: (False, True), 1: (True, True), 2: (True, True), 3: (False, True), 4: (False, True),
+    5: (True, False), 6: (True, False), 7: (False, False), 8: (False, False),
+}
+
 MODE_CST: Final = 10  # modes of operation 0x6060: cyclic synchronous torque
 
 # CiA 301 emergency error codes (0x603F) of the faults the emulation raises.
-FAULT_SYNC_MANAGER_WATCHDOG: Final = 0x8250  # RPDO timeout
+FAULT_COMMAND_TIMEOUT: Final = 0x8250        # RPDO timeout: no new target torque in time
 FAULT_NON_FINITE_TARGET: Final = 0xFF01      # device specific: invalid target torque
 FAULT_DRIVE_DROPPED_OUT: Final = 0x8100      # communication, generic
 FAULT_NON_FINITE_FEEDBACK: Final = 0x7300    # sensor, generic
+
+
+def statusword(state: State, mode_display: int) -> int:
+    """The statusword of a drive in ``state`` with modes of operation display
+    ``mode_display``: :data:`STATUSWORD_VALUE`, plus bit 12 (:data:`SW_DRIVE_FOLLOWS_COMMAND`)
+    when it applies its target torque (Operation enabled in CST)."""
+    follows = state is State.OPERATION_ENABLED and mode_display == MODE_CST
+    return STATUSWORD_VALUE[state] | (SW_DRIVE_FOLLOWS_COMMAND if follows else 0)
 
 
 def decode_command(controlword: int) -> Command | None:
@@ -180,13 +214,21 @@ class Cia402Drive:
     ``fault_reaction_cycles`` cycles (0: Fault at once) and Fault afterwards.
     """
 
-    def __init__(self, name: str = 'drive', fault_reaction_cycles: int = 1) -> None:
+    def __init__(self, name: str = 'drive', fault_reaction_cycles: int = 1,
+                 quick_stop_option: int = 6) -> None:
         if isinstance(fault_reaction_cycles, bool) or not isinstance(fault_reaction_cycles, int) \
                 or fault_reaction_cycles < 0:
             raise ValueError(f'{name}: fault_reaction_cycles must be an integer >= 0, '
                              f'got {fault_reaction_cycles!r}')
+        if isinstance(quick_stop_option, bool) or not isinstance(quick_stop_option, int) \
+                or quick_stop_option not in QUICK_STOP_OPTIONS:
+            raise ValueError(f'{name}: quick stop option code must be one of 0..8, '
+                             f'got {quick_stop_option!r}')
         self.name = name
         self.fault_reaction_cycles = fault_reaction_cycles
+        self.quick_stop_option = quick_stop_option
+        #: The quick stop ramps the torque (else it removes it at once), see 0x605A.
+        self.quick_stop_ramps, self._disable_after_stop = QUICK_STOP_OPTIONS[quick_stop_option]
         self.state = State.NOT_READY_TO_SWITCH_ON
         self.mode_display = 0
         self.fault_code = 0
@@ -194,6 +236,10 @@ class Cia402Drive:
         self._reaction_cycles_left = 0
         self._fault_reset_bit = False
         self._settled_controlword: int | None = None
+        # In Quick stop active: the quick stop function still produces torque (ramp running).
+        self._stopping = False
+        # In Quick stop active: the stop is done and the option code disables the drive.
+        self._disable_pending = False
 
     def step(self, controlword: int, mode_of_operation: int) -> State:
         """Advance one cycle with the buffered RxPDO; returns the new state.
@@ -224,15 +270,33 @@ class Cia402Drive:
                 self.state = State.SWITCH_ON_DISABLED  # [15]
                 self.fault_code = 0
                 self.fault_cause = ''
+        elif self._disable_pending:
+            self.state = State.SWITCH_ON_DISABLED  # [12] the quick stop is done
         else:
             command = decode_command(int(controlword))
             if command is not None:
                 self.state = TRANSITIONS.get((state, command), (state, ''))[0]
+        if self.state is not state:
+            # [11] starts the quick stop function: a ramp runs until quick_stop_done(), a stop
+            # at once is done now.
+            stops = self.state is State.QUICK_STOP_ACTIVE
+            self._stopping = stops and self.quick_stop_ramps
+            self._disable_pending = stops and not self.quick_stop_ramps \
+                and self._disable_after_stop
         # A word that changed nothing changes nothing when repeated (no edge, no command row),
         # except where the drive moves on its own.
         settles = self.state is state and state not in _AUTOMATIC_STATES
         self._settled_controlword = int(controlword) if settles else None
         return self.state
+
+    def quick_stop_done(self) -> None:
+        """The quick stop ramp has brought the torque to zero: the brake closes now, and codes
+        1 and 2 take the drive to Switch on disabled at the next :meth:`step`. (A code without
+        ramp is done in the cycle of [11] itself.)"""
+        if self.state is State.QUICK_STOP_ACTIVE and self._stopping:
+            self._stopping = False
+            self._disable_pending = self._disable_after_stop
+            self._settled_controlword = None
 
     def holds(self, controlword: int, mode_of_operation: int) -> bool:
         """True when :meth:`step` with this buffer would change nothing: the drive already
@@ -249,6 +313,7 @@ class Cia402Drive:
             return
         self.state = State.FAULT_REACTION_ACTIVE
         self._settled_controlword = None
+        self._stopping = self._disable_pending = False
         self.fault_code = int(code)
         self.fault_cause = cause
         # The step() of the cycle that raised the fault counts as the first reaction cycle.
@@ -258,12 +323,13 @@ class Cia402Drive:
 
     @property
     def statusword(self) -> int:
-        """Statusword 0x6041: the state's pattern, bit 4 voltage enabled, bit 9 remote.
+        """Statusword 0x6041: the state's pattern, bit 4 voltage enabled, bit 9 remote, bit 12
+        drive follows the command value (Operation enabled in CST, see :func:`statusword`).
 
         Bits 7 (warning) and 11 (internal limit active) depend on the process data and are
         added by the bus (see :data:`SW_WARNING`, :data:`SW_INTERNAL_LIMIT_ACTIVE`).
         """
-        return STATUSWORD_VALUE[self.state]
+        return statusword(self.state, self.mode_display)
 
     @property
     def torque_enabled(self) -> bool:
@@ -271,9 +337,15 @@ class Cia402Drive:
         return self.state is State.OPERATION_ENABLED and self.mode_display == MODE_CST
 
     @property
+    def quick_stopping(self) -> bool:
+        """True in Quick stop active while the quick stop function still produces torque."""
+        return self._stopping
+
+    @property
     def brake_engaged(self) -> bool:
-        """True when the holding brake is closed (every state but Operation enabled)."""
-        return self.state is not State.OPERATION_ENABLED
+        """True when the holding brake is closed: every state but Operation enabled and a
+        running quick stop ramp."""
+        return self.state is not State.OPERATION_ENABLED and not self._stopping
 
     @property
     def faulted(self) -> bool:

@@ -3,26 +3,43 @@
 :class:`ArmHardware` is what the ``hardware`` node (and the in-process runner) drives, one bus
 cycle of length ``h`` per :meth:`ArmHardware.step`::
 
-    state k (sensors at t_k)  ->  commands for cycle k  ->  bus exchange (CiA 402, PDO scaling,
-    frame loss, watchdog)  ->  applied motor torques tau_m  ->  actuators + links integrated
-    from t_k to t_{k+1} (eq. 1-2, see arm_world)  ->  state k+1
+    state s_k (sensors at t_k = k h)  ->  commands u_k  ->  bus exchange at t_k (CiA 402, PDO
+    scaling, frame loss, watchdogs)  ->  the drives apply tau_m = the targets of cycle k - d
+    ->  actuators + links integrated from t_k to t_{k+1} (eq. 1-2, see arm_world)  ->  s_{k+1}
 
-Sensors (all from the plant at t_k):
+I/O delay ``d = io_delay_cycles`` (0..4, default 1): the command ``u_k`` answering the state of
+cycle ``k`` acts over ``[t_{k+d}, t_{k+d+1}]``, as on a DC-synchronous bus whose outputs are
+latched at a later SYNC0 than the inputs they answer (the RxPDO target of cycle ``k`` is latched
+at the SYNC0 of cycle ``k + d``; see :mod:`ecat_arm_core.bus`). It shows first in ``s_{k+d+1}``:
+a step of the command at cycle ``k`` moves the torque actual ``tau_m`` of ``s_{k+d+1}``.
+``d = 0`` is the zero-latency loop: ``u_k`` acts over ``[t_k, t_{k+1}]``. Before a drive
+produces torque (and after it stopped) the targets in flight are the hold value 0: the first
+``d`` cycles in Operation enabled apply zero torque. Each drive clamps the target it applies to
+its max torque 0x6072 (``jointN.max_torque``, per mille of the rated torque
+``jointN.torque_limit``, the 1000 per mille of the PDO torques; default 2000).
 
-- joint torque sensor ``tau = Km (qm - q) + Dj (qm' - q') + bias + noise``, noise white
-  Gaussian with sigma ``sensor_noise`` (+ ``fault.extra_sensor_noise``), quantised to
-  ``torque_sensor_resolution`` in the TxPDO;
+Sensors (all from the plant at t_k, i.e. after the physics step that ended there):
+
+- joint torque sensor ``tau = Km (qm - q) + Dj (qm' - q') + bias + noise`` of the motor state
+  and PyBullet's actual link state ``q``, ``q'`` at t_k, noise white Gaussian with sigma
+  ``sensor_noise`` (+ ``fault.extra_sensor_noise``), quantised to ``torque_sensor_resolution``
+  in the TxPDO;
 - motor position ``qm`` (link-referred) quantised to ``encoder_resolution`` increments per
-  revolution; motor velocity the backward difference of the quantised position over one cycle;
-- link position from a link-side encoder of the same resolution, velocity by differencing;
+  revolution (a 19-bit motor encoder behind the 100:1 gear); motor velocity the backward
+  difference of the quantised position over one cycle;
+- link position from a link-side absolute encoder of ``link_encoder_resolution`` bits
+  (2^bits increments per link revolution, default 20: 6.0e-6 rad), link velocity the backward
+  difference of that over one cycle (steps of 2 pi / 2^bits / h, 6.0e-3 rad/s at 20 bits and
+  1 ms);
 - F/T sensor: the wrench of the environment on the tool (arm_world) + white noise;
 - ground truth for analysis: motor friction torque, contact force, tool point.
 
-Brakes: a drive that is not in Operation enabled has its holding brake closed, which locks the
-motor (``qm`` fixed); the link then rests on the joint spring, and its torque sensor reads the
-reaction. Joints listed in ``braked_joints`` keep their brake closed for the whole run; the
-master sends their drives a zero target every cycle (so their watchdog never trips) and the
-lock-step does not wait for their commands.
+Brakes: a drive that is not in Operation enabled (nor ramping its torque down in a quick stop,
+``quick_stop.*``) has its holding brake closed, which locks the motor (``qm`` fixed); the link
+then rests on the joint spring, and its torque sensor reads the reaction. Joints listed in
+``braked_joints`` keep their brake closed for the whole run; the master sends their drives a
+zero target every cycle (so their command timeout never trips) and the lock-step does not wait for
+their commands.
 
 At construction the links rest at ``initial_positions`` and the motors are wound so that the
 springs carry gravity (``qm = q + g(q)/Km``): the arm starts in static equilibrium, brakes closed.
@@ -44,8 +61,7 @@ from numpy.typing import ArrayLike
 
 from ecat_arm_core.actuator import ACTUATORS, FlexibleJointActuator
 from ecat_arm_core.arm_world import DEFAULT_INITIAL_POSITIONS, ENVIRONMENTS, ArmWorld, ToolSpec
-from ecat_arm_core.bus import EthercatBus
-from ecat_arm_core.cia402 import State
+from ecat_arm_core.bus import MAX_IO_DELAY_CYCLES, EthercatBus
 from ecat_arm_core.parameters import ParamSpec, Value, defaults, joint_names, spec_table, validate
 from ecat_arm_core.pdo import rint
 
@@ -57,6 +73,10 @@ JOINTS = tuple(joint_names(7))
 _NOISE_BLOCK = 1000
 #: Link-referred encoder: a 19-bit motor encoder behind a 100:1 harmonic drive.
 DEFAULT_ENCODER_RESOLUTION = 2**19 * 100
+#: Max torque 0x6072: twice the rated torque (real drives allow 200-300 %).
+DEFAULT_MAX_TORQUE_PERMILLE = 2000
+#: Link-side absolute encoder: 20 bits per link revolution.
+DEFAULT_LINK_ENCODER_BITS = 20
 
 
 def _joint_specs(joint: str) -> tuple[ParamSpec, ...]:
@@ -81,8 +101,12 @@ def _joint_specs(joint: str) -> tuple[ParamSpec, ...]:
                   'F_v: viscous friction on top of Bm (Nm s/rad)', 0.0, 1e3, read_only=True),
         ParamSpec(f'{joint}.joint_damping', dj, 'Dj: structural damping of the joint spring '
                   '(Nm s/rad)', 0.0, 1e3, read_only=True),
-        ParamSpec(f'{joint}.torque_limit', limit, 'rated = maximum motor torque of the drive (Nm)',
-                  1.0, 2000.0, read_only=True),
+        ParamSpec(f'{joint}.torque_limit', limit, 'rated torque 0x6076 of the drive (Nm): the '
+                  '1000 per mille of target torque and torque actual', 1.0, 2000.0,
+                  read_only=True),
+        ParamSpec(f'{joint}.max_torque', DEFAULT_MAX_TORQUE_PERMILLE, 'max torque 0x6072 (per '
+                  'mille of torque_limit): the drive clamps the target it applies there',
+                  1, 32767, read_only=True),
         ParamSpec(f'{joint}.sensor_noise', sigma, 'joint torque sensor noise sigma (Nm)',
                   0.0, 10.0, read_only=True),
         ParamSpec(f'{joint}.sensor_bias', 0.0, 'joint torque sensor offset (Nm)', -100.0, 100.0,
@@ -127,18 +151,35 @@ HARDWARE_PARAMETERS: tuple[ParamSpec, ...] = tuple(
               read_only=True),
     # The bus.
     ParamSpec('cycle_time', 0.001, 'bus cycle h (s)', 0.00025, 0.004, read_only=True),
+    ParamSpec('io_delay_cycles', 1, 'bus cycles from a state to the SYNC0 that applies the '
+              'command answering it: u_k acts over [t_(k+d), t_(k+d+1)]', 0,
+              MAX_IO_DELAY_CYCLES, read_only=True),
     ParamSpec('mode', 'lockstep', 'lockstep (simulated time) or realtime (wall clock)',
               choices=('lockstep', 'realtime'), read_only=True),
     ParamSpec('seed', 0, 'seed of sensor noise and frame losses', 0, 2**31 - 1, read_only=True),
     ParamSpec('braked_joints', [], 'joints held by their brake for the whole run',
               choices=JOINTS, item_type=str, read_only=True),
-    ParamSpec('watchdog_timeout', 0.1, 'sync-manager watchdog (s), at least two cycles',
+    ParamSpec('watchdog_timeout', 0.1, 'ESC sync-manager watchdog (s, at least two cycles): no '
+              'frame wrote a drive\'s outputs for this long -> SAFE-OP, AL status 0x001B, '
+              'outputs zero', 0.0005, 10.0, read_only=True),
+    ParamSpec('command_timeout', 0.1, 'drive command timeout (s, at least two cycles): '
+              'Operation enabled without a new target for this long -> fault 0x8250',
               0.0005, 10.0, read_only=True),
+    ParamSpec('quick_stop.option_code', 6, 'quick stop option code 0x605A of every drive: 0 '
+              'torque off, 1/2 torque ramp, 3/4 torque off, each then Switch on disabled; 5/6 '
+              'ramp, 7/8 torque off, each then staying in Quick stop active', 0, 8,
+              read_only=True),
+    ParamSpec('quick_stop.torque_slope', 10000.0, 'quick stop torque ramp (per mille of rated '
+              'torque per second, 0x6087): rated torque to zero in 0.1 s', 1.0, 1e7,
+              read_only=True),
     ParamSpec('auto_enable', True, 'enable every drive at start (else wait for ~/enable)',
               read_only=True),
     ParamSpec('encoder_resolution', DEFAULT_ENCODER_RESOLUTION,
               'position increments per link revolution (motor encoder x gear ratio)',
               1024, 2**30, read_only=True),
+    ParamSpec('link_encoder_resolution', DEFAULT_LINK_ENCODER_BITS,
+              'link-side encoder resolution (bits per link revolution)', 10, 32,
+              read_only=True),
     ParamSpec('torque_sensor_resolution', 0.01, 'joint torque sensor resolution (Nm per count)',
               1e-6, 1.0, read_only=True),
     # Fault injection.
@@ -154,7 +195,6 @@ HARDWARE_PARAMETERS: tuple[ParamSpec, ...] = tuple(
               'enabled drive (brakes close) until reset_faults + enable', read_only=True),
 )
 _SPECS = spec_table(HARDWARE_PARAMETERS)
-_OPERATION_ENABLED = State.OPERATION_ENABLED
 
 
 @dataclass
@@ -164,7 +204,10 @@ class HardwareState:
 
     ``q``, ``dq``: link position (rad) and velocity (rad/s); ``tau``: sensed joint torque (Nm);
     ``qm``, ``vm``: motor position (link-referred, quantised encoder) and velocity (differenced
-    encoder); ``tau_m``: applied motor torque (torque actual); ``wrench`` (6,): F/T sensor
+    encoder); ``tau_m``: the torque actual value 0x6077, i.e. the motor torque the drive applied
+    over the last cycle [t_(k-1), t_k] (the target it latched after the I/O delay, limited and
+    quantised to 1 per mille of rated torque, zero while it produces no torque; as the master
+    read it, so a lost frame shows the previous value); ``wrench`` (6,): F/T sensor
     fx fy fz (N) tx ty tz (Nm) in the sensor frame; ``tool_position`` (3,): world position of
     the tool point (ground truth); ``friction``: true motor friction torque; ``contact_force``
     (3,): true force of the tool on the environment, world frame (N).
@@ -201,9 +244,10 @@ def resolve_parameters(params: Mapping[str, Value]) -> dict[str, Value]:
         raise ValueError(f'hardware: initial_positions must have {len(JOINTS)} values, got '
                          f'{values["initial_positions"]}')
     cycle = float(values['cycle_time'])  # type: ignore[arg-type]
-    if float(values['watchdog_timeout']) < 2.0 * cycle:  # type: ignore[arg-type]
-        raise ValueError(f'hardware: watchdog_timeout={values["watchdog_timeout"]:g} must be '
-                         f'at least two cycles ({2.0 * cycle:g} s)')
+    for name in ('watchdog_timeout', 'command_timeout'):
+        if float(values[name]) < 2.0 * cycle:  # type: ignore[arg-type]
+            raise ValueError(f'hardware: {name}={values[name]:g} must be at least two cycles '
+                             f'({2.0 * cycle:g} s)')
     return values
 
 
@@ -263,10 +307,15 @@ class ArmHardware:
             encoder_resolution=int(values['encoder_resolution']),  # type: ignore[arg-type]
             torque_sensor_resolution=float(values['torque_sensor_resolution']),  # type: ignore
             watchdog_timeout=float(values['watchdog_timeout']),  # type: ignore[arg-type]
+            command_timeout=float(values['command_timeout']),  # type: ignore[arg-type]
             frame_loss=float(values['fault.frame_loss']),  # type: ignore[arg-type]
             rng=bus_rng, names=JOINTS,
             dropout=(JOINTS.index(dropout_joint), dropout_time) if dropout_joint else None,
-            stop_all_on_fault=bool(values['fault.stop_all_on_fault']))
+            stop_all_on_fault=bool(values['fault.stop_all_on_fault']),
+            io_delay_cycles=int(values['io_delay_cycles']),  # type: ignore[arg-type]
+            max_torque=_per_joint(values, 'max_torque'),
+            quick_stop_option=int(values['quick_stop.option_code']),  # type: ignore[arg-type]
+            quick_stop_slope=float(values['quick_stop.torque_slope']))  # type: ignore[arg-type]
         self.world = world_from_parameters(values)
         q0, _ = self.world.joint_state()
         self.actuator.reset(q0 + self.world.gravity_torques(q0) / self.actuator.stiffness, q=q0)
@@ -282,6 +331,8 @@ class ArmHardware:
         self._ft_sigma = [float(values['ft_sensor.force_noise'])] * 3 \
             + [float(values['ft_sensor.torque_noise'])] * 3  # type: ignore[arg-type]
         self._angle_step = self.bus.scaling.angle_step
+        link_bits = int(values['link_encoder_resolution'])  # type: ignore[arg-type]
+        self._link_angle_step = 2.0 * np.pi / 2.0**link_bits
         self._tau_m = [0.0] * n
         # Slices of one cycle's data array: q, dq, tau, qm, vm, tau_m, wrench, tool_position,
         # friction, contact_force.
@@ -335,11 +386,14 @@ class ArmHardware:
 
     def diagnostics(self) -> list[dict]:
         """Per drive: the bus's diagnostics (name, state, statusword, fault_code, fault_cause,
-        working_counter, lost_frames, missed_commands, clamped_commands, ...) plus ``fault``
-        (the cause text, empty when healthy) and ``braked`` (held by configuration)."""
+        al_state, al_status_code, working_counter, lost_frames, missed_commands,
+        clamped_commands, watchdog_trips, command_timeouts, ...) plus ``fault`` (the drive's
+        fault cause, or 'sync manager watchdog' while its slave is in SAFE-OP; empty when
+        healthy) and ``braked`` (held by configuration)."""
         out = self.bus.diagnostics()
         for entry, braked in zip(out, self._braked_list, strict=True):
-            entry['fault'] = entry['fault_cause']
+            entry['fault'] = entry['fault_cause'] or (
+                entry['cause'] if entry['al_state'] != 'OP' else '')
             entry['braked'] = braked
         return out
 
@@ -351,7 +405,7 @@ class ArmHardware:
 
     def step(self, command: ArrayLike, received: ArrayLike) -> None:
         """Apply the motor torque commands (Nm) of the drives with ``received[i]`` through the
-        bus (quantisation, clamp, NaN -> fault, frame loss, watchdog), then integrate the plant
+        bus (quantisation, clamp, NaN -> fault, frame loss, watchdogs), then integrate the plant
         from t_k to t_{k+1}."""
         commands = np.asarray(command, dtype=float)
         fresh = np.asarray(received, dtype=bool)
@@ -371,7 +425,7 @@ class ArmHardware:
         if bus.steady:
             locked = braked if self._any_braked else None
         else:
-            locked = [d.state is not _OPERATION_ENABLED or b for d, b in zip(bus.drives, braked)]
+            locked = [d.brake_engaged or b for d, b in zip(bus.drives, braked)]
         self.world.advance(self.actuator, applied, h, locked)
         self._tau_m = applied
         self.cycle += 1
@@ -379,12 +433,13 @@ class ArmHardware:
 
     def _measure(self) -> HardwareState:
         h = self.cycle_time
-        step = self._angle_step
-        q_true, _ = self.world.joint_state_lists()
+        step, link_step = self._angle_step, self._link_angle_step
+        q_true, dq_true = self.world.joint_state_lists()
         # Encoder quantisation as the PDO scaling does it (rint of increments).
-        q_link = [rint(x / step) * step for x in q_true]
-        qm_true, _, tau_spring, tau_friction = self.actuator.state_lists()
+        q_link = [rint(x / link_step) * link_step for x in q_true]
+        qm_true, _, _, tau_friction = self.actuator.state_lists()
         qm_q = [rint(x / step) * step for x in qm_true]
+        tau_spring = self.actuator.transmitted_torque_lists(q_true, dq_true)
         # One row of draws per cycle: n joint torque sensors, then the six F/T channels.
         if not self._noise_rows:
             # Drawn for many cycles at once: the same numbers as one draw per cycle (the

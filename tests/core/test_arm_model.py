@@ -99,17 +99,37 @@ def test_jacobian_dot_v_matches_finite_differences(model):
         assert np.allclose(model.state(q, v).jacobian_dot_v, model.jacobian_dot_v(q, v))
 
 
-def test_model_error_scales_masses_and_inertias():
-    exact, heavy = ArmModel(), ArmModel(model_error=1.2)
+def test_link_mass_error_scales_each_link_alone_and_not_the_tool():
+    tool = {'tool_offset': TOOL, 'tool_mass': 0.3, 'tool_com': (0.0, 0.0, 0.075),
+            'tool_inertia': (1.6e-4, 1.6e-4, 1.4e-4)}
+    exact = ArmModel(**tool)
     q, v, a = next(_states(1, seed=7))
-    # g and D are linear in the masses/inertias (centres of mass unchanged).
-    assert np.allclose(heavy.gravity(q), 1.2 * exact.gravity(q))
-    assert np.allclose(heavy.inverse_dynamics(q, v, a), 1.2 * exact.inverse_dynamics(q, v, a))
+    # g and D are linear in the masses/inertias (centres of mass unchanged): a uniform +20 %
+    # on the links scales the links' part of rnea by 1.2 and leaves the tool's.
+    bare = ArmModel(tool_offset=TOOL)
+    heavy = ArmModel(link_mass_error=[0.2] * 7, **tool)
+    tool_part = exact.inverse_dynamics(q, v, a) - bare.inverse_dynamics(q, v, a)
+    assert np.allclose(heavy.inverse_dynamics(q, v, a),
+                       1.2 * bare.inverse_dynamics(q, v, a) + tool_part)
+    # One link's error changes rnea by that error times that link's own contribution.
+    pattern = np.array([0.05, -0.05, 0.05, -0.05, 0.05, -0.05, 0.05])
+    expected = exact.inverse_dynamics(q, v, a)
+    for i in range(7):
+        alone = np.zeros(7)
+        alone[i] = 1.0  # doubled: its contribution once more
+        expected += pattern[i] * (ArmModel(link_mass_error=alone, **tool).inverse_dynamics(
+            q, v, a) - exact.inverse_dynamics(q, v, a))
+    assert np.allclose(ArmModel(link_mass_error=pattern, **tool).inverse_dynamics(q, v, a),
+                       expected, rtol=0.0, atol=1e-9)
+    masses = [ArmModel(link_mass_error=pattern).model.inertias[i].mass for i in range(1, 8)]
+    urdf = [bare.model.inertias[i].mass for i in range(1, 8)]
+    assert np.allclose(np.array(masses) / urdf, 1.0 + pattern, rtol=0.0, atol=1e-12)
 
 
 @pytest.mark.parametrize('kwargs, message', [
     ({'urdf': '/nonexistent/arm.urdf'}, 'URDF not found'),
-    ({'model_error': 0.0}, 'model_error'),
+    ({'link_mass_error': [0.05] * 6}, 'link_mass_error'),
+    ({'link_mass_error': [-1.0] + [0.0] * 6}, 'link_mass_error'),
     ({'tool_offset': (0.0, 0.1)}, 'tool_offset'),
     ({'flange': 'no_such_link'}, 'no link'),
 ])

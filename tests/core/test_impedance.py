@@ -7,9 +7,12 @@ import pybullet as pb
 import pytest
 
 from ecat_arm_core.arm_model import ArmModel, default_urdf
+from ecat_arm_core.calibration import EXACT, impedance_knowledge
 from ecat_arm_core.impedance import (
     IMPEDANCE_PARAMETERS,
     CartesianImpedance,
+    ForceCorrection,
+    ForceCorrectionSettings,
     ImpedanceGains,
     PolishingTask,
     check_reachable,
@@ -221,10 +224,14 @@ def _ideal_torques(world, tau, dt: float) -> None:
     world._joints_cache = None
 
 
-def test_contact_force_on_elastic_surface_matches_fz_desired():
+def _press_with_ideal_torques(knowledge, steps=2000):
+    """All 7 joints, all axes, pressing with the open-loop eq. (30) on the elastic plate of
+    ArmWorld driven by ideal torque sources (sensed torque = applied torque); the estimate of
+    F_e from the applied torques is taken every cycle. Returns the final state, the controller,
+    and per cycle the true and the estimated contact force (3)."""
     arm_world = pytest.importorskip('ecat_arm_core.arm_world')
     world = arm_world.ArmWorld(environment='elastic', gap=0.002)
-    values = dict(DEFAULTS, active_joints=[f'joint{i}' for i in range(1, 8)],
+    values = dict(DEFAULTS, **knowledge, active_joints=[f'joint{i}' for i in range(1, 8)],
                   task_axes=list(ALL_AXES))
     ctl = controller_from(values)
     task = PolishingTask(surface_height=world.surface_height,
@@ -234,16 +241,100 @@ def test_contact_force_on_elastic_surface_matches_fz_desired():
         q, v = world.joint_state()
         ctl.set_posture(q)
         origin, r0 = ctl.model.tool_pose(q)
-        forces = []
-        for k in range(2000):
+        true, estimated = [], []
+        tau = world.gravity_torques()  # the plant starts at rest on these
+        for k in range(steps):
             q, v = world.joint_state()
             p_r, twist, accel = task.reference(k * 1e-3, origin, 2000.0)
-            _ideal_torques(world, ctl.torque(q, v, p_r, r0, twist, accel), 1e-3)
-            forces.append(world.contact_force()[2])
+            tau = ctl.torque(q, v, p_r, r0, twist, accel, tau_sensed=tau)
+            estimated.append(ctl.contact_force[:3].copy())
+            _ideal_torques(world, tau, 1e-3)
+            true.append(world.contact_force())
+        g_true = world.gravity_torques(q)
     finally:
         world.close()
-    steady = np.mean(forces[-300:])
-    assert steady == pytest.approx(-20.0, rel=0.02)
+    return q, g_true, ctl, np.array(true), np.array(estimated)
+
+
+def test_contact_force_on_elastic_surface_matches_fz_desired():
+    _, _, _, true, _ = _press_with_ideal_torques(impedance_knowledge(EXACT))
+    assert np.mean(true[-300:, 2]) == pytest.approx(-20.0, rel=0.02)
+
+
+def test_contact_force_estimate_from_joint_torques_in_static_contact():
+    # Exact model: the estimate J^#T (tau_s - g_hat) is the contact force itself.
+    _, _, _, true, estimated = _press_with_ideal_torques(impedance_knowledge(EXACT))
+    assert np.mean(true[-300:, 2]) < -19.0  # pressing, at rest
+    assert np.max(np.abs(estimated[-300:] - true[-300:])) < 0.01
+    # Calibrated model: off by the model's gravity error J^#T (g - g_hat) (eq. 28's Delta g*),
+    # a bias of a tenth of a newton or more, which is what the correction's tare removes.
+    q, g_true, ctl, true, estimated = _press_with_ideal_torques(impedance_knowledge())
+    state = ctl.model.state(q, np.zeros(7))
+    j = state.jacobian
+    lam = np.linalg.inv(j @ np.linalg.solve(state.mass_matrix, j.T))
+    bias = (lam @ j @ np.linalg.solve(state.mass_matrix, g_true - state.nonlinear))[:3]
+    assert np.max(np.abs(bias)) > 0.1
+    assert np.max(np.abs(estimated[-300:] - true[-300:] - bias)) < 0.01
+
+
+def _correction_run(settings, *, bias=1.5, contact_time=1.0, deficit=2.0, seconds=6.0):
+    """ForceCorrection on a linear contact: the estimate reads ``bias`` out of contact and
+    bias + F_e in contact, F_e = f_zd + deficit + k_true dz (the open loop presses ``deficit``
+    N too little, k_e believed 10 % stiffer than it is)."""
+    task = PolishingTask(surface_stiffness=5500.0, force_z=-20.0, approach_time=2.0,
+                         correction=settings)
+    k_true = effective_stiffness(2000.0, 5000.0)
+    correction = ForceCorrection()
+    times = np.arange(round(seconds * 1e3) + 1) * 1e-3
+    force, offsets = [], []
+    for t in times:
+        f_e = -20.0 + deficit + k_true * correction.offset if t >= contact_time else 0.0
+        force.append(f_e)
+        offsets.append(correction.update(float(t), bias + f_e, task, 2000.0))
+    return times, np.array(force), np.array(offsets), correction
+
+
+def test_force_correction_tares_out_of_contact_then_integrates_to_fz_desired():
+    settings = ForceCorrectionSettings(enabled=True, time_constant=0.5, filter_time=0.0,
+                                       tare_time=0.2, max_offset=0.005)
+    times, force, offsets, correction = _correction_run(settings)
+    assert correction.tare == pytest.approx(1.5, abs=1e-12)
+    assert np.all(offsets[times < 2.0] == 0.0)  # nothing integrated before the approach ends
+    # First order in F_e with T_c k_eff_hat / k_eff_true.
+    tau = 0.5 * effective_stiffness(2000.0, 5500.0) / effective_stiffness(2000.0, 5000.0)
+    at_tau = force[np.searchsorted(times, 2.0 + tau)]
+    assert (at_tau + 20.0) / 2.0 == pytest.approx(np.exp(-1.0), rel=0.01)
+    assert force[-1] == pytest.approx(-20.0, abs=1e-3)
+    assert correction.force == pytest.approx(force[-1], abs=1e-9)  # the tared estimate
+    # The low-pass filter slows it but keeps the same end.
+    _, filtered, _, _ = _correction_run(ForceCorrectionSettings(
+        enabled=True, time_constant=0.5, filter_time=0.05, tare_time=0.2, max_offset=0.005))
+    assert filtered[-1] == pytest.approx(-20.0, abs=1e-3)
+    # Without the tare the bias is corrected into the contact force.
+    _, untared, _, _ = _correction_run(ForceCorrectionSettings(
+        enabled=True, time_constant=0.5, filter_time=0.0, tare_time=0.0, max_offset=0.005))
+    assert untared[-1] == pytest.approx(-21.5, abs=5e-3)
+
+
+def test_force_correction_is_bounded():
+    settings = ForceCorrectionSettings(enabled=True, time_constant=0.5, filter_time=0.0,
+                                       tare_time=0.2, max_offset=0.0005)
+    _, force, offsets, _ = _correction_run(settings)
+    assert offsets.min() == -0.0005 and offsets[-1] == -0.0005
+    assert force[-1] == pytest.approx(-18.0 - effective_stiffness(2000.0, 5000.0) * 0.0005)
+
+
+def test_force_correction_moves_only_z_r_and_is_checked_for_reach():
+    task = PolishingTask(surface_height=0.4, surface_stiffness=5000.0, force_z=-20.0,
+                         correction=ForceCorrectionSettings(enabled=True, max_offset=0.004))
+    origin = np.array([-0.6, 0.0, 0.41])
+    p, v, a = task.reference(10.0, origin, 2000.0, z_offset=-0.003)
+    p0, v0, a0 = task.reference(10.0, origin, 2000.0)
+    assert p[2] - p0[2] == pytest.approx(-0.003) and p[0] == p0[0]
+    assert np.array_equal(v, v0) and np.array_equal(a, a0)
+    z = task.waypoints(origin, 2000.0)[:, 2]
+    assert z.min() == pytest.approx(0.386 - 0.004) and z.max() == pytest.approx(0.41 + 0.004)
+    assert len(z) == 24
 
 
 @pytest.mark.parametrize('change, message', [
@@ -253,6 +344,10 @@ def test_contact_force_on_elastic_surface_matches_fz_desired():
     ({'task_axes': ['x', 'y', 'z', 'ry']}, 'cannot be controlled'),
     ({'stiffness': [2000.0] * 5}, '6 values'),
     ({'trajectory.ramp_time': 7.0}, 'quarter'),
+    ({'link_mass_error': [0.05] * 6}, '7 values'),
+    ({'force.correction.enabled': True, 'force.enabled': False}, 'force.enabled'),
+    ({'force.correction.enabled': True, 'force.correction.tare_time': 2.0}, 'tare'),
+    ({'force.correction.enabled': True, 'task_axes': ['x', 'ry']}, 'task axis z'),
 ])
 def test_refuses_bad_settings(change, message):
     with pytest.raises(ValueError, match=message):

@@ -20,7 +20,6 @@ import time
 
 import numpy as np
 import pytest
-import yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -31,7 +30,6 @@ from conftest import cmdline, descendants
 from ecat_arm.bag.reader import BagReader
 from ecat_arm.topics import STATE_QOS
 from ecat_arm_core.arm_model import ArmModel
-from ecat_arm_core.config import config_dir
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -189,8 +187,8 @@ def test_killed_servo_trips_its_watchdog_stops_the_arm_and_recovers_after_restar
     # The tool from the kill to the reset: still, within 5 mm.
     reset_t = next(t for t, d in diags if t > trip_t and d['joint4']['state'] ==
                    'Switch on disabled')
-    tool_offset = yaml.safe_load((config_dir() / 'impedance.yaml').read_text())[
-        'impedance']['ros__parameters']['tool_offset']
+    tool_offset = reader.run_info().run_parameters['impedance']['ros__parameters'][
+        'tool_offset']
     model = ArmModel(tool_offset=tool_offset)
     window = (states['t'] >= t_last) & (states['t'] <= reset_t)
     tool = np.array([model.tool_pose(q)[0] for q in states['position'][window]])

@@ -13,12 +13,19 @@ from sensor_msgs.msg import JointState
 
 from ecat_arm.impedance_node import ImpedanceNode
 from ecat_arm.topics import STATE_QOS
-from ecat_arm_core.arm_model import ArmModel
+from ecat_arm_core.calibration import EXACT, impedance_knowledge
+from ecat_arm_core.impedance import (
+    IMPEDANCE_PARAMETERS,
+    contact_reference_height,
+    controller_from,
+    effective_stiffness,
+)
 
 pytestmark = pytest.mark.ros
 
 Q0 = [0.0, -0.6, 0.0, 1.2, 0.0, -1.3416, 0.0]  # the hardware's default posture, tool down
 JOINTS = [f'joint{i}' for i in range(1, 8)]
+DEFAULTS = {s.name: s.default for s in IMPEDANCE_PARAMETERS}
 
 
 def _spin_until(executor, condition, timeout=10.0):
@@ -47,11 +54,11 @@ def _graph(context, overrides=()):
     return node, probe, states, out, executor
 
 
-def _state(t_ns, q):
+def _state(t_ns, q, effort=(0.0,) * 7):
     msg = JointState()
     msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t_ns, 1_000_000_000)
     msg.name = JOINTS
-    msg.position, msg.velocity, msg.effort = list(q), [0.0] * 7, [0.0] * 7
+    msg.position, msg.velocity, msg.effort = list(q), [0.0] * 7, list(map(float, effort))
     return msg
 
 
@@ -66,11 +73,13 @@ def test_one_gravity_compensating_output_per_state_stamped_with_it(rclpy_context
         assert len(desired) == 3  # the repeated stamp is not answered twice
         assert [m.header.stamp.nanosec for m in desired] == [0, 1_000_000, 2_000_000]
         assert list(desired[0].name) == ['joint2', 'joint4', 'joint6']
-        model = ArmModel(tool_offset=(0, 0, 0.135), tool_mass=0.3, tool_com=(0, 0, 0.075),
-                         tool_inertia=(1.575e-4, 1.575e-4, 1.35e-4))
-        # At engage X_r = X and the reference is at rest: tau_d is the gravity torque alone.
+        model = controller_from(DEFAULTS).model
+        # At engage X_r = X and the reference is at rest: tau_d is the gravity torque alone,
+        # of the calibrated model, not of the exact one.
         g = model.gravity(np.array(Q0))[[1, 3, 5]]
         assert np.allclose(desired[0].effort, g, atol=1e-9)
+        exact = controller_from(dict(DEFAULTS, **impedance_knowledge(EXACT))).model
+        assert np.max(np.abs(exact.gravity(np.array(Q0))[[1, 3, 5]] - g)) > 0.01
         assert np.allclose(desired[0].velocity, 0.0)
         p, _ = model.tool_pose(np.array(Q0))
         pose = out['pose'][0].pose.position
@@ -83,6 +92,41 @@ def test_one_gravity_compensating_output_per_state_stamped_with_it(rclpy_context
         executor.shutdown()
         probe.destroy_node()
         node.destroy_node()
+
+
+def test_force_correction_moves_z_r_by_the_force_estimated_from_the_sensed_torques(
+        rclpy_context):
+    tare_ns, approach_ns, last_ns = 5_000_000, 10_000_000, 40_000_000
+    node, probe, states, out, executor = _graph(rclpy_context, [
+        Parameter('force.correction.enabled', value=True),
+        Parameter('force.correction.filter_time', value=0.0),
+        Parameter('force.correction.tare_time', value=tare_ns * 1e-9),
+        Parameter('approach_time', value=approach_ns * 1e-9)])
+    model = controller_from(DEFAULTS).model
+    q = np.array(Q0)
+    g = model.gravity(q)
+    j = model.jacobian(q)[np.ix_([0, 2, 4], [1, 3, 5])]  # x, z, ry by joints 2, 4, 6
+    pressing = g.copy()
+    pressing[[1, 3, 5]] += j.T @ np.array([0.0, -18.0, 0.0])  # F_e,z = -18 N, 2 N short
+    try:
+        for count, t_ns in enumerate(range(0, last_ns + 1, 1_000_000), start=1):
+            states.publish(_state(t_ns, Q0, g if t_ns < tare_ns else pressing))
+            assert _spin_until(executor, lambda n=count: len(out['ref']) >= n)
+        z = [m.pose.position.z for m in out['ref']]
+    finally:
+        executor.shutdown()
+        probe.destroy_node()
+        node.destroy_node()
+    # From the approach's end the offset integrates (f_zd - F_z) / (T_c k_eff) each cycle; the
+    # reference of cycle k carries the offset of the estimates up to cycle k - 1.
+    k_eff = effective_stiffness(DEFAULTS['stiffness'][2], DEFAULTS['surface.stiffness'])
+    open_loop = contact_reference_height(DEFAULTS['surface.height'],
+                                         DEFAULTS['surface.stiffness'],
+                                         DEFAULTS['stiffness'][2], -20.0)
+    updates = (last_ns - approach_ns) // 1_000_000
+    expected = updates * 1e-3 * (-20.0 + 18.0) / (0.5 * k_eff)
+    assert z[approach_ns // 1_000_000] == pytest.approx(open_loop, abs=1e-12)
+    assert z[-1] - open_loop == pytest.approx(expected, rel=1e-6)
 
 
 def test_live_gain_change_refused_when_not_positive_definite(rclpy_context):

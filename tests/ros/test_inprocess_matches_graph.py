@@ -29,6 +29,8 @@ def _by_stamp(reader: BagReader, topic: str) -> list[tuple[int, bytes]]:
     ('torque_step_elastic', '0.6', ['/joint4/motor_torque_command']),
     ('polishing', '0.4', ['/joint2/motor_torque_command', '/joint4/motor_torque_command',
                           '/joint6/motor_torque_command']),
+    # Past the approach (2 s): z_r corrected by the estimate from the sensed joint torques.
+    ('polishing_force_corrected', '2.3', ['/joint4/motor_torque_command']),
 ])
 def test_inprocess_bag_equals_graph_bag(experiment, duration, servos, ros_env, tmp_path) -> None:
     common = [experiment, '--duration', duration, '--seed', '7']

@@ -12,8 +12,12 @@ The first state engages the controller: its tool pose is the origin of the refer
 (:class:`ecat_arm_core.impedance.PolishingTask`, times counted from that stamp), its posture
 the null-space posture. A task the active joints cannot perform from there (singular, or a
 reference outside the workspace) is refused: the node logs why and ends with exit code 2.
+With ``force.correction.enabled`` each state's sensed joint torques (``/joint_states`` effort)
+give the contact force estimate that corrects z_r
+(:class:`ecat_arm_core.impedance.ForceCorrection`); the reference pose includes the correction.
 Gains, force and trajectory parameters are live (refused with a reason if they would make the
-reference unreachable); the URDF, tool, joint mask and task axes are fixed while running.
+reference unreachable); the URDF, tool, joint mask, task axes and force correction settings are
+fixed while running.
 
 The work of one cycle is :class:`ImpedanceCycle`, free of ROS plumbing, so the in-process runner
 computes and serializes exactly what this node publishes.
@@ -40,6 +44,7 @@ from ecat_arm.topics import DESIRED_TORQUES, JOINT_STATES, POSE, REFERENCE_POSE,
 from ecat_arm_core.impedance import (
     IMPEDANCE_PARAMETERS,
     CartesianImpedance,
+    ForceCorrection,
     PolishingTask,
     check_reachable,
     controller_from,
@@ -82,8 +87,12 @@ class ImpedanceCycle:
         self._quaternion0 = _quaternion(self.rotation0)   # of the engage orientation
         self.q0 = np.zeros(len(JOINTS))
         self.t0_ns = 0
+        self.correction: ForceCorrection | None = None   # engaged with the task when enabled
         self.active_names = [JOINTS[i] for i in self.controller.active]
         self._all_joints = len(self.active_names) == len(JOINTS)
+        # Row of F_e,z in the estimate on the task axes (present when the correction is on).
+        axes = self.controller.task_axes
+        self._z_row = axes.index('z') if 'z' in axes else -1
         self._feedforward = bool(self.values['velocity_feedforward'])
         self._desired_codec = JointStateCodec(self.active_names, with_position=False)
         self._zero_velocity = (0.0,) * len(self.active_names)
@@ -94,7 +103,7 @@ class ImpedanceCycle:
     def refusal(self, proposed: Mapping[str, Value]) -> str | None:
         """Reason to refuse a parameter set as a whole (mask, K, task, reachability)."""
         try:
-            if proposed['model_error'] != self.controller.model.model_error:
+            if tuple(proposed['link_mass_error']) != self.controller.model.link_mass_error:
                 controller = controller_from(proposed)
             else:
                 controller = self.controller
@@ -113,7 +122,7 @@ class ImpedanceCycle:
     def apply(self, changed: Mapping[str, Value]) -> None:
         """Take an accepted change (gains, force, trajectory) from the next cycle on."""
         self.values.update(changed)
-        if 'model_error' in changed:
+        if 'link_mass_error' in changed:
             self.controller = controller_from(self.values)
             self.controller.set_posture(self.q0)
         else:
@@ -134,20 +143,28 @@ class ImpedanceCycle:
         self.origin, self.rotation0, self.q0, self.t0_ns = position, rotation, q.copy(), t_ns
         self._quaternion0 = _quaternion(rotation)
         controller.set_posture(q)
+        self.correction = ForceCorrection() if task.correction.enabled else None
         return (f'engaged at t={t_ns * 1e-9:.3f} s, tool at ({position[0]:.4f}, '
                 f'{position[1]:.4f}, {position[2]:.4f}) m, joints {", ".join(self.active_names)}')
 
-    def step(self, t_ns: int, q: np.ndarray, v: np.ndarray
+    def step(self, t_ns: int, q: np.ndarray, v: np.ndarray, tau_sensed: np.ndarray
              ) -> list[tuple[str, bytes, dict[str, tuple[float, float]]]]:
-        """This cycle's messages: (topic, serialized message, {joint: (tau_d, v_ff)} for the
-        servos). The controller must be engaged."""
+        """This cycle's messages for the state (q, q', sensed joint torques): (topic, serialized
+        message, {joint: (tau_d, v_ff)} for the servos). The controller must be engaged."""
         assert self.origin is not None
         start = time.perf_counter()
-        controller = self.controller
+        controller, correction = self.controller, self.correction
+        t = (t_ns - self.t0_ns) * 1e-9
+        stiffness_z = float(controller.gains.stiffness[2])
         position_ref, twist_ref, accel_ref = self.task.reference(
-            (t_ns - self.t0_ns) * 1e-9, self.origin, float(controller.gains.stiffness[2]))
+            t, self.origin, stiffness_z, correction.offset if correction is not None else 0.0)
         state = controller.model.state(q, v)
-        tau = controller.torque(q, v, position_ref, self.rotation0, twist_ref, accel_ref, state)
+        tau = controller.torque(q, v, position_ref, self.rotation0, twist_ref, accel_ref, state,
+                                tau_sensed if correction is not None else None)
+        if correction is not None:
+            # This state's estimate moves z_r from the next cycle on.
+            correction.update(t, float(controller.contact_force[self._z_row]), self.task,
+                              stiffness_z)
         self.compute_us.append((time.perf_counter() - start) * 1e6)
         # Plain floats from here: the codecs and the demand take them faster than numpy.
         effort = (tau if self._all_joints else tau.take(controller.active)).tolist()
@@ -203,26 +220,29 @@ class ImpedanceNode(Node):
             self._cycle.apply(changed)
 
     # -- the cycle ---------------------------------------------------------------------------
-    def _read_state(self, data: bytes) -> tuple[int, int, np.ndarray, np.ndarray]:
+    def _read_state(self, data: bytes
+                    ) -> tuple[int, int, np.ndarray, np.ndarray, np.ndarray]:
         try:
-            sec, nsec, q, v, _tau = self._state_codec.decode(data)
-            return sec, nsec, np.array(q), np.array(v)
+            sec, nsec, q, v, tau = self._state_codec.decode(data)
+            return sec, nsec, np.array(q), np.array(v), np.array(tau)
         except LayoutMismatch:
             msg = deserialize_message(data, JointState)
             names = list(msg.name)
             missing = [j for j in JOINTS if j not in names]
-            if missing or len(msg.position) != len(names) or len(msg.velocity) != len(names):
-                raise ValueError(
-                    f'/joint_states lacks position/velocity of {missing or names}') from None
+            if missing or any(len(f) != len(names)
+                              for f in (msg.position, msg.velocity, msg.effort)):
+                raise ValueError(f'/joint_states lacks position/velocity/effort of '
+                                 f'{missing or names}') from None
             idx = [names.index(j) for j in JOINTS]
             return (msg.header.stamp.sec, msg.header.stamp.nanosec,
-                    np.array(msg.position)[idx], np.array(msg.velocity)[idx])
+                    np.array(msg.position)[idx], np.array(msg.velocity)[idx],
+                    np.array(msg.effort)[idx])
 
     def _on_joint_state(self, data: bytes) -> None:
         if self.finished.done():
             return
         try:
-            sec, nsec, q, v = self._read_state(data)
+            sec, nsec, q, v, tau = self._read_state(data)
         except ValueError as exc:
             self.get_logger().error(str(exc), throttle_duration_sec=1.0)
             return
@@ -239,7 +259,7 @@ class ImpedanceNode(Node):
                 self.get_logger().error(f'refusing the task: {exc}')
                 self.finished.set_result(2)
                 return
-        for topic, msg, _demand in cycle.step(t_ns, q, v):
+        for topic, msg, _demand in cycle.step(t_ns, q, v, tau):
             self._pubs[topic].publish(msg)
 
     def close(self) -> None:

@@ -65,7 +65,7 @@ def _impedance_source(params: dict[str, Any]) -> Source:
         q, v = np.asarray(state.q, dtype=float), np.asarray(state.dq, dtype=float)
         if impedance.origin is None:
             impedance.engage(t_ns, q)  # ValueError: the task cannot be done from here
-        return impedance.step(t_ns, q, v)
+        return impedance.step(t_ns, q, v, np.asarray(state.tau, dtype=float))
     return cycle
 
 

@@ -3,9 +3,10 @@ Jacobians and the joint-space dynamics of the paper's eq. (1),
 
     D(q) q'' + C(q, q') q' + g(q) = tau - tau_e,
 
-on the same URDF the emulated hardware loads in PyBullet. ``model_error`` scales every link mass
-and rotational inertia (the centres of mass stay put) to emulate an imperfect identification, so
-that D_hat, C_hat, g_hat of eq. (26) differ from the plant's D, C, g.
+on the same URDF the emulated hardware loads in PyBullet. ``link_mass_error`` scales each link's
+mass and rotational inertia by its own factor (the centres of mass stay put) to emulate an
+imperfect identification, so that D_hat, C_hat, g_hat of eq. (26) differ from the plant's D, C, g
+(the Delta D, Delta C, Delta g of eq. 28).
 
 Conventions: joint order is the URDF's actuated joint order (graph joint ``jointN`` is the N-th);
 twists, Jacobians and accelerations are 6-vectors [linear; angular] in the LOCAL_WORLD_ALIGNED
@@ -50,22 +51,23 @@ class KinematicState:
 
 class ArmModel:
     """Pinocchio model of a serial arm with a tool frame ``tool_offset`` (m, flange frame) from
-    the flange link ``flange``; ``model_error`` multiplies masses and inertias (1 = exact).
+    the flange link ``flange``.
 
-    A tool body of ``tool_mass`` (kg) with its centre of mass at ``tool_com`` (m, flange frame)
-    and principal inertia ``tool_inertia`` (kg m^2, about the centre of mass, flange axes) is
-    added to the last link, as the hardware's tool behind the F/T sensor.
+    ``link_mass_error`` (one e_i per moving link, in joint order; empty = exact) gives the model
+    link i the mass (1 + e_i) m_i and rotational inertia (1 + e_i) I_i of the URDF's. A tool body
+    of ``tool_mass`` (kg) with its centre of mass at ``tool_com`` (m, flange frame) and principal
+    inertia ``tool_inertia`` (kg m^2, about the centre of mass, flange axes) is then added to the
+    last link, as the hardware's tool behind the F/T sensor (its values are taken as given: the
+    link errors do not scale it).
     """
 
     def __init__(self, urdf: str | None = None, tool_offset: Sequence[float] = (0.0, 0.0, 0.0),
-                 model_error: float = 1.0, flange: str = FLANGE_LINK, tool_mass: float = 0.0,
-                 tool_com: Sequence[float] = (0.0, 0.0, 0.0),
+                 link_mass_error: Sequence[float] = (), flange: str = FLANGE_LINK,
+                 tool_mass: float = 0.0, tool_com: Sequence[float] = (0.0, 0.0, 0.0),
                  tool_inertia: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
         path = urdf or default_urdf()
         if not os.path.isfile(path):
             raise ValueError(f'URDF not found: {path}')
-        if not np.isfinite(model_error) or model_error <= 0.0:
-            raise ValueError(f'model_error must be a positive factor, got {model_error}')
         offset = np.asarray(tool_offset, dtype=float)
         if offset.shape != (3,) or not np.all(np.isfinite(offset)):
             raise ValueError(f'tool_offset must be 3 finite numbers, got {list(tool_offset)}')
@@ -78,21 +80,27 @@ class ArmModel:
         model = pin.buildModelFromUrdf(path)
         if not model.existFrame(flange):
             raise ValueError(f'{path} has no link {flange!r} to attach the tool to')
+        errors = np.asarray(link_mass_error, dtype=float) if len(link_mass_error) else \
+            np.zeros(model.njoints - 1)
+        if errors.shape != (model.njoints - 1,) or not np.all(np.isfinite(errors)) or \
+                np.any(errors <= -1.0):
+            raise ValueError(f'link_mass_error needs {model.njoints - 1} finite errors > -1 '
+                             f'(one per link), got {list(link_mass_error)}')
         flange_id = model.getFrameId(flange)
         parent = model.frames[flange_id]
+        for i, error in enumerate(errors.tolist(), start=1):
+            inertia = model.inertias[i]
+            model.inertias[i] = pin.Inertia(inertia.mass * (1.0 + error), inertia.lever,
+                                            inertia.inertia * (1.0 + error))
         if tool_mass > 0.0:
             model.appendBodyToJoint(parent.parentJoint,
                                     pin.Inertia(tool_mass, com, np.diag(inertia_diag)),
                                     parent.placement)
-        for i in range(1, model.njoints):
-            inertia = model.inertias[i]
-            model.inertias[i] = pin.Inertia(inertia.mass * model_error, inertia.lever,
-                                            inertia.inertia * model_error)
         model.addFrame(pin.Frame(TOOL_FRAME, parent.parentJoint, flange_id,
                                  parent.placement * pin.SE3(np.eye(3), offset),
                                  pin.FrameType.OP_FRAME))
         self.urdf = path
-        self.model_error = float(model_error)
+        self.link_mass_error = tuple(errors.tolist())
         self.tool_offset = offset
         self.model = model
         self.data = model.createData()

@@ -38,10 +38,37 @@ Force through the reference (eqs. 30-31), along the surface normal z: the tool p
 surface at height z_e of stiffness k_e; the reference is placed below it at
 z_r = z_e + f_zd / k_eff with k_eff = k_z k_e / (k_z + k_e): in equilibrium the robot spring
 K_z and the surface spring k_e in series carry f_zd (the force the robot exerts on the surface,
-negative = pressing down).
+negative = pressing down). This is the paper's law, open loop in the force: z_e, k_e are the
+impedance's estimates (x_e, k_e of eq. 30). Statically eq. (28) is K_z (z_r - z) - F_e,z =
+Delta g*_z and the surface gives F_e,z = k_e (z - z_e) (true z_e, k_e), so
+
+    F_e,z = k_eff (z_r - z_e) - Delta g*_z k_e / (k_z + k_e),
+
+off f_zd by whatever the estimates and the model miss (:mod:`ecat_arm_core.calibration` states
+the defaults' errors).
+
+Force correction (``force.correction.enabled``, off by default): the contact force is estimated
+from the joint torque sensors — not from the F/T sensor, which stays a monitor as in the
+paper — and slowly moves z_r until the estimate reaches f_zd:
+
+    F_hat[S] = J_S^#T (tau_s - C_hat q' - g_hat)[A],  J_S^#T = Lambda J_S D_AA^-1   (eq. 1, q'' ~ 0)
+    F_z      = low-pass(F_hat_z - F_tare),  time constant T_f
+    dz'      = (f_zd - F_z) / (T_c k_eff),  |dz| <= dz_max,  from the end of the approach on
+    z_r      = z_e + f_zd / k_eff + dz
+
+J_S^#T is the dynamically consistent inverse of J_S^T (J_S^-T for a square J_S). At rest eq. (1)
+gives tau_s = g + J^T F_e, so F_hat = F_e + Delta g* (the same model error as eq. 28);
+F_tare, the mean of F_hat_z over the first ``tare_time`` after engaging (out of contact, where
+F_e = 0), removes Delta g* at the engage posture and any sensor offset, as a force sensor is
+tared. With F_e,z ~ F_0 + k_eff,true dz and T_f << T_c the loop is first order, F_z approaching
+f_zd with the time constant T_c k_eff / k_eff,true; the integral starts once the approach has
+brought the tool into contact (before, the missing force would wind it up) and is clamped at
++-dz_max. The offset moves slowly against the impedance's own dynamics, so it enters X_r only,
+not X_r'.
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -49,6 +76,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg import lapack
 
+from ecat_arm_core import calibration
 from ecat_arm_core.arm_model import ArmModel, KinematicState
 from ecat_arm_core.parameters import ParamSpec, Value, joint_names
 from ecat_arm_core.signals import polishing_trajectory
@@ -112,6 +140,7 @@ class CartesianImpedance:
         self.set_gains(gains)
         self.posture = np.zeros(len(self.active))
         self.velocity_reference = np.zeros(len(self.active))
+        self.contact_force = np.zeros(len(self.axes))
 
     def set_gains(self, gains: ImpedanceGains) -> None:
         """Validate and take new gains (applied from the next call of :meth:`torque`)."""
@@ -172,10 +201,13 @@ class CartesianImpedance:
 
     def torque(self, q: np.ndarray, v: np.ndarray, position_ref: np.ndarray,
                rotation_ref: np.ndarray, twist_ref: np.ndarray, accel_ref: np.ndarray,
-               state: KinematicState | None = None) -> np.ndarray:
+               state: KinematicState | None = None,
+               tau_sensed: np.ndarray | None = None) -> np.ndarray:
         """tau_d (all n joints, zero on braked ones) for the reference pose (p_r, R_r), twist
         X_r' and acceleration X_r'' (6-vectors, world axes); also sets
-        ``velocity_reference`` = J_S^# X_r'[S] (active joints)."""
+        ``velocity_reference`` = J_S^# X_r'[S] (active joints) and, given the sensed joint
+        torques ``tau_sensed`` (n), ``contact_force`` = J_S^#T (tau_s - C_hat q' - g_hat)[A],
+        the estimate of F_e on the task axes (module docstring)."""
         if state is None:
             state = self.model.state(q, v)
         # Rows S and columns A; the selections are skipped when they keep everything.
@@ -225,6 +257,9 @@ class CartesianImpedance:
         tau_a = j_t.dot(self._k * error + damping_force + lam.dot(task_accel)) + tau_a
         # q_r' = J^# X_r' of the active joints: the velocity feed-forward v_ff of the servos.
         self.velocity_reference = d_inv_jt.dot(lam.dot(twist_s))
+        if tau_sensed is not None:
+            tau_s = tau_sensed if self._all_joints else tau_sensed.take(self.active)
+            self.contact_force = lam.dot(d_inv_jt.T.dot(tau_s - nonlinear_a))
         if self._all_joints:
             return tau_a
         tau = np.zeros(self.model.n)
@@ -258,13 +293,25 @@ def _quintic_blend(tau: float, duration: float) -> tuple[float, float, float]:
 
 
 @dataclass(frozen=True)
+class ForceCorrectionSettings:
+    """The force correction of the module docstring: on or off, T_c (s), T_f (s), the tare
+    window (s from engaging) and dz_max (m)."""
+
+    enabled: bool = False
+    time_constant: float = 0.5
+    filter_time: float = 0.05
+    tare_time: float = 0.2
+    max_offset: float = 0.005
+
+
+@dataclass(frozen=True)
 class PolishingTask:
     """The reference of the polishing experiment, relative to the engage pose.
 
     From the engage time: z_r blends (quintic, ``approach_time``) from the engage height to the
-    contact reference of eq. (30) (if ``force_enabled``); from ``start_delay`` the stroke of
-    :func:`ecat_arm_core.signals.polishing_trajectory` runs along x (if
-    ``trajectory_enabled``); y and the orientation hold their engage values.
+    contact reference of eq. (30) (if ``force_enabled``), plus the force correction's offset;
+    from ``start_delay`` the stroke of :func:`ecat_arm_core.signals.polishing_trajectory` runs
+    along x (if ``trajectory_enabled``); y and the orientation hold their engage values.
     """
 
     surface_height: float = 0.0
@@ -277,11 +324,12 @@ class PolishingTask:
     duration: float = 24.0
     ramp_time: float = 2.0
     start_delay: float = 3.0
+    correction: ForceCorrectionSettings = ForceCorrectionSettings()
 
-    def reference(self, t: float, origin: np.ndarray, stiffness_z: float
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def reference(self, t: float, origin: np.ndarray, stiffness_z: float,
+                  z_offset: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Position, twist and acceleration (6) of the reference at ``t`` s after engaging at
-        tool position ``origin``."""
+        tool position ``origin``; ``z_offset`` (m) is the force correction's dz."""
         position = np.array(origin, dtype=float)
         twist = np.zeros(6)
         accel = np.zeros(6)
@@ -290,7 +338,7 @@ class PolishingTask:
                                            stiffness_z, self.force_z)
             s, ds, dds = _quintic_blend(t, self.approach_time)
             dz = z_r - origin[2]
-            position[2] += s * dz
+            position[2] += s * dz + z_offset
             twist[2], accel[2] = ds * dz, dds * dz
         if self.trajectory_enabled:
             sx, dsx, ddsx = polishing_trajectory(t, self.amplitude, self.duration,
@@ -300,11 +348,52 @@ class PolishingTask:
         return position, twist, accel
 
     def waypoints(self, origin: np.ndarray, stiffness_z: float, count: int = 12) -> np.ndarray:
-        """Positions along the whole reference (for the reachability check)."""
+        """Positions along the whole reference, with the force correction at both of its bounds
+        when it is on (for the reachability check)."""
         t_end = max(self.approach_time, self.start_delay + self.duration) if \
             self.trajectory_enabled else self.approach_time
         times = np.linspace(0.0, t_end, count)
-        return np.array([self.reference(float(t), origin, stiffness_z)[0] for t in times])
+        bound = self.correction.max_offset
+        offsets = (-bound, bound) if self.correction.enabled and self.force_enabled else (0.0,)
+        return np.array([self.reference(float(t), origin, stiffness_z, dz)[0]
+                         for dz in offsets for t in times])
+
+
+class ForceCorrection:
+    """The force correction's state, engaged at t = 0 (module docstring): ``offset`` dz (m),
+    ``force`` the filtered, tared estimate F_z (N; nan during the tare) and ``tare`` F_tare."""
+
+    def __init__(self) -> None:
+        self.offset = 0.0
+        self.force = math.nan
+        self.tare = 0.0
+        self._tare_sum = 0.0
+        self._tare_count = 0
+        self._t_last = 0.0
+
+    def update(self, t: float, force_estimate: float, task: PolishingTask,
+               stiffness_z: float) -> float:
+        """Take the estimate F_hat_z (N) of the state at ``t`` s after engaging; returns dz."""
+        settings = task.correction
+        dt, self._t_last = t - self._t_last, t
+        if t < settings.tare_time:
+            self._tare_sum += force_estimate
+            self._tare_count += 1
+            return self.offset
+        if math.isnan(self.force):
+            self.tare = self._tare_sum / self._tare_count if self._tare_count else 0.0
+            self.force = force_estimate - self.tare
+        elif settings.filter_time > 0.0:
+            alpha = 1.0 - math.exp(-dt / settings.filter_time)
+            self.force += alpha * (force_estimate - self.tare - self.force)
+        else:
+            self.force = force_estimate - self.tare
+        if t >= task.approach_time:
+            k_eff = effective_stiffness(stiffness_z, task.surface_stiffness)
+            offset = self.offset + dt * (task.force_z - self.force) / (
+                settings.time_constant * k_eff)
+            self.offset = min(max(offset, -settings.max_offset), settings.max_offset)
+        return self.offset
 
 
 def check_reachable(model: ArmModel, q0: np.ndarray, active: Sequence[int] | np.ndarray,
@@ -335,6 +424,10 @@ def check_reachable(model: ArmModel, q0: np.ndarray, active: Sequence[int] | np.
                 f'{residual * 1e3:.1f} mm/mrad away)')
 
 
+_ERRORS = calibration.STATED_ERRORS
+_KNOWLEDGE = calibration.impedance_knowledge(_ERRORS)
+_EXACT = calibration.impedance_knowledge(calibration.EXACT)
+
 IMPEDANCE_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('urdf', '', 'arm URDF (empty: the KUKA iiwa of pybullet_data)', read_only=True),
     ParamSpec('active_joints', ['joint2', 'joint4', 'joint6'],
@@ -353,26 +446,52 @@ IMPEDANCE_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('nullspace.stiffness', 10.0, 'posture stiffness of the redundant joints (Nm/rad)',
               low=0.0, high=1e4),
     ParamSpec('nullspace.damping_ratio', 0.7, 'posture damping ratio', low=0.0, high=10.0),
-    ParamSpec('model_error', 1.0, 'factor on the model masses and inertias (1: exact)',
-              low=0.5, high=2.0),
-    # Tool defaults: the hardware's wheel tool behind the F/T sensor (arm_world.ToolSpec).
-    ParamSpec('tool_offset', [0.0, 0.0, 0.135], 'tool point (wheel rim) in the flange frame (m)',
+    # The model and the environment estimates: the impedance's own, by default the hardware's
+    # defaults with the calibration errors of ecat_arm_core.calibration.
+    ParamSpec('link_mass_error', _KNOWLEDGE['link_mass_error'],
+              'relative error of the mass and inertia of the links moved by joint1..joint7 in the '
+              'model (model = (1 + e) x URDF; default +5 -5 +5 ... %, zeros: exact)',
+              low=-0.5, high=0.5, item_type=float),
+    ParamSpec('tool_offset', _KNOWLEDGE['tool_offset'],
+              'tool point (wheel rim) in the flange frame (m; default: the hardware\'s tool)',
               low=-1.0, high=1.0, item_type=float, read_only=True),
-    ParamSpec('tool_mass', 0.3, 'mass of sensor and tool (kg)', low=0.0, high=50.0,
-              read_only=True),
-    ParamSpec('tool_com', [0.0, 0.0, 0.075], 'tool centre of mass in the flange frame (m)',
+    ParamSpec('tool_mass', _KNOWLEDGE['tool_mass'],
+              f'mass of sensor and tool (kg; default: the hardware\'s '
+              f'{_EXACT["tool_mass"]:g} kg + {100 * _ERRORS.tool_mass:g} %)',
+              low=0.0, high=50.0, read_only=True),
+    ParamSpec('tool_com', _KNOWLEDGE['tool_com'],
+              'tool centre of mass in the flange frame (m; default: the hardware\'s tool)',
               low=-1.0, high=1.0, item_type=float, read_only=True),
-    ParamSpec('tool_inertia', [1.575e-4, 1.575e-4, 1.35e-4],
-              'tool principal inertia about its centre of mass, flange axes (kg m^2)',
+    ParamSpec('tool_inertia', _KNOWLEDGE['tool_inertia'],
+              f'tool principal inertia about its centre of mass, flange axes (kg m^2; default: '
+              f'the hardware\'s + {100 * _ERRORS.tool_mass:g} %, as the mass)',
               low=0.0, high=10.0, item_type=float, read_only=True),
-    # The hardware's elastic plate 1 mm below the wheel at its default initial posture.
-    ParamSpec('surface.height', 0.39876, 'x_e: height of the contact surface, world z (m)',
-              low=-2.0, high=3.0),
-    ParamSpec('surface.stiffness', 5000.0, 'k_e: contact stiffness of the surface (N/m)',
+    ParamSpec('surface.height', _KNOWLEDGE['surface.height'],
+              f'x_e: height of the contact surface, world z (m; default: the hardware\'s '
+              f'elastic plate at {_EXACT["surface.height"]:.5f} m + '
+              f'{1e3 * _ERRORS.surface_height:g} mm)', low=-2.0, high=3.0),
+    ParamSpec('surface.stiffness', _KNOWLEDGE['surface.stiffness'],
+              f'k_e: contact stiffness of the surface (N/m; default: the hardware\'s elastic '
+              f'{_EXACT["surface.stiffness"]:g} N/m + {100 * _ERRORS.surface_stiffness:g} %)',
               low=1.0, high=1e8),
     ParamSpec('force.enabled', True, 'place z_r by eq. (30) to press with force.fz_desired'),
     ParamSpec('force.fz_desired', -20.0, 'f_zd: force on the surface along z (N, < 0 presses)',
               low=-500.0, high=0.0),
+    ParamSpec('force.correction.enabled', False,
+              'correct z_r slowly by the contact force estimated from the joint torque sensors '
+              '(off: the paper\'s open-loop eq. 30)', read_only=True),
+    ParamSpec('force.correction.time_constant', 0.5,
+              'T_c: time constant of the correction\'s integral (s)', low=0.05, high=100.0,
+              read_only=True),
+    ParamSpec('force.correction.filter_time', 0.05,
+              'T_f: low-pass time constant of the force estimate (s; 0: unfiltered)',
+              low=0.0, high=10.0, read_only=True),
+    ParamSpec('force.correction.tare_time', 0.2,
+              'the estimate is tared over this long after engaging, before contact (s; 0: '
+              'no tare)', low=0.0, high=60.0, read_only=True),
+    ParamSpec('force.correction.max_offset', 0.005,
+              'dz_max: largest correction of z_r either way (m)', low=0.0, high=0.1,
+              read_only=True),
     ParamSpec('approach_time', 2.0, 'time to blend z_r from the engage pose to contact (s)',
               low=0.01, high=600.0),
     ParamSpec('trajectory.enabled', True, 'run the polishing stroke along x'),
@@ -401,6 +520,19 @@ def gains_from(values: Mapping[str, Value]) -> ImpedanceGains:
 def task_from(values: Mapping[str, Value]) -> PolishingTask:
     if 4.0 * float(values['trajectory.ramp_time']) > float(values['trajectory.duration']):  # type: ignore
         raise ValueError('trajectory.ramp_time must be at most a quarter of trajectory.duration')
+    correction = ForceCorrectionSettings(
+        enabled=bool(values['force.correction.enabled']),
+        time_constant=float(values['force.correction.time_constant']),  # type: ignore[arg-type]
+        filter_time=float(values['force.correction.filter_time']),  # type: ignore[arg-type]
+        tare_time=float(values['force.correction.tare_time']),  # type: ignore[arg-type]
+        max_offset=float(values['force.correction.max_offset']))  # type: ignore[arg-type]
+    if correction.enabled:
+        if not values['force.enabled']:
+            raise ValueError('force.correction needs force.enabled (it corrects the contact '
+                             'reference of eq. 30)')
+        if correction.tare_time >= float(values['approach_time']):  # type: ignore[arg-type]
+            raise ValueError('force.correction.tare_time must end before approach_time: the '
+                             'tare is taken out of contact')
     return PolishingTask(
         surface_height=float(values['surface.height']),  # type: ignore[arg-type]
         surface_stiffness=float(values['surface.stiffness']),  # type: ignore[arg-type]
@@ -411,7 +543,8 @@ def task_from(values: Mapping[str, Value]) -> PolishingTask:
         amplitude=float(values['trajectory.amplitude']),  # type: ignore[arg-type]
         duration=float(values['trajectory.duration']),  # type: ignore[arg-type]
         ramp_time=float(values['trajectory.ramp_time']),  # type: ignore[arg-type]
-        start_delay=float(values['trajectory.start_delay']))  # type: ignore[arg-type]
+        start_delay=float(values['trajectory.start_delay']),  # type: ignore[arg-type]
+        correction=correction)
 
 
 def active_indices(names: Sequence[str], joints: Sequence[str] = _JOINTS) -> list[int]:
@@ -439,13 +572,18 @@ def controller_from(values: Mapping[str, Value]) -> CartesianImpedance:
     for name in ('stiffness', 'damping_ratio'):
         if len(values[name]) != 6:  # type: ignore[arg-type]
             raise ValueError(f'{name} needs 6 values (x y z rx ry rz)')
+    if len(values['link_mass_error']) != len(_JOINTS):  # type: ignore[arg-type]
+        raise ValueError(f'link_mass_error needs {len(_JOINTS)} values, one per link '
+                         '(zeros: exact masses)')
     model = ArmModel(str(values['urdf']) or None, values['tool_offset'],  # type: ignore
-                     float(values['model_error']),  # type: ignore[arg-type]
+                     values['link_mass_error'],  # type: ignore[arg-type]
                      tool_mass=float(values['tool_mass']),  # type: ignore[arg-type]
                      tool_com=values['tool_com'],  # type: ignore[arg-type]
                      tool_inertia=values['tool_inertia'])  # type: ignore[arg-type]
     if model.n != len(_JOINTS):
         raise ValueError(f'the URDF has {model.n} joints, the graph drives {len(_JOINTS)}')
-    task_from(values)
+    if task_from(values).correction.enabled and 'z' not in values['task_axes']:
+        raise ValueError('force.correction needs the task axis z (the force is estimated '
+                         'and corrected along z)')
     return CartesianImpedance(model, active, values['task_axes'],  # type: ignore[arg-type]
                               gains_from(values))

@@ -51,7 +51,7 @@ ENVIRONMENTS: dict[str, tuple[float, float] | None] = {
 }
 
 
-def _import_pybullet():  # type: ignore[no-untyped-def]
+def _import_pybullet():
     """PyBullet prints its build time from C when imported: keep the command line's output
     (one clear line on an error) free of it."""
     import ctypes

@@ -227,7 +227,7 @@ class HardwareState:
 
 
 def _per_joint(values: Mapping[str, Value], name: str) -> np.ndarray:
-    return np.array([float(values[f'{joint}.{name}']) for joint in JOINTS])  # type: ignore[arg-type]
+    return np.array([float(values[f'{joint}.{name}']) for joint in JOINTS])
 
 
 def resolve_parameters(params: Mapping[str, Value]) -> dict[str, Value]:
@@ -237,15 +237,15 @@ def resolve_parameters(params: Mapping[str, Value]) -> dict[str, Value]:
     for joint in JOINTS:
         fc = values[f'{joint}.coulomb_friction']
         fs = values[f'{joint}.static_friction']
-        if fs < fc:  # type: ignore[operator]
+        if fs < fc:
             raise ValueError(f'hardware: {joint}.static_friction={fs:g} is below '
                              f'{joint}.coulomb_friction={fc:g}')
-    if len(values['initial_positions']) != len(JOINTS):  # type: ignore[arg-type]
+    if len(values['initial_positions']) != len(JOINTS):
         raise ValueError(f'hardware: initial_positions must have {len(JOINTS)} values, got '
                          f'{values["initial_positions"]}')
-    cycle = float(values['cycle_time'])  # type: ignore[arg-type]
+    cycle = float(values['cycle_time'])
     for name in ('watchdog_timeout', 'command_timeout'):
-        if float(values[name]) < 2.0 * cycle:  # type: ignore[arg-type]
+        if float(values[name]) < 2.0 * cycle:
             raise ValueError(f'hardware: {name}={values[name]:g} must be at least two cycles '
                              f'({2.0 * cycle:g} s)')
     return values
@@ -258,7 +258,7 @@ def actuator_from_parameters(values: Mapping[str, Value]) -> FlexibleJointActuat
         _per_joint(values, 'stiffness'), _per_joint(values, 'coulomb_friction'),
         _per_joint(values, 'static_friction'), _per_joint(values, 'stribeck_velocity'),
         _per_joint(values, 'viscous_friction'), _per_joint(values, 'joint_damping'),
-        substep=float(values['actuator_substep']))  # type: ignore[arg-type]
+        substep=float(values['actuator_substep']))
 
 
 def world_from_parameters(values: Mapping[str, Value]) -> ArmWorld:
@@ -266,18 +266,18 @@ def world_from_parameters(values: Mapping[str, Value]) -> ArmWorld:
     mapped = [str(values[f'{joint}.urdf_joint']) for joint in JOINTS]
     if any(mapped) and not all(mapped):
         raise ValueError('hardware: set urdf_joint for every joint or for none')
-    tool = ToolSpec(*(float(values[f'tool.{name}'])  # type: ignore[arg-type]
+    tool = ToolSpec(*(float(values[f'tool.{name}'])
                       for name in ('flange_offset', 'length', 'wheel_radius', 'mass',
                                    'friction')))
     world = ArmWorld(
         urdf=str(values['urdf']), joints=mapped if all(mapped) else (),
         environment=str(values['environment.type']),
-        stiffness=float(values['environment.stiffness']),  # type: ignore[arg-type]
-        damping=float(values['environment.damping']),  # type: ignore[arg-type]
-        gap=float(values['environment.gap']),  # type: ignore[arg-type]
-        surface_friction=float(values['environment.friction']),  # type: ignore[arg-type]
-        initial_positions=values['initial_positions'],  # type: ignore[arg-type]
-        tool=tool, max_time_step=float(values['physics_time_step']))  # type: ignore[arg-type]
+        stiffness=float(values['environment.stiffness']),
+        damping=float(values['environment.damping']),
+        gap=float(values['environment.gap']),
+        surface_friction=float(values['environment.friction']),
+        initial_positions=values['initial_positions'],
+        tool=tool, max_time_step=float(values['physics_time_step']))
     if world.n != len(JOINTS):
         world.close()
         raise ValueError(f'hardware: the URDF has {world.n} revolute joints, '
@@ -294,44 +294,43 @@ class ArmHardware:
         self.parameters = values
         self.joint_names: tuple[str, ...] = JOINTS
         self.n = n = len(JOINTS)
-        self.cycle_time = h = float(values['cycle_time'])  # type: ignore[arg-type]
+        self.cycle_time = h = float(values['cycle_time'])
         self.cycle = 0
-        root = np.random.default_rng(int(values['seed']))  # type: ignore[arg-type]
+        root = np.random.default_rng(int(values['seed']))
         bus_rng, self._noise_rng = root.spawn(2)
         self._noise_rows: list[list[float]] = []
         dropout_joint = str(values['fault.dropout_joint'])
-        dropout_time = float(values['fault.dropout_time'])  # type: ignore[arg-type]
+        dropout_time = float(values['fault.dropout_time'])
         self.actuator = actuator_from_parameters(values)
         self.bus = EthercatBus(
             _per_joint(values, 'torque_limit'), h,
-            encoder_resolution=int(values['encoder_resolution']),  # type: ignore[arg-type]
-            torque_sensor_resolution=float(values['torque_sensor_resolution']),  # type: ignore
-            watchdog_timeout=float(values['watchdog_timeout']),  # type: ignore[arg-type]
-            command_timeout=float(values['command_timeout']),  # type: ignore[arg-type]
-            frame_loss=float(values['fault.frame_loss']),  # type: ignore[arg-type]
+            encoder_resolution=int(values['encoder_resolution']),
+            torque_sensor_resolution=float(values['torque_sensor_resolution']),
+            watchdog_timeout=float(values['watchdog_timeout']),
+            command_timeout=float(values['command_timeout']),
+            frame_loss=float(values['fault.frame_loss']),
             rng=bus_rng, names=JOINTS,
             dropout=(JOINTS.index(dropout_joint), dropout_time) if dropout_joint else None,
             stop_all_on_fault=bool(values['fault.stop_all_on_fault']),
-            io_delay_cycles=int(values['io_delay_cycles']),  # type: ignore[arg-type]
+            io_delay_cycles=int(values['io_delay_cycles']),
             max_torque=_per_joint(values, 'max_torque'),
-            quick_stop_option=int(values['quick_stop.option_code']),  # type: ignore[arg-type]
-            quick_stop_slope=float(values['quick_stop.torque_slope']))  # type: ignore[arg-type]
+            quick_stop_option=int(values['quick_stop.option_code']),
+            quick_stop_slope=float(values['quick_stop.torque_slope']))
         self.world = world_from_parameters(values)
         q0, _ = self.world.joint_state()
         self.actuator.reset(q0 + self.world.gravity_torques(q0) / self.actuator.stiffness, q=q0)
-        self._braked = np.array([j in values['braked_joints'] for j in JOINTS])  # type: ignore
-        self._braked_list: list[bool] = self._braked.tolist()
+        self._braked_list: list[bool] = [j in values['braked_joints'] for j in JOINTS]
         self._any_braked = any(self._braked_list)
-        extra = float(values['fault.extra_sensor_noise'])  # type: ignore[arg-type]
+        extra = float(values['fault.extra_sensor_noise'])
         # Independent noise sources add in quadrature. The per-cycle path runs on plain floats
         # (cheaper than numpy for 7 values, and the same IEEE arithmetic).
         self._sensor_sigma: list[float] = np.hypot(_per_joint(values, 'sensor_noise'),
                                                    extra).tolist()
         self._sensor_bias: list[float] = _per_joint(values, 'sensor_bias').tolist()
         self._ft_sigma = [float(values['ft_sensor.force_noise'])] * 3 \
-            + [float(values['ft_sensor.torque_noise'])] * 3  # type: ignore[arg-type]
+            + [float(values['ft_sensor.torque_noise'])] * 3
         self._angle_step = self.bus.scaling.angle_step
-        link_bits = int(values['link_encoder_resolution'])  # type: ignore[arg-type]
+        link_bits = int(values['link_encoder_resolution'])
         self._link_angle_step = 2.0 * np.pi / 2.0**link_bits
         self._tau_m = [0.0] * n
         # Slices of one cycle's data array: q, dq, tau, qm, vm, tau_m, wrench, tool_position,
@@ -371,10 +370,6 @@ class ArmHardware:
                                         for d, b in zip(self.bus.drives, self._braked_list)])
             self._commanded_version = version
         return self._commanded.copy()
-
-    def braked_joints(self) -> np.ndarray:
-        """bool (n,): joints held by their brake for the whole run (``braked_joints``)."""
-        return self._braked.copy()
 
     @property
     def diagnostics_version(self) -> int:

@@ -510,40 +510,40 @@ IMPEDANCE_PARAMETERS: tuple[ParamSpec, ...] = (
 def gains_from(values: Mapping[str, Value]) -> ImpedanceGains:
     damping = values['damping']
     return ImpedanceGains(
-        stiffness=tuple(values['stiffness']),  # type: ignore[arg-type]
-        damping_ratio=tuple(values['damping_ratio']),  # type: ignore[arg-type]
-        damping=tuple(damping) if damping else None,  # type: ignore[arg-type]
-        nullspace_stiffness=float(values['nullspace.stiffness']),  # type: ignore[arg-type]
-        nullspace_damping_ratio=float(values['nullspace.damping_ratio']))  # type: ignore
+        stiffness=tuple(values['stiffness']),
+        damping_ratio=tuple(values['damping_ratio']),
+        damping=tuple(damping) if damping else None,
+        nullspace_stiffness=float(values['nullspace.stiffness']),
+        nullspace_damping_ratio=float(values['nullspace.damping_ratio']))
 
 
 def task_from(values: Mapping[str, Value]) -> PolishingTask:
-    if 4.0 * float(values['trajectory.ramp_time']) > float(values['trajectory.duration']):  # type: ignore
+    if 4.0 * float(values['trajectory.ramp_time']) > float(values['trajectory.duration']):
         raise ValueError('trajectory.ramp_time must be at most a quarter of trajectory.duration')
     correction = ForceCorrectionSettings(
         enabled=bool(values['force.correction.enabled']),
-        time_constant=float(values['force.correction.time_constant']),  # type: ignore[arg-type]
-        filter_time=float(values['force.correction.filter_time']),  # type: ignore[arg-type]
-        tare_time=float(values['force.correction.tare_time']),  # type: ignore[arg-type]
-        max_offset=float(values['force.correction.max_offset']))  # type: ignore[arg-type]
+        time_constant=float(values['force.correction.time_constant']),
+        filter_time=float(values['force.correction.filter_time']),
+        tare_time=float(values['force.correction.tare_time']),
+        max_offset=float(values['force.correction.max_offset']))
     if correction.enabled:
         if not values['force.enabled']:
             raise ValueError('force.correction needs force.enabled (it corrects the contact '
                              'reference of eq. 30)')
-        if correction.tare_time >= float(values['approach_time']):  # type: ignore[arg-type]
+        if correction.tare_time >= float(values['approach_time']):
             raise ValueError('force.correction.tare_time must end before approach_time: the '
                              'tare is taken out of contact')
     return PolishingTask(
-        surface_height=float(values['surface.height']),  # type: ignore[arg-type]
-        surface_stiffness=float(values['surface.stiffness']),  # type: ignore[arg-type]
-        force_z=float(values['force.fz_desired']),  # type: ignore[arg-type]
+        surface_height=float(values['surface.height']),
+        surface_stiffness=float(values['surface.stiffness']),
+        force_z=float(values['force.fz_desired']),
         force_enabled=bool(values['force.enabled']),
-        approach_time=float(values['approach_time']),  # type: ignore[arg-type]
+        approach_time=float(values['approach_time']),
         trajectory_enabled=bool(values['trajectory.enabled']),
-        amplitude=float(values['trajectory.amplitude']),  # type: ignore[arg-type]
-        duration=float(values['trajectory.duration']),  # type: ignore[arg-type]
-        ramp_time=float(values['trajectory.ramp_time']),  # type: ignore[arg-type]
-        start_delay=float(values['trajectory.start_delay']),  # type: ignore[arg-type]
+        amplitude=float(values['trajectory.amplitude']),
+        duration=float(values['trajectory.duration']),
+        ramp_time=float(values['trajectory.ramp_time']),
+        start_delay=float(values['trajectory.start_delay']),
         correction=correction)
 
 
@@ -562,28 +562,28 @@ def active_indices(names: Sequence[str], joints: Sequence[str] = _JOINTS) -> lis
 
 def controller_from(values: Mapping[str, Value]) -> CartesianImpedance:
     """Model and impedance law from IMPEDANCE_PARAMETERS ``values`` (refusals as ValueError)."""
-    active = active_indices(values['active_joints'])  # type: ignore[arg-type]
+    active = active_indices(values['active_joints'])
     for name in ('tool_offset', 'tool_com', 'tool_inertia'):
-        if len(values[name]) != 3:  # type: ignore[arg-type]
+        if len(values[name]) != 3:
             raise ValueError(f'{name} needs 3 values (x y z in the flange frame)')
     damping = values['damping']
-    if damping and len(damping) != 6:  # type: ignore[arg-type]
+    if damping and len(damping) != 6:
         raise ValueError('damping needs 6 values (x y z rx ry rz) or none')
     for name in ('stiffness', 'damping_ratio'):
-        if len(values[name]) != 6:  # type: ignore[arg-type]
+        if len(values[name]) != 6:
             raise ValueError(f'{name} needs 6 values (x y z rx ry rz)')
-    if len(values['link_mass_error']) != len(_JOINTS):  # type: ignore[arg-type]
+    if len(values['link_mass_error']) != len(_JOINTS):
         raise ValueError(f'link_mass_error needs {len(_JOINTS)} values, one per link '
                          '(zeros: exact masses)')
-    model = ArmModel(str(values['urdf']) or None, values['tool_offset'],  # type: ignore
-                     values['link_mass_error'],  # type: ignore[arg-type]
-                     tool_mass=float(values['tool_mass']),  # type: ignore[arg-type]
-                     tool_com=values['tool_com'],  # type: ignore[arg-type]
-                     tool_inertia=values['tool_inertia'])  # type: ignore[arg-type]
+    model = ArmModel(str(values['urdf']) or None, values['tool_offset'],
+                     values['link_mass_error'],
+                     tool_mass=float(values['tool_mass']),
+                     tool_com=values['tool_com'],
+                     tool_inertia=values['tool_inertia'])
     if model.n != len(_JOINTS):
         raise ValueError(f'the URDF has {model.n} joints, the graph drives {len(_JOINTS)}')
     if task_from(values).correction.enabled and 'z' not in values['task_axes']:
         raise ValueError('force.correction needs the task axis z (the force is estimated '
                          'and corrected along z)')
-    return CartesianImpedance(model, active, values['task_axes'],  # type: ignore[arg-type]
+    return CartesianImpedance(model, active, values['task_axes'],
                               gains_from(values))

@@ -135,7 +135,7 @@ def polishing_trajectory(t: ArrayLike, amplitude: float = 0.1, duration: float =
                          f'duration={duration}')
     leg = 0.5 * duration
     if type(t) is float or np.ndim(t) == 0:  # a float first: np.ndim costs ~2 us per cycle
-        tau = float(t) - start_time  # type: ignore[arg-type]
+        tau = float(t) - start_time
         s1, v1, a1 = _smooth_trapezoid_scalar(tau, amplitude, leg, ramp_time)
         s2, v2, a2 = _smooth_trapezoid_scalar(tau - leg, amplitude, leg, ramp_time)
         return s1 - s2, v1 - v2, a1 - a2
@@ -170,9 +170,9 @@ def torque_reference(values: Mapping[str, Value]) -> Callable[[ArrayLike], Array
     names; missing ones take their defaults), as a function of t."""
     p: dict[str, Value] = {s.name: s.default for s in REFERENCE_PARAMETERS}
     p.update(values)
-    low, high, t0 = float(p['low']), float(p['high']), float(p['start_time'])  # type: ignore
-    offset, amp = float(p['offset']), float(p['amplitude'])  # type: ignore[arg-type]
-    freq, period = float(p['frequency']), float(p['period'])  # type: ignore[arg-type]
+    low, high, t0 = float(p['low']), float(p['high']), float(p['start_time'])
+    offset, amp = float(p['offset']), float(p['amplitude'])
+    freq, period = float(p['frequency']), float(p['period'])
     waveform = p['waveform']
     if waveform == 'square':
         if period <= 0.0:
@@ -183,7 +183,7 @@ def torque_reference(values: Mapping[str, Value]) -> Callable[[ArrayLike], Array
     if waveform == 'step':
         return lambda t: step(t, low, high, t0)
     if waveform == 'chirp':
-        f_end, sweep = float(p['frequency_end']), float(p['sweep_time'])  # type: ignore
+        f_end, sweep = float(p['frequency_end']), float(p['sweep_time'])
         if sweep <= 0.0:
             raise ValueError(f'sweep_time must be positive, got {sweep}')
         return lambda t: chirp(t, offset, amp, freq, f_end, sweep, t0)

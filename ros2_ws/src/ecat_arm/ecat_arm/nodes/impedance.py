@@ -67,7 +67,7 @@ def pose_codec(frame_id: str) -> StampedDoublesCodec:
         p, o = m.pose.position, m.pose.orientation
         p.x, p.y, p.z, o.x, o.y, o.z, o.w = x
 
-    return StampedDoublesCodec(msg, assign, 7)  # type: ignore[arg-type]
+    return StampedDoublesCodec(msg, assign, 7)
 
 
 def _quaternion(rotation: np.ndarray) -> list[float]:
@@ -111,7 +111,7 @@ class ImpedanceCycle:
                                    gains_from(proposed))
             task = task_from(proposed)
             if self.origin is not None:
-                stiffness_z = float(proposed['stiffness'][2])  # type: ignore[index]
+                stiffness_z = float(proposed['stiffness'][2])
                 check_reachable(controller.model, self.q0, controller.active,
                                 controller.task_axes, self.rotation0,
                                 task.waypoints(self.origin, stiffness_z))
@@ -136,7 +136,7 @@ class ImpedanceCycle:
         Returns a line describing the engage pose."""
         controller, task = self.controller, self.task
         position, rotation = controller.model.tool_pose(q)
-        stiffness_z = float(self.values['stiffness'][2])  # type: ignore[index]
+        stiffness_z = float(self.values['stiffness'][2])
         controller.check_controllable(q)
         check_reachable(controller.model, q, controller.active, controller.task_axes,
                         rotation, task.waypoints(position, stiffness_z))

@@ -7,10 +7,10 @@ import numpy as np
 import pybullet as pb
 import pytest
 
-from ecat_arm import graph
 from ecat_arm.bag.reader import BagReader
-from ecat_arm.inprocess import simulate
-from ecat_arm.launcher import plan_run
+from ecat_arm.runtime import graph
+from ecat_arm.runtime.inprocess import simulate
+from ecat_arm.runtime.launcher import plan_run
 from ecat_arm.topics import JOINT_STATES, TRUE_FRICTION
 from ecat_arm_core.arm_model import ArmModel
 from ecat_arm_core.config import load_experiment, resolve

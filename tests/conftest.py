@@ -10,8 +10,16 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 REPO = Path(__file__).resolve().parents[1]
+
+# Hypothesis draws the same examples on every run (seeded by each test) and keeps no example
+# database, so a failure reproduces and a pass is not luck; HYPOTHESIS_PROFILE=explore draws
+# fresh examples for a local search.
+settings.register_profile('derandomized', derandomize=True, database=None)
+settings.register_profile('explore', derandomize=False)
+settings.load_profile(os.environ.get('HYPOTHESIS_PROFILE', 'derandomized'))
 _domains = itertools.count(os.getpid() % 80)
 
 

@@ -16,6 +16,12 @@ Step response (square-wave torque reference, Table 1), per step, with python-con
 shift every level). A step whose response never reaches a level has NaN for that metric, a
 step that never settles inside its segment has ``inf`` settling time.
 
+Noise-robust forms (the targets stay on the per-step mean): the **ensemble mean** of like steps
+(the same initial and final reference levels, e.g. every 5 -> 25 Nm step) aligned at their step
+instants, truncated to the shortest and averaged sample by sample, has the noise of one step
+divided by sqrt(number of steps); its metrics are averaged over the kinds of step. The **worst
+step** is the largest value of each metric over the steps.
+
 Tracking (harmonic reference, Fig. 11): RMS of ``r - y`` and the lag of ``y`` behind ``r`` at the
 peak of their cross-correlation (sub-sample by a parabola through the peak).
 
@@ -146,17 +152,28 @@ def step_metrics(t: np.ndarray, y: np.ndarray, r: np.ndarray, *,
     for a, b in bounds:
         window = np.flatnonzero(t[:a] >= t[a] - initial_window)
         y0 = float(np.mean(y[window])) if window.size else float(y[a - 1])
-        setpoint = float(r[a])
-        ts = t[a:b] - t[a]
-        ys = y[a:b] - y0
-        if setpoint == y0:
-            continue  # no step in the response's frame: nothing to measure
-        rise, overshoot, settling = step_info(ts, ys, setpoint - y0, settling_threshold)
-        tail = ts >= ts[-1] * (1.0 - tail_fraction)
-        ess = float(np.mean(np.abs(r[a:b][tail] - y[a:b][tail])))
-        steps.append(StepResponse(float(t[a]), y0, setpoint, rise, overshoot, settling, ess))
+        step = _one_step(t[a:b] - t[a], y[a:b], float(r[a]), y0, float(t[a]), tail_fraction,
+                         settling_threshold)
+        if step is not None:
+            steps.append(step)
     if not steps:
         raise ValueError('no complete step in the data')
+    return _mean_of(steps, static_friction)
+
+
+def _one_step(ts: np.ndarray, ys: np.ndarray, setpoint: float, y0: float, t_step: float,
+              tail_fraction: float, settling_threshold: float) -> StepResponse | None:
+    """The metrics of the response ``ys`` (times ``ts`` from the step) from ``y0`` toward
+    ``setpoint``; None when there is no step in the response's frame."""
+    if setpoint == y0:
+        return None
+    rise, overshoot, settling = step_info(ts, ys - y0, setpoint - y0, settling_threshold)
+    tail = ts >= ts[-1] * (1.0 - tail_fraction)
+    ess = float(np.mean(np.abs(setpoint - ys[tail])))
+    return StepResponse(t_step, y0, setpoint, rise, overshoot, settling, ess)
+
+
+def _mean_of(steps: list[StepResponse], static_friction: float | None) -> StepMetrics:
     ess = float(np.mean([s.ess for s in steps]))
     return StepMetrics(
         rise_time=float(np.mean([s.rise_time for s in steps])),
@@ -167,6 +184,57 @@ def step_metrics(t: np.ndarray, y: np.ndarray, r: np.ndarray, *,
                                 else 100.0 * (1.0 - ess / static_friction)),
         steps=tuple(steps))
 
+
+
+def ensemble_step_metrics(t: np.ndarray, y: np.ndarray, r: np.ndarray, *,
+                          static_friction: float | None = None,
+                          tail_fraction: float = TAIL_FRACTION,
+                          settling_threshold: float = SETTLING_THRESHOLD,
+                          initial_window: float = 0.01,
+                          min_step_fraction: float = 0.9) -> StepMetrics:
+    """Metrics of the ensemble mean of like steps (module docstring), averaged over the kinds of
+    step; ``steps`` holds one mean response per kind. The steps are those
+    :func:`step_metrics` measures (same arguments)."""
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    r = np.asarray(r, dtype=float)
+    per_step = step_metrics(t, y, r, static_friction=static_friction,
+                            tail_fraction=tail_fraction, settling_threshold=settling_threshold,
+                            initial_window=initial_window, min_step_fraction=min_step_fraction)
+    starts = {s.t_step: s for s in per_step.steps}
+    changes = step_changes(r)
+    ends = dict(zip(changes.tolist(), list(changes[1:].tolist()) + [t.size]))
+    kinds: dict[tuple[float, float], list[tuple[int, int, float]]] = {}
+    for a in changes.tolist():
+        step = starts.get(float(t[a]))
+        if step is not None:
+            previous = float(r[a - 1])
+            kinds.setdefault((previous, step.setpoint), []).append((a, ends[a], step.initial))
+    means = []
+    for (_previous, setpoint), members in kinds.items():
+        length = min(b - a for a, b, _ in members)
+        ts = t[members[0][0]:members[0][0] + length] - t[members[0][0]]
+        ys = np.mean([y[a:a + length] for a, _b, _y0 in members], axis=0)
+        y0 = float(np.mean([y0 for _a, _b, y0 in members]))
+        step = _one_step(ts, ys, setpoint, y0, float(t[members[0][0]]), tail_fraction,
+                         settling_threshold)
+        if step is not None:
+            means.append(step)
+    return _mean_of(means, static_friction)
+
+
+def worst_step(metrics: StepMetrics) -> StepResponse:
+    """The largest rise time, overshoot, settling time and e_ss over the steps (each its own
+    worst; a NaN rise time, a level never reached, counts as the worst)."""
+    steps = metrics.steps
+
+    def worst(values: list[float]) -> float:
+        return math.nan if any(math.isnan(v) for v in values) else max(values)
+
+    return StepResponse(
+        math.nan, math.nan, math.nan, worst([s.rise_time for s in steps]),
+        worst([s.overshoot_pct for s in steps]), worst([s.settling_time for s in steps]),
+        worst([s.ess for s in steps]))
 
 def tracking_metrics(t: np.ndarray, y: np.ndarray, r: np.ndarray,
                      max_lag: float = 1.0) -> TrackingMetrics:

@@ -174,6 +174,15 @@ def _analyse_torque(reader: BagReader, run: RunReport, params: dict[str, Any],
                 'settling_time_ms': _ms(m.settling_time), 'ess_nm': _finite(m.ess),
                 'friction_reduction_pct': _finite(m.friction_reduction_pct),
                 'n_steps': len(m.steps)}
+            # Noise-robust forms beside the per-step means (the targets stay on those).
+            e = metrics.ensemble_step_metrics(t, y, r, static_friction=friction,
+                                              tail_fraction=tail)
+            w = metrics.worst_step(m)
+            for key, v in (('step_ensemble', e), ('step_worst', w)):
+                run.metrics[key] = {
+                    'rise_time_ms': _ms(v.rise_time), 'overshoot_pct': _finite(v.overshoot_pct),
+                    'settling_time_ms': _ms(v.settling_time), 'ess_nm': _finite(v.ess)}
+            run.metrics['step_ensemble']['n_kinds'] = len(e.steps)
         else:
             frequency = exp.get('frequency')
             max_lag = 1.0 if frequency is None else 0.5 / _number(frequency, 'frequency', where)
@@ -259,6 +268,13 @@ _TABLES = {
         ('rise_time_ms', 't_r [ms]', 1, '–'), ('overshoot_pct', 'M_p [%]', 1, '–'),
         ('settling_time_ms', 't_s [ms]', 1, '∞'), ('ess_nm', 'e_ss [Nm]', 3, '–'),
         ('friction_reduction_pct', '1 - e_ss/F_s [%]', 2, '–'), ('n_steps', 'steps', 0, '–')]),
+    'step_ensemble': ('Step response, ensemble mean of like steps', [
+        ('rise_time_ms', 't_r [ms]', 1, '–'), ('overshoot_pct', 'M_p [%]', 1, '–'),
+        ('settling_time_ms', 't_s [ms]', 1, '∞'), ('ess_nm', 'e_ss [Nm]', 3, '–'),
+        ('n_kinds', 'kinds of step', 0, '–')]),
+    'step_worst': ('Step response, worst step', [
+        ('rise_time_ms', 't_r [ms]', 1, '–'), ('overshoot_pct', 'M_p [%]', 1, '–'),
+        ('settling_time_ms', 't_s [ms]', 1, '∞'), ('ess_nm', 'e_ss [Nm]', 3, '–')]),
     'tracking': ('Harmonic tracking (Fig. 11)', [
         ('rms_nm', 'RMS error [Nm]', 3, '–'), ('lag_ms', 'lag [ms]', 1, '–')]),
     'polishing': ('Impedance control / polishing (Table 2)', [

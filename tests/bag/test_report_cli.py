@@ -56,7 +56,11 @@ def test_report_of_a_first_order_step_bag_gives_its_analytic_metrics(step_bags, 
     assert step['n_steps'] == 3
     # F_s from the stored hardware parameters
     assert step['friction_reduction_pct'] == pytest.approx(100 * (1 - step['ess_nm'] / 22.0))
-    assert set(run) == {'bag', 'experiment', 'controller', 'step'}
+    assert set(run) == {'bag', 'experiment', 'controller', 'step', 'step_ensemble', 'step_worst'}
+    # Three steps of two kinds (up, down, up): the mean of a noise-free response is the response.
+    assert run['step_ensemble']['n_kinds'] == 2
+    assert run['step_ensemble']['rise_time_ms'] == pytest.approx(step['rise_time_ms'], abs=1.0)
+    assert run['step_worst']['settling_time_ms'] >= step['settling_time_ms']
     assert (out / 'torque_torque_step_rigid.png').stat().st_size > 10_000
     assert '| torque_step_rigid | adrc (rigid) | 110.0 | 0.0 | 196.0 |' in (
         out / 'report.md').read_text()
@@ -75,8 +79,11 @@ def test_report_of_two_bags_compares_them_in_one_table_and_one_figure(step_bags,
     assert second['ess_nm'] == pytest.approx(2 * 0.17 / 3, abs=2e-3)  # 2 of 3 steps fall short
     assert second['friction_reduction_pct'] is None  # no F_s stored
     table = (out / 'report.md').read_text()
-    rows = [line for line in table.splitlines() if line.startswith('| torque_step_rigid |')]
+    step_table = table.split('## Step response (Table 1)')[1].split('## ')[0]
+    rows = [line for line in step_table.splitlines() if line.startswith('| torque_step_rigid |')]
     assert [row.split(' | ')[1] for row in rows] == ['adrc (rigid)', 'pd_adrc (rigid)']
+    # the worst step of the second bag: a high level 0.17 Nm short
+    assert runs[1]['step_worst']['ess_nm'] == pytest.approx(0.17, abs=2e-3)
     assert rows[1].split(' | ')[6] == '–'  # friction reduction unknown without F_s
     assert sorted(p.name for p in out.glob('*.png')) == ['torque_torque_step_rigid.png']
 

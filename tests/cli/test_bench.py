@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from ecat_arm.analysis.bench import documents, explanations, paper, planning
-from ecat_arm.analysis.report import analyse_bag
+from ecat_arm.analysis.report import _parameter, analyse_bag
 from ecat_arm.bag import BagReader
 from ecat_arm.cli import main
 from ecat_arm_core import metrics
@@ -49,12 +49,21 @@ def test_table1_inprocess_writes_every_file_and_one_bag_per_run(table1_inprocess
         assert (out / name).stat().st_size > 0, name
     assert not (out / 'table2.json').exists()
     bags = sorted(p.name for p in (out / 'bags').iterdir())
-    assert bags == ['torque_step_elastic_dlr', 'torque_step_elastic_pd_adrc',
-                    'torque_step_rigid_dlr', 'torque_step_rigid_pd_adrc']
+    # The bench's own runs, and DLR and PD-ADRC with the ideal loop beside them.
+    assert bags == sorted(f'torque_step_{env}_{c}{suffix}' for env in ('rigid', 'elastic')
+                          for c in ('dlr', 'pd_adrc')
+                          for suffix in ('', f'_{env}_ideal_loop'))
     for env in ('rigid', 'elastic'):
         for controller in ('dlr', 'pd_adrc'):
-            run = analyse_bag(out / 'bags' / f'torque_step_{env}_{controller}')
-            assert (run.controller, run.experiment['environment']) == (controller, env)
+            for suffix, delay in (('', 1), (f'_{env}_ideal_loop', 0)):
+                bag = out / 'bags' / f'torque_step_{env}_{controller}{suffix}'
+                run = analyse_bag(bag)
+                assert (run.controller, run.experiment['environment']) == (controller, env)
+                params = BagReader(bag).run_info().run_parameters
+                assert _parameter(params, 'hardware', 'io_delay_cycles') == delay
+    report = (out / 'report.md').read_text()
+    assert report.count('| PD-ADRC | rigid | ideal |') == 1
+    assert report.count('| DLR | elastic | io_delay_cycles = 1 |') == 1
 
 
 def test_table1_json_equals_step_metrics_recomputed_from_each_bag(table1_inprocess):

@@ -112,7 +112,8 @@ def _table1_section(result: BenchResult, figures: Sequence[str]) -> list[str]:
     tail = metrics.TAIL_FRACTION if analysed is None or analysed.result is None else \
         float(analysed.result.experiment.get('tail_fraction', metrics.TAIL_FRACTION))
     steps = {r.case.key: r.result.metrics['step'].get('n_steps') for r in result.runs
-             if r.case.bench == 'table1' and r.ok and r.result is not None}
+             if r.case.bench == 'table1' and not r.case.variant and r.ok
+             and r.result is not None}
     joint = joint_label(planned.joint if planned else None)
     lines = ['', f'## Table 1: step response of {joint}{wave}', '',
              'Per step, python-control `step_info` conventions on the sensed joint torque '
@@ -138,6 +139,44 @@ def _table1_section(result: BenchResult, figures: Sequence[str]) -> list[str]:
                            'Fig. 10 foam):')
     lines += ['', '### Emulation vs paper', '']
     lines += _table1_comparison(result, doc)
+    lines += _loop_section(result, doc)
+    return lines
+
+
+def _loop_section(result: BenchResult, doc: ByKeyDocument) -> list[str]:
+    """Table 1 of the laws run with the ideal loop too, beside the default loop."""
+    ideal = result.metrics('table1', 'step', variants=True)
+    if not ideal:
+        return []
+    planned = result.planned('table1')
+    delay = None if planned is None else planned.number('hardware', 'io_delay_cycles')
+    default = 'the default loop' if delay is None else f'io_delay_cycles = {delay:g}'
+    lines = ['', '### The loop\'s effect', '',
+             f'The same runs with the ideal loop (io_delay_cycles = 0: the command answering '
+             f'the state of t_k acts from t_k) and with {default} (it acts from '
+             't_{k+d}, as on a DC-synchronous EtherCAT bus).', '',
+             '| controller | environment | loop | '
+             + ' | '.join(label for _, label, _ in T1_ROWS[:4]) + ' |',
+             '|---|---|---|' + '---:|' * 4]
+    sentences = []
+    for c in result.controllers:
+        for env, _environment in T1_ENVIRONMENTS:
+            pair = ((f'{env}_ideal_loop', 'ideal'), (env, default))
+            values = [(ideal if key != env else doc).get(c, {}).get(key) for key, _ in pair]
+            if any(v is None for v in values):
+                continue
+            for (_key, loop), m in zip(pair, values, strict=True):
+                assert m is not None
+                lines.append(f'| {title(c)} | {env} | {loop} | ' + ' | '.join(
+                    fmt(paper.metric_value(m.get(metric), metric), digits)
+                    for metric, _, digits in T1_ROWS[:4]) + ' |')
+            before, after = (fmt(v.get('ess_nm') if v else None, 3) for v in values)
+            mp0, mp1 = (fmt(v.get('overshoot_pct') if v else None, 1) for v in values)
+            sentences.append(f'{title(c)} {env}: e_ss {before} → {after} Nm, '
+                             f'M_p {mp0} → {mp1} %')
+    if sentences:
+        lines += ['', 'From the ideal loop to ' + default + ': ' + '; '.join(sentences)
+                  + '.']
     return lines
 
 
@@ -263,6 +302,33 @@ def _table2_section(result: BenchResult, figures: Sequence[str]) -> list[str]:
                      f'{"yes" if same else "**no**"} | {"; ".join(off) or "none"} |')
     if any_off:
         lines += ['', table2_explanation(result, doc)]
+    lines += _force_correction_lines(result, doc)
+    return lines
+
+
+def _force_correction_lines(result: BenchResult, doc: Mapping[str, Mapping[str, float | None]]
+                            ) -> list[str]:
+    """The stroke with the force correction from the joint torque sensors, beside the
+    paper's open-loop force law."""
+    corrected = result.metrics('table2', 'polishing', variants=True)
+    common = [c for c in result.controllers if c in corrected and c in doc]
+    if not common:
+        return []
+    lines = ['', '### With the force correction', '',
+             'The impedance\'s knowledge is calibrated, not perfect (docs/design.md §5), so the '
+             'paper\'s open-loop force reference (eqs. 30–31) carries its errors. With '
+             '`force.correction.enabled` the contact force estimated from the joint torque '
+             'sensors (not the F/T sensor, which stays the monitor) slowly corrects x_r.', '',
+             '| controller | max \\|F_z error\\| open loop [N] | corrected [N] | '
+             'mean \\|F_z error\\| open loop [N] | corrected [N] |', '|---|---:|---:|---:|---:|']
+    for c in common:
+        m = corrected[c]['force_corrected']
+        lines.append(f'| {title(c)} | {fmt(doc[c].get("fz_max_n"), 2)} | '
+                     f'{fmt(m.get("fz_max_n"), 2)} | {fmt(doc[c].get("fz_mean_n"), 2)} | '
+                     f'{fmt(m.get("fz_mean_n"), 2)} |')
+    lines += ['', 'The correction works on the sensed joint torques, so it also takes out each '
+              'servo\'s steady torque error: the corrected column says less about the servos '
+              'alone than the open-loop one.']
     return lines
 
 

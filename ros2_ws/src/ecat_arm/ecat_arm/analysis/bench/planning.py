@@ -2,6 +2,7 @@
 (composed lock-step graph or in-process), print a progress line per run, write the outputs."""
 from __future__ import annotations
 
+import dataclasses
 import math
 import shutil
 import signal
@@ -17,6 +18,7 @@ from ecat_arm.analysis.bench.results import (
     BENCH_CHOICES,
     BENCHES,
     DEFAULT_CONTROLLERS,
+    VARIANTS,
     BenchCase,
     BenchResult,
     BenchRun,
@@ -69,10 +71,19 @@ def _column(controller: str) -> int:
 
 
 def plan_cases(benches: Sequence[str], controllers: Sequence[str], out: Path) -> list[BenchCase]:
-    return [BenchCase(bench, experiment, key, controller,
-                      out / 'bags' / f'{experiment}_{controller}')
-            for bench in benches for experiment, key in BENCHES[bench]
-            for controller in controllers]
+    """Every bench's own cases, then its variants (for the controllers they run for)."""
+    cases = [BenchCase(bench, experiment, key, controller,
+                       out / 'bags' / f'{experiment}_{controller}')
+             for bench in benches for experiment, key in BENCHES[bench]
+             for controller in controllers]
+    for bench in benches:
+        for v in VARIANTS.get(bench, ()):
+            for controller in controllers:
+                if v.controllers is None or controller in v.controllers:
+                    case = BenchCase(bench, v.experiment, v.key, controller, Path(), v.sets,
+                                     variant=True)
+                    cases.append(dataclasses.replace(case, bag_dir=out / 'bags' / case.name))
+    return cases
 
 
 def prepare_output(out: Path, cases: Sequence[BenchCase]) -> None:
@@ -107,7 +118,7 @@ def plan_case(case: BenchCase, duration: float | None) -> RunPlan:
     full = load_experiment(case.experiment).duration
     shortened = None if duration is None or duration >= full else duration
     return plan_run(case.experiment, controller=case.controller, duration=shortened,
-                    bag=str(case.bag_dir))
+                    sets=case.sets, bag=str(case.bag_dir))
 
 
 def run_case(case: BenchCase, plan: RunPlan, *, inprocess: bool, log: Log,
@@ -203,15 +214,19 @@ def run_bench(bench: str, controllers: str | None, out: Path | str, *, inprocess
         f'{mode}, output {out}')
     start = time.perf_counter()
     for n, (case, plan) in enumerate(zip(cases, plans), 1):
-        log(f'[{n}/{len(cases)} | {_clock(time.perf_counter() - start)}] {case.experiment} × '
-            f'{case.controller}: {plan.params["hardware"]["duration"]} s simulated ...')
+        log(f'[{n}/{len(cases)} | {_clock(time.perf_counter() - start)}] {_label(case)}: '
+            f'{plan.params["hardware"]["duration"]} s simulated ...')
         run = run_case(case, plan, inprocess=inprocess, log=log, verbose=verbose)
         result.runs.append(run)
-        log(f'[{n}/{len(cases)} | {_clock(time.perf_counter() - start)}] {case.experiment} × '
-            f'{case.controller}: {run.wall_s:.1f} s wall, {headline(run)}')
+        log(f'[{n}/{len(cases)} | {_clock(time.perf_counter() - start)}] {_label(case)}: '
+            f'{run.wall_s:.1f} s wall, {headline(run)}')
     result.wall_s = time.perf_counter() - start
     write_outputs(result, out)
     return result
+
+
+def _label(case: BenchCase) -> str:
+    return f'{case.experiment} × {case.controller}' + ''.join(f' --set {s}' for s in case.sets)
 
 
 def _clock(seconds: float) -> str:

@@ -16,6 +16,29 @@ BENCHES: dict[str, tuple[tuple[str, str], ...]] = {
     'table2': (('polishing', 'polishing'),),
 }
 BENCH_CHOICES = (*BENCHES, 'all')
+
+
+@dataclass(frozen=True)
+class Variant:
+    """A case run beside a bench's own: an experiment with other settings, for the report
+    to set next to the bench's numbers (the JSON documents hold the bench's own cases only).
+    ``controllers``: the controllers it runs for (None: every controller of the bench)."""
+
+    experiment: str
+    key: str
+    sets: tuple[str, ...] = ()
+    controllers: tuple[str, ...] | None = None
+
+
+#: The ideal loop (no I/O delay) for the paper's two headline laws, and the polishing stroke
+#: with the force correction from the joint torque sensors.
+IDEAL_LOOP = 'hardware.io_delay_cycles=0'
+VARIANTS: dict[str, tuple[Variant, ...]] = {
+    'table1': (Variant('torque_step_rigid', 'rigid_ideal_loop', (IDEAL_LOOP,), ('dlr', 'pd_adrc')),
+               Variant('torque_step_elastic', 'elastic_ideal_loop', (IDEAL_LOOP,),
+                       ('dlr', 'pd_adrc'))),
+    'table2': (Variant('polishing_force_corrected', 'force_corrected'),),
+}
 #: Table column order: the paper's (TDC, DLR, ADRC, PD-ADRC), then the PID baseline.
 DEFAULT_CONTROLLERS = ('tdc', 'dlr', 'adrc', 'pd_adrc', 'pid')
 
@@ -31,10 +54,13 @@ class BenchCase:
     key: str
     controller: str
     bag_dir: Path
+    #: ``--set`` overrides of a variant (empty for the bench's own cases)
+    sets: tuple[str, ...] = ()
+    variant: bool = False
 
     @property
     def name(self) -> str:
-        return f'{self.experiment}_{self.controller}'
+        return f'{self.experiment}_{self.controller}' + (f'_{self.key}' if self.sets else '')
 
 
 @dataclass
@@ -83,12 +109,14 @@ class BenchResult:
     def failed(self) -> list[BenchRun]:
         return [r for r in self.runs if not r.ok]
 
-    def metrics(self, bench: str, section: str) -> dict[str, dict[str, dict[str, Any]]]:
-        """{controller: {key: metrics section}} of the successful runs of ``bench``."""
+    def metrics(self, bench: str, section: str, *,
+                variants: bool = False) -> dict[str, dict[str, dict[str, Any]]]:
+        """{controller: {key: metrics section}} of the successful runs of ``bench``: its own
+        cases, or with ``variants`` its variants'."""
         out: dict[str, dict[str, dict[str, Any]]] = {}
         for r in self.runs:
-            if r.case.bench == bench and r.ok and r.result is not None \
-                    and section in r.result.metrics:
+            if r.case.bench == bench and r.case.variant == variants and r.ok \
+                    and r.result is not None and section in r.result.metrics:
                 out.setdefault(r.case.controller, {})[r.case.key] = r.result.metrics[section]
         return out
 

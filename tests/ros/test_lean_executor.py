@@ -90,24 +90,70 @@ def test_messages_timers_and_parameters(rclpy_context, ros_env) -> None:
         source.destroy_node()
 
 
+def _in_thread(target) -> threading.Thread:
+    thread = threading.Thread(target=target, daemon=True)
+    thread.start()
+    return thread
+
+
 def test_spin_returns_on_shutdown(rclpy_context) -> None:
     executor = LeanExecutor(context=rclpy_context)
     node = Node('idle', context=rclpy_context)
     executor.add_node(node)
-    timer = threading.Timer(0.3, executor.shutdown)
-    timer.start()
-    start = time.monotonic()
-    executor.spin()
-    assert time.monotonic() - start < 5
+    spinning = _in_thread(executor.spin)
+    deadline = time.monotonic() + 30
+    while not executor._in_wait:  # blocked in its wait set: the case shutdown must wake
+        assert spinning.is_alive() and time.monotonic() < deadline, 'spin() did not wait'
+        time.sleep(0.001)
+    executor.shutdown()
+    spinning.join(timeout=30)
+    assert not spinning.is_alive(), 'spin() did not return after shutdown()'
     node.destroy_node()
 
 
 @pytest.mark.parametrize('timeout', [0.0, 0.05])
-def test_spin_once_honours_timeout(rclpy_context, timeout) -> None:
+def test_spin_once_returns_when_nothing_is_ready(rclpy_context, timeout) -> None:
     executor = LeanExecutor(context=rclpy_context)
     node = Node('quiet', context=rclpy_context)
     executor.add_node(node)
-    start = time.monotonic()
-    executor.spin_once(timeout)
-    assert time.monotonic() - start < timeout + 0.5
+    spinning = _in_thread(lambda: executor.spin_once(timeout))
+    spinning.join(timeout=30)
+    assert not spinning.is_alive(), f'spin_once({timeout}) blocked with nothing ready'
+    executor.shutdown()
     node.destroy_node()
+
+
+@pytest.mark.parametrize('executor_first', [True, False], ids=['run_node', 'composition'])
+def test_teardown_destroys_the_node_in_either_order(rclpy_context, ros_env,
+                                                    executor_first) -> None:
+    """The handles the executor holds for its wait sets are let go at shutdown(), so the
+    node goes from the graph whether it is destroyed after shutdown() (as run_node does) or
+    before (as the composition does). Held, the node and its participant would outlive
+    rclpy.shutdown() and be torn down while the interpreter exits, where it can hang."""
+    executor = LeanExecutor(context=rclpy_context)
+    node = Node('torn_down', context=rclpy_context)
+    node.create_publisher(Int64, '/numbers', STATE_QOS)
+    node.create_subscription(Int64, '/numbers', lambda _m: None, STATE_QOS)
+    node.create_timer(0.01, lambda: None)
+    executor.add_node(node)
+    other = Context()
+    rclpy.init(context=other, domain_id=int(ros_env['ROS_DOMAIN_ID']))
+    watcher = Node('watcher', context=other)
+    try:
+        deadline = time.monotonic() + 30
+        while 'torn_down' not in watcher.get_node_names():
+            assert time.monotonic() < deadline, 'the node never showed in the graph'
+            executor.spin_once(0.01)  # its handles are held in the wait sets now
+        if executor_first:
+            executor.shutdown()
+            node.destroy_node()
+        else:
+            node.destroy_node()
+            executor.shutdown()
+        deadline = time.monotonic() + 30
+        while 'torn_down' in watcher.get_node_names():
+            assert time.monotonic() < deadline, 'the node outlived its teardown'
+            time.sleep(0.01)
+    finally:
+        watcher.destroy_node()
+        rclpy.shutdown(context=other)

@@ -20,6 +20,7 @@ entities; coroutine callbacks are not supported (none of the project's nodes use
 """
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Callable
 from contextlib import ExitStack
@@ -57,6 +58,7 @@ class LeanExecutor(Executor):
         # entity destroyed meanwhile (executor.shutdown() from another thread, a node torn
         # down) is freed only once no wait set refers to it.
         self._hold = ExitStack()
+        self._release_lock = threading.Lock()  # shutdown() and the spinning thread both release
         self._in_wait = False
 
     # -- entity bookkeeping ---------------------------------------------------------------
@@ -226,11 +228,19 @@ class LeanExecutor(Executor):
             pass
 
     def _release(self) -> None:
-        self._hold.close()
-        self._fast_ws = None
-        self._dirty = True
+        with self._release_lock:
+            self._hold.close()
+            self._fast_ws = None
+            self._dirty = True
 
     def shutdown(self, timeout_sec: float | None = None) -> bool:
+        """Stop spinning and let go of every handle held for the wait sets.
+
+        A handle held in use is not destroyed by ``destroy_node()``, only marked for
+        destruction when released; unreleased, the node, its entities and the DDS participant
+        outlive ``rclpy.shutdown()`` and are torn down, if at all, while the interpreter exits,
+        where the middleware can hang the process. So the handles go here, whether or not a
+        thread is spinning, and whether the nodes are destroyed before or after."""
         if self._in_wait:
             # Wake the spinning thread, which releases the handles before the entities go.
             self._is_shutdown = True
@@ -238,7 +248,7 @@ class LeanExecutor(Executor):
             deadline = time.monotonic() + (1.0 if timeout_sec is None else timeout_sec)
             while self._in_wait and time.monotonic() < deadline:
                 time.sleep(0.001)
-            self._release()
+        self._release()
         return super().shutdown(timeout_sec)
 
     def add_node(self, node: Node) -> bool:

@@ -2,16 +2,19 @@
 # Every parameter and its range: `ecat-arm param list hardware` on a running graph, or
 # ecat_arm_core/hardware.py (HARDWARE_PARAMETERS). Per-joint plant parameters (joint1..joint7):
 # rotor_inertia, motor_damping, stiffness, coulomb_friction, static_friction, stribeck_velocity,
-# viscous_friction, joint_damping, torque_limit, sensor_noise, sensor_bias, urdf_joint; their
+# viscous_friction, joint_damping, torque_limit (rated torque 0x6076, Nm), max_torque (0x6072,
+# per mille of torque_limit, default 2000), sensor_noise, sensor_bias, urdf_joint; their
 # defaults are docs/design.md §3's table (joint 4: F_s = 22 Nm, the paper's figure).
 hardware:
   ros__parameters:
     urdf: ''                 # empty: KUKA LBR iiwa of pybullet_data
     cycle_time: 0.001        # bus cycle h (s), 0.00025 .. 0.004
+    io_delay_cycles: 1       # the command answering the state of cycle k acts over [t_k+d, t_k+d+1]
     mode: lockstep           # lockstep | realtime
     seed: 0
     watchdog_timeout: 0.1    # sync-manager watchdog (s)
     auto_enable: true
+    link_encoder_resolution: 20  # link-side encoder (bits per link revolution)
     braked_joints: []
     environment:
       type: free             # free | rigid | elastic

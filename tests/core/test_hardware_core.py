@@ -32,8 +32,10 @@ def _run(hw: ArmHardware, commands: np.ndarray, received: np.ndarray = ALL
 def test_parameters_carry_the_design_defaults_with_ranges():
     specs = {s.name: s for s in HARDWARE_PARAMETERS}
     for name in ('urdf', 'environment.type', 'environment.stiffness', 'environment.damping',
-                 'cycle_time', 'mode', 'seed', 'braked_joints', 'watchdog_timeout',
-                 'auto_enable', 'encoder_resolution', 'torque_sensor_resolution',
+                 'cycle_time', 'io_delay_cycles', 'mode', 'seed', 'braked_joints',
+                 'watchdog_timeout',
+                 'auto_enable', 'encoder_resolution', 'link_encoder_resolution',
+                 'torque_sensor_resolution',
                  'initial_positions', 'fault.frame_loss', 'fault.extra_sensor_noise',
                  'fault.dropout_joint', 'fault.dropout_time'):
         assert name in specs, name
@@ -46,6 +48,9 @@ def test_parameters_carry_the_design_defaults_with_ranges():
     assert specs['joint6.rotor_inertia'].default == 0.17
     assert specs['joint5.sensor_noise'].default == 0.05
     assert specs['cycle_time'].low == 0.00025 and specs['cycle_time'].high == 0.004
+    assert specs['io_delay_cycles'].default == 1 and specs['io_delay_cycles'].high == 4
+    assert specs['link_encoder_resolution'].default == 20
+    assert specs['joint4.max_torque'].default == 2000  # per mille of the rated torque
     for spec in HARDWARE_PARAMETERS:
         if spec.kind in (int, float):
             assert spec.low is not None and spec.high is not None, spec.name
@@ -175,18 +180,73 @@ def test_enable_sequence_and_watchdog_fault_close_the_brake():
     hw.close()
 
 
+@pytest.mark.parametrize('delay', [0, 1, 2])
+def test_a_command_step_reaches_the_motor_exactly_io_delay_cycles_later(delay):
+    """u_k acts over [t_(k+d), t_(k+d+1)]: against a run without the step, the torque actual
+    and the motor's motion first differ in s_(k+d+1)."""
+    runs = []
+    for step in (0.0, 40.0):  # 40 Nm breaks joint 4's rotor away from its 22 Nm stiction
+        hw = ArmHardware({'io_delay_cycles': delay})
+        commands = np.tile(hw.world.gravity_torques(), (20, 1))
+        commands[10:, 3] += step
+        states, motor = [hw.state()], [hw.actuator.vm]
+        for command in commands:
+            hw.step(command, ALL)
+            states.append(hw.state())
+            motor.append(hw.actuator.vm)
+        runs.append((np.array([s.tau_m for s in states]), np.array(motor)))
+        hw.close()
+    (tau_m, vm), (tau_m_step, vm_step) = runs
+    first = 11 + delay
+    np.testing.assert_array_equal(tau_m_step[:first], tau_m[:first])
+    np.testing.assert_array_equal(vm_step[:first], vm[:first])
+    assert tau_m_step[first, 3] - tau_m[first, 3] == pytest.approx(227 * 0.176)  # 40 Nm
+    assert vm_step[first, 3] != vm[first, 3]
+    np.testing.assert_array_equal(np.delete(tau_m_step, 3, axis=1), np.delete(tau_m, 3, axis=1))
+
+
+def test_torque_actual_is_the_torque_the_plant_got_over_the_last_cycle():
+    """tau_m of s_(k+1) (/motor_states effort, 0x6077) is what the drive applied over
+    [t_k, t_(k+1)]: the command of cycle k - d, limited and quantised to 1 per mille."""
+    hw = ArmHardware({'io_delay_cycles': 2})
+    got: list[list[float]] = []
+    advance = hw.world.advance
+
+    def recording_advance(actuator, tau_m, dt, locked=None):  # type: ignore[no-untyped-def]
+        got.append(list(tau_m))
+        advance(actuator, tau_m, dt, locked)
+
+    hw.world.advance = recording_advance  # type: ignore[method-assign]
+    t = np.arange(40) * hw.cycle_time
+    commands = hw.world.gravity_torques() + 7.3 * np.sin(2 * np.pi * 25.0 * t)[:, None]
+    commands[20:, 5] = 95.0  # beyond joint 6's max torque, 2 x 40 Nm
+    states = _run(hw, commands)
+    step = hw.bus.scaling.torque_step
+    maximum = 2000 * step
+    expected = np.clip(np.rint(commands / step) * step, -maximum, maximum)
+    for k, state in enumerate(states):
+        assert state.tau_m.tolist() == got[k]
+        # Operation enabled from cycle 3; its first two cycles latch the hold value 0.
+        np.testing.assert_array_equal(state.tau_m, expected[k - 2] if k >= 5 else 0.0)
+    assert states[-1].tau_m[5] == 80.0
+    np.testing.assert_array_equal(hw.bus.txpdo['torque_actual'] * step, states[-1].tau_m)
+    hw.close()
+
+
 def test_nan_command_faults_only_its_drive_and_limits_clamp():
-    hw = ArmHardware({})
+    hw = ArmHardware({'fault.stop_all_on_fault': False})
     gravity = hw.world.gravity_torques()
     _run(hw, np.tile(gravity, (5, 1)))
     command = gravity.copy()
     command[4] = np.nan
-    command[5] = 1000.0  # joint 6 is rated 40 Nm
-    state = _run(hw, command[None, :])[-1]
+    command[5] = 1000.0  # joint 6 is rated 40 Nm, its max torque is 80 Nm
+    # The default I/O delay of one cycle: the clamped command acts in the next cycle.
+    held, state = _run(hw, np.stack([command, command]))
     diagnostics = hw.diagnostics()
     assert diagnostics[4]['fault'] == 'non-finite target torque'
-    assert diagnostics[5]['clamped_commands'] == 1 and diagnostics[5]['fault'] == ''
-    assert state.tau_m[5] == pytest.approx(40.0)
+    assert diagnostics[5]['clamped_commands'] == 2 and diagnostics[5]['fault'] == ''
+    assert held.tau_m[5] == pytest.approx(gravity[5], abs=0.02)
+    assert state.tau_m[5] == pytest.approx(80.0)
     assert all(d['fault'] == '' for i, d in enumerate(diagnostics) if i != 4)
     hw.close()
 
@@ -209,6 +269,48 @@ def test_sensor_noise_sigma_bias_and_encoder_quantisation():
     counts = np.array([s.vm for s in moving]) * hw.cycle_time / increment
     np.testing.assert_allclose(counts, np.rint(counts), atol=1e-6)
     assert np.abs(counts).max() > 100
+    hw.close()
+
+
+def test_sensed_torque_uses_the_links_actual_state_after_the_physics_step():
+    """tau = Km (qm - q) + Dj (qm' - q') with PyBullet's post-step q, q' (not the link position
+    the actuator integration assumed): checked noise-free to the sensor's resolution through
+    torque steps that press the tool on the rigid fixture."""
+    params = {f'{joint}.sensor_noise': 0.0 for joint in JOINTS}
+    params.update({'torque_sensor_resolution': 1e-6, 'environment.type': 'rigid',
+                   'environment.gap': 0.0})
+    hw = ArmHardware(params)
+    gravity = hw.world.gravity_torques()
+    off_actual, off_assumed = [], []
+    for k in range(300):
+        command = gravity.copy()
+        command[3] += 25.0 if (k // 100) % 2 else 5.0
+        hw.step(command, ALL)
+        q, dq = hw.world.joint_state()
+        actual = hw.actuator.stiffness * (hw.actuator.qm - q) \
+            + hw.actuator.joint_damping * (hw.actuator.vm - dq)
+        off_actual.append(np.abs(hw.state().tau - actual).max())
+        off_assumed.append(np.abs(hw.actuator.tau_spring - actual).max())
+    assert max(off_actual) <= 0.5e-6 + 1e-9
+    assert max(off_assumed) > 0.01  # the integration's assumed link differs in transients
+    hw.close()
+
+
+@pytest.mark.parametrize('bits', [20, 12])
+def test_link_position_and_velocity_come_from_a_link_encoder_of_its_resolution(bits):
+    hw = ArmHardware({'link_encoder_resolution': bits})
+    increment = 2 * np.pi / 2**bits
+    gravity = hw.world.gravity_torques()
+    t = np.arange(200) * hw.cycle_time
+    states = _run(hw, gravity + 30.0 * np.sin(2 * np.pi * 2.0 * t)[:, None])
+    q = np.array([s.q for s in states])
+    dq = np.array([s.dq for s in states])
+    np.testing.assert_allclose(q / increment, np.rint(q / increment), rtol=0, atol=1e-6)
+    np.testing.assert_allclose(dq[1:], np.diff(q, axis=0) / hw.cycle_time, rtol=0, atol=1e-9)
+    counts = dq * hw.cycle_time / increment
+    np.testing.assert_allclose(counts, np.rint(counts), atol=1e-6)
+    assert np.abs(q[-1] - hw.world.joint_state()[0]).max() <= increment / 2
+    assert np.abs(counts).max() >= 1
     hw.close()
 
 

@@ -40,7 +40,7 @@ PLANT = PlantKnowledge(J4.rotor_inertia, J4.stiffness, J4.tau_max, H)
 
 def inputs(**kw: float) -> ServoInputs:
     base = dict(tau=10.0, tau_f=9.5, dtau_f=20.0, ddtau_f=300.0, v_m=0.1, tau_d=12.0,
-                dtau_d=0.0, ddtau_d=0.0, v_ff=0.0, u_applied=11.0)
+                dtau_d=0.0, ddtau_d=0.0, v_ff=0.0, u_applied=11.0, u_prev=11.0)
     base.update(kw)
     return ServoInputs(**base)
 
@@ -52,11 +52,13 @@ def test_dlr_law():
     assert law.update(inputs()) == pytest.approx(19.8, rel=1e-12)
 
 
-def test_tdc_law_uses_applied_torque_and_second_difference():
+def test_tdc_law_is_incremental_on_the_last_command_and_uses_the_second_difference():
     law = Tdc(TdcGains(m=1e-4, k_p=900.0, k_d=60.0), H)
     law.reset(inputs(tau=10.0))
     law.update(inputs(tau=10.0, u_applied=11.0))
-    u = law.update(inputs(tau=10.002, u_applied=11.0))
+    # Under delay the torque actual (9) lags the last command (11): the in-flight increment
+    # cancels a[k], the law continues from u[k-1].
+    u = law.update(inputs(tau=10.002, u_applied=9.0, u_prev=11.0))
     accel_prev = (10.002 - 2 * 10.0 + 10.0) / H ** 2  # 2000 Nm/s^2
     desired = 60.0 * (0.0 - 20.0) + 900.0 * (12.0 - 10.002)
     assert u == pytest.approx(11.0 + 1e-4 * (desired - accel_prev), rel=1e-12)

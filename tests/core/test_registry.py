@@ -79,26 +79,31 @@ def test_a_live_gain_change_retunes_the_same_law_without_a_bump(toy):
     with pytest.raises(ValueError, match='below its range'):
         servo.set_params({'p.kp': -1.0})
     servo.set_params({'p.kp': 8.0})
-    assert servo.step(10.0, 0.0, 12.0) == before  # the applying step repeats the output
+    decay = math.exp(-H / 0.02)
+    assert before == pytest.approx(22.0 - 12.0 * decay ** 199, rel=1e-12)
+    # The applying step outputs the old law's command now: the start-up blend goes on.
+    now = servo.step(10.0, 0.0, 12.0)
+    assert now == pytest.approx(22.0 - 12.0 * decay ** 200, rel=1e-12)
     assert servo.controller is law and servo.controller.gains.kp == 8.0  # set_gains, kept
     after = [servo.step(10.0, 0.0, 12.0) for _ in range(100)]
-    decay = math.exp(-H / 0.02)
     for n, u in enumerate(after, start=1):
-        assert u == pytest.approx(28.0 + (before - 28.0) * decay ** n, rel=1e-12)
+        assert u == pytest.approx(28.0 + (now - 28.0) * decay ** n, rel=1e-12)
 
 
 def test_switching_to_and_from_the_toy_law_is_bumpless(toy):
     servo = TorqueServo({'joint': 'joint4', 'controller': 'pd_adrc'}, H)
+    twin = TorqueServo({'joint': 'joint4', 'controller': 'pd_adrc'}, H)
     for _ in range(100):
-        u = servo.step(10.0, 0.0, 10.0)
+        servo.step(10.0, 0.0, 10.0)
+        twin.step(10.0, 0.0, 10.0)
     servo.set_params({'controller': 'p', 'p.kp': 2.0})
-    assert servo.step(10.0, 0.0, 12.0) == u
+    assert servo.step(10.0, 0.0, 12.0) == twin.step(10.0, 0.0, 12.0)  # PD-ADRC's output now
     assert servo.controller.name == 'p'
     for _ in range(500):
         u = servo.step(10.0, 0.0, 12.0)
     assert u == pytest.approx(12.0 + 2.0 * 2.0, abs=1e-6)  # the blend is over
     servo.set_params({'controller': 'pd_adrc'})
-    assert servo.step(10.0, 0.0, 12.0) == u
+    assert servo.step(10.0, 0.0, 12.0) == pytest.approx(u, rel=1e-12)  # P's output now
     assert servo.controller.name == 'pd_adrc'
     servo.set_params({'controller': 'p'})
     servo.step(10.0, 0.0, 12.0)

@@ -1,6 +1,7 @@
 """TorqueServo: its parameters, bumpless gain changes and switches, bad input, the config."""
 from __future__ import annotations
 
+import copy
 import math
 from pathlib import Path
 
@@ -101,9 +102,11 @@ def test_gain_change_takes_effect_at_the_next_step_without_a_bump():
         if k == change_at:
             s.set_params({'pd_adrc.kp': 3 * params()['pd_adrc.kp'], 'pd_adrc.w0': 600.0})
     u = rig_loop(servo, rig, lambda t: 25.0 if t >= 0.01 else 5.0, 0.4, change)
+    untouched = _unchanged_run(lambda t: 25.0 if t >= 0.01 else 5.0, 0.4, 5.0)
+    # The change step outputs what the old law commands at that very sample.
+    assert u[change_at] == untouched[change_at] and u[change_at + 1] != untouched[change_at + 1]
     steps = np.abs(np.diff(u))
     before = np.max(steps[change_at - 20:change_at - 1])
-    assert steps[change_at - 1] <= before  # the change step repeats the output
     assert np.max(steps[change_at:change_at + 20]) < 2.0 * before
     assert servo.controller.gains.kp == pytest.approx(3 * params()['pd_adrc.kp'])
     assert servo.controller.eso.w0 == 600.0
@@ -112,6 +115,47 @@ def test_gain_change_takes_effect_at_the_next_step_without_a_bump():
     # Without the transfer the output would have jumped by Δkp*kap*e.
     kap = params()['pd_adrc.wc'] * J4.rotor_inertia
     assert 2 * params()['pd_adrc.kp'] * kap * 10.0 > 10 * before
+
+
+def _unchanged_run(reference, duration, start):
+    """The same rig run with the default PD-ADRC and no parameter change."""
+    rig = SingleJointRig(J4, braked=False)
+    servo = TorqueServo(params(), H)
+    rig.reset(start)
+    servo.reset(start, 0.0, start)
+    return rig_loop(servo, rig, reference, duration)
+
+
+@pytest.mark.parametrize('name, value', [('blend_time', 0.05), ('tau_limit', 100.0),
+                                         ('adrc.w0', 500.0)])
+def test_a_change_that_does_not_alter_the_active_law_does_not_transfer(name, value):
+    servo = TorqueServo(params(), H)
+    servo.reset(10.0, 0.0, 10.0)
+    for _ in range(20):
+        servo.step(10.1, 0.0, 12.0)
+    servo.offset = 0.5  # a blend still running must keep decaying, not restart
+    servo.set_params({name: value})
+    servo.step(10.1, 0.0, 12.0)
+    assert servo.offset == pytest.approx(0.5 * math.exp(-H / servo.params['blend_time']),
+                                         rel=1e-12)
+
+
+def test_the_b0_compensation_uses_the_torque_of_the_prediction():
+    """A dm_hat change shifts the ESO's disturbance so that f + b0*u_applied does not jump,
+    with u_applied the torque actual of the sample the new gains first predict with."""
+    servo = TorqueServo(params(), H)
+    servo.reset(10.0, 0.0, 10.0)
+    for k in range(30):
+        servo.step(10.0, 0.0, 10.0, tau_applied=9.0 + 0.1 * k)
+    eso = servo.controller.eso
+    before = eso.z[1] + eso.b0 * 12.0
+    servo.set_params({'dm_hat': 2.0 * J4.rotor_inertia})
+    twin = copy.deepcopy(servo.controller.eso)
+    twin.set_gains(eso.w0, 1.0 / (2.0 * J4.rotor_inertia))
+    twin.z[1] = before - twin.b0 * 12.0
+    twin.update(0.0, 12.0)
+    servo.step(10.0, 0.0, 10.0, tau_applied=12.0)
+    assert servo.controller.eso.z == pytest.approx(twin.z, rel=1e-12)
 
 
 @pytest.mark.parametrize('target', [c for c in CONTROLLERS if c != 'pd_adrc'])
@@ -127,8 +171,9 @@ def test_controller_switch_is_bumpless_and_the_new_law_tracks(target):
             s.set_params({'controller': target})
     u = rig_loop(servo, rig, lambda t: 15.0 + 2.0 * math.sin(2 * math.pi * t), 1.3, switch)
     assert servo.controller.name == target
+    untouched = _unchanged_run(lambda t: 15.0 + 2.0 * math.sin(2 * math.pi * t), 1.3, 15.0)
+    assert u[switch_at] == untouched[switch_at]  # the old law's output at that sample
     steps = np.abs(np.diff(u))
-    assert steps[switch_at - 1] < 0.5  # the switch step continues the previous output
     # Afterwards no step beyond what the new law does anyway (its own noise ripple; at least
     # 1 Nm, for the quiet low-bandwidth ADRC whose ordinary steps are ~0.4 Nm).
     ordinary = np.max(steps[900:1250])

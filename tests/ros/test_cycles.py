@@ -12,6 +12,7 @@ from ecat_arm_core.control.servo import TorqueServo
 
 H = 0.001
 MS = 1_000_000
+TM = 2.5  # torque actual of every state: the servo must use it, not its own output
 _COMMAND = JointStateCodec(['joint4'], with_position=False, with_velocity=False)
 
 
@@ -30,36 +31,36 @@ def test_a_command_uses_the_desired_torque_of_the_previous_stamp_and_holds_befor
     cycle, servo = _twin()
     tau = [3.0, 3.5, 4.0, 4.5]
     # Cycle 0: no desired torque yet, the sensed torque is held.
-    t0, u0 = _command(cycle.answer(0, tau[0], 0.0))
-    assert (t0, u0) == (0, servo.step(tau[0], 0.0, tau[0]))
+    t0, u0 = _command(cycle.answer(0, tau[0], 0.0, TM))
+    assert (t0, u0) == (0, servo.step(tau[0], 0.0, tau[0], tau_applied=TM))
     cycle.receive_desired(0, 10.0, 0.0)
     cycle.receive_desired(1 * MS, 20.0, 0.0)  # stamped t_1: for the command of cycle 2
-    _t, u1 = _command(cycle.answer(1 * MS, tau[1], 0.0))
-    assert u1 == servo.step(tau[1], 0.0, 10.0)
-    _t, u2 = _command(cycle.answer(2 * MS, tau[2], 0.0))
-    assert u2 == servo.step(tau[2], 0.0, 20.0)
+    _t, u1 = _command(cycle.answer(1 * MS, tau[1], 0.0, TM))
+    assert u1 == servo.step(tau[1], 0.0, 10.0, tau_applied=TM)
+    _t, u2 = _command(cycle.answer(2 * MS, tau[2], 0.0, TM))
+    assert u2 == servo.step(tau[2], 0.0, 20.0, tau_applied=TM)
 
 
 def test_a_desired_message_that_does_not_name_the_joint_holds_the_last_one() -> None:
     cycle, servo = _twin()
-    cycle.answer(0, 2.0, 0.0)
-    servo.step(2.0, 0.0, 2.0)
+    cycle.answer(0, 2.0, 0.0, TM)
+    servo.step(2.0, 0.0, 2.0, tau_applied=TM)
     cycle.receive_desired(0, 7.0, 0.5)
-    cycle.answer(1 * MS, 2.0, 0.0)
-    servo.step(2.0, 0.0, 7.0, 0.5)
+    cycle.answer(1 * MS, 2.0, 0.0, TM)
+    servo.step(2.0, 0.0, 7.0, 0.5, tau_applied=TM)
     cycle.receive_desired(1 * MS, None, 0.0)
-    _t, u = _command(cycle.answer(2 * MS, 2.0, 0.0))
-    assert u == servo.step(2.0, 0.0, 7.0, 0.5)
+    _t, u = _command(cycle.answer(2 * MS, 2.0, 0.0, TM))
+    assert u == servo.step(2.0, 0.0, 7.0, 0.5, tau_applied=TM)
 
 
 def test_lockstep_waits_for_the_previous_stamp_but_not_for_one_that_can_no_longer_come() -> None:
     cycle, _ = _twin()
     assert not cycle.desired_pending()  # cycle 0 never waits
-    cycle.answer(0, 1.0, 0.0)
+    cycle.answer(0, 1.0, 0.0, TM)
     assert cycle.desired_pending()      # tau_d stamped t_0 not here
     cycle.receive_desired(0, 5.0, 0.0)
     assert not cycle.desired_pending()
-    cycle.answer(1 * MS, 1.0, 0.0)
+    cycle.answer(1 * MS, 1.0, 0.0, TM)
     # Joined late: t_1's message was missed, t_2's came; nothing is waited for then.
     cycle.receive_desired(2 * MS, 6.0, 0.0)
     assert not cycle.desired_pending()
@@ -67,12 +68,12 @@ def test_lockstep_waits_for_the_previous_stamp_but_not_for_one_that_can_no_longe
 
 def test_real_time_uses_the_newest_desired_torque() -> None:
     cycle, servo = _twin()
-    cycle.answer(0, 1.0, 0.0, lockstep=False)
-    servo.step(1.0, 0.0, 1.0)
+    cycle.answer(0, 1.0, 0.0, TM, lockstep=False)
+    servo.step(1.0, 0.0, 1.0, tau_applied=TM)
     cycle.receive_desired(0, 4.0, 0.0)
     cycle.receive_desired(1 * MS, 9.0, 0.0)
-    _t, u = _command(cycle.answer(1 * MS, 1.0, 0.0, lockstep=False))
-    assert u == servo.step(1.0, 0.0, 9.0)
+    _t, u = _command(cycle.answer(1 * MS, 1.0, 0.0, TM, lockstep=False))
+    assert u == servo.step(1.0, 0.0, 9.0, tau_applied=TM)
 
 
 def test_lockstep_pacer_counts_lost_frames_and_gives_up_after_max_misses() -> None:

@@ -107,7 +107,9 @@ def simulate(plan: RunPlan, *, progress: bool = False, record: bool = True) -> I
                 for topic, data in hardware.messages(state):
                     write(channels[topic], data, t_ns, t_ns)
             for s in servos:
-                data = s.answer(t_ns, float(state.tau[s.index]), float(state.vm[s.index]))
+                i = s.index
+                data = s.answer(t_ns, float(state.tau[i]), float(state.vm[i]),
+                                float(state.tau_m[i]))
                 command[s.index] = s.servo.u
                 if write is not None:
                     write(channels[s.topic], data, t_ns, t_ns)

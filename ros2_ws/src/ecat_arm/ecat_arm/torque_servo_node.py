@@ -1,14 +1,16 @@
 """``joint{i}_torque_servo``: one joint's torque servo (a thin wrapper of TorqueServo).
 
-Subscribes ``/joint_states`` (sensed joint torque), ``/motor_states`` (motor velocity) and
-``/desired_joint_torques`` (tau_d, v_ff); publishes ``/joint{i}/motor_torque_command`` stamped
-with the state it answers. Timing contract (docs/design.md §2): at cycle k the servo uses the state
-of cycle k and the desired torque stamped t_{k-1}, so the impedance/reference nodes and the
-servos compute in parallel and the result does not depend on message arrival order. With
-``wait_for_desired`` (lock-step runs with a desired-torque source) the servo waits for that
-message; at cycle 0, and for a joint the desired message does not name, it holds the last
-desired torque (initially the sensed torque of the first cycle: no jump at start-up). A servo
-started into a running graph holds it too for a stamp whose desired torque it missed.
+Subscribes ``/joint_states`` (sensed joint torque), ``/motor_states`` (motor velocity, and as
+effort the drive's torque actual: the torque applied over the last cycle, which the laws' observers
+take as their input) and ``/desired_joint_torques`` (tau_d, v_ff); publishes
+``/joint{i}/motor_torque_command`` stamped with the state it answers. Timing contract
+(docs/design.md §2): at cycle k the servo uses the state of cycle k and the desired torque stamped
+t_{k-1}, so the impedance/reference nodes and the servos compute in parallel and the result does
+not depend on message arrival order. With ``wait_for_desired`` (lock-step runs with a desired-
+torque source) the servo waits for that message; at cycle 0, and for a joint the desired message
+does not name, it holds the last desired torque (initially the sensed torque of the first cycle: no
+jump at start-up). A servo started into a running graph holds it too for a stamp whose desired
+torque it missed.
 
 If no state arrives for ``state_timeout`` seconds (wall clock) the servo stops commanding and
 says so: the hardware has stopped or died.
@@ -115,10 +117,11 @@ class ServoCycle:
         t = self.answered_t
         return t >= 0 and t not in self._desired and not any(s > t for s in self._desired)
 
-    def answer(self, t_ns: int, tau: float, v_m: float, *, lockstep: bool = True) -> bytes:
+    def answer(self, t_ns: int, tau: float, v_m: float, tau_m: float, *,
+               lockstep: bool = True) -> bytes:
         """The command for the state stamped ``t_ns`` (sensed torque ``tau``, motor velocity
-        ``v_m``), serialized, stamped ``t_ns``. ``lockstep``: use the desired torque stamped
-        t_{k-1}; otherwise (real time) the newest one received."""
+        ``v_m``, torque actual ``tau_m``), serialized, stamped ``t_ns``. ``lockstep``: use the
+        desired torque stamped t_{k-1}; otherwise (real time) the newest one received."""
         if lockstep:
             entry = self._desired.get(self.answered_t)
             for old in [s for s in self._desired if s <= self.answered_t]:
@@ -129,7 +132,7 @@ class ServoCycle:
             self._tau_d, self._vff = entry
         if self._tau_d is None:
             self._tau_d = tau
-        u = self.servo.step(tau, v_m, self._tau_d, self._vff)
+        u = self.servo.step(tau, v_m, self._tau_d, self._vff, tau_m)
         self.answered_t = t_ns
         sec, nsec = divmod(t_ns, 1_000_000_000)
         return self._codec.encode(sec, nsec, effort=(u,))
@@ -154,7 +157,7 @@ class TorqueServoNode(Node):
                                 (DESIRED_TORQUES, self._on_desired)):
             self.create_subscription(JointState, topic, callback, STATE_QOS, raw=True)
         self._joint_t = self._motor_t = -1
-        self._tau = self._vm = 0.0
+        self._tau = self._vm = self._tm = 0.0
         self._last_state_wall = time.monotonic()
         self._stale = False
         self.create_timer(0.1, self._check_stale,
@@ -177,9 +180,9 @@ class TorqueServoNode(Node):
         self._try_answer()
 
     def _on_motor_state(self, data: bytes) -> None:
-        sec, nsec, _qm, vm, _tm = self._state_codec.decode_joint(data, self._index)
+        sec, nsec, _qm, vm, tm = self._state_codec.decode_joint(data, self._index)
         self._motor_t = sec * 1_000_000_000 + nsec
-        self._vm = vm
+        self._vm, self._tm = vm, tm
         self._try_answer()
 
     def _on_desired(self, data: bytes) -> None:
@@ -211,7 +214,8 @@ class TorqueServoNode(Node):
         if self._stale:
             self._stale = False
             self.get_logger().info('state stream is back: commanding again')
-        self._pub.publish(cycle.answer(t, self._tau, self._vm, lockstep=self._lockstep))
+        self._pub.publish(cycle.answer(t, self._tau, self._vm, self._tm,
+                                     lockstep=self._lockstep))
 
     def close(self) -> None:
         self._pub.wait_for_all_acked(Duration(seconds=1.0))

@@ -1,10 +1,14 @@
 """The five joint torque control laws, one sample at a time (paper §3 and its baselines).
 
 All laws see the same :class:`ServoInputs` (sensed torque, its tracking-differentiator estimates,
-motor velocity, the reference and the torque actually applied over the last period) and return
-the motor torque ``u`` *before* saturation; :class:`~ecat_arm_core.control.servo.TorqueServo`
-saturates it and hands the saturated value back as ``u_applied`` of the next sample, so
-observers and incremental laws always see the torque that really acted.
+motor velocity, the reference, the torque actually applied over the last period and the last
+command sent) and return the motor torque ``u`` *before* saturation.
+:class:`~ecat_arm_core.control.servo.TorqueServo` saturates it. ``u_applied`` is the drive's
+torque actual (0x6077, /motor_states effort): with an I/O delay of d cycles the command
+answering sample k acts over [t_{k+d}, t_{k+d+1}], so the torque that acted over the last period
+is the command of d cycles earlier, after the drive's limit and quantisation, not the servo's
+last output. The observers (PD-ADRC, ADRC) predict with it; TDC pairs it with the acceleration
+it caused (its docstring derives the delayed law).
 
 Units: torques Nm, motor velocity ``v_m`` rad/s (link-referred), ``Dm`` kg m^2, ``Km`` Nm/rad.
 """
@@ -25,7 +29,9 @@ class ServoInputs(NamedTuple):
     filtered torque, derivative and acceleration (paper eq. 14: tau_bar, its rate, fh);
     ``v_m`` motor velocity; ``tau_d``, ``dtau_d``, ``ddtau_d`` the desired torque and its
     derivatives (0 unless the servo differentiates the reference); ``v_ff`` velocity
-    feed-forward; ``u_applied`` the saturated motor torque applied over the last period.
+    feed-forward; ``u_applied`` the motor torque applied over the last period [t_{k-1}, t_k]
+    (the drive's torque actual); ``u_prev`` the servo's last output u[k-1] (the last command
+    sent; equal to ``u_applied`` only without I/O delay).
     """
 
     tau: float
@@ -38,6 +44,7 @@ class ServoInputs(NamedTuple):
     ddtau_d: float
     v_ff: float
     u_applied: float
+    u_prev: float
 
 
 class Gains(Protocol):
@@ -56,7 +63,8 @@ class TorqueController(Protocol[G_contra]):
 
     ``update`` advances its states by one sample and returns ``u``. ``reset`` initialises the
     states for a start from ``inputs`` (at rest, holding ``inputs.u_applied``). ``set_gains``
-    retunes it live, keeping its states. ``transfer(delta)`` is the bumpless-transfer hook:
+    retunes it live, keeping its states; the new gains act from the next ``update``.
+    ``transfer(delta)`` is the bumpless-transfer hook:
     ``delta`` is what must be added to the law's output to continue from the previous output;
     the law absorbs what its states can and returns the rest, which the servo blends out.
     """
@@ -131,21 +139,23 @@ class PdAdrc:
         gains.check()
         self.gains = gains
         self.eso = ExtendedStateObserver(1, gains.w0, 1.0 / gains.dm_hat, h)
-        self._u_applied = 0.0
+        self._retune = False
 
     def set_gains(self, gains: PdAdrcGains) -> None:
         gains.check()
         self.gains = gains
-        self.eso.set_gains(gains.w0, 1.0 / gains.dm_hat, self._u_applied)
+        # The ESO retunes in update(): its b0 compensation needs the torque of that prediction.
+        self._retune = True
 
     def reset(self, inputs: ServoInputs) -> None:
         # At rest v_m' = 0, so the disturbance is what the applied torque balances.
         self.eso.reset(inputs.v_m, -self.eso.b0 * inputs.u_applied)
-        self._u_applied = inputs.u_applied
 
     def update(self, inputs: ServoInputs) -> float:
         g = self.gains
-        self._u_applied = inputs.u_applied
+        if self._retune:
+            self.eso.set_gains(g.w0, 1.0 / g.dm_hat, inputs.u_applied)
+            self._retune = False
         z1, z2 = self.eso.update(inputs.v_m, inputs.u_applied)
         v_d = g.kp * (inputs.tau_d - inputs.tau_f) + g.kd * (inputs.dtau_d - inputs.dtau_f)
         if g.use_vff:
@@ -193,20 +203,22 @@ class Adrc:
         gains.check()
         self.gains = gains
         self.eso = ExtendedStateObserver(2, gains.w0, gains.km_hat / gains.dm_hat, h)
-        self._u_applied = 0.0
+        self._retune = False
 
     def set_gains(self, gains: AdrcGains) -> None:
         gains.check()
         self.gains = gains
-        self.eso.set_gains(gains.w0, gains.km_hat / gains.dm_hat, self._u_applied)
+        self._retune = True  # as PdAdrc: applied in update(), with that sample's torque
 
     def reset(self, inputs: ServoInputs) -> None:
         self.eso.reset(inputs.tau, inputs.dtau_f, -self.eso.b0 * inputs.u_applied)
-        self._u_applied = inputs.u_applied
 
     def update(self, inputs: ServoInputs) -> float:
-        wc = self.gains.wc
-        self._u_applied = inputs.u_applied
+        g = self.gains
+        wc = g.wc
+        if self._retune:
+            self.eso.set_gains(g.w0, g.km_hat / g.dm_hat, inputs.u_applied)
+            self._retune = False
         z1, z2, z3 = self.eso.update(inputs.tau, inputs.u_applied)
         return (wc * wc * (inputs.tau_d - z1) - 2.0 * wc * z2 - z3) / self.eso.b0
 
@@ -282,14 +294,28 @@ class Tdc:
         tau_m[k] = tau_m[k-1] - m*tau''[k-1] + m*(tau_d'' + k_d*(tau_d' - tau') + k_p*(tau_d - tau))
 
     (the original's M, K_D, K_P). The rigid plant is ``(Dm/Km) tau'' + H = tau_m`` (H: spring,
-    damping, friction); the previous sample's ``tau_m[k-1] - m*tau''[k-1]`` estimates H, leaving
-    the error dynamics ``e'' + k_d e' + k_p e = 0``. ``tau_m[k-1]`` is the torque actually
-    applied (saturated), so the law is incremental and needs no anti-windup. ``tau''[k-1]`` is
-    the second difference of the sensed torque ``(tau[k] - 2 tau[k-1] + tau[k-2])/h**2``, as in
-    the original: with a ZOH the loop becomes ``u[k] = u[k-1] - g*(u[k-1] + u[k-2]) + ...``,
-    ``g = m*Km/(2*Dm)``, stable exactly for ``0 < m < 2*Dm/Km`` (a filtered estimate adds lag
-    and shrinks that bound; with the TD at h0 = 1.5 h to about 0.7 of it). ``tau'`` is the TD
-    derivative.
+    damping, friction). ``tau''[k-1]`` is the second difference of the sensed torque
+    ``(tau[k] - 2 tau[k-1] + tau[k-2])/h**2``, as in the original; ``tau'`` is the TD derivative.
+
+    Under an I/O delay of d cycles. The time-delay estimate pairs an acceleration with the
+    torque that caused it: with a ZOH, ``tau''[k-1]`` is produced by the applied torques a[k]
+    and a[k-1] (a[k]: the torque actual over [t_{k-1}, t_k], ``u_applied``), so
+    ``H_hat = a[k] - m*tau''[k-1]``. The command u[k] acts after the commands still in flight,
+    u[k-d] .. u[k-1], of which the plant has felt none; to the estimate that balances H it adds
+    the increment already on its way, ``u[k-1] - a[k]``::
+
+        u[k] = H_hat + (u[k-1] - a[k]) + m*v[k] = u[k-1] - m*tau''[k-1] + m*v[k]
+
+    with v the desired acceleration of the bracket above. a[k] cancels: the increment is taken
+    on the last command sent (``u_prev``), and the law needs neither d nor an anti-windup (u[k-1]
+    is saturated). Without delay a[k] = u[k-1] and this is the original. The form without the
+    in-flight term, ``u[k] = a[k] - m*tau''[k-1] + m*v[k]``, is not usable once d >= 1: with
+    a[k] = u[k-1-d] and ``m*tau''[k-1] = g*(a[k] + a[k-1])`` its characteristic polynomial
+    (d = 1: ``z**3 - (1 - g) z + g``) has a root at z = -1 for every m: the alternating command
+    is invisible to the second difference and never corrected. With ``g = m*Km/(2*Dm)`` the law
+    here is ``u[k] = u[k-1] - g*(u[k-1-d] + u[k-2-d]) + ...``, d = 0 stable exactly for
+    ``0 < m < 2*Dm/Km`` (a filtered estimate adds lag and shrinks that bound; with the TD at
+    h0 = 1.5 h to about 0.7 of it), d = 1 (``z**3 - z**2 + g*z + g``) for ``0 < g < sqrt(2) - 1``.
     """
 
     name = 'tdc'
@@ -314,10 +340,10 @@ class Tdc:
         self._tau2, self._tau1 = self._tau1, tau
         desired_accel = (inputs.ddtau_d + g.k_d * (inputs.dtau_d - inputs.dtau_f)
                          + g.k_p * (inputs.tau_d - tau))
-        return inputs.u_applied + g.m * (desired_accel - accel_prev)
+        return inputs.u_prev + g.m * (desired_accel - accel_prev)
 
     def transfer(self, delta: float) -> float:
-        return 0.0  # incremental: it continues from the applied torque by construction
+        return 0.0  # incremental: it continues from the last command by construction
 
 
 # -------------------------------------------------------------------------------------- PID

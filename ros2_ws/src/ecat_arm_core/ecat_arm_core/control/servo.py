@@ -2,21 +2,27 @@
 
 Per bus cycle (:meth:`TorqueServo.step`): the tracking differentiator (paper eq. 14) filters the
 sensed torque, the active law (one of :data:`ecat_arm_core.control.registry.CONTROLLERS`)
-computes the motor torque, which is saturated to ``±tau_limit`` and fed back to the law's
-observers as the torque applied over the next period.
+computes the motor torque, which is saturated to ``±tau_limit``. The law's observers take the
+torque applied over the last period: the drive's torque actual ``tau_applied`` when the caller
+has it (the graph: /motor_states effort), else the servo's own last output (right only without
+I/O delay, for unit use).
 
 Bumpless changes: a parameter change (:meth:`TorqueServo.set_params`) is applied at the next
 step. Observer and TD states carry over; a controller switch starts the new law from the current
-measurements. On the step that applies a change the output repeats the previous output, then
-the new law takes over: at once where the law's states can absorb the difference (the PID
-integrator; TDC is incremental by construction), through an offset that decays with time
-constant ``blend_time`` for the algebraic laws (PD-ADRC, ADRC, DLR).
+measurements. Only a change that alters the law's output transfers: a controller switch or a
+change of the active law's gains (TD, limit and blend settings act through continuous states or
+not at all). On that step the output is what the old law commands at this very sample (its
+states advanced on a copy, plus the blend offset still running); the new law takes over from
+there: at once where its states can absorb the difference (the PID integrator; TDC is
+incremental by construction), through an offset that decays with time constant ``blend_time``
+for the algebraic laws (PD-ADRC, ADRC, DLR).
 
 Non-finite inputs: a step whose inputs are not all finite changes no state and returns the last
 output (counted in ``rejected_samples``); the drive keeps its previous target, as on a lost frame.
 """
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Mapping
 from typing import Any
@@ -148,26 +154,35 @@ class TorqueServo:
         self._problem(proposed)
         self._pending.update(checked)
 
-    def _apply_pending(self, inputs: ServoInputs) -> None:
+    def _apply_pending(self, inputs: ServoInputs) -> float | None:
+        """Apply the pending changes; the old law's output at this sample when the change
+        alters the law's output (a transfer is due), else None."""
         changed = {k: v for k, v in self._pending.items() if v != self.params[k]}
         self._pending = {}
         if not changed:
-            return
+            return None
+        old_params = dict(self.params)
         self.params.update(changed)
         p = self.params
+        name = str(p['controller'])
+        old_entry = CONTROLLERS[self.controller.name]
+        gains = CONTROLLERS[name].gains(p)
+        u_old = None
+        if name != self.controller.name or gains != old_entry.gains(old_params):
+            old_law = copy.deepcopy(self.controller)
+            u_old = old_law.update(inputs) + self.offset * self._decay
         if 'td.r0' in changed or 'td.h0' in changed:
             self.td.set_gains(_num(p, 'td.r0'), _num(p, 'td.h0'))
             self.reference_td.set_gains(_num(p, 'td.r0'), _num(p, 'td.h0'))
         if 'use_dtau_d' in changed:
             self._reference_started = False
         self._take_cycle_values(p)
-        name = str(p['controller'])
         if name != self.controller.name:
             self.controller = _build(p, self.h)
             self.controller.reset(inputs)
-        else:
-            self.controller.set_gains(CONTROLLERS[name].gains(p))
-        self._transfer = True
+        elif u_old is not None:
+            self.controller.set_gains(gains)
+        return u_old if u_old is None or math.isfinite(u_old) else self.u
 
     # -- the cycle -----------------------------------------------------------------------------
     def reset(self, tau: float, v_m: float, u: float = 0.0) -> None:
@@ -183,7 +198,8 @@ class TorqueServo:
         self.offset = 0.0
         self.td.reset(tau)
         self._reference_started = False
-        self.controller.reset(ServoInputs(tau, tau, 0.0, 0.0, v_m, tau, 0.0, 0.0, 0.0, self.u))
+        self.controller.reset(ServoInputs(tau, tau, 0.0, 0.0, v_m, tau, 0.0, 0.0, 0.0, self.u,
+                                          self.u))
         self._started = True
         self._transfer = True
 
@@ -195,17 +211,21 @@ class TorqueServo:
         self.u = min(max(self.u, -limit), limit)
         return self.u
 
-    def step(self, tau: float, v_m: float, tau_d: float, v_ff: float = 0.0) -> float:
+    def step(self, tau: float, v_m: float, tau_d: float, v_ff: float = 0.0,
+             tau_applied: float | None = None) -> float:
         """One cycle: sensed joint torque ``tau`` (torque sensor), motor velocity ``v_m``
-        (link-referred), desired torque ``tau_d`` and velocity feed-forward ``v_ff`` → motor
-        torque command, saturated to ±tau_limit. Non-finite inputs: the last output, no state
-        change."""
+        (link-referred), desired torque ``tau_d``, velocity feed-forward ``v_ff`` and the motor
+        torque applied over the last period ``tau_applied`` (the drive's torque actual; None:
+        the servo's last output, i.e. no I/O delay) → motor torque command, saturated to
+        ±tau_limit. Non-finite inputs: the last output, no state change."""
+        applied = self.u if tau_applied is None else tau_applied
         if not (math.isfinite(tau) and math.isfinite(v_m) and math.isfinite(tau_d)
-                and math.isfinite(v_ff)):
+                and math.isfinite(v_ff) and math.isfinite(applied)):
             self.rejected_samples += 1
             return self._held()
         if not self._started:
             self.reset(tau, v_m, tau)
+            applied = self.u if tau_applied is None else tau_applied
         td = self.td
         td.update(tau)
         dtau_d = ddtau_d = 0.0
@@ -217,9 +237,11 @@ class TorqueServo:
             ref.update(tau_d)
             dtau_d, ddtau_d = ref.rate, ref.accel
         inputs = ServoInputs(tau, td.value, td.rate, td.accel, v_m, tau_d, dtau_d, ddtau_d,
-                             v_ff, self.u)
-        if self._pending:
-            self._apply_pending(inputs)
+                             v_ff, applied, self.u)
+        u_from = self._apply_pending(inputs) if self._pending else None
+        if self._transfer:
+            u_from = self.u  # a (re)start continues from the output it was given
+            self._transfer = False
         u_law = self.controller.update(inputs)
         if not math.isfinite(u_law):
             # Only reachable through overflow of extreme gains: hold and restart the law.
@@ -227,11 +249,9 @@ class TorqueServo:
             self.controller.reset(inputs)
             self._transfer = True
             return self._held()
-        if self._transfer:
-            delta = self.u - u_law
-            self.offset = self.controller.transfer(delta)
-            u = self.u
-            self._transfer = False
+        if u_from is not None:
+            self.offset = self.controller.transfer(u_from - u_law)
+            u = u_from
         else:
             self.offset *= self._decay
             u = u_law + self.offset

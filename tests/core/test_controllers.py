@@ -183,11 +183,12 @@ def test_pd_adrc_rule_gives_the_same_damping_at_both_ends_of_the_stiffness_range
     assert zeta_r == pytest.approx(PD_ADRC_DAMPING, rel=1e-9)
     assert zeta_e == pytest.approx(PD_ADRC_DAMPING, rel=1e-9)
     assert wn_e == pytest.approx(wn_r * math.sqrt(ALPHA_ELASTIC / ALPHA_RIGID), rel=1e-9)
-    # In between the damping dips, but stays above 0.85 zeta.
-    for alpha in np.linspace(ALPHA_ELASTIC, ALPHA_RIGID, 20):
+    # In between the damping dips, to 0.773 zeta over the range [0.05, 1] (at its geometric
+    # middle), whatever the knobs.
+    for alpha in np.geomspace(ALPHA_ELASTIC, ALPHA_RIGID, 40):
         _, zeta = _natural_frequency_and_damping(
             _loop_poles(g, alpha * PLANT.km))
-        assert zeta > 0.85 * PD_ADRC_DAMPING
+        assert zeta > 0.77 * PD_ADRC_DAMPING
     with pytest.raises(ValueError, match='alpha_e < alpha_r'):
         pd_adrc_gains(PLANT, alpha_r=0.05, alpha_e=0.1)
 
@@ -196,12 +197,12 @@ def _rise_time(t: np.ndarray, y: np.ndarray, y0: float, y1: float) -> float:
     return float(t[np.argmax(y > y0 + 0.9 * (y1 - y0))] - t[np.argmax(y > y0 + 0.1 * (y1 - y0))])
 
 
-@pytest.mark.parametrize('alpha', [ALPHA_RIGID, ALPHA_ELASTIC], ids=['rigid', 'elastic'])
+@pytest.mark.parametrize('alpha', [0.37, 0.057], ids=['rigid', 'elastic'])
 def test_pd_adrc_rise_time_on_the_rig_matches_the_quasi_static_design(alpha):
     """The rig's link on a spring of K_e = alpha/(1 - alpha) Km (series stiffness alpha*Km:
-    the arm's fixture and its foam), frictionless and noise-free: the 10-90 % rise time is the
-    continuous design's, lengthened by less than 60 % by the sampled loop's delays (ZOH, TD,
-    ESO: about 2.5 h; measured 1.44x rigid, 1.25x elastic)."""
+    the arm's fixture and its foam, inside the design range), frictionless and noise-free:
+    the 10-90 % rise time is the continuous design's, lengthened by less than 60 % by the
+    sampled loop's delays (ZOH, TD, ESO: about 2.5 h)."""
     g = pd_adrc_gains(PLANT)
     k_e = alpha / (1.0 - alpha) * PLANT.km
     rig = SingleJointRig(J4, braked=False, friction=False, sensor_noise=0.0,

@@ -1,6 +1,8 @@
 """Reference signals: values at known times, derivatives consistent, parameters refused."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -85,3 +87,18 @@ def test_scalar_and_array_polishing_trajectory_agree():
     assert np.allclose(scalar, np.stack((s, v, a), axis=1), atol=1e-15)
     with pytest.raises(ValueError, match='ramp_time'):
         polishing_trajectory(1.0, 0.1, 24.0, 7.0)
+
+
+def test_the_reference_rate_is_the_exact_derivative_of_the_sine_and_the_chirp():
+    from ecat_arm_core.signals import torque_reference, torque_reference_rate
+    for values in ({'waveform': 'sine', 'frequency': 1.0, 'start_time': 0.5},
+                   {'waveform': 'chirp', 'frequency': 0.2, 'frequency_end': 2.0,
+                    'sweep_time': 3.0, 'start_time': 0.5}):
+        signal, rate = torque_reference(values), torque_reference_rate(values)
+        for t in (0.2, 0.9, 1.7, 3.2, 4.1):
+            numeric = (signal(t + 1e-6) - signal(t - 1e-6)) / 2e-6
+            assert rate(t) == pytest.approx(numeric, rel=1e-6, abs=1e-6)
+    # 25 +- 20 Nm at 1 Hz: 40*pi Nm/s at the zero crossing.
+    assert torque_reference_rate({'waveform': 'sine', 'frequency': 1.0})(0.0) == \
+        pytest.approx(40.0 * math.pi, rel=1e-12)
+    assert torque_reference_rate({'waveform': 'square'})(1.3) == 0.0

@@ -126,3 +126,19 @@ def test_realtime_pacer_counts_whole_missed_periods_and_latencies() -> None:
     pacer.take(0, 1.0009)                    # a second command of the cycle: not a latency
     assert pacer.received.tolist() == [True, False]
     assert pacer.latency_summary()['p50_us'] == pytest.approx(200.0)
+
+
+def test_the_reference_publishes_v_ff_as_the_rate_over_the_series_stiffness() -> None:
+    from ecat_arm.reference_node import ReferenceCycle
+    codec = JointStateCodec(['joint4'], with_position=False)
+    values = {'joint': 'joint4', 'waveform': 'sine', 'offset': 25.0, 'amplitude': 20.0,
+              'frequency': 1.0, 'series_stiffness': 600.0}
+    data, demand = ReferenceCycle(values).step(250 * MS)  # the crest: no rate
+    assert demand['joint4'][1] == pytest.approx(0.0, abs=1e-12)
+    data, demand = ReferenceCycle(values).step(500 * MS)  # falling zero crossing
+    _s, _n, _q, v_ff, tau_d = codec.decode_joint(data, 0)
+    assert tau_d == pytest.approx(25.0) and v_ff == demand['joint4'][1]
+    assert v_ff == pytest.approx(-40.0 * np.pi / 600.0, rel=1e-12)
+    # Without K_s_hat the velocity stays empty, as before.
+    _data, demand = ReferenceCycle({**values, 'series_stiffness': 0.0}).step(500 * MS)
+    assert demand['joint4'][1] == 0.0

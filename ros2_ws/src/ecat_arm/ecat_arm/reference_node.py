@@ -2,8 +2,12 @@
 
 On every ``/clock`` message (t_k, published by the hardware before the state of cycle k) it
 publishes one ``/desired_joint_torques`` message stamped t_k: name = [joint], effort = [tau_d(t_k)]
-and an empty velocity (no v_ff). The value is a pure function of the stamp
-(:func:`ecat_arm_core.signals.torque_reference`), never of the node clock, so a lock-step run is
+and, with ``series_stiffness`` K_s_hat > 0, velocity = [v_ff(t_k)], the velocity feed-forward of
+the paper's Fig. 4: ``v_ff = dtau_d/K_s_hat``, the motor velocity that makes the torque rise at
+the reference's rate through joint spring and environment in series (a fixed link needs
+``dtau/Km``, a compliant contact more); otherwise an empty velocity (no v_ff). The servos get
+dtau_d from their own reference TD (``use_dtau_d``). Both values are pure functions of the stamp
+(:mod:`ecat_arm_core.signals`), never of the node clock, so a lock-step run is
 deterministic; a repeated stamp is not answered twice. Parameters: REFERENCE_PARAMETERS, all
 live (a change applies from the next cycle).
 """
@@ -21,7 +25,7 @@ from ecat_arm.node_runtime import run_node
 from ecat_arm.parameter_binding import ParameterBinding
 from ecat_arm.topics import CLOCK, DESIRED_TORQUES, STATE_QOS
 from ecat_arm_core.parameters import ParamSpec, Value
-from ecat_arm_core.signals import REFERENCE_PARAMETERS, torque_reference
+from ecat_arm_core.signals import REFERENCE_PARAMETERS, torque_reference, torque_reference_rate
 
 PARAMETERS: tuple[ParamSpec, ...] = REFERENCE_PARAMETERS
 
@@ -33,12 +37,21 @@ class ReferenceCycle:
     def __init__(self, values: dict[str, Value]) -> None:
         self.joint = str(values['joint'])
         self._signal = torque_reference(values)
-        self._codec = JointStateCodec([self.joint], with_position=False, with_velocity=False)
+        self._rate = torque_reference_rate(values)
+        stiffness = float(values.get('series_stiffness', 0.0))  # type: ignore[arg-type]
+        self._compliance = 1.0 / stiffness if stiffness > 0.0 else 0.0
+        self._codec = JointStateCodec([self.joint], with_position=False,
+                                      with_velocity=stiffness > 0.0)
 
     def step(self, t_ns: int) -> tuple[bytes, dict[str, tuple[float, float]]]:
         sec, nsec = divmod(t_ns, 1_000_000_000)
-        tau_d = float(self._signal(t_ns * 1e-9))
-        return self._codec.encode(sec, nsec, effort=(tau_d,)), {self.joint: (tau_d, 0.0)}
+        t = t_ns * 1e-9
+        tau_d = float(self._signal(t))
+        if not self._compliance:
+            return self._codec.encode(sec, nsec, effort=(tau_d,)), {self.joint: (tau_d, 0.0)}
+        v_ff = self._rate(t) * self._compliance
+        return (self._codec.encode(sec, nsec, velocity=(v_ff,), effort=(tau_d,)),
+                {self.joint: (tau_d, v_ff)})
 
 
 class ReferenceNode(Node):

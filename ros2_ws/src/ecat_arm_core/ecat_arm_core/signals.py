@@ -12,7 +12,9 @@ v_max = d / (T_l - T_r) and falls symmetrically (leg duration T_l = duration / 2
 velocity and acceleration are continuous and the acceleration starts and ends at zero.
 
 ``REFERENCE_PARAMETERS`` are the parameters of the ``reference`` node, and
-:func:`torque_reference` turns a validated set of them into a function of t.
+:func:`torque_reference` turns a validated set of them into a function of t,
+:func:`torque_reference_rate` into its exact derivative (0 across the jumps of square and step:
+a jump has no finite rate to feed forward).
 """
 from __future__ import annotations
 
@@ -162,6 +164,9 @@ REFERENCE_PARAMETERS: tuple[ParamSpec, ...] = (
               low=1e-3, high=3600.0),
     ParamSpec('start_time', 0.0, 'time at which the signal starts (s of /clock)',
               low=0.0, high=1e6),
+    ParamSpec('series_stiffness', 0.0, 'K_s_hat (Nm/rad): estimated stiffness of joint spring '
+              'and environment in series; v_ff = dtau_d/K_s_hat on the velocity field (0: none)',
+              low=0.0, high=1e7),
 )
 
 
@@ -190,3 +195,30 @@ def torque_reference(values: Mapping[str, Value]) -> Callable[[ArrayLike], Array
     if waveform == 'constant':
         return lambda t: _out(np.full(np.shape(t), offset))
     raise ValueError(f'waveform must be one of {", ".join(WAVEFORMS)}, got {waveform!r}')
+
+
+def torque_reference_rate(values: Mapping[str, Value]) -> Callable[[float], float]:
+    """The exact time derivative of :func:`torque_reference` for the same ``values``, as a
+    function of a scalar t: sine ``2*pi*f*A*cos(2*pi*f*(t - t0))``, the chirp's
+    ``2*pi*f_i(t)*A*cos(phase)``; 0 for square, step and constant (piecewise constant)."""
+    p: dict[str, Value] = {s.name: s.default for s in REFERENCE_PARAMETERS}
+    p.update(values)
+    t0, amp = float(p['start_time']), float(p['amplitude'])  # type: ignore[arg-type]
+    freq = float(p['frequency'])  # type: ignore[arg-type]
+    if p['waveform'] == 'sine':
+        w = 2.0 * math.pi * freq
+        return lambda t: w * amp * math.cos(w * (t - t0)) if t >= t0 else 0.0
+    if p['waveform'] == 'chirp':
+        f_end, sweep = float(p['frequency_end']), float(p['sweep_time'])  # type: ignore
+
+        def chirp_rate(t: float) -> float:
+            if t < t0:
+                return 0.0
+            tau = t - t0
+            swept = min(tau, sweep)
+            phase = freq * swept + 0.5 * (f_end - freq) * swept ** 2 / sweep \
+                + f_end * (tau - swept)
+            f_now = freq + (f_end - freq) * swept / sweep
+            return 2.0 * math.pi * f_now * amp * math.cos(2.0 * math.pi * phase)
+        return chirp_rate
+    return lambda t: 0.0

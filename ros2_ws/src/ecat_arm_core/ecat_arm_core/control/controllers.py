@@ -192,9 +192,11 @@ class Adrc:
     An order-2 ESO (3 states, poles at ``-w0``) on the sensed torque gives ``z1 ~ tau``,
     ``z2 ~ tau'``, ``z3 ~ f``, and::
 
-        u = (wc**2*(tau_d - z1) - 2*wc*z2 - z3) / b0
+        u = (wc**2*(tau_d - z1) + 2*wc*(dtau_d - z2) + ddtau_d - z3) / b0
 
-    which leaves ``tau'' = wc**2*(tau_d - tau) - 2*wc*tau'``: a double pole at ``-wc``.
+    which leaves ``e'' + 2*wc*e' + wc**2*e = 0`` for ``e = tau_d - tau``: a double pole at
+    ``-wc``. The reference's derivatives are 0 unless the servo differentiates it
+    (``use_dtau_d``): the same tau_d path every law gets.
     """
 
     name = 'adrc'
@@ -220,7 +222,8 @@ class Adrc:
             self.eso.set_gains(g.w0, g.km_hat / g.dm_hat, inputs.u_applied)
             self._retune = False
         z1, z2, z3 = self.eso.update(inputs.tau, inputs.u_applied)
-        return (wc * wc * (inputs.tau_d - z1) - 2.0 * wc * z2 - z3) / self.eso.b0
+        return (wc * wc * (inputs.tau_d - z1) + 2.0 * wc * (inputs.dtau_d - z2)
+                + inputs.ddtau_d - z3) / self.eso.b0
 
     def transfer(self, delta: float) -> float:
         return delta
@@ -242,13 +245,14 @@ class DlrGains:
 class Dlr:
     """Albu-Schaeffer & Hirzinger's joint torque state feedback::
 
-        tau_m = tau_d + k_t*(tau_d - tau) - d_s*tau'
+        tau_m = tau_d + k_t*(tau_d - tau) + d_s*(tau_d' - tau')
 
     equivalently a scaling of the apparent motor inertia ``Dm/Dm_theta = 1 + k_t`` (the
     original's K_T, D_S). With the link fixed (``tau = Km*qm``) the loop is
     ``(Dm/Km) tau'' + (Bm/Km + d_s) tau' + (1 + k_t) tau = (1 + k_t) tau_d - tau_f``:
     natural frequency ``sqrt(Km*(1 + k_t)/Dm)``, friction reduced by ``1 + k_t``.
-    ``tau`` is the sensed torque, ``tau'`` the TD derivative.
+    ``tau`` is the sensed torque, ``tau'`` the TD derivative; ``tau_d'`` is 0 unless the servo
+    differentiates the reference (``use_dtau_d``).
     """
 
     name = 'dlr'
@@ -266,7 +270,8 @@ class Dlr:
 
     def update(self, inputs: ServoInputs) -> float:
         g = self.gains
-        return inputs.tau_d + g.k_t * (inputs.tau_d - inputs.tau) - g.d_s * inputs.dtau_f
+        return (inputs.tau_d + g.k_t * (inputs.tau_d - inputs.tau)
+                + g.d_s * (inputs.dtau_d - inputs.dtau_f))
 
     def transfer(self, delta: float) -> float:
         return delta
@@ -367,9 +372,10 @@ class PidGains:
 class Pid:
     """Torque PID with the desired torque fed forward (the motor must supply it at rest)::
 
-        u = tau_d + kp*e + I - kd*tau',   I[k] = I[k-1] + ki*h*e[k],   e = tau_d - tau
+        u = tau_d + kp*e + I + kd*(tau_d' - tau'),   I[k] = I[k-1] + ki*h*e[k],   e = tau_d - tau
 
-    Derivative on the measurement (TD rate), so a reference step gives no kick. The integral is
+    Derivative on the measurement (TD rate), so a reference step gives no kick; ``tau_d'`` is 0
+    unless the servo differentiates the reference (``use_dtau_d``). The integral is
     stored as a torque, so a change of ``ki`` does not bump; it is frozen while the output is
     saturated in the direction the error pushes (conditional integration anti-windup).
     """
@@ -392,7 +398,7 @@ class Pid:
     def update(self, inputs: ServoInputs) -> float:
         g = self.gains
         e = inputs.tau_d - inputs.tau
-        without_i = inputs.tau_d + g.kp * e - g.kd * inputs.dtau_f
+        without_i = inputs.tau_d + g.kp * e + g.kd * (inputs.dtau_d - inputs.dtau_f)
         integral = self.integral + g.ki * self.h * e
         u = without_i + integral
         if abs(u) <= g.tau_limit or (u > 0.0) != (e > 0.0):

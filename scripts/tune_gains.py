@@ -1,0 +1,159 @@
+"""Regenerate the knob grids of ecat_arm_core.control.tuning from runs (docs/controllers.md).
+
+Every law's two knobs are scanned on a tuning set disjoint from what the bench reports: joint 4's
+5 <-> 25 Nm steps with seed 7 (the bench: 1) against a 2e6 N/m rigid and a 2e4 N/m elastic
+environment (the bench: 1e6 and 5e3), under the hardware's default loop (one cycle of I/O
+delay). Each point is scored by the one objective of the tuning module docstring; the CSV holds
+every run's metrics and the score, and the best point per law is printed with a note when it
+sits on an edge of its grid.
+
+    PYTHONPATH=ros2_ws/src/ecat_arm_core:ros2_ws/src/ecat_arm \\
+        python scripts/tune_gains.py --out docs/tuning_grid.csv [--laws pd_adrc,dlr] [--jobs 2]
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import itertools
+import math
+import sys
+import tempfile
+from collections.abc import Callable
+from multiprocessing import Pool
+from pathlib import Path
+
+import numpy as np
+
+from ecat_arm.bag.reader import BagReader
+from ecat_arm.inprocess import simulate
+from ecat_arm.launcher import plan_run
+from ecat_arm.report import analyse_bag
+from ecat_arm.topics import DESIRED_TORQUES, motor_torque_command
+from ecat_arm_core.actuator import ACTUATORS
+from ecat_arm_core.control import tuning
+from ecat_arm_core.parameters import Value
+
+JOINT = 'joint4'
+SEED = 7
+DURATION = 4.5  # s: four steps
+ENVIRONMENTS = {'rigid_2e6': ('torque_step_rigid', 2e6),
+                'elastic_2e4': ('torque_step_elastic', 2e4)}
+STEP = 20.0          # Nm, the steps' height
+SEGMENT_MS = 1000.0  # a step that never settles counts its whole segment
+RIPPLE_LIMIT = 0.05  # of tau_max
+BOUND = 3 * 25.0     # Nm: a run whose torque leaves it is unstable
+
+Rule = Callable[..., dict[str, Value]]
+#: law -> (rule, {knob: grid values})
+GRIDS: dict[str, tuple[Rule, dict[str, tuple[float, ...]]]] = {
+    'pd_adrc': (tuning.pd_adrc_gains, {'bandwidth': (0.02, 0.035, 0.05, 0.07, 0.09),
+                                       'zeta': (0.7, 1.0, 1.4, 2.0)}),
+    'adrc': (tuning.adrc_gains, {'bandwidth': (0.01, 0.02, 0.03, 0.05, 0.08),
+                                 'observer_ratio': (4.0, 8.0, 16.0)}),
+    'dlr': (tuning.dlr_gains, {'bandwidth': (0.1, 0.2, 0.3, 0.45, 0.6),
+                               'damping': (0.5, 0.8, 1.2)}),
+    'tdc': (tuning.tdc_gains, {'bandwidth': (0.01, 0.02, 0.03, 0.05, 0.08),
+                               'inertia_fraction': (0.05, 0.15, 0.4)}),
+    'pid': (tuning.pid_gains, {'bandwidth': (0.1, 0.2, 0.3, 0.45),
+                               'integral_ratio': (0.01, 0.03, 0.1)}),
+}
+
+
+def plant() -> tuning.PlantKnowledge:
+    a = ACTUATORS[JOINT]
+    return tuning.PlantKnowledge(a.rotor_inertia, a.stiffness, a.tau_max, 1e-3)
+
+
+def ripple(bag: Path, tau_max: float) -> float:
+    """Largest over the steps of the motor command's std over the step's second half (a line
+    removed), / tau_max."""
+    reader = BagReader(bag)
+    ref = reader.series(DESIRED_TORQUES)
+    cmd = reader.series(motor_torque_command(JOINT))
+    r = ref['effort'][:, ref['names'].index(JOINT)]
+    edges = list(ref['t'][np.flatnonzero(np.diff(r)) + 1]) + [float(ref['t'][-1])]
+    t, u = cmd['t'], cmd['effort'][:, 0]
+    out = []
+    for a, b in zip(edges[:-1], edges[1:]):
+        keep = (t >= 0.5 * (a + b)) & (t < b)
+        if keep.sum() > 10:
+            fit = np.polyval(np.polyfit(t[keep], u[keep], 1), t[keep])
+            out.append(float(np.std(u[keep] - fit)))
+    return max(out) / tau_max if out else math.nan
+
+
+def run_one(job: tuple[str, dict[str, float], str]) -> dict[str, object]:
+    """One tuning run: law, its knobs, environment -> its metrics."""
+    law, knobs, env = job
+    gains = GRIDS[law][0](plant(), **knobs)
+    experiment, stiffness = ENVIRONMENTS[env]
+    sets = [f'hardware.environment.stiffness={stiffness}']
+    sets += [f'{JOINT}_torque_servo.{k}={v}' for k, v in gains.items()]
+    with tempfile.TemporaryDirectory() as tmp:
+        bag = Path(tmp) / 'run'
+        plan = plan_run(experiment, controller=law, duration=DURATION, seed=SEED, sets=sets,
+                        bag=str(bag))
+        simulate(plan)
+        report = analyse_bag(bag)
+        rip = ripple(bag, plant().tau_max)
+    step = report.metrics['step']
+    return {'law': law, **{f'knob.{k}': v for k, v in knobs.items()}, 'env': env,
+            't_r_ms': step['rise_time_ms'], 'M_p_pct': step['overshoot_pct'],
+            't_s_ms': step['settling_time_ms'], 'e_ss_nm': step['ess_nm'], 'ripple': rip,
+            'bounded': bool(np.max(np.abs(report.signals['sensed'])) < BOUND)}
+
+
+def score(rows: list[dict[str, object]]) -> float:
+    """J of the tuning module docstring over one point's environments (inf: infeasible)."""
+    total = 0.0
+    for row in rows:
+        t_s, e_ss, m_p = row['t_s_ms'], row['e_ss_nm'], row['M_p_pct']
+        if not row['bounded'] or e_ss is None or not float(row['ripple']) <= RIPPLE_LIMIT:
+            return math.inf
+        total += (SEGMENT_MS if t_s is None else float(t_s)) + 1000.0 * float(e_ss)
+        total += 200.0 * max(0.0, (0.0 if m_p is None else float(m_p)) - 2.0)
+    return total
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--out', type=Path, default=Path('docs/tuning_grid.csv'))
+    ap.add_argument('--laws', default=','.join(GRIDS))
+    ap.add_argument('--jobs', type=int, default=2)
+    args = ap.parse_args(argv)
+    laws = args.laws.split(',')
+    points = [(law, dict(zip(GRIDS[law][1], values)))
+              for law in laws for values in itertools.product(*GRIDS[law][1].values())]
+    jobs = [(law, knobs, env) for law, knobs in points for env in ENVIRONMENTS]
+    with Pool(args.jobs) as pool:
+        rows = pool.map(run_one, jobs, chunksize=1)
+    by_point: dict[tuple[str, tuple[float, ...]], list[dict[str, object]]] = {}
+    for (law, knobs, _env), row in zip(jobs, rows):
+        by_point.setdefault((law, tuple(knobs.values())), []).append(row)
+    for point_rows in by_point.values():
+        j = score(point_rows)
+        for row in point_rows:
+            row['J'] = j
+    knob_names = sorted({k for row in rows for k in row if k.startswith('knob.')})
+    fields = ['law', *knob_names, 'env', 't_r_ms', 'M_p_pct', 't_s_ms', 'e_ss_nm', 'ripple',
+              'bounded', 'J']
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    with args.out.open('w', newline='') as f:
+        writer = csv.DictWriter(f, fields, lineterminator='\n')
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: (f'{v:.6g}' if isinstance(v, float) else v)
+                             for k, v in row.items()})
+    for law in laws:
+        grid = GRIDS[law][1]
+        best = min((p for p in by_point if p[0] == law), key=lambda p: score(by_point[p]))
+        edges = [name for name, value in zip(grid, best[1])
+                 if value in (grid[name][0], grid[name][-1])]
+        knobs = ', '.join(f'{k}={v:g}' for k, v in zip(grid, best[1]))
+        note = f' (on the grid edge: {", ".join(edges)})' if edges else ''
+        print(f'{law}: {knobs}: J = {score(by_point[best]):.0f}{note}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -13,27 +13,27 @@ joint1_torque_servo:
     tau_limit: 320.0
     td:
       h0: 0.0015
-      r0: 3878790.0
+      r0: 3.87879e+06
     pd_adrc:
       w0: 1000.0
-      wc: 60.883
-      kd: 0.000344296
-      kp: 0.0179787
+      wc: 25.5842
+      kd: 0.000223607
+      kp: 0.00957624
       use_vff: true
     adrc:
-      wc: 30.0
-      w0: 180.0
+      wc: 20.0
+      w0: 1280.0
     dlr:
-      k_t: 25.4
-      d_s: 0.132
+      k_t: 13.85
+      d_s: 0.0792
     tdc:
-      m: 1.65e-05
-      k_p: 900.0
-      k_d: 60.0
+      m: 6.6e-05
+      k_p: 400.0
+      k_d: 40.0
     pid:
-      kp: 13.85
-      kd: 0.1386
-      ki: 89.1
+      kp: 0.65
+      kd: 0.0462
+      ki: 4.95
 joint2_torque_servo:
   ros__parameters:
     joint: joint2
@@ -43,27 +43,27 @@ joint2_torque_servo:
     tau_limit: 320.0
     td:
       h0: 0.0015
-      r0: 3878790.0
+      r0: 3.87879e+06
     pd_adrc:
       w0: 1000.0
-      wc: 60.883
-      kd: 0.000344296
-      kp: 0.0179787
+      wc: 25.5842
+      kd: 0.000223607
+      kp: 0.00957624
       use_vff: true
     adrc:
-      wc: 30.0
-      w0: 180.0
+      wc: 20.0
+      w0: 1280.0
     dlr:
-      k_t: 25.4
-      d_s: 0.132
+      k_t: 13.85
+      d_s: 0.0792
     tdc:
-      m: 1.65e-05
-      k_p: 900.0
-      k_d: 60.0
+      m: 6.6e-05
+      k_p: 400.0
+      k_d: 40.0
     pid:
-      kp: 13.85
-      kd: 0.1386
-      ki: 89.1
+      kp: 0.65
+      kd: 0.0462
+      ki: 4.95
 joint3_torque_servo:
   ros__parameters:
     joint: joint3
@@ -73,27 +73,27 @@ joint3_torque_servo:
     tau_limit: 176.0
     td:
       h0: 0.0015
-      r0: 2346670.0
+      r0: 2.34667e+06
     pd_adrc:
       w0: 1000.0
-      wc: 60.883
-      kd: 0.000573826
-      kp: 0.0299644
+      wc: 25.5842
+      kd: 0.000372678
+      kp: 0.0159604
       use_vff: true
     adrc:
-      wc: 30.0
-      w0: 180.0
+      wc: 20.0
+      w0: 1280.0
     dlr:
-      k_t: 23.0
-      d_s: 0.12
+      k_t: 12.5
+      d_s: 0.072
     tdc:
-      m: 1.5e-05
-      k_p: 900.0
-      k_d: 60.0
+      m: 6.0e-05
+      k_p: 400.0
+      k_d: 40.0
     pid:
-      kp: 12.5
-      kd: 0.126
-      ki: 81.0
+      kp: 0.5
+      kd: 0.042
+      ki: 4.5
 joint4_torque_servo:
   ros__parameters:
     joint: joint4
@@ -103,27 +103,27 @@ joint4_torque_servo:
     tau_limit: 176.0
     td:
       h0: 0.0015
-      r0: 2346670.0
+      r0: 2.34667e+06
     pd_adrc:
       w0: 1000.0
-      wc: 60.883
-      kd: 0.000573826
-      kp: 0.0299644
+      wc: 25.5842
+      kd: 0.000372678
+      kp: 0.0159604
       use_vff: true
     adrc:
-      wc: 30.0
-      w0: 180.0
+      wc: 20.0
+      w0: 1280.0
     dlr:
-      k_t: 23.0
-      d_s: 0.12
+      k_t: 12.5
+      d_s: 0.072
     tdc:
-      m: 1.5e-05
-      k_p: 900.0
-      k_d: 60.0
+      m: 6.0e-05
+      k_p: 400.0
+      k_d: 40.0
     pid:
-      kp: 12.5
-      kd: 0.126
-      ki: 81.0
+      kp: 0.5
+      kd: 0.042
+      ki: 4.5
 joint5_torque_servo:
   ros__parameters:
     joint: joint5
@@ -133,27 +133,27 @@ joint5_torque_servo:
     tau_limit: 110.0
     td:
       h0: 0.0015
-      r0: 1313430.0
+      r0: 1.31343e+06
     pd_adrc:
       w0: 1000.0
-      wc: 60.883
-      kd: 0.000860739
-      kp: 0.0449466
+      wc: 25.5842
+      kd: 0.000559017
+      kp: 0.0239406
       use_vff: true
     adrc:
-      wc: 30.0
-      w0: 180.0
+      wc: 20.0
+      w0: 1280.0
     dlr:
-      k_t: 25.8
-      d_s: 0.134
+      k_t: 14.075
+      d_s: 0.0804
     tdc:
-      m: 1.675e-05
-      k_p: 900.0
-      k_d: 60.0
+      m: 6.7e-05
+      k_p: 400.0
+      k_d: 40.0
     pid:
-      kp: 14.075
-      kd: 0.1407
-      ki: 90.45
+      kp: 0.675
+      kd: 0.0469
+      ki: 5.025
 joint6_torque_servo:
   ros__parameters:
     joint: joint6
@@ -163,27 +163,27 @@ joint6_torque_servo:
     tau_limit: 40.0
     td:
       h0: 0.0015
-      r0: 1411760.0
+      r0: 1.41176e+06
     pd_adrc:
       w0: 1000.0
-      wc: 60.883
-      kd: 0.00229531
-      kp: 0.119858
+      wc: 25.5842
+      kd: 0.00149071
+      kp: 0.0638416
       use_vff: true
     adrc:
-      wc: 30.0
-      w0: 180.0
+      wc: 20.0
+      w0: 1280.0
     dlr:
-      k_t: 8.06667
-      d_s: 0.0453333
+      k_t: 4.1
+      d_s: 0.0272
     tdc:
-      m: 5.66667e-06
-      k_p: 900.0
-      k_d: 60.0
+      m: 2.26667e-05
+      k_p: 400.0
+      k_d: 40.0
     pid:
-      kp: 4.1
-      kd: 0.0476
-      ki: 30.6
+      kp: 0.0
+      kd: 0.0158667
+      ki: 3.0
 joint7_torque_servo:
   ros__parameters:
     joint: joint7
@@ -193,24 +193,24 @@ joint7_torque_servo:
     tau_limit: 40.0
     td:
       h0: 0.0015
-      r0: 1411760.0
+      r0: 1.41176e+06
     pd_adrc:
       w0: 1000.0
-      wc: 60.883
-      kd: 0.00229531
-      kp: 0.119858
+      wc: 25.5842
+      kd: 0.00149071
+      kp: 0.0638416
       use_vff: true
     adrc:
-      wc: 30.0
-      w0: 180.0
+      wc: 20.0
+      w0: 1280.0
     dlr:
-      k_t: 8.06667
-      d_s: 0.0453333
+      k_t: 4.1
+      d_s: 0.0272
     tdc:
-      m: 5.66667e-06
-      k_p: 900.0
-      k_d: 60.0
+      m: 2.26667e-05
+      k_p: 400.0
+      k_d: 40.0
     pid:
-      kp: 4.1
-      kd: 0.0476
-      ki: 30.6
+      kp: 0.0
+      kd: 0.0158667
+      ki: 3.0

@@ -9,6 +9,7 @@ sits on an edge of its grid.
 
     PYTHONPATH=ros2_ws/src/ecat_arm_core:ros2_ws/src/ecat_arm \\
         python scripts/tune_gains.py --out docs/tuning_grid.csv [--laws pd_adrc,dlr] [--jobs 2]
+    python scripts/tune_gains.py --tables docs/tuning_grid.csv   # the J tables of the docs
 """
 from __future__ import annotations
 
@@ -49,12 +50,12 @@ GRIDS: dict[str, tuple[Rule, dict[str, tuple[float, ...]]]] = {
     'pd_adrc': (tuning.pd_adrc_gains, {'bandwidth': (0.02, 0.035, 0.05, 0.07, 0.09),
                                        'zeta': (0.7, 1.0, 1.4, 2.0)}),
     'adrc': (tuning.adrc_gains, {'bandwidth': (0.01, 0.02, 0.03, 0.05, 0.08),
-                                 'observer_ratio': (4.0, 8.0, 16.0)}),
+                                 'observer_ratio': (4.0, 8.0, 16.0, 32.0, 64.0)}),
     'dlr': (tuning.dlr_gains, {'bandwidth': (0.1, 0.2, 0.3, 0.45, 0.6),
                                'damping': (0.5, 0.8, 1.2)}),
     'tdc': (tuning.tdc_gains, {'bandwidth': (0.01, 0.02, 0.03, 0.05, 0.08),
-                               'inertia_fraction': (0.05, 0.15, 0.4)}),
-    'pid': (tuning.pid_gains, {'bandwidth': (0.1, 0.2, 0.3, 0.45),
+                               'inertia_fraction': (0.05, 0.15, 0.4, 0.8)}),
+    'pid': (tuning.pid_gains, {'bandwidth': (0.05, 0.1, 0.2, 0.3, 0.45),
                                'integral_ratio': (0.01, 0.03, 0.1)}),
 }
 
@@ -103,6 +104,18 @@ def run_one(job: tuple[str, dict[str, float], str]) -> dict[str, object]:
             'bounded': bool(np.max(np.abs(report.signals['sensed'])) < BOUND)}
 
 
+def _parsed(row: dict[str, str]) -> dict[str, object]:
+    """A CSV row back as run_one returned it."""
+    out: dict[str, object] = {k: v for k, v in row.items() if v != '' and k != 'J'}
+    for k in ('t_r_ms', 'M_p_pct', 't_s_ms', 'e_ss_nm', 'ripple'):
+        out[k] = float(row[k]) if row[k] != '' else None
+    for k in out:
+        if k.startswith('knob.'):
+            out[k] = float(row[k])
+    out['bounded'] = row['bounded'] == 'True'
+    return out
+
+
 def score(rows: list[dict[str, object]]) -> float:
     """J of the tuning module docstring over one point's environments (inf: infeasible)."""
     total = 0.0
@@ -115,18 +128,57 @@ def score(rows: list[dict[str, object]]) -> float:
     return total
 
 
+def tables(path: Path) -> str:
+    """Markdown: per law, J over its two knobs (one row per first-knob value), from the CSV."""
+    with path.open() as f:
+        rows = list(csv.DictReader(f))
+    out = []
+    for law, (_rule, grid) in GRIDS.items():
+        first, second = list(grid)
+        cells = {(float(r[f'knob.{first}']), float(r[f'knob.{second}'])): float(r['J'])
+                 for r in rows if r['law'] == law}
+        if not cells:
+            continue
+        out.append(f'{law}: J (ms) by {first} (rows) and {second} (columns); ∞: unbounded '
+                   'or over the ripple bound\n')
+        out.append(f'| {first} \\ {second} | ' + ' | '.join(f'{v:g}' for v in grid[second])
+                   + ' |')
+        out.append('|---' * (len(grid[second]) + 1) + '|')
+        for a in grid[first]:
+            out.append(f'| {a:g} | ' + ' | '.join(
+                '∞' if math.isinf(j := cells.get((a, b), math.nan)) else f'{j:.0f}'
+                for b in grid[second]) + ' |')
+        out.append('')
+    return '\n'.join(out)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--out', type=Path, default=Path('docs/tuning_grid.csv'))
     ap.add_argument('--laws', default=','.join(GRIDS))
     ap.add_argument('--jobs', type=int, default=2)
+    ap.add_argument('--tables', type=Path, help='print the J tables of this CSV and stop')
+    ap.add_argument('--reuse', action='store_true',
+                    help='keep the runs already in --out, run only the missing points')
     args = ap.parse_args(argv)
+    if args.tables is not None:
+        print(tables(args.tables))
+        return 0
     laws = args.laws.split(',')
     points = [(law, dict(zip(GRIDS[law][1], values)))
               for law in laws for values in itertools.product(*GRIDS[law][1].values())]
     jobs = [(law, knobs, env) for law, knobs in points for env in ENVIRONMENTS]
+    done: dict[tuple[object, ...], dict[str, object]] = {}
+    if args.reuse and args.out.exists():
+        with args.out.open() as f:
+            for row in csv.DictReader(f):
+                knobs = tuple(float(row[f'knob.{k}']) for k in GRIDS[row['law']][1])
+                done[(row['law'], knobs, row['env'])] = _parsed(row)
+    todo = [job for job in jobs if (job[0], tuple(job[1].values()), job[2]) not in done]
     with Pool(args.jobs) as pool:
-        rows = pool.map(run_one, jobs, chunksize=1)
+        fresh = iter(pool.map(run_one, todo, chunksize=1))
+    rows = [done.get((law, tuple(knobs.values()), env)) or next(fresh)
+            for law, knobs, env in jobs]
     by_point: dict[tuple[str, tuple[float, ...]], list[dict[str, object]]] = {}
     for (law, knobs, _env), row in zip(jobs, rows):
         by_point.setdefault((law, tuple(knobs.values())), []).append(row)

@@ -214,11 +214,12 @@ def test_pd_adrc_rise_time_on_the_rig_matches_the_quasi_static_design(alpha):
     measured = _rise_time(out['t'], out['tau'], 5.0, 25.0)
     p1, p2 = _loop_poles(g, alpha * PLANT.km)
     t = np.arange(0.0, 0.5, 1e-5)
-    a, b = p1.real, p2.real  # overdamped by design: two real poles
-    ideal = 1.0 - (b * np.exp(a * t) - a * np.exp(b * t)) / (b - a)
+    # Step response of the two-pole loop (real or complex pair).
+    ideal = (1.0 - (p2 * np.exp(p1 * t) - p1 * np.exp(p2 * t)) / (p2 - p1)).real
     design = _rise_time(t, ideal, 0.0, 1.0)
     assert design < measured < 1.6 * design
-    assert np.max(out['tau']) < 25.0 * 1.01  # overdamped: no overshoot
+    # Overshoot no more than the design's (zeta dips to 0.77 zeta inside the range) + 3 %.
+    assert np.max(out['tau']) < 5.0 + 20.0 * (np.max(ideal) + 0.03)
 
 
 def _tail_errors(out, step_at, period, steps):

@@ -50,8 +50,8 @@ from ecat_arm_core.parameters import Value
 
 #: PD-ADRC: torque-loop natural frequency at the stiff end x 1/h, and its damping at both ends
 #: of the design range (knobs chosen by scripts/tune_gains.py).
-PD_ADRC_BANDWIDTH = 0.09
-PD_ADRC_DAMPING = 1.2
+PD_ADRC_BANDWIDTH = 0.07
+PD_ADRC_DAMPING = 1.0
 #: The design range of the series stiffness K_s/Km, the same for every law: the joint's own
 #: spring alone (the stiffest any environment can make it) down to a soft foam. Not measured.
 ALPHA_RIGID = 1.0
@@ -61,19 +61,19 @@ VELOCITY_ESO = 1.0
 #: Tracking differentiator filter factor h0, in samples (small-signal double pole at -1/h0).
 TD_FILTER_SAMPLES = 1.5
 #: Torque ADRC: controller bandwidth x 1/h and ESO bandwidth / controller bandwidth.
-ADRC_BANDWIDTH = 0.03
-ADRC_OBSERVER_RATIO = 6.0
+ADRC_BANDWIDTH = 0.02
+ADRC_OBSERVER_RATIO = 64.0
 #: DLR and PID: rigid natural frequency x 1/h and damping ratio; PID integral corner / wn.
-DLR_BANDWIDTH = 0.4
-DLR_DAMPING = 1.0
-PID_BANDWIDTH = 0.3
+DLR_BANDWIDTH = 0.3
+DLR_DAMPING = 0.8
+PID_BANDWIDTH = 0.1
 PID_DAMPING = 1.4
-PID_INTEGRAL_RATIO = 0.02
+PID_INTEGRAL_RATIO = 0.03
 #: TDC error dynamics natural frequency x 1/h (critically damped) and m in units of Dm/Km
 #: (g = m*Km/(2*Dm) must stay below sqrt(2) - 1 under one cycle of I/O delay, see Tdc; and the
 #: second difference of the sensed torque that m multiplies turns sensor noise into ripple).
-TDC_BANDWIDTH = 0.03
-TDC_INERTIA_FRACTION = 0.1
+TDC_BANDWIDTH = 0.02
+TDC_INERTIA_FRACTION = 0.4
 
 
 @dataclass(frozen=True)

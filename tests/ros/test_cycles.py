@@ -129,7 +129,7 @@ def test_realtime_pacer_counts_whole_missed_periods_and_latencies() -> None:
 
 
 def test_the_reference_publishes_v_ff_as_the_rate_over_the_series_stiffness() -> None:
-    from ecat_arm.reference_node import ReferenceCycle
+    from ecat_arm.nodes.reference import ReferenceCycle
     codec = JointStateCodec(['joint4'], with_position=False)
     values = {'joint': 'joint4', 'waveform': 'sine', 'offset': 25.0, 'amplitude': 20.0,
               'frequency': 1.0, 'series_stiffness': 600.0}

@@ -26,9 +26,9 @@ from pathlib import Path
 import numpy as np
 
 from ecat_arm.bag.reader import BagReader
+from ecat_arm.report import analyse_bag
 from ecat_arm.runtime.inprocess import simulate
 from ecat_arm.runtime.launcher import plan_run
-from ecat_arm.report import analyse_bag
 from ecat_arm.topics import DESIRED_TORQUES, motor_torque_command
 from ecat_arm_core.actuator import ACTUATORS
 from ecat_arm_core.control import tuning

@@ -203,13 +203,13 @@ def torque_reference_rate(values: Mapping[str, Value]) -> Callable[[float], floa
     ``2*pi*f_i(t)*A*cos(phase)``; 0 for square, step and constant (piecewise constant)."""
     p: dict[str, Value] = {s.name: s.default for s in REFERENCE_PARAMETERS}
     p.update(values)
-    t0, amp = float(p['start_time']), float(p['amplitude'])  # type: ignore[arg-type]
-    freq = float(p['frequency'])  # type: ignore[arg-type]
+    t0, amp = float(p['start_time']), float(p['amplitude'])
+    freq = float(p['frequency'])
     if p['waveform'] == 'sine':
         w = 2.0 * math.pi * freq
         return lambda t: w * amp * math.cos(w * (t - t0)) if t >= t0 else 0.0
     if p['waveform'] == 'chirp':
-        f_end, sweep = float(p['frequency_end']), float(p['sweep_time'])  # type: ignore
+        f_end, sweep = float(p['frequency_end']), float(p['sweep_time'])
 
         def chirp_rate(t: float) -> float:
             if t < t0:

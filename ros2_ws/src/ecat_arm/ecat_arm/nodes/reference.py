@@ -38,7 +38,7 @@ class ReferenceCycle:
         self.joint = str(values['joint'])
         self._signal = torque_reference(values)
         self._rate = torque_reference_rate(values)
-        stiffness = float(values.get('series_stiffness', 0.0))  # type: ignore[arg-type]
+        stiffness = float(values.get('series_stiffness', 0.0))
         self._compliance = 1.0 / stiffness if stiffness > 0.0 else 0.0
         self._codec = JointStateCodec([self.joint], with_position=False,
                                       with_velocity=stiffness > 0.0)

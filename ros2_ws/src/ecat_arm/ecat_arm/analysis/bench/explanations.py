@@ -272,16 +272,20 @@ def harmonic_explanation(result: BenchResult, doc: ByKeyDocument) -> list[str]:
     wn, zeta = natural_frequency_and_damping(tuning.pd_adrc_loop_poles(kp, kd, wc, ks))
     lag_ms = 1e3 * second_order_lag(wn, zeta, frequency)
     measured = _tracking(doc, 'pd_adrc', key, 'lag_ms')
+    ks_hat = pd.number('reference', 'series_stiffness')
     text = ('Why PD-ADRC is not the best tracker here: on '
             f'{surface_label(pd)} {joint_label(pd.joint)} sees {pd.link_stiffness:.0f} Nm/rad '
             '(fitted from the bag), in series with '
             f'Km = {km:.0f} Nm/rad: K_s = {ks / km:.3f}·Km. With the velocity loop closed, '
             'PD-ADRC\'s torque loop is then s² + wc(1 + K_s·kd)s + K_s·wc·kp: '
             f'ω_n = {wn:.1f} rad/s, ζ = {zeta:.2f} (the tuning rule puts '
-            f'ζ = {tuning.PD_ADRC_DAMPING:g} at K_s = {tuning.ALPHA_RIGID:g}·Km and '
-            f'{tuning.ALPHA_ELASTIC:g}·Km, trading speed for no overshoot), which alone lags a '
-            f'{frequency:g} Hz sine by {lag_ms:.0f} ms'
-            + (f' (measured: {measured:.0f} ms)' if measured is not None else '') + '.')
+            f'ζ = {tuning.PD_ADRC_DAMPING:g} at both ends of its design range K_s = '
+            f'{tuning.ALPHA_ELASTIC:g}…{tuning.ALPHA_RIGID:g}·Km, trading speed for no '
+            f'overshoot), which without feed-forward lags a {frequency:g} Hz sine by '
+            f'{lag_ms:.0f} ms'
+            + (f'; with v_ff = τ̇_d/K̂_s (K̂_s = {ks_hat:g} Nm/rad) it measured '
+               f'{measured:.0f} ms' if measured is not None and ks_hat else
+               f' (measured: {measured:.0f} ms)' if measured is not None else '') + '.')
     lags = {c: lag for c in ('dlr', 'pid')
             if (lag := _tracking(doc, c, key, 'lag_ms')) is not None
             and measured is not None and lag < measured}

@@ -182,6 +182,36 @@ def test_sm_watchdog_drops_the_slaves_to_safe_op_after_the_timeout_without_frame
     assert bus.operation_enabled().all() and torque[6] == pytest.approx(1.0)
 
 
+def test_default_watchdog_and_command_timeout_are_the_configured_100_ms():
+    """config/hardware.yaml, the hardware's parameter defaults and the bus's own defaults name
+    one watchdog (0.1 s, not 0.2): a bus built without the argument trips it 100 cycles after
+    the last frame that wrote the outputs, and its command timeout 100 cycles after the last
+    command received."""
+    from ecat_arm_core.config import base_parameters
+    from ecat_arm_core.hardware import resolve_parameters
+
+    configured = base_parameters()['hardware']
+    assert (configured['watchdog_timeout'], configured['command_timeout']) == (0.1, 0.1)
+    defaults = resolve_parameters({})
+    assert (defaults['watchdog_timeout'], defaults['command_timeout']) == (0.1, 0.1)
+    bus = EthercatBus(RATED, 1e-3)
+    assert (bus.watchdog_timeout, bus.command_timeout) == (0.1, 0.1)
+    for lose_frames in (True, False):
+        bus, t = _enabled_bus()
+        bus.exchange(t, np.zeros(N))
+        if lose_frames:
+            bus.frame_loss = 1.0
+        received = np.zeros(N, dtype=bool)
+        for k in range(1, 120):
+            bus.exchange(t + k * 1e-3, np.zeros(N), received)
+            diag = bus.diagnostics()[0]
+            if diag['watchdog_trips'] or diag['command_timeouts']:
+                break
+        assert k == 100
+        assert (diag['watchdog_trips'], diag['command_timeouts']) == \
+            ((1, 0) if lose_frames else (0, 1))
+
+
 def test_sm_watchdog_trips_in_any_drive_state_and_stops_the_others():
     bus = EthercatBus(RATED, 1e-3, watchdog_timeout=0.01, stop_all_on_fault=True)
     bus.enable()

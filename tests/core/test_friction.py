@@ -87,6 +87,85 @@ def test_break_away_torque_of_a_slow_ramp_is_the_static_friction():
             break_away = command[0] - actuator.tau_spring[0]  # net torque on the rotor
             break
     world.close()
+    assert f_s == 25.0  # joint 1's design F_s (docs/design.md §3)
     assert break_away is not None
-    assert break_away == pytest.approx(f_s, rel=0.05)
-    assert break_away >= f_s  # never before the static level
+    # Never before the static level, and within the cycle's ramp increment (0.01 Nm) after it.
+    assert f_s < break_away <= f_s + ramp * 1e-3
+
+
+# -- stiction at its exact level -------------------------------------------------------------
+
+def test_stick_band_edge_is_exactly_the_static_level_not_the_coulomb_level():
+    friction = StribeckFriction([F_C] * 6, [F_S] * 6, [V_S] * 6, [F_V] * 6)
+    at_rest = np.zeros(6)
+    above = np.nextafter(F_S, math.inf)
+    applied = np.array([F_S, -F_S, above, -above, 1e6, F_C + 1.0])
+    np.testing.assert_array_equal(friction.sticks(at_rest, applied),
+                                  [True, True, False, False, False, True])
+    # The reaction: the applied torque inside the band, exactly +-F_s beyond it (22 Nm: not
+    # F_c = 15 Nm, not 22.88 = 1.04 F_s).
+    np.testing.assert_array_equal(friction.torque(at_rest, applied),
+                                  [F_S, -F_S, F_S, -F_S, F_S, F_C + 1.0])
+    # Moving joints slide whatever the applied torque; at v = 0 the sliding curve is 0.
+    v = np.array([1e-3, -1e-3, 0.0, 0.0, 0.0, 0.0])
+    assert friction.sticks(v, np.zeros(6)).tolist() == [False, False, True, True, True, True]
+    level = F_C + (F_S - F_C) * math.exp(-0.01)
+    np.testing.assert_array_equal(friction.torque(v, np.full(6, 100.0))[:2],
+                                  [level + F_V * 1e-3, -level - F_V * 1e-3])
+    np.testing.assert_array_equal(friction.sliding(np.zeros(6)), np.zeros(6))
+
+
+def test_per_joint_levels_are_kept_per_joint():
+    friction = StribeckFriction([1.0, 2.0], [3.0, 5.0], [0.1, 0.2], [0.5, 0.0])
+    assert friction.n == 2
+    np.testing.assert_array_equal(friction.torque(np.zeros(2), np.array([9.0, -9.0])),
+                                  [3.0, -5.0])
+    np.testing.assert_allclose(friction.sliding(np.array([0.1, -0.2])),
+                               [1.0 + 2.0 * math.exp(-1.0) + 0.05, -(2.0 + 3.0 * math.exp(-1.0))],
+                               rtol=1e-15)
+    scalar = StribeckFriction(1.0, 2.0, 0.5, 0.0)
+    assert scalar.n == 1 and scalar.static.tolist() == [2.0]
+
+
+@pytest.mark.parametrize('args, message', [
+    (([-1.0], [2.0], [0.1], [0.0]), 'coulomb_friction must be >= 0'),
+    (([1.0], [2.0], [0.1], [-0.1]), 'viscous_friction must be >= 0'),
+    (([1.0], [2.0], [-0.1], [0.0]), 'stribeck_velocity must be > 0'),
+    (([1.0, 1.0], [2.0], [0.1], [0.0]), 'static_friction has 1 values, expected 2'),
+    (([[1.0]], [2.0], [0.1], [0.0]), 'coulomb_friction must be a 1-D array'),
+    (([1.0], [math.inf], [0.1], [0.0]), 'static_friction must be finite'),
+    (([1.0], [2.0], [0.1], [math.nan]), 'viscous_friction must be finite'),
+])
+def test_bad_friction_parameters_are_refused(args, message):
+    with pytest.raises(ValueError, match=message):
+        StribeckFriction(*args)
+    # The edges themselves are allowed: F_c = 0, F_s = F_c, F_v = 0.
+    StribeckFriction([0.0], [0.0], [1e-9], [0.0])
+
+
+def test_break_away_of_the_papers_22_nm_joint_is_22_nm():
+    """Joint 4's actuator (the paper's F_s = 22 Nm) on the braked rig, rotor at rest, spring
+    relaxed: a motor torque of exactly 22 Nm holds it, the next double above breaks away, and a
+    slow ramp breaks away within its 1 mNm increment above 22 Nm."""
+    from ecat_arm_core.actuator import ACTUATORS
+    from ecat_arm_core.hardware import resolve_parameters
+    from ecat_arm_core.single_joint import SingleJointRig
+
+    j4 = ACTUATORS['joint4']
+    assert (j4.static_friction, j4.coulomb_friction) == (22.0, 15.0)
+    assert resolve_parameters({})['joint4.static_friction'] == 22.0
+    rig = SingleJointRig(j4, braked=True, sensor_noise=0.0)
+    rig.reset(0.0)
+    for _ in range(50):
+        rig.step(22.0)
+    assert rig.actuator.vm[0] == 0.0 and rig.tau == 0.0
+    assert rig.actuator.tau_friction[0] == 22.0
+    rig.step(float(np.nextafter(22.0, math.inf)))
+    assert rig.actuator.vm[0] > 0.0
+
+    rig.reset(0.0)
+    tau_m = 21.9
+    while rig.actuator.vm[0] == 0.0 and tau_m < 30.0:
+        tau_m = round(tau_m + 0.001, 3)
+        rig.step(tau_m)
+    assert tau_m == 22.001

@@ -202,3 +202,47 @@ def test_on_grid_measurements_pass_unchanged_and_equal_the_full_rounding(scaling
     far = [2.0**33 * step] + [0.0] * 6
     fast = scaling.round_measurements(far, [0.0] * 7, [0.0] * 7, [0.0] * 7, on_grid=True)
     assert fast[0][0] == (2**31 - 1) * step
+
+
+def test_saturation_bounds_are_per_drive_low_below_and_high_above(scaling):
+    """A torque inside the int16 range of the 320 Nm drives but beyond that of the 40 Nm ones
+    (+-1310.68 Nm) saturates those alone, low end and high end, in every form."""
+    torque = [5000.0, -5000.0, 5000.0, -5000.0, 5000.0, 2000.0, -2000.0]
+    expected = [15625, -15625, 28409, -28409, 32767, 32767, -32768]
+    assert scaling.encode_torque(torque).tolist() == expected
+    assert scaling.torque_to_counts(torque) == expected
+    assert scaling.round_torque(torque) == scaling.decode_torque(expected).tolist()
+    rounded = scaling.round_measurements([0.0] * 7, [0.0] * 7, torque, [0.0] * 7)
+    assert rounded[2] == scaling.decode_torque(expected).tolist()
+    assert scaling.torque_in_range == (-32768 * 0.04, 32767 * 0.04)
+    # In range everywhere: unchanged by the bounds.
+    assert scaling.torque_to_counts([1.0] * 7) == [3, 3, 6, 6, 9, 25, 25]
+    # Angles and sensor torques: one range, both ends.
+    limit = 2**31 * scaling.angle_step
+    assert scaling.angle_to_counts([2 * limit, -2 * limit, 1.0]) == [2**31 - 1, -2**31, 83443]
+    assert scaling.round_angle([2 * limit, -2 * limit]) == [(2**31 - 1) * scaling.angle_step,
+                                                            -2**31 * scaling.angle_step]
+    sensor = [3e7, -3e7, 12.345]
+    assert scaling.sensor_torque_to_counts(sensor) == [2**31 - 1, -2**31, 1234]
+    assert scaling.round_sensor_torque(sensor) == [(2**31 - 1) * 0.01, -2**31 * 0.01, 12.34]
+    position, velocity, _, sensed = scaling.round_measurements(
+        [2 * limit] + [0.0] * 6, [-2 * limit] + [0.0] * 6, [0.0] * 7, [3e7] + [0.0] * 6)
+    assert (position[0], velocity[0], sensed[0]) == ((2**31 - 1) * scaling.angle_step,
+                                                    -2**31 * scaling.angle_step,
+                                                    (2**31 - 1) * 0.01)
+
+
+def test_quantize_saturates_before_dividing_at_both_ends():
+    counts = quantize([-1e300, 1e300, -129.0, 128.0, -128.0, 127.0], 1.0, np.int8)
+    assert counts.dtype == np.int8
+    assert counts.tolist() == [-128, 127, -128, 127, -128, 127]
+    counts = quantize([-1.0, 0.4, 65536.0], 1.0, np.uint16)
+    assert counts.dtype == np.uint16 and counts.tolist() == [0, 0, 65535]
+    counts = quantize([10.0, -10.0], [0.5, 2.0], np.int16)
+    assert counts.dtype == np.int16 and counts.tolist() == [20, -5]
+    # The bounds scale with the step: int8 in steps of 0.5 spans -64 .. 63.5.
+    counts = quantize([-1e6, 1e6, -64.0, 63.5, 10.2], 0.5, np.int8)
+    assert counts.tolist() == [-128, 127, -128, 127, 20]
+    assert quantize([-1e6, 1e6], 4.0, np.int16).tolist() == [-32768, 32767]
+    with pytest.raises(ValueError, match='NaN'):
+        quantize([math.nan], 1.0, np.int16)

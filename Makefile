@@ -8,7 +8,7 @@ export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export RMW_IMPLEMENTATION := rmw_fastrtps_cpp
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 
-.PHONY: install demo test lint bench perf clean
+.PHONY: install demo test lint bench perf clean mutate
 
 install: $(STAMP)
 
@@ -29,6 +29,12 @@ test: install
 lint: install
 	$(BIN)/ruff check ros2_ws/src tests
 	$(BIN)/mypy
+
+# Mutation testing of the core algorithm modules (docs/testing.md): a fresh copy in .mutation/,
+# every mutant, the report in reports/mutation/survivors.md. Not part of `make test`.
+MUTATE_WORKERS ?= 2
+mutate: install
+	$(BIN)/python scripts/mutate.py --workers $(MUTATE_WORKERS)
 
 clean:
 	rm -rf ros2_ws/build ros2_ws/install ros2_ws/log reports

@@ -1,0 +1,310 @@
+"""Mutation testing of the core algorithm modules (``make mutate``; docs/testing.md).
+
+mutmut plants one small bug at a time (a changed operator, constant, comparison, argument...)
+in the modules listed under ``[tool.mutmut] only_mutate`` of pyproject.toml and runs the tests
+of ``pytest_add_cli_args_test_selection`` that reach the mutated function; a mutant the tests
+do not notice *survived*. mutmut expects the package under ``src/`` (it names a mutant's module
+by its path), so this script lays out a copy, ``.mutation/`` at the top of the checkout::
+
+    .mutation/pyproject.toml        the checkout's (the [tool.mutmut] section, pytest's options)
+    .mutation/src/ecat_arm_core/    ros2_ws/src/ecat_arm_core/ecat_arm_core
+    .mutation/tests/                tests/conftest.py and tests/core
+    .mutation/config/, README.md    read by the tests
+
+runs ``mutmut run`` there (mutmut writes its mutants and results under ``.mutation/mutants/``)
+and writes the report, ``reports/mutation/survivors.md`` (per module: mutants, killed, survived,
+timeout, no tests, then each surviving mutant's diff) and ``reports/mutation/summary.json``.
+
+    python scripts/mutate.py                  # fresh copy, every mutant, the report
+    python scripts/mutate.py --workers 1      # mutmut's --max-children (default 2)
+    python scripts/mutate.py --keep 'ecat_arm_core.friction.*'
+                                              # refresh the copy's sources and tests, keep the
+                                              # results, re-test the mutants named (globs)
+    python scripts/mutate.py --report         # only the report, from the last run's results
+    python scripts/mutate.py --write-doc      # also rewrite the table block of docs/testing.md
+
+A mutant listed in ``EQUIVALENT`` below behaves exactly as the original (no test can kill it);
+the report counts it as survived and marks it equivalent, with the reason.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+REPO = Path(__file__).resolve().parents[1]
+WORK = REPO / '.mutation'
+PACKAGE = REPO / 'ros2_ws' / 'src' / 'ecat_arm_core' / 'ecat_arm_core'
+OUT = REPO / 'reports' / 'mutation'
+DOC = REPO / 'docs' / 'testing.md'
+BLOCK = 'mutation-table'
+
+#: Surviving mutants that cannot be told from the original by any test, by mutant name: the
+#: reason. A listed mutant that is killed, or no longer exists, is reported as stale.
+EQUIVALENT: dict[str, str] = {}
+
+
+def _without(text: str, *parts: str) -> str:
+    for part in parts:
+        text = text.replace(part, '')
+    return text
+
+
+#: Kinds of mutant that are equivalent wherever they occur: (reason, test of the removed and the
+#: added line, whitespace stripped). Each applies to a one-line mutant only.
+EQUIVALENT_RULES: tuple[tuple[str, Any], ...] = (
+    ('dtype=float dropped: every caller passes floats (or integers of the same value), and the '
+     'arithmetic that follows gives the same floats',
+     lambda old, new: 'dtype=float' in old and new in (old.replace('dtype=float', 'dtype=None'),
+                                                       _without(old, 'dtype=float,',
+                                                                'dtype=float'))),
+)
+
+
+def equivalence(name: str, diff: str) -> str | None:
+    """Why the mutant ``name`` (its ``diff``) is equivalent, or None."""
+    if name in EQUIVALENT:
+        return EQUIVALENT[name]
+    lines = diff.splitlines()
+    removed = [line[1:] for line in lines if line.startswith('-') and not line.startswith('---')]
+    added = [line[1:] for line in lines if line.startswith('+') and not line.startswith('+++')]
+    if len(removed) == len(added) == 1:
+        old, new = (''.join(line.split()) for line in (removed[0], added[0]))
+        for reason, applies in EQUIVALENT_RULES:
+            if applies(old, new):
+                return reason
+    return None
+
+#: mutmut's exit codes (mutmut.stats.status_by_exit_code) as the report's columns.
+STATUS = {1: 'killed', 3: 'killed', 0: 'survived', 5: 'no tests', 33: 'no tests',
+          34: 'skipped', 36: 'timeout', -24: 'timeout', 24: 'timeout', 152: 'timeout',
+          255: 'timeout', 37: 'killed', None: 'not checked'}
+COLUMNS = ('killed', 'timeout', 'survived', 'no tests', 'not checked', 'other')
+
+
+def _copy_tree(source: Path, target: Path) -> None:
+    shutil.copytree(source, target, dirs_exist_ok=True,
+                    ignore=shutil.ignore_patterns('__pycache__', '*.pyc', '.hypothesis'))
+
+
+def prepare(keep: bool) -> None:
+    """Lay out the copy; ``keep`` leaves mutmut's results in place (its mutated files are
+    regenerated for every source file newer than them: copy2 keeps the source's mtime)."""
+    if not keep and WORK.exists():
+        shutil.rmtree(WORK)
+    (WORK / 'tests').mkdir(parents=True, exist_ok=True)
+    if keep:
+        for stale in (WORK / 'src', WORK / 'tests' / 'core'):
+            shutil.rmtree(stale, ignore_errors=True)
+    _copy_tree(PACKAGE, WORK / 'src' / 'ecat_arm_core')
+    _copy_tree(REPO / 'tests' / 'core', WORK / 'tests' / 'core')
+    shutil.copy2(REPO / 'tests' / 'conftest.py', WORK / 'tests' / 'conftest.py')
+    _copy_tree(REPO / 'config', WORK / 'config')
+    for name in ('pyproject.toml', 'README.md'):
+        shutil.copy2(REPO / name, WORK / name)
+    if keep and (WORK / 'mutants' / 'tests' / 'core').exists():
+        # mutmut copies tests/ over its own copy: a test file removed here must go there too.
+        shutil.rmtree(WORK / 'mutants' / 'tests' / 'core')
+
+
+def run_mutmut(workers: int, names: list[str]) -> None:
+    """``mutmut run`` in the copy."""
+    env = dict(os.environ, ECAT_ARM_CONFIG=str(WORK / 'config'))
+    env.pop('HYPOTHESIS_PROFILE', None)  # the suite's derandomized profile (tests/conftest.py)
+    mutmut = Path(sys.executable).with_name('mutmut')
+    result = subprocess.run([str(mutmut), 'run', '--max-children', str(workers), *names],
+                            cwd=WORK, env=env, check=False)
+    if result.returncode != 0:
+        sys.exit(f'mutmut run failed with exit code {result.returncode}')
+
+
+def _module(meta: Path) -> str:
+    relative = meta.relative_to(WORK / 'mutants' / 'src').with_suffix('').with_suffix('')
+    return '.'.join(relative.parts)
+
+
+def collect() -> dict[str, dict[str, Any]]:
+    """Per module (dotted name): the status of each mutant, from mutmut's ``.meta`` files."""
+    root = WORK / 'mutants' / 'src'
+    if not root.is_dir():
+        sys.exit('no mutmut results: run `make mutate` first')
+    modules: dict[str, dict[str, Any]] = {}
+    for meta in sorted(root.rglob('*.py.meta')):
+        data = json.loads(meta.read_text())
+        statuses = {name: STATUS.get(code, 'other')
+                    for name, code in data['exit_code_by_key'].items()}
+        modules[_module(meta)] = {'statuses': statuses}
+    return modules
+
+
+def _diffs(names: list[str]) -> dict[str, str]:
+    """The unified diff of each named mutant, as ``mutmut show`` prints it."""
+    if not names:
+        return {}
+    os.chdir(WORK)  # mutmut reads its configuration and the mutants from the working directory
+    from mutmut.mutation.diff_apply import get_diff_for_mutant
+
+    diffs = {}
+    for name in names:
+        module = name.split('.x')[0]
+        path = Path('src', *module.split('.')).with_suffix('.py')
+        try:
+            diffs[name] = get_diff_for_mutant(name, path=path)
+        except Exception as exc:  # a report with one diff missing beats no report
+            diffs[name] = f'(diff unavailable: {exc})'
+    os.chdir(REPO)
+    return diffs
+
+
+def _short(name: str) -> str:
+    """``ecat_arm_core.friction.xǁStribeckFrictionǁtorque__mutmut_3`` ->
+    ``StribeckFriction.torque #3``."""
+    local = name.rsplit('.', 1)[1]
+    function, _, number = local.rpartition('__mutmut_')
+    function = function.removeprefix('x_').strip('ǁ').replace('ǁ', '.')
+    return f'{function} #{number}'
+
+
+def _order(name: str) -> tuple[str, int]:
+    function, _, number = name.rpartition('__mutmut_')
+    return function, int(number)
+
+
+def summarise(modules: dict[str, dict[str, Any]], diffs: dict[str, str]) -> dict[str, Any]:
+    """Per module: the counts, the survivors (survived or no tests) with their status, diff
+    and, for an equivalent one, why."""
+    rows: dict[str, dict[str, Any]] = {}
+    for module, data in modules.items():
+        statuses = data['statuses']
+        counts = Counter(s if s in COLUMNS else 'other' for s in statuses.values())
+        total = sum(counts.values())
+        survivors = sorted((n for n, s in statuses.items() if s in ('survived', 'no tests')),
+                           key=_order)
+        reasons = {n: equivalence(n, diffs.get(n, '')) for n in survivors}
+        equivalent = sum(reason is not None for reason in reasons.values())
+        not_killed = counts['survived'] + counts['no tests']
+        rows[module] = {
+            'mutants': total, **{c: counts[c] for c in COLUMNS},
+            'equivalent': equivalent,
+            'not_killed_pct': round(100.0 * not_killed / total, 1) if total else 0.0,
+            'not_killed_non_equivalent_pct': (
+                round(100.0 * (not_killed - equivalent) / total, 1) if total else 0.0),
+            'survivors': [{'name': n, 'status': statuses[n], 'equivalent': reasons[n],
+                           'diff': diffs.get(n, '')} for n in survivors],
+        }
+    listed = {n for data in modules.values() for n in data['statuses']}
+    surviving = {s['name'] for r in rows.values() for s in r['survivors']}
+    stale = sorted(n for n in EQUIVALENT if n not in listed or n not in surviving)
+    return {'modules': rows, 'stale_equivalents': stale}
+
+
+def table(summary: dict[str, Any]) -> str:
+    """The per-module table (markdown)."""
+    keys = ('mutants', 'killed', 'timeout', 'survived', 'no tests', 'equivalent',
+            'not checked', 'other')
+    lines = ['| module | mutants | killed | timeout | survived | no tests | of these equivalent '
+             '| not checked | other | not killed | not killed, equivalent aside |',
+             '|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|']
+    total: Counter[str] = Counter()
+
+    def pct(part: int, whole: int) -> str:
+        return f'{100.0 * part / whole:.1f} %' if whole else '-'
+
+    for module, row in summary['modules'].items():
+        not_killed = row['survived'] + row['no tests']
+        lines.append(f"| {module.removeprefix('ecat_arm_core.')} | "
+                     + ' | '.join(str(row[k]) for k in keys)
+                     + f" | {pct(not_killed, row['mutants'])} "
+                     f"| {pct(not_killed - row['equivalent'], row['mutants'])} |")
+        total.update({k: row[k] for k in keys})
+    not_killed = total['survived'] + total['no tests']
+    lines.append('| **all** | ' + ' | '.join(str(total[k]) for k in keys)
+                 + f" | {pct(not_killed, total['mutants'])} "
+                 f"| {pct(not_killed - total['equivalent'], total['mutants'])} |")
+    return '\n'.join(lines)
+
+
+def _minutes(seconds: float | None) -> str:
+    return 'not measured' if seconds is None else f'{seconds / 60:.0f} min'
+
+
+def report(summary: dict[str, Any], times: dict[str, float | None]) -> str:
+    out = ['# Mutation testing: survivors', '',
+           'Generated by `scripts/mutate.py` from mutmut\'s results (docs/testing.md). *not '
+           'killed* is (survived + no tests) / mutants; an *equivalent* survivor behaves as the '
+           'original for every input the code gets (the reason is given; `EQUIVALENT` and '
+           '`EQUIVALENT_RULES` in the script).', '',
+           f"Last full run (`make mutate`): {_minutes(times.get('full_run_s'))}; last run: "
+           f"{_minutes(times.get('last_run_s'))}.", '', table(summary), '']
+    if summary['stale_equivalents']:
+        out += ['Listed as equivalent but not surviving (stale entries): '
+                + ', '.join(f'`{n}`' for n in summary['stale_equivalents']), '']
+    for module, row in summary['modules'].items():
+        if not row['survivors']:
+            continue
+        out += [f'## {module}', '']
+        for survivor in row['survivors']:
+            note = f" — equivalent: {survivor['equivalent']}" if survivor['equivalent'] else ''
+            out += [f"### {_short(survivor['name'])} ({survivor['status']}){note}", '',
+                    f"`{survivor['name']}`", '', '```diff', survivor['diff'], '```', '']
+    return '\n'.join(out)
+
+
+def write_doc(summary: dict[str, Any], times: dict[str, float | None]) -> None:
+    text = DOC.read_text()
+    block = (f'<!-- {BLOCK}:begin -->\nRun time of the last full `make mutate` here (2 workers): '
+             f"{_minutes(times.get('full_run_s'))}.\n\n{table(summary)}\n<!-- {BLOCK}:end -->")
+    pattern = re.compile(rf'<!-- {BLOCK}:begin -->.*?<!-- {BLOCK}:end -->', re.S)
+    if not pattern.search(text):
+        sys.exit(f'{DOC} has no {BLOCK} block')
+    DOC.write_text(pattern.sub(lambda _m: block, text))
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('names', nargs='*', help='mutants to (re-)test, mutmut globs')
+    parser.add_argument('--workers', type=int, default=2, help='mutmut --max-children')
+    parser.add_argument('--keep', action='store_true',
+                        help='keep the last results; re-test only the mutants named')
+    parser.add_argument('--report', action='store_true', help='only write the report')
+    parser.add_argument('--write-doc', action='store_true',
+                        help='rewrite the table block of docs/testing.md')
+    args = parser.parse_args(argv)
+    start = time.monotonic()
+    OUT.mkdir(parents=True, exist_ok=True)
+    summary_path = OUT / 'summary.json'
+    times: dict[str, float | None] = {'full_run_s': None, 'last_run_s': None}
+    if summary_path.exists():
+        previous = json.loads(summary_path.read_text())
+        times.update({k: previous.get(k) for k in times})
+    if not args.report:
+        prepare(keep=args.keep)
+        run_mutmut(args.workers, args.names)
+    modules = collect()
+    names = [n for data in modules.values() for n, status in data['statuses'].items()
+             if status in ('survived', 'no tests')]
+    summary = summarise(modules, _diffs(names))
+    if not args.report:
+        times['last_run_s'] = time.monotonic() - start
+        if not args.keep and not args.names:
+            times['full_run_s'] = times['last_run_s']
+    (OUT / 'survivors.md').write_text(report(summary, times))
+    summary_path.write_text(json.dumps({**times, **summary}, indent=2, ensure_ascii=False)
+                            + '\n')
+    if args.write_doc:
+        write_doc(summary, times)
+    print(table(summary))
+    print(f'report: {(OUT / "survivors.md").relative_to(REPO)}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,7 +1,10 @@
 """``ecat-arm``: the project's one command line.
 
 Each subcommand lives in ``ecat_arm.commands.<name>`` with ``add_arguments(parser)`` and
-``run(args) -> int``. Exit codes: 0 success, 1 the run failed, 2 bad input.
+``run(args) -> int``. Exit codes: 0 success, 1 the run failed, 2 bad input. Ctrl-C is a stop,
+not a failure: a command stopped by it ends 0 once it has stopped cleanly (every graph it ran
+stopped, every bag it was writing finalised, no half-written output), the code of the run
+where the command decides it (``run`` through the graph: 1 if a node had died).
 """
 from __future__ import annotations
 
@@ -47,20 +50,37 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, ModuleType]]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    apply_defaults()
-    parser, modules = build_parser()
-    args = parser.parse_args(argv)
-    if args.command is None:
-        parser.print_help()
-        return 2
-    module = modules[args.command]
+    command = ''
     try:
-        return int(module.run(args))
+        apply_defaults()
+        parser, modules = build_parser()  # imports every command: a Ctrl-C may come here too
+        args = parser.parse_args(argv)
+        if args.command is None:
+            parser.print_help()
+            return 2
+        command = f' {args.command}'
+        return int(modules[args.command].run(args))
     except UsageError as exc:
-        print(f'ecat-arm {args.command}: {exc}', file=sys.stderr)
+        print(f'ecat-arm{command}: {exc}', file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        return 130
+    except (KeyboardInterrupt, ImportError) as exc:
+        # Reached only once the command has unwound: its graph stopped, its bag finalised
+        # (a failure while doing so is raised instead and is not a clean stop). A Ctrl-C
+        # while a C extension initialises comes as an ImportError caused by it.
+        if not _interrupted(exc):
+            raise
+        print(f'ecat-arm{command}: stopped (Ctrl-C)', file=sys.stderr)
+        return 0
+
+
+def _interrupted(exc: BaseException | None) -> bool:
+    """``exc`` is a KeyboardInterrupt or was caused by one."""
+    seen = 0
+    while exc is not None and seen < 10:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        exc, seen = exc.__cause__ or exc.__context__, seen + 1
+    return False
 
 
 if __name__ == '__main__':

@@ -12,15 +12,28 @@ core, in the same order, giving the same file.
   :class:`~ecat_arm.bag.writer.BagWriteError` at the next batch or at :meth:`close`.
 - If the producer dies, the child reads end-of-file and finalises the bag. The batch not yet
   sent is lost, so at most ``batch`` messages go.
+- Ctrl-C: the child runs in a session of its own, so a Ctrl-C to the terminal's process group
+  never reaches it (it ends on 'close' or end-of-file, after finalising the bag). A Ctrl-C to a
+  producer on the main thread (the in-process runner) waits while a message crosses the pipe
+  or the bag is being finalised, and is raised once that is done: half a message would leave
+  the pipe unreadable and the bag unfinished. A second Ctrl-C is raised at once.
+
+Test hook: ``ECAT_ARM_WRITER_DELAY`` (seconds, read by the child when it starts) makes the child
+sleep that long before writing each batch, a slow disk on demand: the producer then blocks on
+the full pipe, so the recorder falls behind and the lock-step hardware holds the bus
+(tests/bag/test_slow_writer.py). Unset or 0 in normal use.
 """
 from __future__ import annotations
 
 import contextlib
 import multiprocessing
+import os
 import signal
 import subprocess
 import sys
-from collections.abc import Iterable, Mapping
+import threading
+import time
+from collections.abc import Iterable, Iterator, Mapping
 from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
@@ -29,16 +42,56 @@ from ecat_arm.bag.writer import BagWriteError, Rosbag2McapWriter
 
 BATCH = 256
 _CLOSE_TIMEOUT = 60.0
+DELAY_ENV = 'ECAT_ARM_WRITER_DELAY'  # test hook: seconds slept per batch (module docstring)
+
+
+def writer_delay() -> float:
+    """The per-batch delay of the test hook (0 when unset); ValueError for a bad value."""
+    text = os.environ.get(DELAY_ENV, '').strip()
+    if not text:
+        return 0.0
+    delay = float(text)
+    if not 0.0 <= delay <= 60.0:
+        raise ValueError(f'{DELAY_ENV}={text}: expected 0 to 60 seconds')
+    return delay
+
+
+@contextlib.contextmanager
+def _sigint_deferred() -> Iterator[None]:
+    """On the main thread: a SIGINT during the block is handed to the handler it would have
+    reached (KeyboardInterrupt by default) when the block ends; a second one at once."""
+    if threading.current_thread() is not threading.main_thread():
+        yield  # signals are delivered to the main thread only
+        return
+    caught: list[int] = []
+    previous = signal.getsignal(signal.SIGINT)
+
+    def defer(signum: int, frame: Any) -> None:
+        if caught:
+            raise KeyboardInterrupt
+        caught.append(signum)
+
+    signal.signal(signal.SIGINT, defer)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        if caught:
+            if callable(previous):
+                previous(signal.SIGINT, None)
+            elif previous == signal.SIG_DFL:
+                raise KeyboardInterrupt
 
 
 def _serve(conn: Connection, bag_dir: str, flush_period: float) -> None:
     """The child: apply the parent's calls to one writer until 'close' or end-of-file.
 
-    SIGINT and SIGTERM are ignored: Ctrl-C reaches the whole process group, and the child
-    must outlive its producer's shutdown to finalise the bag (it ends on 'close' or EOF)."""
+    SIGINT and SIGTERM are ignored besides (the child is in a session of its own): it must
+    outlive its producer's shutdown to finalise the bag (it ends on 'close' or EOF)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     try:
+        delay = writer_delay()
         writer = Rosbag2McapWriter(bag_dir, flush_period=flush_period)
     except ValueError as exc:
         conn.send(('invalid', str(exc)))
@@ -66,6 +119,8 @@ def _serve(conn: Connection, bag_dir: str, flush_period: float) -> None:
             continue  # the error has been reported; drain until close
         try:
             if kind == 'messages':
+                if delay:
+                    time.sleep(delay)
                 write = writer.write
                 for channel, data, log_ns, publish_ns in request[1]:
                     write(channel, data, log_ns, publish_ns, exact=True)
@@ -100,7 +155,8 @@ class WriterProcess:
         self._conn, child = multiprocessing.Pipe()
         self._process = subprocess.Popen(
             [sys.executable, '-m', 'ecat_arm.bag.writer_process', str(child.fileno()),
-             str(bag_dir), repr(float(flush_period))], pass_fds=(child.fileno(),))
+             str(bag_dir), repr(float(flush_period))], pass_fds=(child.fileno(),),
+            start_new_session=True)  # no Ctrl-C of the terminal reaches it
         child.close()
         self.bag_dir = Path(bag_dir)
         self._batch_size = batch
@@ -109,7 +165,8 @@ class WriterProcess:
         self._closed = False
         self.topic_counts: dict[str, int] = {}  # known after close()
         self.message_count = 0  # messages handed over by write()
-        self._reply()
+        with _sigint_deferred():
+            self._reply()
 
     @property
     def error(self) -> BagWriteError | None:
@@ -129,16 +186,19 @@ class WriterProcess:
             raise self._error
         return value
 
-    def _send(self, request: tuple) -> None:
+    def _send(self, request: tuple, *, reply: bool = False) -> Any:
+        """Send a request (and with ``reply`` wait for its answer) as one uninterrupted step."""
         if self._error is not None:
             raise self._error
-        if self._conn.poll():  # only errors arrive unasked
-            self._reply()
-        try:
-            self._conn.send(request)
-        except (BrokenPipeError, ConnectionResetError):
-            self._error = BagWriteError('the bag writer process died')
-            raise self._error from None
+        with _sigint_deferred():
+            if self._conn.poll():  # only errors arrive unasked
+                self._reply()
+            try:
+                self._conn.send(request)
+            except (BrokenPipeError, ConnectionResetError):
+                self._error = BagWriteError('the bag writer process died')
+                raise self._error from None
+            return self._reply() if reply else None
 
     def add_topic(self, topic: str, type_name: str,
                   qos: Mapping[str, object] | Iterable[Mapping[str, object]] | None = None) -> int:
@@ -146,14 +206,12 @@ class WriterProcess:
         self._flush_batch()
         qos_arg = None if qos is None else (dict(qos) if isinstance(qos, Mapping)
                                              else [dict(p) for p in qos])
-        self._send(('topic', (topic, type_name, qos_arg)))
-        return int(self._reply())
+        return int(self._send(('topic', (topic, type_name, qos_arg)), reply=True))
 
     def add_run_info(self, **texts: str) -> None:
         """As :meth:`Rosbag2McapWriter.add_run_info` (waits: a bad text is refused here)."""
         self._flush_batch()
-        self._send(('call', 'add_run_info', texts))
-        self._reply()
+        self._send(('call', 'add_run_info', texts), reply=True)
 
     def write(self, channel_id: int, data: bytes, log_time_ns: int, publish_time_ns: int,
               *, exact: bool = True) -> None:
@@ -181,20 +239,21 @@ class WriterProcess:
         if self._closed:
             return sum(self.topic_counts.values())
         self._closed = True
-        try:
-            self._flush_batch()
-            self._send(('close',))
-            if not self._conn.poll(_CLOSE_TIMEOUT):
-                raise BagWriteError('the bag writer process did not finish')
-            self.topic_counts = dict(self._reply())
-            return sum(self.topic_counts.values())
-        finally:
-            self._conn.close()
+        with _sigint_deferred():  # a Ctrl-C now must not cut the bag short
             try:
-                self._process.wait(timeout=5.0)
-            except subprocess.TimeoutExpired:
-                self._process.kill()
-                self._process.wait()
+                self._flush_batch()
+                self._send(('close',))
+                if not self._conn.poll(_CLOSE_TIMEOUT):
+                    raise BagWriteError('the bag writer process did not finish')
+                self.topic_counts = dict(self._reply())
+                return sum(self.topic_counts.values())
+            finally:
+                self._conn.close()
+                try:
+                    self._process.wait(timeout=5.0)
+                except subprocess.TimeoutExpired:
+                    self._process.kill()
+                    self._process.wait()
 
 
 if __name__ == '__main__':

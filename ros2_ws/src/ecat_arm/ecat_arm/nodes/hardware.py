@@ -204,6 +204,7 @@ class HardwareNode(Node):
             return
         if not self._gate.poll(time.monotonic()):
             if self._gate.failure:
+                self._startup_timer.cancel()  # said once: the run ends here
                 self.get_logger().error(self._gate.failure)
                 self.exit_code = 1
                 self._finish()

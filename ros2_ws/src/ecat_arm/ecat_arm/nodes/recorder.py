@@ -24,8 +24,9 @@ bag at start (metadata record and attachments, see
 Chunks are flushed every ``flush_period`` s, and a killed recorder's writer process finalises
 what it was handed, so a killed recorder loses at most its last batch of messages. On
 Ctrl-C, SIGTERM or external shutdown the bag is finalised (:meth:`RecorderNode.close`). A write
-error (disk full) stops the recording with an error log and exit code 1; the bag written so far
-stays readable.
+error (disk full), during the run or when the bag is finalised, stops the recording with an
+error log and exit code 1 (a composed graph's process ends 1 too); the bag written so far stays
+readable.
 """
 from __future__ import annotations
 
@@ -167,6 +168,12 @@ class RecorderNode(Node):
     @property
     def bag_dir(self) -> Any:
         return self._writer.bag_dir
+
+    @property
+    def write_error(self) -> BagWriteError | None:
+        """The write error that stopped the recording (during the run or when the bag was
+        finalised), if any: the bag is then cut short."""
+        return self._writer.error
 
     # -- subscriptions -------------------------------------------------------------------------
 
@@ -326,7 +333,15 @@ class RecorderNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(lambda: RecorderNode(), args)
+    nodes: list[RecorderNode] = []
+
+    def create() -> RecorderNode:
+        nodes.append(RecorderNode())
+        return nodes[0]
+
+    code = run_node(create, args)
+    # A write error when the bag is finalised (after a stop) fails the process too.
+    return 1 if code == 0 and nodes and nodes[0].write_error is not None else code
 
 
 if __name__ == '__main__':

@@ -6,6 +6,9 @@ parameters of
 PARAMS_FILE (a ROS parameter file keyed by node name, as the launcher writes it), spins them
 together and exits with the hardware's exit code once it has run its duration, or 0 on
 SIGINT/SIGTERM after tearing every node down (the recorder last, so its bag is finalised).
+A recorder that cannot write its bag (disk full) ends the run at once with exit code 1, as the
+recorder's own process does with one process per node; so does a write error while the bag is
+finalised.
 """
 from __future__ import annotations
 
@@ -30,6 +33,22 @@ from ecat_arm.runtime.node_runtime import (
 from ecat_arm_core.config import ConfigError, load_param_file
 
 DRAIN_TIME = 0.3
+
+
+class _AnyDone:
+    """Done when any of the futures is: what ``spin_until_stopped`` waits on."""
+
+    def __init__(self, *futures: Any) -> None:
+        self._futures = futures
+
+    def done(self) -> bool:
+        return any(f.done() for f in self._futures)
+
+
+def _failed(node: Any) -> bool:
+    """A node whose ``finished`` future says it failed (a recorder after a write error)."""
+    finished = getattr(node, 'finished', None)
+    return finished is not None and finished.done() and bool(finished.result())
 
 
 def build(nodes: list[str], params: dict[str, dict[str, object]], context: Any) -> dict[str, Any]:
@@ -80,8 +99,13 @@ def main(argv: list[str] | None = None) -> int:
         if on_clock:
             report_progress(on_clock[0])
         hardware = created.get('hardware')
-        spin_until_stopped(executor, stop, None if hardware is None else hardware.finished)
-        if hardware is not None and hardware.finished.done():
+        recorder = created.get('recorder')
+        spin_until_stopped(executor, stop, _AnyDone(*(
+            n.finished for n in (hardware, recorder) if n is not None)))
+        if recorder is not None and _failed(recorder):
+            print('error: the recorder cannot write its bag: stopping the run', file=sys.stderr)
+            code = 1
+        elif hardware is not None and hardware.finished.done():
             code = int(hardware.finished.result() or 0)
             # Let the last cycle's messages reach the recorder before tearing down.
             drain_until = time.monotonic() + DRAIN_TIME
@@ -99,6 +123,8 @@ def main(argv: list[str] | None = None) -> int:
             if close is not None:
                 close()
             node.destroy_node()
+        if 'recorder' in created and created['recorder'].write_error is not None:
+            code = max(code, 1)  # the bag is cut short: not a run that finished
         if executor is not None:
             executor.shutdown()
         stop.restore()

@@ -380,8 +380,9 @@ class Supervisor:
 
     def stop(self) -> None:
         """SIGINT to every node, the recorder last so it records until the end; SIGKILL
-        whatever has not exited within STOP_TIMEOUT. Then the node log is closed (its last
-        lines shown if a node failed)."""
+        whatever has not exited within STOP_TIMEOUT. A node that then ended with a code other
+        than 0 (killed, or its bag not finalised) failed the run. Then the node log is closed
+        (its last lines shown if a node failed)."""
         recorder = self.children.get('recorder')
         others = [c for n, c in self.children.items() if n != 'recorder']
         for group in (others, [recorder] if recorder is not None else []):
@@ -402,6 +403,10 @@ class Supervisor:
                     except ProcessLookupError:
                         pass
                     child.wait()
+        for name, child in self.children.items():  # a clean stop is exit code 0 (bag complete)
+            if child.returncode != 0 and name not in self.failed:
+                self.log(f'ecat-arm run: {name} ended with exit code {child.returncode}')
+                self.failed.append(name)
         if self.node_log is not None:
             self.node_log.close(failed=bool(self.failed))
         self._tmp.cleanup()

@@ -2,6 +2,9 @@
 the averaged spring torque, brakes and input checks."""
 from __future__ import annotations
 
+import functools
+import math
+
 import numpy as np
 import pytest
 from scipy.linalg import expm
@@ -195,3 +198,163 @@ def test_matrix_exponential_matches_scipy_over_the_parameter_ranges():
         matrix_exponential(np.ones((2, 3)))
     with pytest.raises(ValueError, match='finite square matrix'):
         matrix_exponential(np.full((2, 2), np.nan))
+
+
+# -- the actuator against a plain re-implementation of its documented law ---------------------
+
+@functools.cache
+def _integrating_zoh(p: tuple, d: float) -> np.ndarray:
+    """expm over ``d`` of (e, w, f, s): e' = w, Dm w' = f - (Bm + F_v + Dj) w - Km e, f' = 0,
+    s' = Km e + Dj w (the integral of the spring torque)."""
+    dm, bm, km, _fc, _fs, _vs, fv, dj = p
+    a = np.array([[0.0, 1.0, 0.0, 0.0], [-km / dm, -(bm + fv + dj) / dm, 1.0 / dm, 0.0],
+                  [0.0, 0.0, 0.0, 0.0], [km, dj, 0.0, 0.0]])
+    return expm(a * d)
+
+
+def _reference_advance(p: tuple, qm: float, vm: float, tau: float, q0: float, dq: float,
+                       dt: float, substep: float, brake: bool) -> tuple:
+    """One joint over ``dt`` as the module docstring states it, written independently: sub-steps
+    of ``dt / ceil(dt / substep)``; a resting rotor stays while the net torque ``tau + Dj dq -
+    Km e`` (e at the sub-step's end) is inside +-F_s, else breaks away with friction
+    ``sign * F_s``; sliding, the Stribeck level at the sub-step's start velocity; a velocity
+    sign change with the net torque inside the band sticks the rotor. The spring torque
+    ``Km e + Dj w`` is integrated exactly over each sliding sub-step (a fourth state of the
+    matrix exponential), not by the module's momentum balance. Returns qm, vm, the averaged
+    spring torque, the end spring torque and the end friction."""
+    dm, bm, km, fc, fs, vs, fv, dj = p
+    if brake:
+        return (qm, 0.0, km * (qm - q0 - 0.5 * dq * dt) - dj * dq,
+                km * (qm - q0 - dq * dt) - dj * dq, 0.0)
+    count = max(1, math.ceil(dt / substep - 1e-9))
+    d = dt / count
+    zoh = _integrating_zoh(p, d)
+    e, w, v = qm - q0, vm - dq, vm
+    integral = friction = 0.0
+    q_step = dq * d
+    for _ in range(count):
+        applied = tau + dj * dq - km * (e - q_step)
+        if v == 0.0:
+            if abs(applied) <= fs:
+                integral += d * (km * (e + e - q_step) / 2.0 - dj * dq)
+                e -= q_step
+                friction = applied
+                continue
+            friction = math.copysign(fs, applied)
+        else:
+            friction = math.copysign(fc + (fs - fc) * math.exp(-(v / vs) ** 2), v)
+        x = zoh @ np.array([e, w, tau - (bm + fv) * dq - friction, 0.0])
+        v_new = float(x[1]) + dq
+        if v != 0.0 and v_new * v <= 0.0 and abs(applied) <= fs:
+            integral += d * (km * (e + e - q_step) / 2.0 - dj * dq)
+            e -= q_step
+            w, v = -dq, 0.0
+            friction = applied
+            continue
+        e, w, v = float(x[0]), float(x[1]), v_new
+        integral += float(x[3])
+    return e + q0 + dq * dt, v, integral / dt, km * e + dj * (v - dq), friction + fv * v
+
+
+@pytest.mark.parametrize('dt', [1e-3, 5e-4, 3e-4, 1e-4, 2.5e-5])
+def test_advance_equals_a_plain_reimplementation_through_stick_slip_and_brakes(dt):
+    # Four actuators of the design table, with viscous friction and joint damping switched on.
+    params = [(3.3, 20.0, 2.0e4, 18.0, 25.0, 0.01, 0.8, 10.0),
+              (1.8, 15.0, 1.2e4, 15.0, 22.0, 0.01, 0.5, 5.0),
+              (1.34, 12.0, 8.0e3, 10.0, 14.0, 0.02, 0.0, 2.0),
+              (0.17, 4.5, 3.0e3, 4.0, 6.0, 0.005, 0.2, 0.0)]
+    columns = [np.array(c) for c in zip(*params)]
+    actuator = FlexibleJointActuator(*columns, substep=1e-4)
+    rng = np.random.default_rng(12)
+    regimes = {'stuck': 0, 'break-away': 0, 'sliding': 0, 'reversal stick': 0, 'braked': 0}
+    fs = columns[4]
+    for k in range(300):
+        if k % 50 == 0:  # restart some rotors exactly at rest, some moving
+            actuator.reset(rng.normal(0.0, 2e-3, 4),
+                           np.where(rng.random(4) < 0.5, 0.0, rng.normal(0.0, 0.05, 4)))
+        tau = fs * rng.uniform(-1.6, 1.6, 4) + actuator.tau_spring
+        q0 = rng.normal(0.0, 1e-3, 4)
+        dq = rng.normal(0.0, 0.02, 4)
+        brakes = rng.random(4) < 0.05
+        before_qm, before_vm = actuator.qm, actuator.vm
+        average = actuator.advance(tau, q0, dq, dt, brakes)
+        for j in range(4):
+            expected = _reference_advance(params[j], before_qm[j], before_vm[j], tau[j], q0[j],
+                                          dq[j], dt, 1e-4, bool(brakes[j]))
+            got = (actuator.qm[j], actuator.vm[j], average[j], actuator.tau_spring[j],
+                   actuator.tau_friction[j])
+            assert got == pytest.approx(expected, rel=1e-9, abs=1e-9), (k, j)
+            if brakes[j]:
+                regimes['braked'] += 1
+            elif before_vm[j] == 0.0:
+                regimes['stuck' if got[1] == 0.0 else 'break-away'] += 1
+            else:
+                regimes['sliding' if got[1] != 0.0 else 'reversal stick'] += 1
+    assert min(regimes.values()) >= 10, regimes
+
+
+def test_state_reads_reset_and_the_sensed_torque():
+    actuator = FlexibleJointActuator([1.0, 2.0], [0.0, 0.0], [100.0, 200.0], [0.0, 0.0],
+                                     [0.0, 0.0], [0.1, 0.1], [0.0, 0.0], [3.0, 4.0])
+    assert actuator.n == 2 and actuator.substep == 1e-4
+    actuator.reset([0.5, -0.25], [1.0, 2.0], q=[0.25, 0.25])
+    # Km (qm - q) + Dj vm, the link at rest.
+    assert actuator.tau_spring.tolist() == [100.0 * 0.25 + 3.0, 200.0 * -0.5 + 8.0]
+    assert actuator.tau_friction.tolist() == [0.0, 0.0]
+    assert actuator.qm.tolist() == [0.5, -0.25] and actuator.vm.tolist() == [1.0, 2.0]
+    assert actuator.transmitted_torque_lists([0.5, 0.0], [0.5, -1.0]) == \
+        [100.0 * 0.0 + 3.0 * 0.5, 200.0 * -0.25 + 4.0 * 3.0]
+    actuator.reset([0.5, -0.25])
+    assert actuator.tau_spring.tolist() == [0.0, 0.0] and actuator.vm.tolist() == [0.0, 0.0]
+    with pytest.raises(ValueError, match='qm has 3 values, expected 2'):
+        actuator.reset([0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match='vm has 1 values, expected 2'):
+        actuator.reset([0.0, 0.0], [0.0])
+
+
+@pytest.mark.parametrize('overrides, message', [
+    (dict(rotor_inertia=[0.0]), 'rotor_inertia must be > 0'),
+    (dict(stiffness=[-1.0]), 'stiffness must be > 0'),
+    (dict(motor_damping=[-0.1]), 'motor_damping and joint_damping must be >= 0'),
+    (dict(joint_damping=[-0.1]), 'motor_damping and joint_damping must be >= 0'),
+    (dict(substep=0.0), 'substep must be a positive time'),
+    (dict(substep=math.inf), 'substep must be a positive time'),
+    (dict(substep=math.nan), 'substep must be a positive time'),
+    (dict(coulomb_friction=[1.0, 1.0], static_friction=[2.0, 2.0], stribeck_velocity=[0.1, 0.1],
+          viscous_friction=[0.0, 0.0]), 'friction parameters have 2 joints, expected 1'),
+])
+def test_bad_actuator_parameters_are_refused(overrides, message):
+    valid = dict(rotor_inertia=[1.0], motor_damping=[0.0], stiffness=[1.0],
+                 coulomb_friction=[0.0], static_friction=[0.0], stribeck_velocity=[0.1],
+                 viscous_friction=[0.0], joint_damping=[0.0], substep=1e-4)
+    with pytest.raises(ValueError, match=message):
+        FlexibleJointActuator(**{**valid, **overrides})
+    FlexibleJointActuator(**valid)  # zero damping is allowed
+
+
+def test_advance_refuses_non_finite_inputs_per_argument():
+    actuator = _design()
+    for bad in ('tau_m', 'q', 'dq'):
+        values = {'tau_m': [0.0] * 7, 'q': [0.0] * 7, 'dq': [0.0] * 7}
+        values[bad] = [0.0] * 6 + [math.inf]
+        with pytest.raises(ValueError, match='tau_m, q and dq must be finite'):
+            actuator.advance_lists(values['tau_m'], values['q'], values['dq'], 1e-3)
+        values[bad] = [0.0] * 6
+        with pytest.raises(ValueError, match='must have 7 values each'):
+            actuator.advance_lists(values['tau_m'], values['q'], values['dq'], 1e-3)
+    for dt in (math.nan, math.inf, -1e-3):
+        with pytest.raises(ValueError, match='dt must be a positive time'):
+            actuator.advance_lists([0.0] * 7, [0.0] * 7, [0.0] * 7, dt)
+
+
+def test_sub_step_count_and_the_cached_constants_follow_dt():
+    actuator = _design()
+    assert actuator._joint_constants(1e-3)[:2] == (10, pytest.approx(1e-4))
+    assert actuator._joint_constants(3e-4)[:2] == (3, pytest.approx(1e-4))
+    assert actuator._joint_constants(2.5e-5)[:2] == (1, 2.5e-5)
+    assert actuator._joint_constants(1.5e-4)[:2] == (2, 7.5e-5)
+    first = actuator._joint_constants(1e-3)
+    assert actuator._joint_constants(1e-3) is first
+    km, dj, fs, moving = first[2][3]
+    assert (km, dj, fs) == (1.2e4, 5.0, 22.0)
+    assert moving[:6] == (15.0, 7.0, 100.0, 0.0, 1.8, 15.0)

@@ -16,10 +16,9 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from numpy.typing import ArrayLike
-from rclpy.serialization import serialize_message
 
 from ecat_arm.joint_state_codec import JointStateCodec, StampedDoublesCodec, ns_to_stamp
 from ecat_arm.topics import (
@@ -119,23 +118,70 @@ class DiagnosticsSchedule:
         return self._drives
 
 
+class _CdrWriter:
+    """Little-endian XCDR1, as rmw_fastrtps writes it, with every alignment byte zero, padded
+    with zeros to a multiple of 4 bytes: the payload Fast DDS delivers to a reader in another
+    process (in the same process the published bytes arrive as they are), so the recorder of a
+    composed graph, of one process per node and the in-process runner store the same bytes.
+
+    rclpy's ``serialize_message`` leaves the alignment padding uninitialised (whatever the
+    buffer held: equal messages came out as different bytes run to run) and may return stray
+    bytes after the message; a bag written from its output is not byte-reproducible."""
+
+    def __init__(self) -> None:
+        self.buf = bytearray(_CDR_LE)
+
+    def _align(self, size: int) -> None:
+        self.buf += bytes(-(len(self.buf) - 4) % size)  # aligned from the end of the header
+
+    def byte(self, value: bytes) -> None:
+        self.buf += value
+
+    def uint32(self, value: int) -> None:
+        self._align(4)
+        self.buf += struct.pack('<I', value)
+
+    def stamp(self, sec: int, nanosec: int) -> None:
+        self._align(4)
+        self.buf += struct.pack('<iI', sec, nanosec)
+
+    def string(self, text: str) -> None:
+        data = text.encode()
+        self.uint32(len(data) + 1)
+        self.buf += data + b'\x00'
+
+    def payload(self) -> bytes:
+        return bytes(self.buf + bytes(-len(self.buf) % 4))
+
+
 def diagnostics_message(t_ns: int, drives: Sequence[dict], bus: Mapping[str, object]) -> bytes:
-    """/diagnostics: one status per drive (ERROR with the cause when faulted) and the bus."""
-    msg = DiagnosticArray()
-    msg.header.stamp.sec, msg.header.stamp.nanosec = ns_to_stamp(t_ns)
+    """/diagnostics: one status per drive (ERROR with the cause when faulted) and the bus.
+
+    A diagnostic_msgs/DiagnosticArray in CDR (header; status[]: level, name, message,
+    hardware_id, values[]: key, value), written here with zero padding (:class:`_CdrWriter`),
+    so equal diagnostics are equal bytes in every run and every runtime."""
+    statuses: list[tuple[bytes, str, str, str, Mapping[str, object]]] = []
     for d in drives:
         fault = str(d.get('fault', '') or d.get('cause', '') or '')
-        status = DiagnosticStatus(
-            level=DiagnosticStatus.ERROR if fault else DiagnosticStatus.OK,
-            name=f'hardware: drive {d.get("name")}', hardware_id=str(d.get('name')),
-            message=fault or str(d.get('state')))
-        status.values = [KeyValue(key=str(k), value=str(v)) for k, v in d.items()]
-        msg.status.append(status)
-    status = DiagnosticStatus(level=DiagnosticStatus.OK, name='hardware: bus',
-                              hardware_id='ethercat', message=str(bus.get('mode', '')))
-    status.values = [KeyValue(key=str(k), value=str(v)) for k, v in bus.items()]
-    msg.status.append(status)
-    return serialize_message(msg)
+        statuses.append((DiagnosticStatus.ERROR if fault else DiagnosticStatus.OK,
+                         f'hardware: drive {d.get("name")}', fault or str(d.get('state')),
+                         str(d.get('name')), d))
+    statuses.append((DiagnosticStatus.OK, 'hardware: bus', str(bus.get('mode', '')),
+                     'ethercat', bus))
+    out = _CdrWriter()
+    out.stamp(*ns_to_stamp(t_ns))
+    out.string('')  # frame_id
+    out.uint32(len(statuses))
+    for level, name, message, hardware_id, values in statuses:
+        out.byte(level)
+        out.string(name)
+        out.string(message)
+        out.string(hardware_id)
+        out.uint32(len(values))
+        for k, v in values.items():
+            out.string(str(k))
+            out.string(str(v))
+    return out.payload()
 
 
 @dataclass

@@ -14,6 +14,7 @@ import gc
 import os
 import signal
 import sys
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -21,6 +22,7 @@ from typing import Any
 import rclpy
 from rclpy.clock import Clock
 from rclpy.clock_type import ClockType
+from rclpy.duration import Duration
 from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.signals import SignalHandlerOptions
 
@@ -109,6 +111,23 @@ def spin_until_stopped(executor: Executor, stop: StopRequest, finished: Any = No
         executor.spin_once(0.05)
 
 
+ACK_TIMEOUT = 2.0  # s, for every publisher of a node together
+
+
+def deliver_published(node: Any, timeout: float = ACK_TIMEOUT) -> None:
+    """Wait until the readers have acknowledged what ``node`` published (at most ``timeout``
+    for all its publishers together). A publisher destroyed with samples still unacknowledged
+    drops them: a reader in another process, the recorder above all, would miss the end of the
+    stream (the impedance node's last desired torques, what ``close()`` logged)."""
+    deadline = time.monotonic() + timeout
+    for pub in list(node.publishers):
+        remaining = max(0.0, deadline - time.monotonic())
+        try:
+            pub.wait_for_all_acked(Duration(seconds=remaining))
+        except Exception:  # rclpy's RCLError: the context is already shut down
+            return
+
+
 def run_node(factory: Callable[[], Any], args: list[str] | None = None) -> int:
     """Create the node, spin it, tear it down; returns the process exit code."""
     apply_defaults()
@@ -138,6 +157,7 @@ def run_node(factory: Callable[[], Any], args: list[str] | None = None) -> int:
             close = getattr(node, 'close', None)
             if close is not None:
                 close()
+            deliver_published(node)
             executor.shutdown()
             node.destroy_node()
     except KeyboardInterrupt:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import os
+import signal
 import subprocess
 import sys
 from collections.abc import Iterator
@@ -13,6 +14,12 @@ import pytest
 from hypothesis import settings
 
 REPO = Path(__file__).resolve().parents[1]
+
+# A shell without job control starts a background job (`make test &` in a script) with SIGINT
+# ignored, and an ignored signal stays ignored across exec: `ecat-arm run` would then never
+# see the Ctrl-C the tests send it. The tests act as a terminal does, so they undo that.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 # Hypothesis draws the same examples on every run (seeded by each test) and keeps no example
 # database, so a failure reproduces and a pass is not luck; HYPOTHESIS_PROFILE=explore draws

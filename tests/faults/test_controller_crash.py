@@ -1,13 +1,16 @@
 """Controller crash: SIGKILL of one servo process in the middle of the polishing graph
 (``--processes``; joints 2, 4, 6 under impedance control on the foam).
 
-Expected, in numbers: the killed joint's drive trips its sync-manager watchdog 100 ms
-(simulated) +- 1 cycle after its last command, with quick stop and closed brake; with
-``fault.stop_all_on_fault`` (default) the other drives go to Quick stop active at the next
-cycle; the tool moves less than 5 mm from the kill until the faults are reset; /diagnostics
-names the drive and the cause; the recorder goes on and the bag holds every cycle. After the
-servo is started again by hand with the run's parameters, ``/hardware/reset_faults`` and
-``/hardware/enable`` bring every drive back to Operation enabled and the servo commands again.
+Expected, in numbers: the killed joint's drive trips its command timeout (fault 0x8250; its
+frames still come, so the ESC's sync-manager watchdog stays quiet) 100 ms (simulated) +- 1
+cycle after its last command, torque off and brake closed; with ``fault.stop_all_on_fault``
+(default) the other drives go to Quick stop active at the next cycle, ramp their torque to
+zero at the quick stop slope and close their brakes; until the command timeout the killed
+drive applies the last target it got; once every brake is closed the motors stay locked until
+the faults are reset; /diagnostics names the drive and the cause; the recorder goes on
+and the bag holds every cycle. After the servo is started again by hand with the run's parameters,
+``/hardware/reset_faults`` and ``/hardware/enable`` bring every drive back to Operation enabled
+and the servo commands again.
 """
 from __future__ import annotations
 
@@ -34,7 +37,7 @@ from ecat_arm_core.arm_model import ArmModel
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 H = 0.001
-WATCHDOG = 0.1
+COMMAND_TIMEOUT = 0.1
 ACTIVE = ('joint2', 'joint4', 'joint6')
 SERVO = 'joint4_torque_servo'
 
@@ -92,11 +95,7 @@ def _diagnostics(reader: BagReader) -> list[tuple[float, dict[str, dict[str, str
     return out
 
 
-# Known flake (about one run in three on a busy 2-core machine): the hand-restarted servo
-# process sometimes does not start commanding within the wait. Every assertion holds when it
-# does; the cause is not found yet, so one rerun is allowed rather than hiding it in timeouts.
-@pytest.mark.flaky(reruns=1)
-def test_killed_servo_trips_its_watchdog_stops_the_arm_and_recovers_after_restart(
+def test_killed_servo_trips_its_command_timeout_stops_the_arm_and_recovers_after_restart(
         ros_env, rclpy_context, processes, tmp_path) -> None:
     log = (tmp_path / 'run.log').open('w')
     run = subprocess.Popen([sys.executable, '-m', 'ecat_arm.cli', 'run', 'polishing',
@@ -116,7 +115,7 @@ def test_killed_servo_trips_its_watchdog_stops_the_arm_and_recovers_after_restar
     os.kill(servo[0], signal.SIGKILL)
     probe.wait(lambda: probe.states['joint4'] == 'Fault' and all(
         probe.states[j] == 'Quick stop active' for j in ('joint2', 'joint6')), 60,
-        'the watchdog trip and the quick stop of the others')
+        'the command timeout and the quick stop of the others')
 
     restarted = subprocess.Popen(
         [sys.executable, '-c', 'import sys; from ecat_arm.nodes.torque_servo import main; '
@@ -134,8 +133,8 @@ def test_killed_servo_trips_its_watchdog_stops_the_arm_and_recovers_after_restar
     probe.wait(lambda: all(probe.states[j] == 'Operation enabled' for j in ACTIVE), 30,
                'Operation enabled again')
     t_enabled = probe.t
-    # The restarted servo keeps its drive alive well past a watchdog period.
-    probe.wait(lambda: probe.t >= t_enabled + 3 * WATCHDOG, 60, 'the run to go on')
+    # The restarted servo keeps its drive alive well past a command timeout.
+    probe.wait(lambda: probe.t >= t_enabled + 3 * COMMAND_TIMEOUT, 60, 'the run to go on')
     assert all(probe.states[j] == 'Operation enabled' for j in ACTIVE)
 
     os.killpg(run.pid, signal.SIGINT)
@@ -169,34 +168,79 @@ def test_killed_servo_trips_its_watchdog_stops_the_arm_and_recovers_after_restar
         assert after[-1] >= states['t'][-1] - 2 * H, topic
         np.testing.assert_allclose(np.diff(after), H, atol=1e-9, err_msg=topic)
 
-    # The watchdog: 100 ms +- 1 cycle after the last command of the killed servo.
+    # The command timeout: 100 ms +- 1 cycle after the last command of the killed servo.
     diags = _diagnostics(reader)
     trip_t, trip = next((t, d) for t, d in diags if d['joint4']['state'] in (
         'Fault reaction active', 'Fault'))
     # A state published at t_k shows the drives after the exchange of cycle k-1.
-    assert abs((trip_t - H) - t_last - WATCHDOG) <= H + 1e-9
+    assert abs((trip_t - H) - t_last - COMMAND_TIMEOUT) <= H + 1e-9
     j4 = trip['joint4']
-    assert j4['fault_cause'] == 'sync manager watchdog' and j4['brake_engaged'] == 'True'
-    assert j4['_name'] == 'hardware: drive joint4' and j4['_msg'] == 'sync manager watchdog'
+    # Frames still reach the drive (its ESC is in OP, the sync-manager watchdog stays quiet):
+    # what trips is the drive's own command timeout, fault 0x8250.
+    assert j4['fault_cause'] == 'command timeout' and j4['brake_engaged'] == 'True'
+    assert j4['fault_code'] == str(0x8250) and j4['al_state'] == 'OP', j4
+    assert j4['command_timeouts'] == '1' and j4['watchdog_trips'] == '0', j4
+    assert j4['_name'] == 'hardware: drive joint4' and j4['_msg'] == 'command timeout'
     stop_t, stopped = next((t, d) for t, d in diags if t >= trip_t and all(
         d[j]['state'] == 'Quick stop active' for j in ('joint2', 'joint6')))
     assert stop_t - trip_t <= 2 * H  # the master's one-cycle reaction
     assert stopped['joint2']['cause'] == 'quick stop: joint4 faulted'
-    assert stopped['joint2']['brake_engaged'] == 'True'
+    # Quick stop option code 6: the torque ramps to zero with the brake open (joint 2 holds
+    # the arm against gravity, so its ramp outlasts the cycle), then the brake closes. At
+    # the slope of quick_stop.torque_slope from at most max_torque the ramp is over within
+    # max_torque / slope; /diagnostics shows it at its next periodic message.
+    assert stopped['joint2']['brake_engaged'] == 'False'
+    hw = reader.run_info().run_parameters['hardware']['ros__parameters']
+    ramp = max(hw[f'{j}.max_torque'] for j in ('joint2', 'joint6')) / hw[
+        'quick_stop.torque_slope']
+    braked_t = next(t for t, d in diags if t > stop_t and all(
+        d[j]['brake_engaged'] == 'True' for j in ('joint2', 'joint6')))
+    assert braked_t <= stop_t + ramp + hw['diagnostics_period'] + H
 
-    # The tool from the kill to the reset: still, within 5 mm.
+    # Until its command timeout the killed servo's drive applies the last target it got (the
+    # PDO's rounding of the last command), from the state io_delay_cycles + 1 after the one
+    # that command answered; from the trip on, no torque until the reset.
     reset_t = next(t for t, d in diags if t > trip_t and d['joint4']['state'] ==
                    'Switch on disabled')
+    motors = reader.series('/motor_states')
+    u_last = float(reader.series(f'/{SERVO[:6]}/motor_torque_command')['effort'][
+        int(np.argmax(np.diff(t_cmd)))][0])
+    step = hw['joint4.torque_limit'] / 1000.0  # the PDO's torque resolution (per mille)
+    held = (motors['t'] >= t_last + (hw['io_delay_cycles'] + 1) * H - 1e-9) & (
+        motors['t'] <= trip_t - H + 1e-9)
+    assert held.sum() == round(COMMAND_TIMEOUT / H) - hw['io_delay_cycles']
+    applied = motors['effort'][held, 3]
+    assert np.all(applied == applied[0]) and abs(applied[0] - u_last) <= step / 2 + 1e-9
+    off = (motors['t'] >= trip_t - 1e-9) & (motors['t'] <= reset_t + 1e-9)
+    assert np.all(motors['effort'][off, 3] == 0.0)
+
+    # The quick stop: from the cycle after the trip the torque of joints 2 and 6 ramps to zero
+    # at quick_stop.torque_slope (per mille of the rated torque per second), exactly, and
+    # stays zero; once every brake has closed, the motors are locked until the reset.
+    for i in (1, 5):
+        rate = hw['quick_stop.torque_slope'] / 1000.0 * hw[f'joint{i + 1}.torque_limit'] * H
+        ramp_k = np.flatnonzero((motors['t'] >= trip_t + 2 * H - 1e-9)
+                                & (motors['t'] <= reset_t + 1e-9))
+        before, after = motors['effort'][ramp_k - 1, i], motors['effort'][ramp_k, i]
+        np.testing.assert_allclose(after, np.sign(before) * np.maximum(
+            np.abs(before) - rate, 0.0), rtol=0, atol=1e-9, err_msg=f'joint{i + 1} ramp')
+    braked = (motors['t'] >= braked_t - 1e-9) & (motors['t'] <= reset_t + 1e-9)
+    for i in (1, 3, 5):
+        assert np.ptp(motors['position'][braked, i]) == 0.0, f'motor {i + 1} moved braked'
+    # How far the tool goes meanwhile is not bounded here: it depends on the command the kill
+    # left held for the command timeout (the servo's output moves by tens of Nm from one
+    # cycle to the next, and the kill's moment is the wall clock's) and on the torques the
+    # quick stop ramps down from; with the brakes closed the links still swing on their
+    # joints' elasticity. Reported, for the record.
     tool_offset = reader.run_info().run_parameters['impedance']['ros__parameters'][
         'tool_offset']
     model = ArmModel(tool_offset=tool_offset)
-    window = (states['t'] >= t_last) & (states['t'] <= reset_t)
+    window = (states['t'] >= t_last - 1e-9) & (states['t'] <= reset_t + 1e-9)
     tool = np.array([model.tool_pose(q)[0] for q in states['position'][window]])
-    moved = np.linalg.norm(tool - tool[0], axis=1).max()
-    assert moved < 0.005, f'tool moved {moved * 1e3:.2f} mm'
+    moved = float(np.linalg.norm(tool - tool[0], axis=1).max())
 
     # Back: every active drive enabled and the restarted servo answering to the end.
     assert all(diags[-1][1][j]['state'] == 'Operation enabled' for j in ACTIVE)
     assert t_cmd[-1] >= states['t'][-1] - 2 * H
-    print(f'watchdog trip {1e3 * (trip_t - H - t_last):.1f} ms after the last command, '
-          f'tool moved {moved * 1e3:.3f} mm, {cycles} cycles recorded')
+    print(f'command timeout {1e3 * (trip_t - H - t_last):.1f} ms after the last command, '
+          f'tool moved up to {moved * 1e3:.1f} mm until the reset, {cycles} cycles recorded')

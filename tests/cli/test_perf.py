@@ -8,6 +8,9 @@ import sys
 from pathlib import Path
 
 import pytest
+import yaml
+
+from ecat_arm_core.config import config_dir
 
 ECAT_ARM = [sys.executable, '-m', 'ecat_arm.cli']
 
@@ -15,9 +18,16 @@ ECAT_ARM = [sys.executable, '-m', 'ecat_arm.cli']
 @pytest.mark.ros
 @pytest.mark.slow
 def test_perf_json_has_every_measurement(ros_env, tmp_path: Path) -> None:
+    # torque_step_rigid with a generous lockstep_timeout: a frame is lost when a node stalls
+    # longer than that (wall clock), which a loaded machine must not decide.
+    experiment = yaml.safe_load((config_dir() / 'experiments' / 'torque_step_rigid.yaml')
+                                .read_text())
+    experiment['parameters']['hardware']['ros__parameters']['lockstep_timeout'] = 30.0
+    path = tmp_path / 'torque_step_rigid.yaml'
+    path.write_text(yaml.safe_dump(experiment))
     out = tmp_path / 'perf.json'
     result = subprocess.run(
-        [*ECAT_ARM, 'perf', '--experiment', 'torque_step_rigid', '--cycles', '300',
+        [*ECAT_ARM, 'perf', '--experiment', str(path), '--cycles', '300',
          '--json', str(out)], env=ros_env, cwd=tmp_path, capture_output=True, text=True,
         timeout=900)
     assert result.returncode == 0, result.stderr[-3000:]
@@ -27,7 +37,7 @@ def test_perf_json_has_every_measurement(ros_env, tmp_path: Path) -> None:
     assert doc['rt_miss_per_10k'] >= 0.0
     assert 0.0 < doc['rt_latency_p50_us'] <= doc['rt_latency_p99_us']
     assert doc['machine']['cpus'] >= 1 and doc['cycles'] == 300
-    assert doc['lockstep_timeouts_composed'] == 0  # a healthy lock-step run loses no frame
+    assert doc['lockstep_timeouts_composed'] == 0  # no stall of 30 s: no frame lost
 
 
 def test_perf_refuses_bad_arguments(ros_env) -> None:

@@ -11,6 +11,7 @@ import pytest
 from ecat_arm.bag.reader import BagReader
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
+LOCKSTEP_TIMEOUT = 30.0  # s
 JOINT_TOPICS = ['/joint_states', '/motor_states', '/hardware/true_friction', '/ft_sensor/wrench']
 
 
@@ -34,10 +35,15 @@ def _by_stamp(reader: BagReader, topic: str) -> list[tuple[int, bytes]]:
 ])
 def test_inprocess_bag_equals_graph_bag(experiment, duration, servos, ros_env, tmp_path) -> None:
     common = [experiment, '--duration', duration, '--seed', '7']
-    _run([*common, '--bag', 'bags/graph'], ros_env, tmp_path)
+    # Lock-step holds only while no node stalls longer than lockstep_timeout (wall clock): a
+    # generous one keeps a loaded machine from losing a frame, which would change the data.
+    _run([*common, '--bag', 'bags/graph', '--set', f'hardware.lockstep_timeout={LOCKSTEP_TIMEOUT}'],
+         ros_env, tmp_path)
     _run([*common, '--bag', 'bags/inprocess', '--inprocess'], ros_env, tmp_path)
     graph = BagReader(tmp_path / 'bags' / 'graph')
     inproc = BagReader(tmp_path / 'bags' / 'inprocess')
+    assert graph.run_info().run_parameters['hardware']['ros__parameters'][
+        'lockstep_timeout'] == LOCKSTEP_TIMEOUT
     cycles = round(float(duration) * 1000) + 1
     for topic in [*JOINT_TOPICS, *servos, '/desired_joint_torques']:
         a, b = _by_stamp(graph, topic), _by_stamp(inproc, topic)

@@ -185,6 +185,44 @@ def test_controller_switch_is_bumpless_and_the_new_law_tracks(target):
     assert abs(rig.tau - tau_d) < (6.0 if target in ('adrc', 'tdc', 'pid') else 1.5)
 
 
+def _switch_run(target, switch_at, n):
+    """The noise-free rig on a slow sine from 15 Nm; the servo switches from PD-ADRC to
+    ``target`` at sample ``switch_at`` (never for None). Returns the commands."""
+    rig = SingleJointRig(J4, braked=False, sensor_noise=0.0)
+    servo = TorqueServo(params(), H)
+    rig.reset(15.0)
+    servo.reset(15.0, 0.0, 15.0)
+
+    def switch(k, s):
+        if target is not None and k == switch_at:
+            s.set_params({'controller': target})
+    return rig_loop(servo, rig, lambda t: 15.0 + 2.0 * math.sin(2 * math.pi * t), n * H, switch)
+
+
+@pytest.mark.parametrize('target', [c for c in CONTROLLERS if c != 'pd_adrc'])
+def test_controller_switch_jump_is_bounded_by_the_old_laws_command(target, monkeypatch):
+    """At the switch sample the command is exactly what the old law (PD-ADRC) commands there;
+    at the next sample it is within two of the old law's own per-cycle steps of what the old
+    law would command, and within 3 Nm for the next 5 samples. Without the transfer (the new
+    law's offset dropped) DLR and PID would be 10-20 Nm off: the bound is what catches a
+    missing transfer, not the new law's own ripple."""
+    switch_at, n = 300, 310
+    old = _switch_run(None, switch_at, n)
+    u = _switch_run(target, switch_at, n)
+    assert u[:switch_at + 1].tolist() == old[:switch_at + 1].tolist()
+    old_step = float(np.max(np.abs(np.diff(old[switch_at - 20:switch_at + 1]))))
+    assert 0.1 < old_step < 1.0
+    deviation = np.abs(u - old)[switch_at:switch_at + 6]
+    assert deviation[1] <= 2.0 * old_step
+    assert np.max(deviation) <= 3.0
+    monkeypatch.setattr(CONTROLLERS[target].law, 'transfer', lambda self, delta: 0.0)
+    without = np.abs(_switch_run(target, switch_at, n) - old)[switch_at:switch_at + 6]
+    if target in ('dlr', 'pid'):
+        assert without[1] > 10.0 * old_step and np.min(without[1:]) > 3.0
+    else:  # ADRC and TDC continue from the old command by themselves on this rig
+        assert without[1] <= 2.0 * old_step
+
+
 def test_non_finite_inputs_hold_the_last_output():
     servo = TorqueServo(params(), H)
     servo.reset(10.0, 0.0, 10.0)

@@ -142,11 +142,17 @@ def test_killed_servo_keeps_run_safe_and_ctrl_c_leaves_no_orphans(ros_env, proce
     servo = [k for k in kids if 'ecat_arm.nodes.torque_servo ' in ' '.join(cmdline(k))]
     assert len(servo) == 1 and len(kids) >= 4
     os.kill(servo[0], signal.SIGKILL)
-    time.sleep(2.0)
+    # The run goes on past the kill: the hardware gives the servo up (after
+    # lockstep_max_misses lost frames) and the bus runs on, the bag still growing.
+    log = bag / 'log.txt'
+    assert _wait_for(lambda: log.exists() and 'no command from joint4: no longer waiting'
+                     in log.read_text(), 90), 'the hardware did not give the dead servo up'
+    size = _mcap_bytes(bag)
+    assert _wait_for(lambda: _mcap_bytes(bag) > size, 90), 'the run did not go on'
     assert p.poll() is None, 'a dead servo must not end the run'
     os.killpg(p.pid, signal.SIGINT)
     out, _ = p.communicate(timeout=60)
-    assert 'node joint4_torque_servo died' in out
+    assert 'node joint4_torque_servo died' in out and 'killing it' not in out, out[-3000:]
     assert p.returncode == 1
     assert _wait_for(lambda: not [k for k in kids if Path(f'/proc/{k}').exists()
                                   and 'Z' not in Path(f'/proc/{k}/stat').read_text()
@@ -169,20 +175,23 @@ def test_killed_hardware_ends_the_run_with_its_name(ros_env, processes, tmp_path
     assert BagReader(bag).topics['/joint_states'].count > 10
 
 
-# One rerun: once in six full-suite runs here the composed process hung for the launcher's
-# 15 s stop timeout after its recorder had finalised the bag (teardown, cause not found).
-@pytest.mark.flaky(reruns=1)
 @pytest.mark.parametrize('mode', [[], ['--inprocess']], ids=['composed', 'inprocess'])
 def test_ctrl_c_to_the_whole_group_finalises_the_bag(mode, ros_env, processes, tmp_path) -> None:
     """Ctrl-C in a terminal reaches every process of the group, the bag writer's child too:
-    the run still ends cleanly with a complete bag."""
+    the run still ends cleanly with a complete bag, exit code 0, nothing killed. (The composed
+    process once hung at exit after finalising its bag, until the launcher killed it: its
+    executor never let go of the entities, so they and the DDS participant were torn down only
+    while the interpreter exited; a killed child fails the run, so exit code 0 says it
+    stopped by itself.)"""
     p = _start(['torque_step_rigid', '--duration', '600', '--bag', 'bags/run', *mode],
                ros_env, processes, tmp_path)
     bag = tmp_path / 'bags' / 'run'
     assert _wait_for(lambda: _mcap_bytes(bag) > 50_000, 90), 'the run did not start'
     os.killpg(p.pid, signal.SIGINT)
     out, _ = p.communicate(timeout=60)
-    assert 'Traceback' not in out, out[-3000:]
+    assert p.returncode == 0, out[-3000:]
+    assert 'Traceback' not in out and 'killing it' not in out, out[-3000:]
+    assert not descendants(p.pid)
     assert _wait_for(lambda: (bag / 'metadata.yaml').exists(), 10), out[-3000:]
     reader = BagReader(bag)
     assert reader.complete

@@ -18,10 +18,10 @@ core, in the same order, giving the same file.
   or the bag is being finalised, and is raised once that is done: half a message would leave
   the pipe unreadable and the bag unfinished. A second Ctrl-C is raised at once.
 
-Test hook: ``ECAT_ARM_WRITER_DELAY`` (seconds, read by the child when it starts) makes the child
-sleep that long before writing each batch, a slow disk on demand: the producer then blocks on
-the full pipe, so the recorder falls behind and the lock-step hardware holds the bus
-(tests/bag/test_slow_writer.py). Unset or 0 in normal use.
+Test hook: ``ECAT_ARM_WRITER_DELAY`` (seconds per message, read by the child when it starts)
+makes the child sleep that long per message before writing each batch, a slow disk on demand:
+the producer then blocks on the full pipe, so the recorder falls behind and the lock-step
+hardware holds the bus (tests/bag/test_slow_writer.py). Unset or 0 in normal use.
 """
 from __future__ import annotations
 
@@ -42,17 +42,20 @@ from ecat_arm.bag.writer import BagWriteError, Rosbag2McapWriter
 
 BATCH = 256
 _CLOSE_TIMEOUT = 60.0
-DELAY_ENV = 'ECAT_ARM_WRITER_DELAY'  # test hook: seconds slept per batch (module docstring)
+DELAY_ENV = 'ECAT_ARM_WRITER_DELAY'  # test hook: seconds slept per message (module docstring)
 
 
 def writer_delay() -> float:
-    """The per-batch delay of the test hook (0 when unset); ValueError for a bad value."""
+    """The per-message delay of the test hook (0 when unset); ValueError for a bad value."""
     text = os.environ.get(DELAY_ENV, '').strip()
     if not text:
         return 0.0
-    delay = float(text)
-    if not 0.0 <= delay <= 60.0:
-        raise ValueError(f'{DELAY_ENV}={text}: expected 0 to 60 seconds')
+    try:
+        delay = float(text)
+    except ValueError:
+        delay = -1.0
+    if not 0.0 <= delay <= 1.0:
+        raise ValueError(f'{DELAY_ENV}={text}: expected 0 to 1 seconds per message')
     return delay
 
 
@@ -120,7 +123,7 @@ def _serve(conn: Connection, bag_dir: str, flush_period: float) -> None:
         try:
             if kind == 'messages':
                 if delay:
-                    time.sleep(delay)
+                    time.sleep(delay * len(request[1]))
                 write = writer.write
                 for channel, data, log_ns, publish_ns in request[1]:
                     write(channel, data, log_ns, publish_ns, exact=True)

@@ -16,10 +16,18 @@ is disjoint from what the bench reports (``scripts/tune_gains.py``: seed 7, envi
                   t_s + 1000 ms/Nm * e_ss + 200 ms/% * max(0, M_p,max - 2 %)
     subject to  motor-torque ripple at rest (std, detrended) <= 5 % of tau_max,
                 every step bounded (|tau| < 3*25 Nm),
+                contact kept in a polishing tuning case: seed 7, a 2e4 N/m surface (the
+                bench's: 5e3) with the impedance's k_e estimate 10 % off, joints 2, 4, 6 with
+                their own gains by the same formulas, 12 s; mean |F_z - f_zd| <= 10 N over
+                the stroke and every task joint's torque below its tau_max,
 
 with ``t_s`` the mean 2 % settling time (a step that never settles counts its whole 1000 ms
 segment), ``e_ss`` the mean steady-state error and ``M_p,max`` the largest overshoot of any
-step. 1 % overshoot of a 20 Nm step is 0.2 Nm, priced like 0.2 Nm of steady-state error; the
+step. The contact constraint is checked per law in order of J (the lowest-J point that keeps
+the contact is chosen). The knobs below are still the step-only choices: with the constraint
+no TDC point keeps the contact and ADRC only at its slowest corner (docs/controllers.md, "What
+the check found"); unresolved.
+1 % overshoot of a 20 Nm step is 0.2 Nm, priced like 0.2 Nm of steady-state error; the
 2 % allowance is the noise floor (the sensed torque's 0.07 Nm noise alone reads about 1.1 %).
 docs/controllers.md has the grids (``docs/tuning_grid.csv``, written by the script), the
 derivations and the choices.

@@ -452,3 +452,129 @@ def test_hold_at_holds_each_value_from_its_stamp():
     held = hold_at(np.array([0.0, 1.0, 2.0]), np.array([5.0, 25.0, 7.0]),
                    np.array([-0.5, 0.0, 0.999, 1.0, 1.5, 2.0, 9.0]))
     np.testing.assert_array_equal(held, [5.0, 5.0, 5.0, 25.0, 25.0, 7.0, 7.0])
+
+
+# -- the arguments reach where they act, the messages are exact ------------------------------
+
+def test_step_metrics_pass_the_settling_band_to_each_step():
+    t, y, r = _square([0.0, 1.0], [3, 6], lambda i, n: np.zeros(n) if i == 0
+                      else np.array([0.0, 1.25, 1.0, 0.75, 1.0, 1.0]))
+    assert step_metrics(t, y, r, settling_threshold=0.25).steps[0].settling_time == 2.0
+    assert step_metrics(t, y, r, settling_threshold=0.3).steps[0].settling_time == 0.5
+    assert step_metrics(t, y, r).steps[0].settling_time == 2.0
+
+
+def test_static_friction_below_one_newton_metre_is_allowed():
+    t, y, r = _square([0.0, 10.0], [3, 4], lambda i, n: np.full(n, 10.0 * i - 0.1 * i))
+    m = step_metrics(t, y, r, static_friction=0.5)
+    assert m.ess == pytest.approx(0.1, abs=1e-12)
+    assert m.friction_reduction_pct == pytest.approx(80.0, abs=1e-9)
+
+
+def test_messages_name_the_problem_exactly():
+    t = _t(4)
+    with pytest.raises(ValueError, match=r'^the reference never changes: no step to measure$'):
+        step_metrics(t, t, np.full(4, 5.0))
+    with pytest.raises(ValueError, match=r'^no complete step in the data$'):
+        step_metrics(t, np.full(4, 5.0), np.array([0.0, 0.0, 5.0, 5.0]))
+    with pytest.raises(ValueError, match=r'^tail_fraction must be in \(0, 1\], got 0\.0$'):
+        step_metrics(t, t, np.array([0.0, 0.0, 5.0, 5.0]), tail_fraction=0.0)
+    with pytest.raises(ValueError, match=r'^static friction must be positive, got -1\.0$'):
+        step_metrics(t, t, np.array([0.0, 0.0, 5.0, 5.0]), static_friction=-1.0)
+    with pytest.raises(ValueError, match=r'^need a 1-D time series of at least 3 samples, '
+                                         r'got shape \(2,\)$'):
+        step_metrics(t[:2], t[:2], t[:2])
+    with pytest.raises(ValueError, match=r'^signal of shape \(3,\) does not match time of shape '
+                                         r'\(4,\)$'):
+        step_metrics(t, t[:3], t)
+    with pytest.raises(ValueError, match=r'^signal contains NaN or inf$'):
+        step_metrics(t, np.array([0.0, math.nan, 1.0, 1.0]), t)
+    with pytest.raises(ValueError, match=r'^time must be finite and strictly increasing$'):
+        step_metrics(t[::-1], t, t)
+    with pytest.raises(ValueError, match=r'^final value must be finite and non-zero, got 0\.0$'):
+        step_info(t, t, 0.0)
+    with pytest.raises(ValueError, match=r'^max_lag must be positive, got -1\.0$'):
+        tracking_metrics(t, t, t, max_lag=-1.0)
+    with pytest.raises(ValueError, match=r'^desired force must be finite, got inf$'):
+        polishing_metrics(t, t, math.inf, t, t, t)
+
+
+def test_ensemble_passes_every_argument_to_the_per_step_measurement():
+    parts = [np.zeros(2), np.array([0.0, 1.25, 1.0, 0.75, 1.0, 1.0]),
+             np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0]), np.array([1.0, 1.0, 1.0])]
+    t, y, r = _square([0.0, 1.0, 0.0, 1.0], [2, 6, 6, 3], lambda i, n: parts[i])
+    with pytest.raises(ValueError, match='static friction must be positive'):
+        ensemble_step_metrics(t, y, r, static_friction=-1.0)
+    # The band, the tail and the window act on the ensemble as on each step.
+    m = ensemble_step_metrics(t, y, r, settling_threshold=0.25, tail_fraction=0.25,
+                              initial_window=1.0)
+    rising = m.steps[0]
+    assert rising.settling_time == 2.0 and rising.ess == 0.0
+    assert ensemble_step_metrics(t, y, r, tail_fraction=1.0).steps[0].ess == \
+        pytest.approx((1.0 + 0.25 + 0.0 + 0.25 + 0.0 + 0.0) / 6)
+    # The window before the first step reaches back 2 samples: mean(0, 0) either way; before
+    # the fall it averages 1.0 and 1.0.
+    assert [s.initial for s in m.steps] == [0.0, 1.0]
+    # min_step_fraction keeps (0.1) or drops (default) the 3-sample last step.
+    kept = ensemble_step_metrics(t, y, r, min_step_fraction=0.1)
+    assert [s.t_step for s in kept.steps] == [1.0, 4.0]
+    # Both rises over 3 samples: mean (0.5, 1.125, 1.0), against 25 % for the first alone.
+    assert (kept.steps[0].overshoot_pct, kept.steps[0].settling_time) == (12.5, 1.0)
+    assert m.steps[0].overshoot_pct == 25.0
+    per_step = step_metrics(t, y, r, min_step_fraction=0.1)
+    assert len(per_step.steps) == 3 and len(step_metrics(t, y, r).steps) == 2
+
+
+def test_like_steps_are_those_with_the_same_initial_and_final_reference_levels():
+    # 0 -> 10 and 5 -> 10 are different kinds although they end at the same level.
+    parts = [np.zeros(3), np.full(4, 10.0), np.full(4, 5.0), np.full(4, 10.0), np.zeros(4)]
+    t, y, r = _square([0.0, 10.0, 5.0, 10.0, 0.0], [3, 4, 4, 4, 4], lambda i, n: parts[i])
+    m = ensemble_step_metrics(t, y, r)
+    assert [(s.t_step, s.initial, s.setpoint) for s in m.steps] == \
+        [(1.5, 0.0, 10.0), (3.5, 10.0, 5.0), (5.5, 5.0, 10.0), (7.5, 10.0, 0.0)]
+
+
+def test_hold_at_returns_floats_and_never_reads_past_the_last_stamp():
+    held = hold_at([0.0, 1.0], [5, 25], [0.5, 1.0, 7.0])
+    assert held.dtype == np.float64 and held.tolist() == [5.0, 25.0, 25.0]
+
+
+def test_tracking_lag_default_search_is_one_second():
+    t = np.arange(1000) * 0.01
+    base = np.random.default_rng(9).standard_normal(1200)
+    r, y = base[150:1150], base[0:1000]  # y[k + 150] = r[k]: y lags 1.5 s
+    assert tracking_metrics(t, y, r, max_lag=2.0).lag == pytest.approx(1.5, abs=1e-4)
+    assert abs(tracking_metrics(t, y, r).lag) <= 1.0
+
+
+def test_tracking_lag_interpolates_next_to_the_ends_of_the_search_and_not_at_them():
+    t = np.arange(4000) * 1e-3
+    r = np.sin(2 * np.pi * 1.0 * t)
+    for delay, max_lag in ((0.3e-3, 1e-3), (1.3e-3, 2e-3), (-1.3e-3, 2e-3)):
+        y = np.sin(2 * np.pi * 1.0 * (t - delay))
+        lag = tracking_metrics(t, y, r, max_lag=max_lag).lag
+        assert lag == pytest.approx(delay, abs=2e-5), (delay, max_lag)
+    # At the ends of the search (true lag beyond it) the end itself, not an interpolation.
+    y = np.sin(2 * np.pi * 1.0 * (t + 0.040))
+    assert tracking_metrics(t, y, r, max_lag=0.02).lag == pytest.approx(-0.02, abs=1e-12)
+    y = np.sin(2 * np.pi * 1.0 * (t - 0.040))
+    assert tracking_metrics(t, y, r, max_lag=0.02).lag == pytest.approx(0.02, abs=1e-12)
+
+
+def test_every_series_is_checked():
+    t = _t(4)
+    bad = np.array([0.0, math.nan, 1.0, 1.0])
+    with pytest.raises(ValueError, match='NaN or inf'):
+        tracking_metrics(t, t, bad)
+    with pytest.raises(ValueError, match='NaN or inf'):
+        tracking_metrics(t, bad, t)
+    with pytest.raises(ValueError, match='does not match'):
+        tracking_metrics(t, t, t[:3])
+    with pytest.raises(ValueError, match='NaN or inf'):
+        polishing_metrics(t, t, 0.0, t, bad, t)
+    with pytest.raises(ValueError, match='NaN or inf'):
+        polishing_metrics(t, t, 0.0, t, t, bad)
+    with pytest.raises(ValueError, match='NaN or inf'):
+        polishing_metrics(t, bad, 0.0, t, t, t)
+    with pytest.raises(ValueError, match='strictly increasing'):
+        polishing_metrics(t[::-1], t, 0.0, t, t, t)

@@ -116,3 +116,78 @@ def test_bad_observer_settings_are_refused():
         ExtendedStateObserver(3, 10.0, 1.0, H)
     with pytest.raises(ValueError, match='b0'):
         ExtendedStateObserver(2, 10.0, float('inf'), H)
+
+
+@pytest.mark.parametrize('order', [1, 2])
+def test_update_is_the_predict_correct_of_the_transition_and_the_gains(order):
+    """z+ = zp + L (y - zp[0]) with zp = Phi z + Gamma u, Gamma = b0 * (h^2/2, h, 0)[..] the
+    input column of the exact discretisation; the gains as the module docstring states them."""
+    w0, b0, h = 250.0, 3.0, 2e-3
+    eso = ExtendedStateObserver(order, w0, b0, h)
+    beta = math.exp(-w0 * h)
+    expected_gains = ((1.0 - beta ** 2, (1.0 - beta) ** 2 / h) if order == 1 else
+                      (1.0 - beta ** 3, 1.5 * (1.0 - beta) ** 2 * (1.0 + beta) / h,
+                       (1.0 - beta) ** 3 / h ** 2))
+    assert eso.gains == pytest.approx(expected_gains, rel=1e-14)
+    phi = np.array([[1.0, h], [0.0, 1.0]]) if order == 1 else \
+        np.array([[1.0, h, h * h / 2], [0.0, 1.0, h], [0.0, 0.0, 1.0]])
+    np.testing.assert_array_equal(eso.transition(), phi)
+    gamma = b0 * (np.array([h, 0.0]) if order == 1 else np.array([h * h / 2, h, 0.0]))
+    z = np.array([0.7, -1.2, 40.0][:order + 1])
+    eso.reset(*z)
+    for y, u in ((0.9, 2.0), (-0.3, -5.0), (1.1, 0.5)):
+        zp = phi @ z + gamma * u
+        z = zp + np.array(expected_gains) * (y - zp[0])
+        assert eso.update(y, u) == pytest.approx(z.tolist(), rel=1e-12, abs=1e-12)
+    assert eso.z == pytest.approx(z.tolist(), rel=1e-12, abs=1e-12)
+    c = np.zeros((1, order + 1))
+    c[0, 0] = 1.0
+    np.testing.assert_allclose(eso.error_transition(),
+                               (np.eye(order + 1) - np.array(expected_gains)[:, None] @ c) @ phi,
+                               rtol=1e-14, atol=1e-14)
+
+
+def test_reset_fills_missing_states_with_zero_and_refuses_extra_ones():
+    eso = ExtendedStateObserver(2, 100.0, 1.0, H)
+    eso.reset(1.5)
+    assert eso.z == [1.5, 0.0, 0.0]
+    eso.reset(1.5, -2.0)
+    assert eso.z == [1.5, -2.0, 0.0]
+    eso.reset()
+    assert eso.z == [0.0, 0.0, 0.0]
+    with pytest.raises(ValueError, match=r'^ESO of order 2 has 3 states, got 4$'):
+        eso.reset(1.0, 2.0, 3.0, 4.0)
+    first = ExtendedStateObserver(1, 100.0, 1.0, H)
+    assert first.z == [0.0, 0.0] and first.order == 1 and first.h == H
+    with pytest.raises(ValueError, match=r'^ESO of order 1 has 2 states, got 3$'):
+        first.reset(1.0, 2.0, 3.0)
+
+
+def test_set_gains_keeps_the_estimates_and_shifts_only_the_disturbance():
+    eso = ExtendedStateObserver(2, 300.0, 2.0, H)
+    eso.reset(1.0, 2.0, 3.0)
+    eso.set_gains(400.0, 2.0, 10.0)   # same b0: nothing shifts
+    assert eso.z == [1.0, 2.0, 3.0] and eso.w0 == 400.0
+    assert eso.gains == ExtendedStateObserver(2, 400.0, 2.0, H).gains
+    eso.set_gains(400.0, 0.5, 10.0)   # f += (2.0 - 0.5) * 10
+    assert eso.z == [1.0, 2.0, 18.0] and eso.b0 == 0.5
+    eso.set_gains(400.0, 1.0)         # no applied torque given: no shift
+    assert eso.z == [1.0, 2.0, 18.0]
+
+
+@pytest.mark.parametrize('args, message', [
+    ((1, 0.0, 1.0, H), r'^observer bandwidth w0 must be positive and finite, got 0\.0$'),
+    ((1, math.inf, 1.0, H), r'^observer bandwidth w0 must be positive and finite, got inf$'),
+    ((2, 10.0, 0.0, H), r'^input gain b0 must be finite and non-zero, got 0\.0$'),
+    ((2, 10.0, math.nan, H), r'^input gain b0 must be finite and non-zero, got nan$'),
+    ((1, 10.0, 1.0, 0.0), r'^observer sample time h must be positive and finite, got 0\.0$'),
+    ((1, 10.0, 1.0, math.inf), r'^observer sample time h must be positive and finite, got inf$'),
+    ((0, 10.0, 1.0, H), r'^ESO plant order must be 1 or 2, got 0$'),
+])
+def test_observer_settings_are_refused_with_the_exact_reason(args, message):
+    with pytest.raises(ValueError, match=message):
+        ExtendedStateObserver(*args)
+    eso = ExtendedStateObserver(1, 10.0, -1.0, H)  # a negative input gain is allowed
+    with pytest.raises(ValueError, match=r'^observer bandwidth w0'):
+        eso.set_gains(-1.0, 1.0)
+    assert eso.w0 == 10.0 and eso.b0 == -1.0

@@ -105,3 +105,51 @@ def test_td_refuses_filter_factor_below_sample_time():
         TrackingDifferentiator(1e-3, 1e4, 5e-4)
     with pytest.raises(ValueError, match='r0'):
         TrackingDifferentiator(1e-3, float('nan'), 1e-3)
+
+
+def test_td_update_moves_the_value_with_the_old_rate_then_the_rate_with_fhan():
+    td = TrackingDifferentiator(0.01, 50.0, 0.02, value=1.0, rate=2.0)
+    assert (td.h, td.r0, td.h0, td.value, td.rate, td.accel) == (0.01, 50.0, 0.02, 1.0, 2.0, 0.0)
+    fh = fhan(1.0 - 3.0, 2.0, 50.0, 0.02)
+    assert td.update(3.0) == 1.0 + 0.01 * 2.0
+    assert (td.rate, td.accel) == (2.0 + 0.01 * fh, fh)
+    td.set_gains(80.0, 0.03)
+    assert (td.r0, td.h0, td.value) == (80.0, 0.03, 1.02)
+    fh2 = fhan(1.02 - 3.0, td.rate, 80.0, 0.03)
+    rate = td.rate
+    td.update(3.0)
+    assert (td.value, td.rate, td.accel) == (1.02 + 0.01 * rate, rate + 0.01 * fh2, fh2)
+    td.reset(5.0)
+    assert (td.value, td.rate, td.accel) == (5.0, 0.0, 0.0)
+    td.reset(5.0, -1.0)
+    assert (td.value, td.rate) == (5.0, -1.0)
+
+
+def test_fhan_is_zero_at_the_origin_and_odd():
+    assert fhan(0.0, 0.0, 10.0, 0.01) == 0.0
+    for x1, x2 in ((1e-4, 0.0), (0.0, -0.3), (5.0, 2.0), (-3e-4, 1e-2)):
+        assert fhan(-x1, -x2, 10.0, 0.01) == -fhan(x1, x2, 10.0, 0.01)
+    # On the edge of the linear zone |y| = r h^2 (sy = 1/2 there).
+    d = 10.0 * 0.01 ** 2
+    assert fhan(d, 0.0, 10.0, 0.01) == pytest.approx(fhan_2009(d, 0.0, 10.0, 0.01), rel=1e-12)
+    assert fhan(-d, 0.0, 10.0, 0.01) == pytest.approx(fhan_2009(-d, 0.0, 10.0, 0.01), rel=1e-12)
+
+
+@pytest.mark.parametrize('args, message', [
+    ((1e-3, 0.0, 1e-3), r'^TD speed factor r0 must be positive and finite, got 0\.0$'),
+    ((1e-3, math.inf, 1e-3), r'^TD speed factor r0 must be positive and finite, got inf$'),
+    ((0.0, 1e4, 1e-3), r'^sample time h must be positive and finite, got 0\.0$'),
+    ((math.nan, 1e4, 1e-3), r'^sample time h must be positive and finite, got nan$'),
+    ((1e-3, 1e4, 9.9e-4), r'^TD filter factor h0=0\.00099 must be at least the sample time '
+                          r'h=0\.001$'),
+    ((1e-3, 1e4, math.inf), r'^TD filter factor h0=inf must be at least the sample time'),
+])
+def test_td_settings_are_refused_with_the_exact_reason(args, message):
+    with pytest.raises(ValueError, match=message):
+        TrackingDifferentiator(*args)
+    # h0 equal to h, up to rounding, is allowed.
+    TrackingDifferentiator(1e-3, 1e4, 1e-3 * (1 - 1e-10))
+    td = TrackingDifferentiator(1e-3, 1e4, 1e-3)
+    with pytest.raises(ValueError, match=r'^TD filter factor'):
+        td.set_gains(1e4, 5e-4)
+    assert (td.r0, td.h0) == (1e4, 1e-3)

@@ -169,8 +169,12 @@ class TorqueServoNode(Node):
         return servo_params_problem(proposed, float(proposed['cycle_time']))
 
     def _on_params(self, changed: dict[str, Value]) -> None:
-        if self._cycle is not None:
-            self._cycle.servo.set_params(changed)
+        cycle = self._cycle
+        if cycle is not None:
+            cycle.servo.set_params(changed)
+            answered = cycle.answered_t
+            self.get_logger().info('applied from the ' + (
+                f'state after t={answered * 1e-9:.6f} s' if answered >= 0 else 'first state'))
 
     # -- inputs ------------------------------------------------------------------------------
     def _on_joint_state(self, data: bytes) -> None:

@@ -28,11 +28,20 @@ JOINTS = [f'joint{i}' for i in range(1, 8)]
 DEFAULTS = {s.name: s.default for s in IMPEDANCE_PARAMETERS}
 
 
-def _spin_until(executor, condition, timeout=10.0):
+def _spin_until(executor, condition, timeout=60.0):
     deadline = time.monotonic() + timeout
     while not condition() and time.monotonic() < deadline:
         executor.spin_once(timeout_sec=0.02)
     return condition()
+
+
+def _matched(writer: Node, reader: Node, topic: str) -> bool:
+    """Both ends of ``topic`` have matched: every publisher of ``writer`` has a reader and
+    every subscription of ``reader`` a writer (a message sent before both have is lost)."""
+    pubs = [p for p in writer.publishers if p.topic_name == topic]
+    subs = [s for s in reader.subscriptions if s.topic_name == topic]
+    return bool(pubs and subs) and all(p.get_subscription_count() >= 1 for p in pubs) and all(
+        s.get_publisher_count() >= 1 for s in subs)
 
 
 def _graph(context, overrides=()):
@@ -48,9 +57,10 @@ def _graph(context, overrides=()):
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     executor.add_node(probe)
-    assert _spin_until(executor, lambda: states.get_subscription_count() >= 1 and
-                       probe.count_publishers('/impedance/reference_pose') >= 1)
-    time.sleep(0.2)
+    assert _spin_until(executor, lambda: _matched(probe, node, '/joint_states') and all(
+        _matched(node, probe, topic) for topic in ('/desired_joint_torques', '/impedance/pose',
+                                                   '/impedance/reference_pose'))), \
+        'the impedance node and the probe did not match'
     return node, probe, states, out, executor
 
 
@@ -67,10 +77,12 @@ def test_one_gravity_compensating_output_per_state_stamped_with_it(rclpy_context
     try:
         for t_ns in (0, 1_000_000, 1_000_000, 2_000_000):
             states.publish(_state(t_ns, Q0))
-        assert _spin_until(executor, lambda: len(out['ref']) >= 3)
-        executor.spin_once(timeout_sec=0.2)
+        # In order from each publisher: once the last stamp's answers are in, a second answer
+        # to the repeated stamp would be too.
+        assert _spin_until(executor, lambda: all(
+            out[k] and out[k][-1].header.stamp.nanosec == 2_000_000 for k in out))
         desired = out['desired']
-        assert len(desired) == 3  # the repeated stamp is not answered twice
+        assert len(desired) == 3 and len(out['pose']) == len(out['ref']) == 3  # not twice
         assert [m.header.stamp.nanosec for m in desired] == [0, 1_000_000, 2_000_000]
         assert list(desired[0].name) == ['joint2', 'joint4', 'joint6']
         model = controller_from(DEFAULTS).model
@@ -152,8 +164,15 @@ def test_unreachable_reference_is_refused_at_engage(rclpy_context):
         states.publish(_state(0, Q0))
         assert _spin_until(executor, node.finished.done)
         assert node.finished.result() == 2
-        executor.spin_once(timeout_sec=0.2)
-        assert out['desired'] == []
+        # Whatever the node published before refusing is queued ahead of a marker sent now on
+        # the same topic (delivery within one process is done in publish()).
+        marker = probe.create_publisher(JointState, '/desired_joint_torques', STATE_QOS)
+        reader = next(s for s in probe.subscriptions if s.topic_name == '/desired_joint_torques')
+        assert _spin_until(executor, lambda: marker.get_subscription_count() >= 1
+                           and reader.get_publisher_count() >= 2)
+        marker.publish(_state(7, Q0))
+        assert _spin_until(executor, lambda: out['desired'])
+        assert [m.header.stamp.nanosec for m in out['desired']] == [7]  # the marker alone
     finally:
         executor.shutdown()
         probe.destroy_node()

@@ -16,11 +16,20 @@ from ecat_arm.topics import STATE_QOS
 pytestmark = pytest.mark.ros
 
 
-def _spin_until(executor, condition, timeout=10.0):
+def _spin_until(executor, condition, timeout=60.0):
     deadline = time.monotonic() + timeout
     while not condition() and time.monotonic() < deadline:
         executor.spin_once(timeout_sec=0.02)
     return condition()
+
+
+def _matched(writer: Node, reader: Node, topic: str) -> bool:
+    """Both ends of ``topic`` have matched: every publisher of ``writer`` has a reader and
+    every subscription of ``reader`` a writer (a message sent before both have is lost)."""
+    pubs = [p for p in writer.publishers if p.topic_name == topic]
+    subs = [s for s in reader.subscriptions if s.topic_name == topic]
+    return bool(pubs and subs) and all(p.get_subscription_count() >= 1 for p in pubs) and all(
+        s.get_publisher_count() >= 1 for s in subs)
 
 
 @pytest.fixture
@@ -33,9 +42,8 @@ def graph(rclpy_context):
     executor = SingleThreadedExecutor(context=rclpy_context)
     executor.add_node(node)
     executor.add_node(probe)
-    assert _spin_until(executor, lambda: clock.get_subscription_count() >= 1 and
-                       probe.count_publishers('/desired_joint_torques') >= 1)
-    time.sleep(0.2)  # let the reverse match settle too
+    assert _spin_until(executor, lambda: _matched(probe, node, '/clock') and _matched(
+        node, probe, '/desired_joint_torques')), 'the reference node and the probe did not match'
     yield node, clock, received, executor
     executor.shutdown()
     probe.destroy_node()
@@ -52,8 +60,9 @@ def test_square_wave_sample_per_clock_stamped_with_it(graph):
     _node, clock, received, executor = graph
     for t_ns in (500_000_000, 1_500_000_000, 1_500_000_000, 2_250_000_000):
         _publish(clock, t_ns)
-    assert _spin_until(executor, lambda: len(received) >= 3)
-    executor.spin_once(timeout_sec=0.2)
+    # The answers come in order from one publisher: once the last stamp's is in, a second
+    # answer to the repeated stamp would be too.
+    assert _spin_until(executor, lambda: received and received[-1].header.stamp.sec == 2)
     assert len(received) == 3  # the repeated stamp is not answered twice
     stamps = [(m.header.stamp.sec, m.header.stamp.nanosec) for m in received]
     assert stamps == [(0, 500_000_000), (1, 500_000_000), (2, 250_000_000)]

@@ -716,3 +716,124 @@ def test_quick_stop_ramp_starts_from_the_torque_applied_last_under_io_delay():
 def test_quick_stop_slope_must_be_positive():
     with pytest.raises(ValueError, match='quick_stop_slope'):
         EthercatBus(RATED, 1e-3, quick_stop_slope=0.0)
+
+
+@pytest.mark.parametrize(('kwargs', 'message'), [
+    ({'max_torque': [0.0] * N}, r"^max_torque must be 7 whole per mille values in 1\.\.32767, "
+                                r"got \[0\.0, 0\.0, 0\.0, 0\.0, 0\.0, 0\.0, 0\.0\]$"),
+    ({'max_torque': [1000.5] * N}, r'^max_torque must be 7 whole per mille values'),
+    ({'max_torque': [32768] * N}, r'^max_torque must be 7 whole per mille values'),
+    ({'max_torque': [1000] * 3}, r'^max_torque must be 7 whole per mille values'),
+    ({'cycle_time': 0.0}, r'^cycle_time must be finite and > 0 s, got 0\.0$'),
+    ({'cycle_time': True}, r'^cycle_time must be finite and > 0 s, got True$'),
+    ({'cycle_time': math.inf}, r'^cycle_time must be finite and > 0 s, got inf$'),
+    ({'watchdog_timeout': 0.0019}, r'^watchdog_timeout must be finite and at least two cycles '
+                                   r'\(0\.002 s\), got 0\.0019$'),
+    ({'command_timeout': math.inf}, r'^command_timeout must be finite and at least two cycles '
+                                    r'\(0\.002 s\), got inf$'),
+    ({'command_timeout': True}, r'^command_timeout must be finite'),
+    ({'names': ['a'] * N}, r"^names must be 7 distinct names, got \['a', 'a'"),
+    ({'names': ['a', 'b']}, r"^names must be 7 distinct names, got \['a', 'b'\]$"),
+    ({'dropout': (7, 1.0)}, r'^dropout must be \(drive index in 0\.\.6, finite time\), '
+                            r'got \(7, 1\.0\)$'),
+    ({'dropout': (-1, 1.0)}, r'^dropout must be \(drive index in 0\.\.6'),
+    ({'dropout': (True, 1.0)}, r'^dropout must be \(drive index in 0\.\.6'),
+    ({'dropout': (0, math.nan)}, r'^dropout must be \(drive index in 0\.\.6'),
+    ({'io_delay_cycles': 5}, r'^io_delay_cycles must be an integer in 0\.\.4, got 5$'),
+    ({'io_delay_cycles': -1}, r'^io_delay_cycles must be an integer in 0\.\.4, got -1$'),
+    ({'io_delay_cycles': True}, r'^io_delay_cycles must be an integer in 0\.\.4, got True$'),
+    ({'quick_stop_slope': 0.0}, r'^quick_stop_slope must be > 0 per mille per second '
+                                r'\(inf: at once\), got 0\.0$'),
+    ({'quick_stop_slope': False}, r'^quick_stop_slope must be > 0'),
+    ({'stop_all_on_fault': 1}, r'^stop_all_on_fault must be a bool, got 1$'),
+    ({'frame_loss': 1.5}, r'^frame_loss must be a probability in \[0, 1\], got 1\.5$'),
+    ({'frame_loss': -0.1}, r'^frame_loss must be a probability in \[0, 1\], got -0\.1$'),
+    ({'frame_loss': True}, r'^frame_loss must be a probability in \[0, 1\], got True$'),
+])
+def test_bad_bus_parameters_are_refused_with_the_exact_reason(kwargs, message):
+    args = {'rated_torque': RATED, 'cycle_time': 1e-3, **kwargs}
+    with pytest.raises(ValueError, match=message):
+        EthercatBus(**args)
+
+
+def test_the_edges_of_the_bus_parameters_are_accepted():
+    bus = EthercatBus(RATED, 1e-3, watchdog_timeout=0.002, command_timeout=0.002,
+                      max_torque=[1] * 3 + [32767] * 4, io_delay_cycles=4, frame_loss=1.0,
+                      dropout=(6, 0.5), names=[f'd{i}' for i in range(N)])
+    assert bus.io_delay_cycles == 4 and bus.frame_loss == 1.0
+    assert bus.max_torque == (1.0,) * 3 + (32767.0,) * 4
+    assert bus.names == tuple(f'd{i}' for i in range(N))
+    assert EthercatBus(RATED, 1e-3, io_delay_cycles=0).io_delay_cycles == 0
+    assert EthercatBus(RATED, 1e-3, dropout=(0, 0.0)).size == N
+    assert EthercatBus(RATED, 1e-3).names == tuple(f'joint{i + 1}' for i in range(N))
+
+
+def test_device_control_messages():
+    bus = EthercatBus(RATED, 1e-3)
+    assert bus.enable() == (True, 'enabling 7 drives: Operation enabled within 4 bus cycles')
+    bus, t = _enabled_bus()
+    assert bus.enable() == (True, 'all 7 drives already in Operation enabled')
+    assert bus.reset_faults() == (True, 'no drive in fault')
+    assert bus.disable() == (True, 'disabling 7 drives: Switch on disabled at the next bus cycle')
+    bus, t = _enabled_bus()
+    bus.exchange(t, np.array([0.0, math.nan, 0, 0, 0, 0, 0]))
+    assert bus.enable() == (False, 'not enabled: joint2 in Fault reaction active (non-finite '
+                                   'target torque); reset faults first')
+    assert bus.reset_faults() == (True, 'resetting joint2: Switch on disabled after the fault '
+                                        'reaction')
+    bus = EthercatBus(RATED, 1e-3, dropout=(2, 0.0))
+    bus.exchange(0.0, np.zeros(N))
+    assert bus.reset_faults() == (False, 'joint3: drive dropped out (not on the bus), cannot '
+                                         'reset')
+    bus, t = _enabled_bus(watchdog_timeout=0.002)
+    bus.frame_loss = 1.0
+    for k in range(3):
+        bus.exchange(t + k * 1e-3, np.zeros(N))
+    assert bus.enable() == (False, 'not enabled: ' + ', '.join(
+        f'joint{i + 1} in SAFE-OP (AL status 0x001B)' for i in range(N))
+        + '; reset faults first')
+
+
+def test_exchange_and_feedback_refuse_bad_inputs_with_the_exact_reason():
+    bus = EthercatBus(RATED, 1e-3)
+    with pytest.raises(ValueError, match=r'^command_nm must have shape \(7,\), got \(3,\)$'):
+        bus.exchange(0.0, np.zeros(3))
+    with pytest.raises(ValueError, match=r'^received must have shape \(7,\), got \(2,\)$'):
+        bus.exchange(0.0, np.zeros(N), [True, False])
+    with pytest.raises(ValueError, match=r'^command_nm and received must have 7 values each$'):
+        bus.exchange_lists(0.0, [0.0] * 6)
+    with pytest.raises(ValueError, match=r'^command_nm and received must have 7 values each$'):
+        bus.exchange_lists(0.0, [0.0] * N, [True] * 6)
+    bus.exchange(0.5, np.zeros(N))
+    with pytest.raises(ValueError, match=r'^bus time must be finite and increasing, got t=0\.5 '
+                                         r'after 0\.5$'):
+        bus.exchange(0.5, np.zeros(N))
+    with pytest.raises(ValueError, match=r'^bus time must be finite and increasing, got t=nan'):
+        bus.exchange(math.nan, np.zeros(N))
+    with pytest.raises(ValueError, match=r'^qm, vm, tau_m and tau_sensor must have 7 values '
+                                         r'each$'):
+        bus.feedback_lists([0.0] * N, [0.0] * N, [0.0] * 6, [0.0] * N)
+    with pytest.raises(ValueError, match=r'^tau_sensor must have shape \(7,\), got \(1,\)$'):
+        bus.feedback(np.zeros(N), np.zeros(N), np.zeros(N), np.zeros(1))
+
+
+def test_diagnostics_fields_of_a_healthy_and_a_watchdog_tripped_bus():
+    bus, t = _enabled_bus()
+    entry = bus.diagnostics()[3]
+    assert entry == {
+        'name': 'joint4', 'state': 'Operation enabled', 'statusword': 0x1237,
+        'mode_of_operation': 10, 'fault_code': 0, 'fault_cause': '', 'cause': '',
+        'al_state': 'OP', 'al_status_code': 0, 'on_bus': True, 'brake_engaged': False,
+        'working_counter': 3, 'lost_frames': 0, 'missed_commands': 0, 'clamped_commands': 0,
+        'rejected_commands': 0, 'watchdog_trips': 0, 'command_timeouts': 0}
+    bus.frame_loss = 1.0
+    for k in range(101):
+        bus.exchange(t + k * 1e-3, np.zeros(N))
+    entry = bus.diagnostics()[3]
+    assert {k: entry[k] for k in ('state', 'cause', 'al_state', 'al_status_code', 'on_bus',
+                                  'brake_engaged', 'working_counter', 'lost_frames',
+                                  'watchdog_trips', 'statusword')} == {
+        'state': 'Switch on disabled', 'cause': 'sync manager watchdog',
+        'al_state': 'SAFE-OP + ERR', 'al_status_code': 0x001B, 'on_bus': True,
+        'brake_engaged': True, 'working_counter': 0, 'lost_frames': 101, 'watchdog_trips': 1,
+        'statusword': 0x0240}

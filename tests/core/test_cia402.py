@@ -285,3 +285,59 @@ def test_bad_controlword_and_mode_raise_value_error():
         Cia402Drive('j', fault_reaction_cycles=-1)
     with pytest.raises(ValueError, match='encodes no CiA 402 state'):
         state_from_statusword(0x0001)
+
+
+def test_refusals_name_the_drive_and_the_value_exactly():
+    drive = Cia402Drive('joint3')
+    with pytest.raises(ValueError, match=r'^joint3: controlword must be a uint16, got 65536$'):
+        drive.step(0x10000, MODE_CST)
+    with pytest.raises(ValueError, match=r'^joint3: controlword must be a uint16, got -1$'):
+        drive.step(-1, MODE_CST)
+    with pytest.raises(ValueError, match=r'^joint3: modes of operation must be an int8, got 128$'):
+        drive.step(0x06, 128)
+    with pytest.raises(ValueError, match=r'^joint3: modes of operation must be an int8, got -129$'):
+        drive.step(0x06, -129)
+    # The range edges are accepted.
+    drive.step(0xFFFF, 127)
+    drive.step(0x0000, -128)
+    with pytest.raises(ValueError, match=r'^j: fault_reaction_cycles must be an integer >= 0, '
+                                         r'got -1$'):
+        Cia402Drive('j', fault_reaction_cycles=-1)
+    with pytest.raises(ValueError, match=r'^j: fault_reaction_cycles must be an integer >= 0, '
+                                         r'got True$'):
+        Cia402Drive('j', fault_reaction_cycles=True)
+    with pytest.raises(ValueError, match=r'^j: fault_reaction_cycles must be an integer >= 0, '
+                                         r'got 1\.0$'):
+        Cia402Drive('j', fault_reaction_cycles=1.0)
+    with pytest.raises(ValueError, match=r'^j: quick stop option code must be one of 0\.\.8, '
+                                         r'got 9$'):
+        Cia402Drive('j', quick_stop_option=9)
+    with pytest.raises(ValueError, match=r'^statusword 0x0001 encodes no CiA 402 state$'):
+        state_from_statusword(0x0001)
+    assert Cia402Drive().name == 'drive'
+    assert Cia402Drive().fault_reaction_cycles == 1 and Cia402Drive().quick_stop_option == 6
+    for code in range(9):
+        assert Cia402Drive('j', quick_stop_option=code).quick_stop_option == code
+
+
+def test_a_settled_controlword_is_not_re_evaluated_until_something_changes():
+    drive = _drive_in(S.SWITCHED_ON)
+    assert not drive.holds(0x07, MODE_CST)  # the word that brought it here changed the state
+    drive.step(0x07, MODE_CST)
+    assert drive.holds(0x07, MODE_CST) and not drive.holds(0x07, 8) \
+        and not drive.holds(0x0F, MODE_CST)
+    drive.step(0x07, 8)                      # a new mode is evaluated
+    assert drive.mode_display == 8
+    drive.fault(FAULT_COMMAND_TIMEOUT, 'command timeout')
+    assert not drive.holds(0x07, 8)
+    assert drive.fault_code == FAULT_COMMAND_TIMEOUT and drive.fault_cause == 'command timeout'
+    # In the automatic states a repeated word is evaluated every cycle.
+    drive.step(0x07, 8)
+    assert drive.state is S.FAULT_REACTION_ACTIVE and not drive.holds(0x07, 8)
+    drive.step(0x07, 8)
+    assert drive.state is S.FAULT
+    drive.step(0x07, 8)
+    assert drive.holds(0x07, 8)
+    drive.step(0x87, 8)                      # the reset edge
+    assert drive.state is S.SWITCH_ON_DISABLED
+    assert drive.fault_code == 0 and drive.fault_cause == ''

@@ -246,3 +246,44 @@ def test_quantize_saturates_before_dividing_at_both_ends():
     assert quantize([-1e6, 1e6], 4.0, np.int16).tolist() == [-32768, 32767]
     with pytest.raises(ValueError, match='NaN'):
         quantize([math.nan], 1.0, np.int16)
+
+
+@pytest.mark.parametrize(('kwargs', 'message'), [
+    ({'rated_torque': [[176.0]]}, r'^rated_torque must be a non-empty 1-D array, got shape '
+                                  r'\(1, 1\)$'),
+    ({'rated_torque': []}, r'^rated_torque must be a non-empty 1-D array, got shape \(0,\)$'),
+    ({'rated_torque': [176.0, -1.0]}, r'^rated_torque must be finite and > 0, got '
+                                      r'\[176\.0, -1\.0\]$'),
+    ({'rated_torque': [math.inf]}, r'^rated_torque must be finite and > 0, got \[inf\]$'),
+    ({'rated_torque': [1.0], 'increments_per_rev': 0},
+     r'^encoder resolution must be a positive integer \(increments per revolution\), got 0$'),
+    ({'rated_torque': [1.0], 'increments_per_rev': True},
+     r'^encoder resolution must be a positive integer \(increments per revolution\), got True$'),
+    ({'rated_torque': [1.0], 'torque_sensor_resolution': 0.0},
+     r'^torque sensor resolution must be finite and > 0 Nm per count, got 0\.0$'),
+    ({'rated_torque': [1.0], 'torque_sensor_resolution': True},
+     r'^torque sensor resolution must be finite and > 0 Nm per count, got True$'),
+    ({'rated_torque': [1.0], 'torque_sensor_resolution': '0.01'},
+     r"^torque sensor resolution must be finite and > 0 Nm per count, got '0\.01'$"),
+])
+def test_bad_scaling_parameters_are_refused_with_the_exact_reason(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        PdoScaling(**kwargs)
+
+
+def test_scaling_accepts_numpy_integers_and_integral_resolutions():
+    scaling = PdoScaling([100.0], increments_per_rev=np.int64(1000), torque_sensor_resolution=1)
+    assert scaling.increments_per_rev == 1000 and isinstance(scaling.increments_per_rev, int)
+    assert scaling.torque_sensor_resolution == 1.0
+    assert scaling.angle_step == 2 * math.pi / 1000 and scaling.size == 1
+    assert scaling.encode_sensor_torque([2.6]).tolist() == [3]
+    assert scaling.torque_fields == ((0.1, -32768 * 0.1, 32767 * 0.1),)
+    assert scaling.torque_steps == (0.1,)
+    assert not scaling.rated_torque.flags.writeable and not scaling.torque_step.flags.writeable
+    with pytest.raises(ValueError, match=r'^process data integers are int8, int16, int32 or '
+                                         r'uint16, got '):
+        quantize([1.0], 1.0, np.uint32)
+    with pytest.raises(ValueError, match=r'^cannot encode NaN as process data$'):
+        scaling.torque_to_counts([math.nan])
+    with pytest.raises(ValueError, match=r'^cannot encode NaN as process data$'):
+        scaling.encode_angle([math.nan])

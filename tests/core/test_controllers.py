@@ -244,3 +244,155 @@ def test_pd_adrc_steady_error_with_22nm_stiction_below_one_percent(braked):
     rig.reset(5.0)
     open_loop = rig.run(lambda tau, vm, tau_d: tau_d, lambda t: 25.0, 0.5)
     assert abs(open_loop['tau'][-1] - 25.0) > 5.0
+
+
+# ---------------------------------------------------- every term of every law, on one sample
+def test_pd_adrc_output_term_by_term():
+    from ecat_arm_core.control.observers import ExtendedStateObserver
+    g = PdAdrcGains(kp=0.05, kd=0.002, w0=300.0, wc=40.0, dm_hat=1.8, use_vff=True)
+    law = PdAdrc(g, H)
+    law.reset(inputs(v_m=0.2, u_applied=7.0))
+    twin = ExtendedStateObserver(1, 300.0, 1.0 / 1.8, H)
+    twin.reset(0.2, -7.0 / 1.8)
+    assert law.eso.z == pytest.approx(twin.z, rel=1e-15)
+    x = inputs(v_m=0.25, tau_d=12.0, tau_f=9.5, dtau_d=30.0, dtau_f=20.0, v_ff=0.3,
+               u_applied=8.0)
+    z1, z2 = twin.update(0.25, 8.0)
+    v_d = 0.05 * (12.0 - 9.5) + 0.002 * (30.0 - 20.0) + 0.3
+    assert law.update(x) == pytest.approx(40.0 * 1.8 * (v_d - z1) - z2 * 1.8, rel=1e-12)
+    no_vff = PdAdrc(PdAdrcGains(0.05, 0.002, 300.0, 40.0, 1.8, use_vff=False), H)
+    no_vff.reset(inputs(v_m=0.2, u_applied=7.0))
+    assert no_vff.update(x) == pytest.approx(40.0 * 1.8 * (v_d - 0.3 - z1) - z2 * 1.8,
+                                             rel=1e-12)
+    assert law.transfer(2.5) == 2.5 and law.name == 'pd_adrc'
+
+
+def test_pd_adrc_and_adrc_retune_their_observer_at_the_next_update_with_its_torque():
+    from ecat_arm_core.control.observers import ExtendedStateObserver
+    for law, order, b0_new in (
+            (PdAdrc(PdAdrcGains(0.05, 0.0, 300.0, 40.0, 1.8), H), 1, 1.0 / 3.6),
+            (Adrc(AdrcGains(w0=400.0, wc=50.0, dm_hat=1.8, km_hat=1.2e4), H), 2,
+             1.2e4 / 3.6)):
+        law.reset(inputs(u_applied=5.0))
+        law.update(inputs(u_applied=5.0))
+        twin = ExtendedStateObserver(order, law.eso.w0, law.eso.b0, H)
+        twin.z = list(law.eso.z)
+        if order == 1:
+            law.set_gains(PdAdrcGains(0.05, 0.0, 500.0, 40.0, 3.6))
+        else:
+            law.set_gains(AdrcGains(w0=500.0, wc=50.0, dm_hat=3.6, km_hat=1.2e4))
+        assert law.eso.w0 != 500.0  # not before the next update
+        twin.set_gains(500.0, b0_new, 6.0)
+        twin.update(inputs().v_m if order == 1 else inputs().tau, 6.0)
+        law.update(inputs(u_applied=6.0))
+        assert law.eso.z == pytest.approx(twin.z, rel=1e-12)
+        assert (law.eso.w0, law.eso.b0) == (500.0, pytest.approx(b0_new, rel=1e-15))
+        law.update(inputs(u_applied=6.0))  # retuned once only
+        assert law.eso.b0 == pytest.approx(b0_new, rel=1e-15)
+
+
+def test_adrc_output_term_by_term():
+    from ecat_arm_core.control.observers import ExtendedStateObserver
+    law = Adrc(AdrcGains(w0=400.0, wc=50.0, dm_hat=1.8, km_hat=1.2e4), H)
+    b0 = 1.2e4 / 1.8
+    law.reset(inputs(tau=10.0, dtau_f=20.0, u_applied=11.0))
+    twin = ExtendedStateObserver(2, 400.0, b0, H)
+    twin.reset(10.0, 20.0, -b0 * 11.0)
+    assert law.eso.z == pytest.approx(twin.z, rel=1e-15)
+    x = inputs(tau=10.1, tau_d=12.0, dtau_d=5.0, ddtau_d=70.0, u_applied=12.0)
+    z1, z2, z3 = twin.update(10.1, 12.0)
+    expected = (2500.0 * (12.0 - z1) + 100.0 * (5.0 - z2) + 70.0 - z3) / b0
+    assert law.update(x) == pytest.approx(expected, rel=1e-12)
+    assert law.transfer(-1.5) == -1.5 and law.name == 'adrc'
+
+
+def test_dlr_tdc_and_pid_use_the_reference_derivatives():
+    x = inputs(tau=10.0, tau_d=12.0, dtau_d=30.0, ddtau_d=400.0, dtau_f=20.0, u_prev=11.0)
+    dlr = Dlr(DlrGains(k_t=4.0, d_s=0.01), H)
+    assert dlr.update(x) == pytest.approx(12.0 + 4.0 * 2.0 + 0.01 * (30.0 - 20.0), rel=1e-12)
+    dlr.set_gains(DlrGains(k_t=1.0, d_s=0.0))
+    assert dlr.update(x) == pytest.approx(14.0, rel=1e-12) and dlr.transfer(0.7) == 0.7
+    tdc = Tdc(TdcGains(m=1e-4, k_p=900.0, k_d=60.0), H)
+    tdc.reset(inputs(tau=10.0))
+    desired = 400.0 + 60.0 * (30.0 - 20.0) + 900.0 * (12.0 - 10.0)
+    assert tdc.update(x) == pytest.approx(11.0 + 1e-4 * desired, rel=1e-12)
+    tdc.set_gains(TdcGains(m=2e-4, k_p=0.0, k_d=0.0))
+    # tau two samples back is still 10 (reset), one back 10: second difference 0.
+    assert tdc.update(x) == pytest.approx(11.0 + 2e-4 * 400.0, rel=1e-12)
+    assert tdc.transfer(5.0) == 0.0 and tdc.name == 'tdc'
+    pid = Pid(PidGains(kp=2.0, ki=0.0, kd=0.01, tau_limit=100.0), H)
+    pid.reset(x)
+    assert pid.update(x) == pytest.approx(12.0 + 2.0 * 2.0 + 0.01 * (30.0 - 20.0), rel=1e-12)
+    assert pid.transfer(3.0) == 3.0  # no integrator to absorb it (ki = 0)
+    pid.set_gains(PidGains(kp=2.0, ki=50.0, kd=0.0, tau_limit=100.0))
+    assert pid.update(x) == pytest.approx(12.0 + 4.0 + 50.0 * H * 2.0, rel=1e-12)
+    pid.reset(x)
+    assert pid.integral == 0.0
+
+
+def test_pid_integrates_at_the_limit_and_when_the_error_pulls_back():
+    pid = Pid(PidGains(kp=0.0, ki=1000.0, kd=0.0, tau_limit=13.0), H)
+    pid.reset(inputs())
+    # u = tau_d + I = 12 + 1 = 13: exactly at the limit, still integrating.
+    assert pid.update(inputs(tau=11.0, tau_d=12.0)) == pytest.approx(13.0)
+    assert pid.integral == pytest.approx(1.0)
+    assert pid.update(inputs(tau=11.0, tau_d=12.0)) == pytest.approx(13.0)  # frozen beyond
+    assert pid.integral == pytest.approx(1.0)
+    # Negative error while saturated high: integration resumes (it pulls the output back).
+    pid2 = Pid(PidGains(kp=0.0, ki=1000.0, kd=0.0, tau_limit=5.0), H)
+    pid2.reset(inputs())
+    assert pid2.update(inputs(tau=13.0, tau_d=12.0)) == pytest.approx(11.0)
+    assert pid2.integral == pytest.approx(-1.0)
+    # Saturated low with a negative error: frozen.
+    pid3 = Pid(PidGains(kp=0.0, ki=1000.0, kd=0.0, tau_limit=5.0), H)
+    pid3.reset(inputs())
+    assert pid3.update(inputs(tau=-9.0, tau_d=-10.0)) == pytest.approx(-10.0)
+    assert pid3.integral == 0.0
+
+
+@pytest.mark.parametrize('make, message', [
+    (lambda: PdAdrc(PdAdrcGains(-0.1, 0.0, 300.0, 40.0, 1.8), H),
+     r'^pd_adrc\.kp must be finite and >= 0, got -0\.1$'),
+    (lambda: PdAdrc(PdAdrcGains(0.1, math.nan, 300.0, 40.0, 1.8), H),
+     r'^pd_adrc\.kd must be finite and >= 0, got nan$'),
+    (lambda: PdAdrc(PdAdrcGains(0.1, 0.0, 300.0, -1.0, 1.8), H),
+     r'^pd_adrc\.wc must be finite and >= 0, got -1\.0$'),
+    (lambda: PdAdrc(PdAdrcGains(0.1, 0.0, 0.0, 40.0, 1.8), H), r'^pd_adrc\.w0 must be > 0, '
+                                                               r'got 0\.0$'),
+    (lambda: PdAdrc(PdAdrcGains(0.1, 0.0, 300.0, 40.0, 0.0), H), r'^dm_hat must be > 0, '
+                                                                 r'got 0\.0$'),
+    (lambda: Adrc(AdrcGains(0.0, 50.0, 1.8, 1.2e4), H), r'^adrc\.w0 must be > 0, got 0\.0$'),
+    (lambda: Adrc(AdrcGains(400.0, -50.0, 1.8, 1.2e4), H), r'^adrc\.wc must be finite and '
+                                                           r'>= 0, got -50\.0$'),
+    (lambda: Adrc(AdrcGains(400.0, 50.0, math.inf, 1.2e4), H), r'^dm_hat must be > 0, got inf$'),
+    (lambda: Adrc(AdrcGains(400.0, 50.0, 1.8, 0.0), H), r'^km_hat must be > 0, got 0\.0$'),
+    (lambda: Dlr(DlrGains(-1.0, 0.0), H), r'^dlr\.k_t must be finite and >= 0, got -1\.0$'),
+    (lambda: Dlr(DlrGains(1.0, math.inf), H), r'^dlr\.d_s must be finite and >= 0, got inf$'),
+    (lambda: Tdc(TdcGains(0.0, 1.0, 1.0), H), r'^tdc\.m must be > 0, got 0\.0$'),
+    (lambda: Tdc(TdcGains(1e-4, -1.0, 1.0), H), r'^tdc\.k_p must be finite and >= 0, got -1\.0$'),
+    (lambda: Tdc(TdcGains(1e-4, 1.0, -1.0), H), r'^tdc\.k_d must be finite and >= 0, got -1\.0$'),
+    (lambda: Pid(PidGains(-1.0, 0.0, 0.0, 10.0), H), r'^pid\.kp must be finite and >= 0, '
+                                                     r'got -1\.0$'),
+    (lambda: Pid(PidGains(1.0, -1.0, 0.0, 10.0), H), r'^pid\.ki must be finite and >= 0, '
+                                                     r'got -1\.0$'),
+    (lambda: Pid(PidGains(1.0, 0.0, -1.0, 10.0), H), r'^pid\.kd must be finite and >= 0, '
+                                                     r'got -1\.0$'),
+    (lambda: Pid(PidGains(1.0, 0.0, 0.0, 0.0), H), r'^tau_limit must be > 0, got 0\.0$'),
+])
+def test_bad_gains_are_refused_with_the_exact_reason(make, message):
+    with pytest.raises(ValueError, match=message):
+        make()
+
+
+def test_zero_gains_are_allowed_and_set_gains_checks_too():
+    PdAdrc(PdAdrcGains(0.0, 0.0, 1.0, 0.0, 1.0), H)
+    Adrc(AdrcGains(1.0, 0.0, 1.0, 1.0), H)
+    Tdc(TdcGains(1e-6, 0.0, 0.0), H)
+    pid = Pid(PidGains(0.0, 0.0, 0.0, 1e-3), H)
+    for law, bad in ((pid, PidGains(-1.0, 0.0, 0.0, 1.0)), (Dlr(DlrGains(0.0, 0.0), H),
+                                                           DlrGains(-1.0, 0.0)),
+                     (Tdc(TdcGains(1e-4, 0.0, 0.0), H), TdcGains(-1.0, 0.0, 0.0))):
+        before = law.gains
+        with pytest.raises(ValueError, match='must be'):
+            law.set_gains(bad)
+        assert law.gains == before

@@ -263,3 +263,156 @@ def test_config_servos_yaml_holds_the_tuned_gains_for_every_joint():
         for name, value in values.items():
             assert SPECS[name].check(value) is None
         TorqueServo(values, H)
+
+
+# -- the servo's own logic, exactly -----------------------------------------------------------
+
+def test_blend_after_a_switch_decays_the_offset_by_exp_minus_h_over_blend_time():
+    """Constant inputs into a switch to the stateless DLR: the output at the switch is the old
+    law's, then DLR's constant output plus the offset decaying as exp(-k h / blend_time)."""
+    servo = TorqueServo(params(**{'blend_time': 0.004}), H)
+    servo.reset(10.0, 0.0, 10.0)
+    for _ in range(30):
+        servo.step(10.0, 0.0, 12.0)
+    twin = copy.deepcopy(servo)
+    u_old = twin.step(10.0, 0.0, 12.0)
+    servo.set_params({'controller': 'dlr'})
+    assert servo.step(10.0, 0.0, 12.0) == u_old
+    k_t = servo.params['dlr.k_t']
+    u_dlr = 12.0 + k_t * 2.0
+    assert servo.offset == pytest.approx(u_old - u_dlr, rel=1e-12)
+    for k in range(1, 6):
+        assert servo.step(10.0, 0.0, 12.0) == pytest.approx(
+            u_dlr + (u_old - u_dlr) * math.exp(-k * H / 0.004), rel=1e-12)
+    # blend_time 0: the new law at once.
+    servo.set_params({'controller': 'pd_adrc', 'blend_time': 0.0})
+    servo.step(10.0, 0.0, 12.0)
+    servo.set_params({'controller': 'dlr'})
+    servo.step(10.0, 0.0, 12.0)
+    assert servo.step(10.0, 0.0, 12.0) == pytest.approx(u_dlr, rel=1e-12)
+
+
+def test_changes_accumulate_until_the_next_step_and_retune_both_filters():
+    servo = TorqueServo(params(**{'use_dtau_d': True}), H)
+    servo.reset(10.0, 0.0, 10.0)
+    servo.set_params({'td.r0': 5e5})
+    servo.set_params({'td.h0': 3e-3})
+    servo.set_params({'tau_limit': 50.0})
+    assert servo.params['td.r0'] != 5e5 and servo.td.r0 != 5e5  # pending
+    servo.step(10.0, 0.0, 12.0)
+    assert (servo.td.r0, servo.td.h0) == (5e5, 3e-3)
+    assert (servo.reference_td.r0, servo.reference_td.h0) == (5e5, 3e-3)
+    assert servo.params['tau_limit'] == 50.0
+    # A change to the value in force is no change.
+    offset = servo.offset
+    servo.set_params({'td.r0': 5e5})
+    servo.step(10.0, 0.0, 12.0)
+    assert servo.offset == pytest.approx(offset * math.exp(-H / 0.02), rel=1e-12, abs=1e-300)
+
+
+def test_reference_derivatives_come_from_a_second_td_started_at_the_reference():
+    from ecat_arm_core.control.tracking_differentiator import TrackingDifferentiator
+    p = params('dlr', **{'use_dtau_d': True, 'dlr.d_s': 0.01, 'dlr.k_t': 2.0})
+    servo = TorqueServo(p, H)
+    servo.reset(10.0, 0.0, 10.0)
+    sensed = TrackingDifferentiator(H, p['td.r0'], p['td.h0'])
+    sensed.reset(10.0)
+    ref = TrackingDifferentiator(H, p['td.r0'], p['td.h0'])
+    ref.reset(12.0)
+    for k in range(6):
+        tau_d = 12.0 + 0.5 * k
+        sensed.update(10.0)
+        ref.update(tau_d)
+        u = servo.step(10.0, 0.0, tau_d)
+        law = tau_d + 2.0 * (tau_d - 10.0) + 0.01 * (ref.rate - sensed.rate)
+        if k > 0:  # the first step continues from the reset's output
+            assert u == pytest.approx(law + servo.offset, rel=1e-12)
+    # Switched off, the derivatives are 0; switched on again the TD restarts at tau_d.
+    servo.set_params({'use_dtau_d': False})
+    servo.step(10.0, 0.0, 20.0)
+    offset = servo.offset
+    assert servo.step(10.0, 0.0, 20.0) == pytest.approx(
+        20.0 + 2.0 * 10.0 - 0.01 * servo.td.rate + offset * math.exp(-H / 0.02), rel=1e-12)
+    servo.set_params({'use_dtau_d': True})
+    servo.step(10.0, 0.0, 30.0)  # applied after this step's filters ran
+    servo.step(10.0, 0.0, 30.0)
+    assert servo.reference_td.value == 30.0 and servo.reference_td.rate == 0.0
+
+
+def test_the_observers_get_the_torque_actual_or_else_the_last_output():
+    a, b = TorqueServo(params(), H), TorqueServo(params(), H)
+    for servo in (a, b):
+        servo.reset(10.0, 0.0, 10.0)
+    for _ in range(5):
+        u = a.step(10.0, 0.01, 12.0)
+        assert b.step(10.0, 0.01, 12.0, tau_applied=b.u) == u
+    assert a.controller.eso.z == b.controller.eso.z
+    a.step(10.0, 0.01, 12.0, tau_applied=3.0)
+    b.step(10.0, 0.01, 12.0)
+    assert a.controller.eso.z != b.controller.eso.z
+    assert a.step(10.0, 0.0, 12.0, tau_applied=math.nan) == a.u  # non-finite torque actual
+    assert a.rejected_samples == 1
+
+
+def test_reset_starts_every_state_from_the_given_equilibrium():
+    servo = TorqueServo(params('adrc'), H)
+    servo.offset = 3.0
+    servo.reset(8.0, 0.2, 9.0)
+    assert (servo.u, servo.offset) == (9.0, 0.0)
+    assert (servo.td.value, servo.td.rate) == (8.0, 0.0)
+    b0 = servo.controller.eso.b0
+    assert servo.controller.eso.z == [8.0, 0.0, -b0 * 9.0]
+    # The first step continues from u (then blends into the law).
+    assert servo.step(8.0, 0.2, 8.0) == 9.0
+    for name, args in (('tau', (math.nan, 0.0)), ('v_m', (0.0, math.inf)),
+                       ('u', (0.0, 0.0, -math.inf))):
+        with pytest.raises(ValueError, match=rf'^reset: {name} must be finite, got '):
+            servo.reset(*args)
+
+
+def test_a_lowered_limit_holds_at_once_and_a_raised_one_from_the_next_step():
+    servo = TorqueServo(params('dlr', tau_limit=100.0, blend_time=0.0), H)
+    servo.reset(0.0, 0.0, 80.0)
+    servo.set_params({'tau_limit': 30.0})
+    assert servo.step(0.0, 0.0, math.nan) == 30.0  # held, already within the new limit
+    servo.set_params({'tau_limit': 90.0})
+    assert servo.step(0.0, 0.0, math.nan) == 30.0  # the higher limit is not in force yet
+    assert servo.step(0.0, 0.0, 500.0) == 30.0     # the first step continues from the output
+    assert servo.step(0.0, 0.0, 500.0) == 90.0 and servo.u == 90.0
+    servo.set_params({'tau_limit': 20.0})
+    assert servo.step(0.0, 0.0, -500.0) == -20.0
+
+
+def test_servo_refuses_bad_settings_with_the_exact_reason():
+    with pytest.raises(ValueError, match=r'^cycle_time must be a positive time, got 0\.0$'):
+        TorqueServo(params(), 0.0)
+    with pytest.raises(ValueError, match=r'^cycle_time must be a positive time, got inf$'):
+        TorqueServo(params(), math.inf)
+    servo = TorqueServo(params(), H)
+    with pytest.raises(ValueError, match=r'^joint is fixed while the servo runs$'):
+        servo.set_params({'joint': 'joint2'})
+    servo.set_params({'joint': 'joint4'})  # the same joint is no change
+    with pytest.raises(ValueError, match=r'^td\.h0=0\.0005 must be at least the cycle time '
+                                         r'0\.001$'):
+        servo.set_params({'td.h0': 5e-4})
+    assert servo_params_problem({'td.h0': 1e-3 * (1 - 1e-10)}, 1e-3) is None
+    assert servo_params_problem({}, 1e-3) is None
+    with pytest.raises(ValueError, match=r"^td\.h0 must be a number, got 'x'$"):
+        servo_params_problem({'td.h0': 'x'}, 1e-3)
+    with pytest.raises(ValueError, match=r'^td\.h0 must be a number, got True$'):
+        servo_params_problem({'td.h0': True}, 1e-3)
+    # A set of values refused as a whole applies nothing, also not later.
+    with pytest.raises(ValueError, match='td.h0'):
+        servo.set_params({'td.r0': 7e5, 'td.h0': 5e-4})
+    servo.step(0.0, 0.0, 0.0)
+    assert servo.params['td.r0'] != 7e5
+
+
+def test_a_law_that_overflows_is_held_and_restarted():
+    servo = TorqueServo(params('dlr', **{'dlr.k_t': 100.0}), H)
+    servo.reset(0.0, 0.0, 5.0)
+    assert servo.step(0.0, 0.0, 1e307) == 5.0   # k_t * 1e307 overflows: held
+    assert servo.rejected_samples == 1
+    u = servo.step(0.0, 0.0, 1.0)               # restarted: continues from the held output
+    assert u == 5.0
+    assert servo.step(0.0, 0.0, 1.0) != 5.0

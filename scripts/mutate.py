@@ -49,7 +49,24 @@ BLOCK = 'mutation-table'
 
 #: Surviving mutants that cannot be told from the original by any test, by mutant name: the
 #: reason. A listed mutant that is killed, or no longer exists, is reported as stale.
-EQUIVALENT: dict[str, str] = {}
+EQUIVALENT: dict[str, str] = {
+    'ecat_arm_core.metrics.x_step_info__mutmut_74':
+        'peak_excess >= 0 instead of > 0: at 0 both give an overshoot of 0.0',
+    'ecat_arm_core.metrics.x__overlap_correlation__mutmut_46':
+        'astype(None) is astype(float64)',
+    'ecat_arm_core.metrics.x_hold_at__mutmut_27':
+        'no upper clip: searchsorted(side="right") - 1 is at most len(t_ref) - 1 already',
+    'ecat_arm_core.metrics.x_hold_at__mutmut_32':
+        'upper clip len + 1: searchsorted(side="right") - 1 is at most len(t_ref) - 1 already',
+    'ecat_arm_core.metrics.x_tracking_metrics__mutmut_78':
+        'an FFT twice as long: any size >= 2n - 1 gives the same linear cross-correlation',
+    'ecat_arm_core.metrics.x_tracking_metrics__mutmut_83':
+        'an FFT for 3n: any size >= 2n - 1 gives the same linear cross-correlation',
+    'ecat_arm_core.metrics.x_tracking_metrics__mutmut_86':
+        'irfft without n: the default 2 (m - 1) is the even size itself',
+    'ecat_arm_core.metrics.x_tracking_metrics__mutmut_88':
+        'irfft without n: the default 2 (m - 1) is the even size itself',
+}
 
 
 def _without(text: str, *parts: str) -> str:

@@ -277,6 +277,9 @@ def test_scaling_accepts_numpy_integers_and_integral_resolutions():
     assert scaling.torque_sensor_resolution == 1.0
     assert scaling.angle_step == 2 * math.pi / 1000 and scaling.size == 1
     assert scaling.encode_sensor_torque([2.6]).tolist() == [3]
+    assert scaling.encode_sensor_torque([2.6]).dtype == np.int32
+    assert scaling.encode_angle([2.6]).dtype == np.int32
+    assert scaling.encode_torque([2.6]).dtype == np.int16
     assert scaling.torque_fields == ((0.1, -32768 * 0.1, 32767 * 0.1),)
     assert scaling.torque_steps == (0.1,)
     assert not scaling.rated_torque.flags.writeable and not scaling.torque_step.flags.writeable

@@ -17,9 +17,13 @@ import numpy as np
 import pytest
 import rclpy
 import yaml
+from rclpy.duration import Duration
+from rclpy.executors import SingleThreadedExecutor
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from ecat_arm.bag.reader import BagReader
+from ecat_arm.topics import RECORDER_PROGRESS
 
 pytestmark = pytest.mark.ros
 
@@ -32,6 +36,26 @@ def _limited_file_size() -> None:
     beyond fails (EFBIG) instead of killing the process (SIGXFSZ ignored)."""
     resource.setrlimit(resource.RLIMIT_FSIZE, (ROOM, ROOM))
     signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+
+
+def _wait_for_progress(context, proc: subprocess.Popen, timeout: float = 60.0) -> None:
+    """Until the recorder's first /recorder/progress: it reports only once every subscription
+    has matched every publisher the graph knows on its topic, so nothing sent from now on is
+    missed for want of a match."""
+    probe = rclpy.create_node('progress_probe', context=context)
+    got: list[Clock] = []
+    probe.create_subscription(Clock, RECORDER_PROGRESS, got.append, 10)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(probe)
+    deadline = time.monotonic() + timeout
+    try:
+        while not got:
+            assert proc.poll() is None, 'the recorder exited'
+            assert time.monotonic() < deadline, 'the recorder did not report its progress'
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        executor.shutdown()
+        probe.destroy_node()
 
 
 def test_a_full_disk_stops_the_recorder_with_exit_1_and_a_readable_prefix(
@@ -48,13 +72,14 @@ def test_a_full_disk_stops_the_recorder_with_exit_1_and_a_readable_prefix(
     processes.append(proc)
     probe = rclpy.create_node('probe', context=rclpy_context)
     pub = probe.create_publisher(JointState, '/joint_states', 1000)
-    deadline = time.monotonic() + 30
+    deadline = time.monotonic() + 60
     while pub.get_subscription_count() < 1:
         assert time.monotonic() < deadline, 'the recorder did not subscribe'
         time.sleep(0.01)
-    time.sleep(0.3)
+    _wait_for_progress(rclpy_context, proc)
     sent = 0
     names = [f'joint{i}' for i in range(1, 8)]
+    deadline = time.monotonic() + 120
     while proc.poll() is None:
         assert time.monotonic() < deadline, 'the recorder did not stop on the full disk'
         msg = JointState(name=names, position=[0.0] * 7, velocity=[0.0] * 7,
@@ -62,7 +87,10 @@ def test_a_full_disk_stops_the_recorder_with_exit_1_and_a_readable_prefix(
         msg.header.stamp.sec, msg.header.stamp.nanosec = 1, sent
         pub.publish(msg)
         sent += 1
-        time.sleep(0.001)  # a 1 kHz stream: the writer flushes a chunk every flush period
+        if sent % 100 == 0:
+            # Flow control, not pacing: the queue (1000) never overwrites a message the
+            # recorder has not acknowledged, however slow the machine.
+            pub.wait_for_all_acked(Duration(seconds=1.0))
     out = proc.stdout.read()
     probe.destroy_node()
     assert proc.returncode == 1, out
@@ -75,7 +103,7 @@ def test_a_full_disk_stops_the_recorder_with_exit_1_and_a_readable_prefix(
 
 
 def test_sigint_finalises_the_bag_also_when_a_listed_topic_got_no_message(
-        tmp_path, ros_env, processes) -> None:
+        rclpy_context, tmp_path, ros_env, processes) -> None:
     params = tmp_path / 'recorder.yaml'
     params.write_text(yaml.safe_dump({'recorder': {'ros__parameters': {
         'bag_dir': str(tmp_path / 'bag'), 'topics': ['/joint_states', '/never_published'
@@ -85,13 +113,9 @@ def test_sigint_finalises_the_bag_also_when_a_listed_topic_got_no_message(
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             start_new_session=True)
     processes.append(proc)
-    deadline = time.monotonic() + 30
-    while not list((tmp_path / 'bag').glob('*.mcap')):
-        assert time.monotonic() < deadline, 'the recorder did not start'
-        time.sleep(0.1)
-    time.sleep(1.0)
+    _wait_for_progress(rclpy_context, proc)  # recording: subscribed, spinning
     proc.send_signal(signal.SIGINT)
-    out, _ = proc.communicate(timeout=30)
+    out, _ = proc.communicate(timeout=60)
     assert 'Traceback' not in out
     assert proc.returncode == 0
     assert (tmp_path / 'bag' / 'metadata.yaml').exists()

@@ -107,7 +107,11 @@ def _serve(conn: Connection, bag_dir: str, flush_period: float) -> None:
     while True:
         if not conn.poll(flush_period):
             if not failed:
-                writer.flush_if_due()  # the producer is stalled: keep the file current
+                try:
+                    writer.flush_if_due()  # the producer is stalled: keep the file current
+                except BagWriteError as exc:  # told as a write error is: unasked, once
+                    failed = True
+                    conn.send(('error', str(exc)))
             continue
         try:
             request = conn.recv()

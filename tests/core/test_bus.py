@@ -837,3 +837,65 @@ def test_diagnostics_fields_of_a_healthy_and_a_watchdog_tripped_bus():
         'al_state': 'SAFE-OP + ERR', 'al_status_code': 0x001B, 'on_bus': True,
         'brake_engaged': True, 'working_counter': 0, 'lost_frames': 101, 'watchdog_trips': 1,
         'statusword': 0x0240}
+
+
+def _steady_bus(**kwargs) -> tuple[EthercatBus, float]:
+    """An enabled bus that has reached its steady state (the per-cycle shortcut)."""
+    bus, t = _enabled_bus(**kwargs)
+    for _ in range(3):
+        bus.exchange(t, np.zeros(N))
+        t += 1e-3
+    assert bus.steady
+    return bus, t
+
+
+def test_steady_cycles_write_the_outputs_for_the_watchdog():
+    bus, t = _steady_bus()
+    for _ in range(5):
+        bus.exchange(t, np.full(N, 2.0))
+        t += 1e-3
+    assert bus.steady
+    last_write = t - 1e-3
+    bus.frame_loss = 1.0
+    k = 0
+    while not bus.diagnostics()[0]['watchdog_trips']:
+        bus.exchange(t, np.full(N, 2.0))
+        t += 1e-3
+        k += 1
+        assert k <= 200
+    assert k == 100 and t - 1e-3 - last_write == pytest.approx(0.1)
+
+
+def test_steady_cycles_clamp_count_and_flag_beyond_max_torque_and_clear_the_flag():
+    limits = [500] * 6 + [2000]
+    bus, t = _steady_bus(max_torque=limits)
+    command = np.zeros(N)
+    command[6] = -2.0 * RATED[6]           # exactly -max torque of drive 7: not clamped
+    command[0] = 0.75 * RATED[0]           # 750 per mille > 500: clamped to 500
+    for _ in range(3):
+        torque = bus.exchange(t, command)
+        t += 1e-3
+        assert bus.steady
+    assert torque[6] == pytest.approx(-2.0 * RATED[6]) and torque[0] == pytest.approx(160.0)
+    diag = bus.diagnostics()
+    assert [d['clamped_commands'] for d in diag] == [3, 0, 0, 0, 0, 0, 0]
+    words = bus.statuswords().tolist()
+    assert words[0] == 0x1237 | 0x0800 and words[1:] == [0x1237] * 6
+    assert int(bus.txpdo['statusword'][0]) == 0x1237 | 0x0800
+    bus.exchange(t, np.zeros(N))
+    assert bus.statuswords().tolist() == [0x1237] * N
+    assert int(bus.txpdo['statusword'][0]) == 0x1237
+    assert bus.diagnostics()[0]['statusword'] == 0x1237
+
+
+def test_a_limited_target_in_flight_is_limited_when_it_is_latched():
+    bus, t = _steady_bus(io_delay_cycles=1)
+    over = np.zeros(N)
+    over[2] = 1.5 * RATED[2]    # 1500 per mille: limited to the 1000 of max torque
+    over[3] = -1.5 * RATED[3]
+    bus.exchange(t, over)
+    torque = bus.exchange(t + 1e-3, np.zeros(N))  # the target of the last cycle is latched now
+    assert torque[2] == pytest.approx(RATED[2]) and torque[3] == pytest.approx(-RATED[3])
+    assert bus.statuswords().tolist()[2:4] == [0x1237 | 0x0800] * 2
+    torque = bus.exchange(t + 2e-3, np.zeros(N))
+    assert torque.tolist() == [0.0] * N and bus.statuswords().tolist() == [0x1237] * N

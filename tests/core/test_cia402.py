@@ -341,3 +341,13 @@ def test_a_settled_controlword_is_not_re_evaluated_until_something_changes():
     drive.step(0x87, 8)                      # the reset edge
     assert drive.state is S.SWITCH_ON_DISABLED
     assert drive.fault_code == 0 and drive.fault_cause == ''
+
+
+def test_quick_stopping_reads_false_after_the_ramp_and_outside_quick_stop():
+    drive = _drive_in(S.OPERATION_ENABLED)
+    assert drive.quick_stopping is False
+    drive.quick_stop_done()                  # not quick-stopping: nothing happens
+    assert drive.state is S.OPERATION_ENABLED and drive.quick_stopping is False
+    assert drive.step(0x02, MODE_CST) is S.QUICK_STOP_ACTIVE and drive.quick_stopping is True
+    drive.quick_stop_done()
+    assert drive.quick_stopping is False and drive.brake_engaged is True

@@ -396,3 +396,27 @@ def test_zero_gains_are_allowed_and_set_gains_checks_too():
         with pytest.raises(ValueError, match='must be'):
             law.set_gains(bad)
         assert law.gains == before
+
+
+def test_laws_used_without_a_reset_start_from_zero_states():
+    pid = Pid(PidGains(kp=0.0, ki=100.0, kd=0.0, tau_limit=100.0), H)
+    assert pid.integral == 0.0
+    assert pid.update(inputs(tau=10.0, tau_d=12.0)) == pytest.approx(12.0 + 100.0 * H * 2.0)
+    tdc = Tdc(TdcGains(m=1e-6, k_p=0.0, k_d=0.0), H)
+    # tau one and two samples back start at 0: second difference tau / h^2.
+    assert tdc.update(inputs(tau=1e-3, u_prev=5.0)) == pytest.approx(5.0 - 1e-6 * 1e-3 / H ** 2)
+
+
+def test_pid_small_integral_gain_absorbs_the_transfer_and_freezes_beyond_a_small_limit():
+    pid = Pid(PidGains(kp=0.0, ki=0.5, kd=0.0, tau_limit=100.0), H)
+    assert pid.transfer(2.0) == 0.0 and pid.integral == 2.0
+    # A limit below 1 Nm: u = 0.8 > 0.5 with a positive error is saturated: frozen.
+    low = Pid(PidGains(kp=0.0, ki=100.0, kd=0.0, tau_limit=0.5), H)
+    low.reset(inputs())
+    assert low.update(inputs(tau=0.0, tau_d=0.6)) == pytest.approx(0.6)
+    assert low.integral == 0.0
+
+
+def test_adrc_refuses_a_zero_inertia_estimate_before_building_its_observer():
+    with pytest.raises(ValueError, match=r'^dm_hat must be > 0, got 0\.0$'):
+        Adrc(AdrcGains(400.0, 50.0, 0.0, 1.2e4), H)

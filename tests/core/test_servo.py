@@ -416,3 +416,16 @@ def test_a_law_that_overflows_is_held_and_restarted():
     u = servo.step(0.0, 0.0, 1.0)               # restarted: continues from the held output
     assert u == 5.0
     assert servo.step(0.0, 0.0, 1.0) != 5.0
+
+
+@pytest.mark.parametrize('name, value', [('td.r0', 5e5), ('td.h0', 3e-3)])
+def test_one_td_factor_alone_retunes_both_filters(name, value):
+    servo = TorqueServo(params(**{'use_dtau_d': True}), H)
+    servo.reset(10.0, 0.0, 10.0)
+    other = 'td.h0' if name == 'td.r0' else 'td.r0'
+    servo.set_params({name: value})
+    servo.step(10.0, 0.0, 12.0)
+    attribute = {'td.r0': 'r0', 'td.h0': 'h0'}
+    for td in (servo.td, servo.reference_td):
+        assert getattr(td, attribute[name]) == value
+        assert getattr(td, attribute[other]) == params()[other]

@@ -67,6 +67,38 @@ EQUIVALENT: dict[str, str] = {
     'ecat_arm_core.metrics.x_tracking_metrics__mutmut_88':
         'irfft without n: the default 2 (m - 1) is the even size itself',
 }
+_STEADY = 'ecat_arm_core.bus.xǁEthercatBusǁ_steady_cycle__mutmut_'
+EQUIVALENT.update({f'{_STEADY}{n}': reason for numbers, reason in (
+    ((4, 7), 'the in-range shortcut at its edge: the saturating conversion gives the same count '
+             'there'),
+    ((31, 32, 35, 36, 39, 40, 43),
+     'the unlimited shortcut taken less often: the limiting path computes the same torques, '
+     'counts and flags when nothing exceeds the limit'),
+    ((47, 50, 88), 'bit 0 instead of no bit: bit 0 (ready to switch on) is set in Operation '
+                   'enabled anyway, so every statusword reads the same'),
+    ((51, 100), 'what the steady cycle applied is read only by a quick stop ramp, which starts '
+                'after a cycle off the steady path has written it'),
+    ((75, 79), 'limiting at equality: -m and m are the values themselves'),
+) for n in numbers})
+EQUIVALENT.update({
+    'ecat_arm_core.cia402.xǁCia402Driveǁquick_stop_done__mutmut_1':
+        'or instead of and: _stopping is only ever True in Quick stop active, and a done stop '
+        'done again changes nothing visible',
+    'ecat_arm_core.cia402.xǁCia402Driveǁquick_stop_done__mutmut_6':
+        '"" instead of None: no controlword equals either, so the next step re-evaluates',
+    'ecat_arm_core.control.controllers.xǁAdrcǁ__init____mutmut_13':
+        'None instead of False: falsy the same',
+    'ecat_arm_core.control.controllers.xǁAdrcǁ__init____mutmut_14':
+        'a retune with the gains it was built with: the same gains, no b0 shift',
+    'ecat_arm_core.control.controllers.xǁAdrcǁupdate__mutmut_10':
+        'None instead of False: falsy the same',
+    'ecat_arm_core.control.controllers.xǁAdrcǁupdate__mutmut_11':
+        'retuning every sample with unchanged gains: the same gains, no b0 shift',
+    'ecat_arm_core.control.controllers.xǁPidǁupdate__mutmut_19':
+        'u >= 0 instead of u > 0: at u = 0 the output is within the limit, which decides first',
+    'ecat_arm_core.control.controllers.xǁPidǁupdate__mutmut_22':
+        'e >= 0 instead of e > 0: at e = 0 integrating adds nothing',
+})
 
 
 def _without(text: str, *parts: str) -> str:

@@ -218,7 +218,7 @@ def _short(name: str) -> str:
     ``StribeckFriction.torque #3``."""
     local = name.rsplit('.', 1)[1]
     function, _, number = local.rpartition('__mutmut_')
-    function = function.removeprefix('x_').strip('ǁ').replace('ǁ', '.')
+    function = function.removeprefix('xǁ').removeprefix('x_').replace('ǁ', '.')
     return f'{function} #{number}'
 
 
@@ -307,10 +307,36 @@ def report(summary: dict[str, Any], times: dict[str, float | None]) -> str:
     return '\n'.join(out)
 
 
+def _one_line(diff: str) -> str:
+    """``old`` -> ``new`` of a mutant's diff, whitespace squeezed, for a list."""
+    lines = diff.splitlines()
+    removed = ' / '.join(' '.join(line[1:].split()) for line in lines
+                         if line.startswith('-') and not line.startswith('---'))
+    added = ' / '.join(' '.join(line[1:].split()) for line in lines
+                       if line.startswith('+') and not line.startswith('+++'))
+    return f'`{removed}` → `{added}`'.replace('|', '\\|')
+
+
+def survivors_list(summary: dict[str, Any]) -> str:
+    """The survivors that are not equivalent, per module, one line each (markdown)."""
+    out = []
+    for module, row in summary['modules'].items():
+        live = [s for s in row['survivors'] if not s['equivalent']]
+        equivalent = len(row['survivors']) - len(live)
+        head = f"- **{module.removeprefix('ecat_arm_core.')}**: {len(live)} not killed"
+        head += f' (and {equivalent} equivalent)' if equivalent else ''
+        out.append(head + (':' if live else '.'))
+        out += [f"  - {_short(s['name'])} ({s['status']}): {_one_line(s['diff'])}"
+                for s in live]
+    return '\n'.join(out)
+
+
 def write_doc(summary: dict[str, Any], times: dict[str, float | None]) -> None:
     text = DOC.read_text()
     block = (f'<!-- {BLOCK}:begin -->\nRun time of the last full `make mutate` here (2 workers): '
-             f"{_minutes(times.get('full_run_s'))}.\n\n{table(summary)}\n<!-- {BLOCK}:end -->")
+             f"{_minutes(times.get('full_run_s'))}.\n\n{table(summary)}\n\n"
+             f'Survivors per module (equivalent ones in the report):\n\n'
+             f'{survivors_list(summary)}\n<!-- {BLOCK}:end -->')
     pattern = re.compile(rf'<!-- {BLOCK}:begin -->.*?<!-- {BLOCK}:end -->', re.S)
     if not pattern.search(text):
         sys.exit(f'{DOC} has no {BLOCK} block')

@@ -17,9 +17,13 @@ timeout, no tests, then each surviving mutant's diff) and ``reports/mutation/sum
 
     python scripts/mutate.py                  # fresh copy, every mutant, the report
     python scripts/mutate.py --workers 1      # mutmut's --max-children (default 2)
+    python scripts/mutate.py --keep           # refresh the copy's sources and tests, keep the
+                                              # results: resumes an interrupted run
     python scripts/mutate.py --keep 'ecat_arm_core.friction.*'
-                                              # refresh the copy's sources and tests, keep the
-                                              # results, re-test the mutants named (globs)
+                                              # ... and re-test the mutants named (globs)
+    python scripts/mutate.py --keep --retest-survivors
+                                              # ... and re-test every survivor that is not
+                                              # equivalent (after tests were added)
     python scripts/mutate.py --report         # only the report, from the last run's results
     python scripts/mutate.py --write-doc      # also rewrite the table block of docs/testing.md
 
@@ -164,15 +168,24 @@ def prepare(keep: bool) -> None:
         shutil.rmtree(WORK / 'mutants' / 'tests' / 'core')
 
 
-def run_mutmut(workers: int, names: list[str]) -> None:
-    """``mutmut run`` in the copy."""
+def run_mutmut(workers: int, names: list[str]) -> bool:
+    """``mutmut run`` in the copy; False when it did not finish (the results so far stay, and
+    ``--keep`` resumes with the mutants not checked yet)."""
     env = dict(os.environ, ECAT_ARM_CONFIG=str(WORK / 'config'))
     env.pop('HYPOTHESIS_PROFILE', None)  # the suite's derandomized profile (tests/conftest.py)
     mutmut = Path(sys.executable).with_name('mutmut')
-    result = subprocess.run([str(mutmut), 'run', '--max-children', str(workers), *names],
-                            cwd=WORK, env=env, check=False)
+    try:
+        result = subprocess.run([str(mutmut), 'run', '--max-children', str(workers), *names],
+                                cwd=WORK, env=env, check=False)
+    except KeyboardInterrupt:
+        print('mutmut run interrupted: the report shows the mutants checked so far',
+              file=sys.stderr)
+        return False
     if result.returncode != 0:
-        sys.exit(f'mutmut run failed with exit code {result.returncode}')
+        print(f'mutmut run failed with exit code {result.returncode}: the report shows the '
+              'mutants checked so far', file=sys.stderr)
+        return False
+    return True
 
 
 def _module(meta: Path) -> str:
@@ -349,6 +362,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--workers', type=int, default=2, help='mutmut --max-children')
     parser.add_argument('--keep', action='store_true',
                         help='keep the last results; re-test only the mutants named')
+    parser.add_argument('--retest-survivors', action='store_true',
+                        help='with --keep: re-test the survivors that are not equivalent (after '
+                             'tests were added)')
     parser.add_argument('--report', action='store_true', help='only write the report')
     parser.add_argument('--write-doc', action='store_true',
                         help='rewrite the table block of docs/testing.md')
@@ -360,16 +376,28 @@ def main(argv: list[str] | None = None) -> int:
     if summary_path.exists():
         previous = json.loads(summary_path.read_text())
         times.update({k: previous.get(k) for k in times})
-    if not args.report:
+    finished = True
+    names = list(args.names)
+    if args.retest_survivors:
+        if not args.keep:
+            parser.error('--retest-survivors needs --keep')
+        modules = collect()
+        survivors = [n for data in modules.values() for n, status in data['statuses'].items()
+                     if status in ('survived', 'no tests')]
+        diffs = _diffs(survivors)
+        names += [n for n in survivors if equivalence(n, diffs[n]) is None]
+        if not names:
+            print('no survivor to re-test')
+    if not args.report and (names or not args.retest_survivors):
         prepare(keep=args.keep)
-        run_mutmut(args.workers, args.names)
+        finished = run_mutmut(args.workers, names)
     modules = collect()
-    names = [n for data in modules.values() for n, status in data['statuses'].items()
-             if status in ('survived', 'no tests')]
-    summary = summarise(modules, _diffs(names))
+    survivors = [n for data in modules.values() for n, status in data['statuses'].items()
+                 if status in ('survived', 'no tests')]
+    summary = summarise(modules, _diffs(survivors))
     if not args.report:
         times['last_run_s'] = time.monotonic() - start
-        if not args.keep and not args.names:
+        if finished and not args.keep and not names:
             times['full_run_s'] = times['last_run_s']
     (OUT / 'survivors.md').write_text(report(summary, times))
     summary_path.write_text(json.dumps({**times, **summary}, indent=2, ensure_ascii=False)
@@ -378,7 +406,7 @@ def main(argv: list[str] | None = None) -> int:
         write_doc(summary, times)
     print(table(summary))
     print(f'report: {(OUT / "survivors.md").relative_to(REPO)}')
-    return 0
+    return 0 if finished else 1
 
 
 if __name__ == '__main__':

@@ -98,6 +98,20 @@ EQUIVALENT.update({
         'None instead of False: falsy the same',
     'ecat_arm_core.control.controllers.xǁAdrcǁupdate__mutmut_11':
         'retuning every sample with unchanged gains: the same gains, no b0 shift',
+    'ecat_arm_core.control.controllers.xǁPdAdrcǁ__init____mutmut_14':
+        'None instead of False: falsy the same',
+    'ecat_arm_core.control.controllers.xǁPdAdrcǁ__init____mutmut_15':
+        'a retune with the gains it was built with: the same gains, no b0 shift',
+    'ecat_arm_core.control.controllers.xǁPdAdrcǁupdate__mutmut_10':
+        'None instead of False: falsy the same',
+    'ecat_arm_core.control.controllers.xǁPdAdrcǁupdate__mutmut_11':
+        'retuning every sample with unchanged gains: the same gains, no b0 shift',
+    'ecat_arm_core.control.servo.xǁTorqueServoǁ_apply_pending__mutmut_70':
+        'None instead of False: falsy the same',
+    'ecat_arm_core.control.servo.xǁTorqueServoǁreset__mutmut_15':
+        'None instead of False: falsy the same',
+    'ecat_arm_core.control.servo.xǁTorqueServoǁreset__mutmut_19':
+        'tau_f None in the reset inputs: no law reads tau_f in reset()',
     'ecat_arm_core.control.controllers.xǁPidǁupdate__mutmut_19':
         'u >= 0 instead of u > 0: at u = 0 the output is within the limit, which decides first',
     'ecat_arm_core.control.controllers.xǁPidǁupdate__mutmut_22':

@@ -358,3 +358,11 @@ def test_sub_step_count_and_the_cached_constants_follow_dt():
     km, dj, fs, moving = first[2][3]
     assert (km, dj, fs) == (1.2e4, 5.0, 22.0)
     assert moving[:6] == (15.0, 7.0, 100.0, 0.0, 1.8, 15.0)
+
+
+def test_sensed_torque_needs_one_link_state_per_joint():
+    actuator = _design()
+    with pytest.raises(ValueError):
+        actuator.transmitted_torque_lists([0.0] * 6, [0.0] * 7)
+    with pytest.raises(ValueError):
+        actuator.transmitted_torque_lists([0.0] * 7, [0.0] * 8)

@@ -879,6 +879,7 @@ def test_steady_cycles_clamp_count_and_flag_beyond_max_torque_and_clear_the_flag
     assert torque[6] == pytest.approx(-2.0 * RATED[6]) and torque[0] == pytest.approx(160.0)
     diag = bus.diagnostics()
     assert [d['clamped_commands'] for d in diag] == [3, 0, 0, 0, 0, 0, 0]
+    assert bus.statuswords().dtype == np.uint16
     words = bus.statuswords().tolist()
     assert words[0] == 0x1237 | 0x0800 and words[1:] == [0x1237] * 6
     assert int(bus.txpdo['statusword'][0]) == 0x1237 | 0x0800

@@ -429,3 +429,22 @@ def test_one_td_factor_alone_retunes_both_filters(name, value):
     for td in (servo.td, servo.reference_td):
         assert getattr(td, attribute[name]) == value
         assert getattr(td, attribute[other]) == params()[other]
+
+
+def test_a_switch_from_an_overflowing_old_law_continues_from_the_last_output():
+    servo = TorqueServo(params('dlr', **{'dlr.k_t': 100.0, 'blend_time': 0.0}), H)
+    servo.reset(0.0, 0.0, 5.0)
+    for _ in range(3):
+        u = servo.step(0.0, 0.0, 0.01)
+    assert u == pytest.approx(1.01)
+    servo.set_params({'controller': 'pid'})
+    # The old law would command 1e307 + 100 * 1e307 = inf: the transfer takes the last output.
+    assert servo.step(0.0, 0.0, 1e307) == u
+    assert servo.controller.name == 'pid' and math.isfinite(servo.controller.integral)
+
+
+def test_reset_output_defaults_to_zero():
+    servo = TorqueServo(params(), H)
+    servo.reset(10.0, 0.0)
+    assert servo.u == 0.0
+    assert servo.step(10.0, 0.0, 10.0) == 0.0

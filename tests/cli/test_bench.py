@@ -118,7 +118,7 @@ def test_composed_graph_gives_the_inprocess_numbers(table1_inprocess, tmp_path, 
          '--duration', str(STEP_DURATION), '--out', str(out)],
         env=ros_env, capture_output=True, text=True, timeout=150)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert '[2/2 |' in proc.stdout and 'e_ss' in proc.stdout  # progress per run
+    assert '[4/4 |' in proc.stdout and 'e_ss' in proc.stdout  # progress per run, ideal loop too
     composed = json.loads((out / 'table1.json').read_text())
     expected = json.loads((inprocess_out / 'table1.json').read_text())
     assert composed == {'pd_adrc': expected['pd_adrc']}

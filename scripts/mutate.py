@@ -112,6 +112,18 @@ EQUIVALENT.update({
         'None instead of False: falsy the same',
     'ecat_arm_core.control.servo.xǁTorqueServoǁreset__mutmut_19':
         'tau_f None in the reset inputs: no law reads tau_f in reset()',
+    **{f'ecat_arm_core.control.servo.xǁTorqueServoǁ__init____mutmut_{n}':
+       'a start flag that the first step() sets anyway (it resets a servo not started)'
+       for n in (55, 57, 58, 59, 60)},
+    **{f'ecat_arm_core.control.servo.xǁTorqueServoǁreset__mutmut_{n}':
+       'a reset input that no law reads in reset() (they take tau, dtau_f, v_m, u_applied)'
+       for n in (21, 23, 24, 25, 26, 28, 41, 42, 43, 44)},
+    'ecat_arm_core.control.servo.xǁTorqueServoǁstep__mutmut_45':
+        'ddtau_f None: no law reads the filtered torque acceleration',
+    'ecat_arm_core.control.servo.xǁTorqueServoǁstep__mutmut_66':
+        '_apply_pending() with nothing pending returns None at once',
+    'ecat_arm_core.control.servo.xǁTorqueServoǁstep__mutmut_69':
+        'None instead of False: falsy the same',
     'ecat_arm_core.control.controllers.xǁPidǁupdate__mutmut_19':
         'u >= 0 instead of u > 0: at u = 0 the output is within the limit, which decides first',
     'ecat_arm_core.control.controllers.xǁPidǁupdate__mutmut_22':

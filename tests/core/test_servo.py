@@ -448,3 +448,55 @@ def test_reset_output_defaults_to_zero():
     servo.reset(10.0, 0.0)
     assert servo.u == 0.0
     assert servo.step(10.0, 0.0, 10.0) == 0.0
+
+
+def test_the_servos_own_parameters_as_ecat_arm_param_shows_them():
+    """Built inside the test (the module's SPECS are built once, at import): name, default,
+    description, range, read-only and choices of the servo's own parameters."""
+    from ecat_arm_core.parameters import joint_names
+    own = servo_parameters()[:9]
+    assert [(s.name, s.default, s.description, s.low, s.high, s.read_only) for s in own] == [
+        ('joint', 'joint1', 'joint this servo drives', None, None, True),
+        ('controller', 'pd_adrc', 'torque control law', None, None, False),
+        ('dm_hat', 1.8, 'estimated rotor inertia Dm, link-referred (kg m^2)', 1e-3, 100.0,
+         False),
+        ('km_hat', 12000.0, 'estimated joint stiffness Km (Nm/rad)', 10.0, 1e6, False),
+        ('tau_limit', 176.0, 'motor torque command limit (Nm)', 0.1, 5000.0, False),
+        ('td.r0', pytest.approx(2346666.6666666665, rel=1e-12),
+         'TD speed factor: acceleration bound of the filtered torque (Nm/s^2)', 1.0, 1e9, False),
+        ('td.h0', 0.0015, 'TD filter factor (s), at least the cycle time', 1e-4, 0.1, False),
+        ('use_dtau_d', False, 'differentiate the desired torque with a second TD (dtau_d, '
+         'ddtau_d); otherwise they are 0', None, None, False),
+        ('blend_time', 0.02, 'bumpless transfer: time constant with which the output offset '
+         'after a gain change or controller switch decays (s)', 0.0, 10.0, False)]
+    assert own[0].choices == tuple(joint_names()) and own[1].choices == tuple(CONTROLLERS)
+    fresh = TorqueServo({}, H)
+    assert fresh.params['joint'] == 'joint1' and fresh.controller.name == 'pd_adrc'
+    assert (fresh.u, fresh.offset, fresh.rejected_samples) == (0.0, 0.0, 0)
+
+
+def test_unknown_names_anywhere_in_the_parameters_are_skipped_not_the_rest():
+    servo = TorqueServo({'cycle_time': 0.001, 'pd_adrc.kp': 0.123, 'state_timeout': 1.0,
+                         'pd_adrc.kd': 0.0045}, H)
+    assert servo.params['pd_adrc.kp'] == 0.123 and servo.params['pd_adrc.kd'] == 0.0045
+
+
+def test_first_step_without_reset_gives_the_torque_actual_to_the_observers():
+    a, b = TorqueServo(params(), H), TorqueServo(params(), H)
+    b.reset(7.0, 0.1, 7.0)
+    a.step(7.0, 0.1, 7.0, tau_applied=3.0)
+    b.step(7.0, 0.1, 7.0, tau_applied=3.0)
+    assert a.controller.eso.z == b.controller.eso.z
+    c = TorqueServo(params(), H)
+    c.step(7.0, 0.1, 7.0)
+    assert c.controller.eso.z != a.controller.eso.z
+
+
+def test_every_overflow_is_counted_and_the_filter_factor_edge_is_allowed():
+    servo = TorqueServo(params('dlr', **{'dlr.k_t': 100.0}), H)
+    servo.reset(0.0, 0.0, 5.0)
+    for count in (1, 2, 3):
+        servo.step(0.0, 0.0, 1e307)
+        assert servo.rejected_samples == count
+    assert servo_params_problem({'td.h0': 1e-3 * (1.0 - 1e-9)}, 1e-3) is None
+    assert servo_params_problem({'td.h0': 1e-3 * (1.0 - 2e-9)}, 1e-3) is not None

@@ -153,3 +153,10 @@ def test_td_settings_are_refused_with_the_exact_reason(args, message):
     with pytest.raises(ValueError, match=r'^TD filter factor'):
         td.set_gains(1e4, 5e-4)
     assert (td.r0, td.h0) == (1e4, 1e-3)
+
+
+def test_td_starts_at_rest_at_zero_and_accepts_h0_at_its_edge():
+    td = TrackingDifferentiator(1e-3, 1e4, 1e-3 * (1.0 - 1e-9))
+    assert (td.value, td.rate, td.accel) == (0.0, 0.0, 0.0)
+    with pytest.raises(ValueError, match='h0'):
+        TrackingDifferentiator(1e-3, 1e4, 1e-3 * (1.0 - 2e-9))

@@ -15,6 +15,8 @@ import numpy as np
 import pytest
 import yaml
 
+from conftest import descendants
+
 pytestmark = pytest.mark.ros
 
 FLUSH_PERIOD = 0.2
@@ -77,7 +79,8 @@ def test_sigkill_leaves_every_message_up_to_the_last_flush_readable(
     n = 1200
     node = _publish_steps(rclpy_context, n)
     time.sleep(3 * FLUSH_PERIOD + 0.5)  # every message is older than a flush period
-    os.killpg(proc.pid, signal.SIGKILL)  # the recorder and its writer process
+    for pid in [*descendants(proc.pid), proc.pid]:  # its writer process (own session), then it
+        os.kill(pid, signal.SIGKILL)
     proc.wait(timeout=10)
     node.destroy_node()
     assert not (bag / 'metadata.yaml').exists()

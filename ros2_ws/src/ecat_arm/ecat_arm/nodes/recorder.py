@@ -14,9 +14,13 @@ off the core of a composed graph's 1 kHz loop):
   types that start with a Header or a Time), else the log time.
 
 Every ``progress_period`` of simulated time the writer thread publishes ``/recorder/progress``
-(rosgraph_msgs/Clock): the receive time of the last message it has written. The lock-step
-hardware holds the bus while that lags too far behind (``recorder_max_lag``), so a recorder in
-a process of its own that falls behind (a loaded machine) makes the run slower, never lossy.
+(rosgraph_msgs/Clock): the stamp of the last message it has written (its log time if it has no
+stamp or a later one, e.g. /rosout's wall-clock stamps). Not the log time alone: that is the
+clock when the callback took the message, and a recorder whose executor fell behind takes old
+messages under a new clock (its time source keeps only the newest /clock), which would report
+it further than it is. The lock-step hardware holds the bus while that lags too far behind
+(``recorder_max_lag``), so a recorder in a process of its own that falls behind (a loaded
+machine) makes the run slower, never lossy.
 
 The experiment definition, every node's resolved parameters and the git revision go into the
 bag at start (metadata record and attachments, see
@@ -159,7 +163,7 @@ class RecorderNode(Node):
         self._thread.start()
         self.create_timer(_DISCOVERY_PERIOD, self._discover)
         self._matched = False
-        self._written_ns = -1  # receive time of the last message written
+        self._written_ns = -1  # stamp (or log time) of the last message written
         if self._progress_ns:
             self.create_timer(0.05, self._tick_progress,
                               clock=RosClock(clock_type=ClockType.STEADY_TIME))
@@ -253,10 +257,11 @@ class RecorderNode(Node):
                     sec, nsec = struct.unpack_from(order + 'iI', data, 4)
                     publish_ns = sec * 1_000_000_000 + nsec
                 writer.write(topic.channel, data, log_ns, publish_ns, exact=True)  # from DDS
-                self._written_ns = log_ns
-                if period and log_ns >= next_progress and self._matched:
-                    next_progress = log_ns + period
-                    self._report_progress(log_ns)
+                written = publish_ns if publish_ns <= log_ns else log_ns
+                self._written_ns = written
+                if period and written >= next_progress and self._matched:
+                    next_progress = written + period
+                    self._report_progress(written)
             except BagWriteError as exc:
                 self._fail(exc)
                 return

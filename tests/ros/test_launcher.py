@@ -42,9 +42,14 @@ def _wait_for(predicate, timeout: float) -> bool:
     return False
 
 
-def _mcap_bytes(bag: Path) -> int:
-    files = list(bag.glob('*.mcap'))
-    return files[0].stat().st_size if files else 0
+def _recorded_states(bag: Path) -> int:
+    """/joint_states in the bag so far: the recorder flushes a chunk every flush period, and a
+    bag still being written reads up to its last complete chunk (its size says little: the
+    start-up's parameter events and the run's parameters come first)."""
+    try:
+        return BagReader(bag).topics['/joint_states'].count
+    except (OSError, ValueError, KeyError):  # no bag yet, or no chunk with a state yet
+        return 0
 
 
 @pytest.mark.parametrize('mode', [[], ['--processes']], ids=['composed', 'processes'])
@@ -137,7 +142,7 @@ def test_killed_servo_keeps_run_safe_and_ctrl_c_leaves_no_orphans(ros_env, proce
     p = _start(['torque_step_rigid', '--duration', '600', '--bag', 'bags/run', '--processes'],
                ros_env, processes, tmp_path)
     bag = tmp_path / 'bags' / 'run'
-    assert _wait_for(lambda: _mcap_bytes(bag) > 50_000, 90), 'the graph did not start'
+    assert _wait_for(lambda: _recorded_states(bag) >= 100, 90), 'the graph did not start'
     kids = descendants(p.pid)
     servo = [k for k in kids if 'ecat_arm.nodes.torque_servo ' in ' '.join(cmdline(k))]
     assert len(servo) == 1 and len(kids) >= 4
@@ -147,8 +152,8 @@ def test_killed_servo_keeps_run_safe_and_ctrl_c_leaves_no_orphans(ros_env, proce
     log = bag / 'log.txt'
     assert _wait_for(lambda: log.exists() and 'no command from joint4: no longer waiting'
                      in log.read_text(), 90), 'the hardware did not give the dead servo up'
-    size = _mcap_bytes(bag)
-    assert _wait_for(lambda: _mcap_bytes(bag) > size, 90), 'the run did not go on'
+    states = _recorded_states(bag)
+    assert _wait_for(lambda: _recorded_states(bag) > states, 90), 'the run did not go on'
     assert p.poll() is None, 'a dead servo must not end the run'
     os.killpg(p.pid, signal.SIGINT)
     out, _ = p.communicate(timeout=60)
@@ -163,7 +168,7 @@ def test_killed_hardware_ends_the_run_with_its_name(ros_env, processes, tmp_path
     p = _start(['torque_step_rigid', '--duration', '600', '--bag', 'bags/run', '--processes'],
                ros_env, processes, tmp_path)
     bag = tmp_path / 'bags' / 'run'
-    assert _wait_for(lambda: _mcap_bytes(bag) > 50_000, 90), 'the graph did not start'
+    assert _wait_for(lambda: _recorded_states(bag) >= 100, 90), 'the graph did not start'
     kids = descendants(p.pid)
     hardware = [k for k in kids if 'ecat_arm.nodes.hardware ' in ' '.join(cmdline(k))]
     os.kill(hardware[0], signal.SIGKILL)
@@ -186,7 +191,7 @@ def test_ctrl_c_to_the_whole_group_finalises_the_bag(mode, ros_env, processes, t
     p = _start(['torque_step_rigid', '--duration', '600', '--bag', 'bags/run', *mode],
                ros_env, processes, tmp_path)
     bag = tmp_path / 'bags' / 'run'
-    assert _wait_for(lambda: _mcap_bytes(bag) > 50_000, 90), 'the run did not start'
+    assert _wait_for(lambda: _recorded_states(bag) >= 100, 90), 'the run did not start'
     os.killpg(p.pid, signal.SIGINT)
     out, _ = p.communicate(timeout=60)
     assert p.returncode == 0, out[-3000:]

@@ -88,7 +88,8 @@ TOPIC_ROWS: dict[str, tuple[str, str, str]] = {
     '/impedance/reference_pose': ('impedance → recorder', 'state',
                                   'reference pose X_r, frame `world`'),
     '/recorder/progress': ('recorder → hardware', 'reliable, volatile, keep_last 10 (not '
-                           'recorded)', 'receive time of the last message written to the bag'),
+                           'recorded)', 'stamp of the last message written to the bag (its '
+                           'receive time if it has none or a later one)'),
     '/parameter_events': ('every node → recorder', 'rclpy default', 'accepted parameter changes'),
     '/rosout': ('every node → recorder', 'rclpy default', 'log lines'),
 }

@@ -112,7 +112,10 @@ def test_recorder_loses_no_message_of_three_topics_under_backpressure(
             for t, msg in zip(topics, (js, wrench, pose)):
                 pubs[t].publish(msg)
                 sent[t].append(stamp_ns)
-        _wait(lambda: recorder._writer.message_count == 3 * N_CYCLES, lambda: f'every message handed over ({recorder._writer.message_count}, queue {len(recorder._queue)}, holds {hold.holds}, written {hold.written_t})', timeout=20)
+        _wait(lambda: recorder._writer.message_count == 3 * N_CYCLES,
+              lambda: f'every message handed over ({recorder._writer.message_count}, queue '
+                      f'{len(recorder._queue)}, holds {hold.holds}, written {hold.written_t})',
+              timeout=20)
     finally:
         stop.set()
         thread.join()

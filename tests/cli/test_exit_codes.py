@@ -115,7 +115,9 @@ def test_a_graph_that_does_not_come_up_exits_1_saying_what_is_missing(
     commands that never comes, gives up after startup_timeout and the run fails, once."""
     run = Run(['run', 'torque_step_rigid', '--duration', '0.5', '--bag', 'bags/up', *mode,
                '--set', 'joint4_torque_servo.joint=joint5',
-               '--set', 'hardware.startup_timeout=2.0'], ros_env, tmp_path, processes)
+               # long enough for every process to be up on a loaded machine: what is
+               # missing then is the joint 4 publisher alone
+               '--set', 'hardware.startup_timeout=15.0'], ros_env, tmp_path, processes)
     assert run.finish() == 1, run.output()
     out = run.out_path.read_text()
     missing = 'graph did not come up: /joint4/motor_torque_command: no publisher'

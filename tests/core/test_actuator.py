@@ -366,3 +366,31 @@ def test_sensed_torque_needs_one_link_state_per_joint():
         actuator.transmitted_torque_lists([0.0] * 6, [0.0] * 7)
     with pytest.raises(ValueError):
         actuator.transmitted_torque_lists([0.0] * 7, [0.0] * 8)
+
+
+def test_a_fresh_actuator_rests_at_zero_and_names_each_bad_array():
+    actuator = FlexibleJointActuator([1.0, 2.0], [0.0, 0.0], [100.0, 200.0], [0.0, 0.0],
+                                     [0.0, 0.0], [0.1, 0.1], [0.0, 0.0], [0.0, 0.0])
+    assert [a.tolist() for a in (actuator.qm, actuator.vm, actuator.tau_spring,
+                                 actuator.tau_friction)] == [[0.0, 0.0]] * 4
+    valid = dict(rotor_inertia=[1.0, 1.0], motor_damping=[0.0, 0.0], stiffness=[1.0, 1.0],
+                 coulomb_friction=[0.0, 0.0], static_friction=[0.0, 0.0],
+                 stribeck_velocity=[0.1, 0.1], viscous_friction=[0.0, 0.0],
+                 joint_damping=[0.0, 0.0])
+    for name in ('motor_damping', 'stiffness', 'joint_damping', 'stribeck_velocity',
+                 'viscous_friction'):
+        with pytest.raises(ValueError, match=rf'^{name} has 3 values, expected 2$'):
+            FlexibleJointActuator(**{**valid, name: [1.0, 1.0, 1.0]})
+    with pytest.raises(ValueError, match=r'^rotor_inertia must be finite, got \[nan\]$'):
+        FlexibleJointActuator(**{**valid, 'rotor_inertia': [math.nan]})
+    with pytest.raises(ValueError, match=r'^motor_damping and joint_damping must be >= 0$'):
+        FlexibleJointActuator(**{**valid, 'joint_damping': [0.0, -1.0]})
+    with pytest.raises(ValueError, match=r'^static_friction must be >= coulomb_friction, got '
+                                         r'F_s=\[0\.0, 0\.0\] F_c=\[1\.0, 1\.0\]$'):
+        FlexibleJointActuator(**{**valid, 'coulomb_friction': [1.0, 1.0]})
+    with pytest.raises(ValueError, match=r'^advance: tau_m, q and dq must be finite$'):
+        actuator.advance_lists([0.0, 0.0], [0.0, math.nan], [0.0, 0.0], 1e-3)
+    with pytest.raises(ValueError, match=r'^advance: tau_m, q and dq must be finite$'):
+        actuator.advance_lists([0.0, 0.0], [0.0, 0.0], [math.inf, 0.0], 1e-3)
+    with pytest.raises(ValueError, match=r'^q has 3 values, expected 2$'):
+        actuator.reset([0.0, 0.0], q=[0.0, 0.0, 0.0])

@@ -71,6 +71,35 @@ EQUIVALENT: dict[str, str] = {
     'ecat_arm_core.metrics.x_tracking_metrics__mutmut_88':
         'irfft without n: the default 2 (m - 1) is the even size itself',
 }
+_ACTUATOR = 'ecat_arm_core.actuator.xǁFlexibleJointActuatorǁ'
+EQUIVALENT.update({
+    'ecat_arm_core.actuator.x_matrix_exponential__mutmut_43':
+        'eye(shape[1]) of a matrix checked square is eye(shape[0])',
+    'ecat_arm_core.actuator.x_matrix_exponential__mutmut_19':
+        'the norm over every entry: more squarings, the same exponential to rounding (1e-15)',
+    'ecat_arm_core.actuator.x_matrix_exponential__mutmut_29':
+        'one squaring more: the same exponential to rounding (1e-15)',
+    'ecat_arm_core.actuator.x_matrix_exponential__mutmut_50':
+        'a 19th Taylor term: below rounding after the scaling to a norm of 1/4',
+    **{f'{_ACTUATOR}__init____mutmut_{n}':
+       'the cache of the last dt starts empty either way: nan, None or (1, ...) never match a dt'
+       for n in (94, 95, 96, 97)},
+    **{f'{_ACTUATOR}advance__mutmut_{n}': 'the brake flags are bools already'
+       for n in (21, 23)},
+    **{f'{_ACTUATOR}advance_lists__mutmut_{n}':
+       'the at-rest shortcut taken less often: the sub-step loop then decides the same stick '
+       'and computes the same torques'
+       for n in (73, 74, 75, 80, 81, 82)},
+    **{f'{_ACTUATOR}advance_lists__mutmut_{n}':
+       'the initial friction is overwritten in every sub-step (there is at least one)'
+       for n in (112, 113)},
+    f'{_ACTUATOR}advance_lists__mutmut_142':
+        'applied >= 0: break-away needs |applied| > F_s >= 0, so applied is never 0 there',
+    f'{_ACTUATOR}advance_lists__mutmut_172':
+        'vm >= 0: this branch has vm != 0',
+    f'{_ACTUATOR}advance_lists__mutmut_191':
+        'v_new / vm has the sign of v_new * vm (vm != 0 here)',
+})
 _STEADY = 'ecat_arm_core.bus.xǁEthercatBusǁ_steady_cycle__mutmut_'
 EQUIVALENT.update({f'{_STEADY}{n}': reason for numbers, reason in (
     ((4, 7), 'the in-range shortcut at its edge: the saturating conversion gives the same count '

@@ -100,6 +100,35 @@ EQUIVALENT.update({
     f'{_ACTUATOR}advance_lists__mutmut_191':
         'v_new / vm has the sign of v_new * vm (vm != 0 here)',
 })
+_PDO = 'ecat_arm_core.pdo.xǁPdoScalingǁ'
+_DRIVE = 'ecat_arm_core.cia402.xǁCia402Driveǁ'
+EQUIVALENT.update({
+    **{f'ecat_arm_core.pdo.x__inside__mutmut_{n}':
+       'the no-saturation shortcut taken less often: the saturating path gives the same counts'
+       for n in (5, 6, 9)},
+    **{f'{_PDO}round_finite_measurements__mutmut_{n}':
+       'the no-saturation shortcut at its edges: the saturating path gives the same values'
+       for n in (13, 16, 17, 20, 21, 24, 25, 28)},
+    **{f'ecat_arm_core.pdo.x__saturated_count__mutmut_{n}':
+       'clipping at equality: the bound is the value itself' for n in (11, 14)},
+    **{f'{_PDO}round_measurements__mutmut_{n}':
+       'a sign in the finiteness sum: a non-finite term keeps it non-finite' for n in (4, 5, 6)},
+    **{f'{_PDO}round_measurements__mutmut_{n}':
+       'on_grid dropped: rounding values on the grid is the identity (the docstring\'s claim, '
+       'tested bit for bit)' for n in (19, 24)},
+    **{f'{_PDO}__init____mutmut_{n}': 'writeable None is writeable False' for n in (36, 45)},
+    **{f'{_PDO}__init____mutmut_{n}': 'zip of three arrays of one length by construction'
+       for n in (70, 74, 75)},
+    **{f'{_DRIVE}__init____mutmut_{n}': 'set by fault() before it is read' for n in (27, 28)},
+    **{f'{_DRIVE}__init____mutmut_{n}': 'None instead of False: falsy the same'
+       for n in (29, 34)},
+    f'{_DRIVE}__init____mutmut_35':
+        'Not ready to switch on is left by the first step whatever is pending, and that step '
+        'recomputes it',
+    f'{_DRIVE}__init____mutmut_31': '"" instead of None: no controlword equals either',
+    f'{_DRIVE}fault__mutmut_3': '"" instead of None: no controlword equals either',
+    f'{_DRIVE}step__mutmut_52': 'the transition number of the default row is not read',
+})
 _STEADY = 'ecat_arm_core.bus.xǁEthercatBusǁ_steady_cycle__mutmut_'
 EQUIVALENT.update({f'{_STEADY}{n}': reason for numbers, reason in (
     ((4, 7), 'the in-range shortcut at its edge: the saturating conversion gives the same count '

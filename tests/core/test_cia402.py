@@ -351,3 +351,12 @@ def test_quick_stopping_reads_false_after_the_ramp_and_outside_quick_stop():
     assert drive.step(0x02, MODE_CST) is S.QUICK_STOP_ACTIVE and drive.quick_stopping is True
     drive.quick_stop_done()
     assert drive.quick_stopping is False and drive.brake_engaged is True
+
+
+def test_a_fresh_drive_is_not_ready_with_its_brake_closed_and_nothing_pending():
+    drive = Cia402Drive('joint1')
+    assert drive.state is S.NOT_READY_TO_SWITCH_ON and drive.mode_display == 0
+    assert drive.statusword == 0x0000
+    assert drive.quick_stopping is False and drive.brake_engaged is True
+    assert (drive.fault_code, drive.fault_cause) == (0, '')
+    assert not drive.torque_enabled and not drive.faulted

@@ -290,3 +290,28 @@ def test_scaling_accepts_numpy_integers_and_integral_resolutions():
         scaling.torque_to_counts([math.nan])
     with pytest.raises(ValueError, match=r'^cannot encode NaN as process data$'):
         scaling.encode_angle([math.nan])
+
+
+def test_defaults_and_list_forms_refuse_a_wrong_number_of_values():
+    assert PdoScaling([1.0]).torque_sensor_resolution == 0.01
+    assert PdoScaling([1.0]).increments_per_rev == 2**19
+    scaling = PdoScaling(RATED)
+    with pytest.raises(ValueError):
+        scaling.counts_to_torque([1.0] * 6)
+    with pytest.raises(ValueError):
+        scaling.torque_to_counts([1e9] * 6)  # the saturating form
+    # Without on_grid every measurement is rounded.
+    step = scaling.angle_step
+    position, _, torque, _ = scaling.round_finite_measurements(
+        [0.4 * step] * 7, [0.0] * 7, (0.4 * scaling.torque_step).tolist(), [0.0] * 7)
+    assert position == [0.0] * 7 and torque == [0.0] * 7
+
+
+def test_round_measurements_refuses_nan_anywhere():
+    scaling = PdoScaling(RATED)
+    good = [0.0] * 7
+    for field in range(4):
+        values = [list(good) for _ in range(4)]
+        values[field][3] = math.nan
+        with pytest.raises(ValueError, match=r'^cannot encode NaN as process data$'):
+            scaling.round_measurements(*values)

@@ -88,20 +88,26 @@ def _recorded(bag: Path, cycles: int) -> Callable[[], bool]:
 
 
 def assert_complete_prefix(bag: Path, *, finalised: bool = True) -> int:
-    """The bag holds cycles 0..n-1 of every state topic, no gap, and each state answered but
-    perhaps the last; finalised (MCAP summary) unless cut short. Returns n."""
+    """Each state topic holds cycles 0..count-1, no gap, and each state answered but perhaps
+    the last; finalised (MCAP summary) unless cut short. Returns n, the cycles every state
+    topic holds.
+
+    A finalised bag holds the same n cycles of every state topic. A bag cut short ends at its
+    last complete chunk, and a chunk may end between two messages of one cycle: there the
+    topics' counts differ by one at most."""
     reader = BagReader(bag)
     assert reader.complete is finalised
     assert (bag / 'metadata.yaml').exists()
-    counts = {reader.topics[t].count for t in STATE_TOPICS}
-    assert len(counts) == 1, {t: reader.topics[t].count for t in STATE_TOPICS}
-    n = counts.pop()
+    counts = {t: reader.topics[t].count for t in STATE_TOPICS}
+    n, most = min(counts.values()), max(counts.values())
+    assert most - n <= (0 if finalised else 1), counts
     assert n > 0
     for topic in STATE_TOPICS:
         _log, stamps, _data = reader.raw(topic)
-        np.testing.assert_array_equal(np.sort(stamps), np.arange(n) * H_NS, err_msg=topic)
+        np.testing.assert_array_equal(np.sort(stamps), np.arange(counts[topic]) * H_NS,
+                                      err_msg=topic)
     _log, answered, _data = reader.raw('/joint4/motor_torque_command')
-    assert n - 1 <= len(answered) <= n
+    assert n - 1 <= len(answered) <= most
     np.testing.assert_array_equal(np.sort(answered), np.arange(len(answered)) * H_NS)
     return n
 

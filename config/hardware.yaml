@@ -13,9 +13,9 @@ hardware:
     mode: lockstep           # lockstep | realtime
     seed: 0
     watchdog_timeout: 0.1    # ESC sync-manager watchdog (s): no frame wrote the outputs -> SAFE-OP, 0x001B
-    command_timeout: 0.1     # drive command timeout (s): no new target while enabled -> fault 0x8250
+    command_timeout: 0.01    # drive command timeout (s): no new target while enabled -> fault 0x8250
     quick_stop:
-      option_code: 6         # 0x605A: 6 = torque ramp to zero, then stay in Quick stop active
+      option_code: 7         # 0x605A: 7 = torque off and brake closed at once, stay in Quick stop active
       torque_slope: 10000.0  # ramp, per mille of rated torque per second (0x6087)
     auto_enable: true
     link_encoder_resolution: 20  # link-side encoder (bits per link revolution)

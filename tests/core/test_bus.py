@@ -118,7 +118,7 @@ def test_not_received_drive_keeps_previous_target_and_warns():
 
 @pytest.mark.parametrize('h', [1e-3, 0.25e-3])
 def test_command_timeout_trips_within_timeout_of_the_last_command(h):
-    bus, t = _enabled_bus(h)
+    bus, t = _enabled_bus(h, command_timeout=0.1)
     received = np.ones(N, dtype=bool)
     cycles = 0
     for cycles in range(20):
@@ -147,7 +147,7 @@ def test_command_timeout_trips_within_timeout_of_the_last_command(h):
 
 
 def test_sm_watchdog_drops_the_slaves_to_safe_op_after_the_timeout_without_frames():
-    bus, t = _enabled_bus()
+    bus, t = _enabled_bus(command_timeout=1.0)  # longer: the watchdog trips first
     bus.exchange(t, np.full(N, 6.0))
     bus.frame_loss = 1.0
     trips, torques = [], []
@@ -182,22 +182,28 @@ def test_sm_watchdog_drops_the_slaves_to_safe_op_after_the_timeout_without_frame
     assert bus.operation_enabled().all() and torque[6] == pytest.approx(1.0)
 
 
-def test_default_watchdog_and_command_timeout_are_the_configured_100_ms():
+def test_default_watchdog_is_100_ms_and_command_timeout_10_ms_as_configured():
     """config/hardware.yaml, the hardware's parameter defaults and the bus's own defaults name
-    one watchdog (0.1 s, not 0.2): a bus built without the argument trips it 100 cycles after
-    the last frame that wrote the outputs, and its command timeout 100 cycles after the last
-    command received."""
+    one watchdog (0.1 s, not 0.2) and one command timeout (0.01 s): built without the
+    arguments, an enabled bus whose servo goes silent, or whose frames are all lost, trips the
+    command timeout 10 cycles after the last command; a disabled one losing every frame trips
+    the ESC's watchdog 100 cycles after the last frame that wrote the outputs."""
     from ecat_arm_core.config import base_parameters
     from ecat_arm_core.hardware import resolve_parameters
 
     configured = base_parameters()['hardware']
-    assert (configured['watchdog_timeout'], configured['command_timeout']) == (0.1, 0.1)
+    assert (configured['watchdog_timeout'], configured['command_timeout']) == (0.1, 0.01)
     defaults = resolve_parameters({})
-    assert (defaults['watchdog_timeout'], defaults['command_timeout']) == (0.1, 0.1)
+    assert (defaults['watchdog_timeout'], defaults['command_timeout']) == (0.1, 0.01)
     bus = EthercatBus(RATED, 1e-3)
-    assert (bus.watchdog_timeout, bus.command_timeout) == (0.1, 0.1)
-    for lose_frames in (True, False):
-        bus, t = _enabled_bus()
+    assert (bus.watchdog_timeout, bus.command_timeout) == (0.1, 0.01)
+    for enabled, lose_frames, trips_at, counts in ((True, False, 10, (0, 1)),
+                                                  (True, True, 10, (0, 1)),
+                                                  (False, True, 100, (1, 0))):
+        if enabled:
+            bus, t = _enabled_bus()
+        else:
+            bus, t = EthercatBus(RATED, 1e-3), 0.0
         bus.exchange(t, np.zeros(N))
         if lose_frames:
             bus.frame_loss = 1.0
@@ -207,9 +213,8 @@ def test_default_watchdog_and_command_timeout_are_the_configured_100_ms():
             diag = bus.diagnostics()[0]
             if diag['watchdog_trips'] or diag['command_timeouts']:
                 break
-        assert k == 100
-        assert (diag['watchdog_trips'], diag['command_timeouts']) == \
-            ((1, 0) if lose_frames else (0, 1))
+        assert k == trips_at, (enabled, lose_frames)
+        assert (diag['watchdog_trips'], diag['command_timeouts']) == counts
 
 
 def test_sm_watchdog_trips_in_any_drive_state_and_stops_the_others():
@@ -818,7 +823,7 @@ def test_exchange_and_feedback_refuse_bad_inputs_with_the_exact_reason():
 
 
 def test_diagnostics_fields_of_a_healthy_and_a_watchdog_tripped_bus():
-    bus, t = _enabled_bus()
+    bus, t = _enabled_bus(command_timeout=1.0)
     entry = bus.diagnostics()[3]
     assert entry == {
         'name': 'joint4', 'state': 'Operation enabled', 'statusword': 0x1237,

@@ -367,16 +367,12 @@ def test_a_fault_quick_stops_every_drive_and_reset_enable_recovers_them():
     _run(hw, bad[None, :])
     states = _run(hw, np.tile(gravity + 30.0, (90, 1)))  # pushes that must not move anything
     assert not hw.commanded_joints().any()
-    # Quick stop option 6: each torque ramps from its hold to zero by 10 000 per mille per
-    # second (10 per cycle), starting with the cycle of the stop, then the brake closes.
-    step = hw.bus.scaling.torque_step
-    start = np.rint(held / step)
-    for j, state in enumerate(states[:60]):
-        ramp = np.sign(start) * np.maximum(np.abs(start) - 10 * (j + 1), 0) * step
-        np.testing.assert_array_equal(np.delete(state.tau_m, 3), np.delete(ramp, 3))
-    assert state.tau_m[3] == 0.0 and start[1] == 118  # joint 2 ramped for 12 cycles
-    assert all(np.all(s.tau_m == 0.0) for s in states[60:])
-    np.testing.assert_array_equal(states[-1].qm, states[60].qm)  # every brake holds its motor
+    # Quick stop option 7 (the default): every torque off and every brake closed in the cycle
+    # of the stop, so no joint is left carrying the arm with its torque going.
+    assert hw.parameters['quick_stop.option_code'] == 7 and abs(held[1]) > 30.0  # joint 2 lifts
+    assert all(np.all(s.tau_m == 0.0) for s in states)
+    assert hw.bus.brake_engaged().all()
+    np.testing.assert_array_equal(states[-1].qm, states[1].qm)  # every brake holds its motor
     diagnostics = hw.diagnostics()
     assert [d['state'] for d in diagnostics] == ['Quick stop active'] * 3 + ['Fault'] + [
         'Quick stop active'] * 3

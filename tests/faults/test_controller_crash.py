@@ -2,15 +2,15 @@
 (``--processes``; joints 2, 4, 6 under impedance control on the foam).
 
 Expected, in numbers: the killed joint's drive trips its command timeout (fault 0x8250; its
-frames still come, so the ESC's sync-manager watchdog stays quiet) 100 ms (simulated) +- 1
-cycle after its last command, torque off and brake closed; with ``fault.stop_all_on_fault``
-(default) the other drives go to Quick stop active at the next cycle, ramp their torque to
-zero at the quick stop slope and close their brakes; until the command timeout the killed
-drive applies the last target it got; once every brake is closed the motors stay locked until
-the faults are reset; /diagnostics names the drive and the cause; the recorder goes on
-and the bag holds every cycle. After the servo is started again by hand with the run's parameters,
-``/hardware/reset_faults`` and ``/hardware/enable`` bring every drive back to Operation enabled
-and the servo commands again.
+frames still come, so the ESC's sync-manager watchdog stays quiet) ``command_timeout`` (10 ms,
+simulated) +- 1 cycle after its last command, torque off and brake closed; with
+``fault.stop_all_on_fault`` (default) the other drives go to Quick stop active at the next
+cycle, with quick stop option code 7 (default) torque off and brake closed at once; until the
+command timeout the killed drive applies the last target it got; with every brake closed the
+motors stay locked until the faults are reset, and the tool moves less than 5 mm; /diagnostics
+names the drive and the cause; the recorder goes on and the bag holds every cycle. After the
+servo is started again by hand with the run's parameters, ``/hardware/reset_faults`` and
+``/hardware/enable`` bring every drive back to Operation enabled and the servo commands again.
 """
 from __future__ import annotations
 
@@ -33,11 +33,13 @@ from conftest import cmdline, descendants
 from ecat_arm.bag.reader import BagReader
 from ecat_arm.topics import STATE_QOS
 from ecat_arm_core.arm_model import ArmModel
+from ecat_arm_core.config import base_parameters
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 H = 0.001
-COMMAND_TIMEOUT = 0.1
+COMMAND_TIMEOUT = base_parameters()['hardware']['command_timeout']
+MOST_TRAVEL = 0.005  # m, of the tool from the kill to the reset
 ACTIVE = ('joint2', 'joint4', 'joint6')
 SERVO = 'joint4_torque_servo'
 
@@ -134,7 +136,7 @@ def test_killed_servo_trips_its_command_timeout_stops_the_arm_and_recovers_after
                'Operation enabled again')
     t_enabled = probe.t
     # The restarted servo keeps its drive alive well past a command timeout.
-    probe.wait(lambda: probe.t >= t_enabled + 3 * COMMAND_TIMEOUT, 60, 'the run to go on')
+    probe.wait(lambda: probe.t >= t_enabled + 30 * COMMAND_TIMEOUT, 60, 'the run to go on')
     assert all(probe.states[j] == 'Operation enabled' for j in ACTIVE)
 
     os.killpg(run.pid, signal.SIGINT)
@@ -168,7 +170,7 @@ def test_killed_servo_trips_its_command_timeout_stops_the_arm_and_recovers_after
         assert after[-1] >= states['t'][-1] - 2 * H, topic
         np.testing.assert_allclose(np.diff(after), H, atol=1e-9, err_msg=topic)
 
-    # The command timeout: 100 ms +- 1 cycle after the last command of the killed servo.
+    # The command timeout: command_timeout +- 1 cycle after the last command of the killed servo.
     diags = _diagnostics(reader)
     trip_t, trip = next((t, d) for t, d in diags if d['joint4']['state'] in (
         'Fault reaction active', 'Fault'))
@@ -185,17 +187,10 @@ def test_killed_servo_trips_its_command_timeout_stops_the_arm_and_recovers_after
         d[j]['state'] == 'Quick stop active' for j in ('joint2', 'joint6')))
     assert stop_t - trip_t <= 2 * H  # the master's one-cycle reaction
     assert stopped['joint2']['cause'] == 'quick stop: joint4 faulted'
-    # Quick stop option code 6: the torque ramps to zero with the brake open (joint 2 holds
-    # the arm against gravity, so its ramp outlasts the cycle), then the brake closes. At
-    # the slope of quick_stop.torque_slope from at most max_torque the ramp is over within
-    # max_torque / slope; /diagnostics shows it at its next periodic message.
-    assert stopped['joint2']['brake_engaged'] == 'False'
+    # Quick stop option code 7: torque off and brake closed in the cycle of the quick stop.
     hw = reader.run_info().run_parameters['hardware']['ros__parameters']
-    ramp = max(hw[f'{j}.max_torque'] for j in ('joint2', 'joint6')) / hw[
-        'quick_stop.torque_slope']
-    braked_t = next(t for t, d in diags if t > stop_t and all(
-        d[j]['brake_engaged'] == 'True' for j in ('joint2', 'joint6')))
-    assert braked_t <= stop_t + ramp + hw['diagnostics_period'] + H
+    assert hw['command_timeout'] == COMMAND_TIMEOUT and hw['quick_stop.option_code'] == 7
+    assert all(stopped[j]['brake_engaged'] == 'True' for j in ('joint2', 'joint6')), stopped
 
     # Until its command timeout the killed servo's drive applies the last target it got (the
     # PDO's rounding of the last command), from the state io_delay_cycles + 1 after the one
@@ -214,30 +209,22 @@ def test_killed_servo_trips_its_command_timeout_stops_the_arm_and_recovers_after
     off = (motors['t'] >= trip_t - 1e-9) & (motors['t'] <= reset_t + 1e-9)
     assert np.all(motors['effort'][off, 3] == 0.0)
 
-    # The quick stop: from the cycle after the trip the torque of joints 2 and 6 ramps to zero
-    # at quick_stop.torque_slope (per mille of the rated torque per second), exactly, and
-    # stays zero; once every brake has closed, the motors are locked until the reset.
-    for i in (1, 5):
-        rate = hw['quick_stop.torque_slope'] / 1000.0 * hw[f'joint{i + 1}.torque_limit'] * H
-        ramp_k = np.flatnonzero((motors['t'] >= trip_t + 2 * H - 1e-9)
-                                & (motors['t'] <= reset_t + 1e-9))
-        before, after = motors['effort'][ramp_k - 1, i], motors['effort'][ramp_k, i]
-        np.testing.assert_allclose(after, np.sign(before) * np.maximum(
-            np.abs(before) - rate, 0.0), rtol=0, atol=1e-9, err_msg=f'joint{i + 1} ramp')
-    braked = (motors['t'] >= braked_t - 1e-9) & (motors['t'] <= reset_t + 1e-9)
+    # The quick stop: from the cycle after the trip joints 2 and 6 apply no torque, and from
+    # the state after it every motor is locked until the reset.
+    stopped_k = (motors['t'] >= trip_t + 2 * H - 1e-9) & (motors['t'] <= reset_t + 1e-9)
+    assert np.all(motors['effort'][stopped_k][:, [1, 5]] == 0.0)
+    braked = (motors['t'] >= stop_t + H - 1e-9) & (motors['t'] <= reset_t + 1e-9)
     for i in (1, 3, 5):
         assert np.ptp(motors['position'][braked, i]) == 0.0, f'motor {i + 1} moved braked'
-    # How far the tool goes meanwhile is not bounded here: it depends on the command the kill
-    # left held for the command timeout (the servo's output moves by tens of Nm from one
-    # cycle to the next, and the kill's moment is the wall clock's) and on the torques the
-    # quick stop ramps down from; with the brakes closed the links still swing on their
-    # joints' elasticity. Reported, for the record.
+    # The tool, from the kill to the reset: the stale target acts for the command timeout,
+    # then the brakes hold the motors and the links rest on their joints' elasticity.
     tool_offset = reader.run_info().run_parameters['impedance']['ros__parameters'][
         'tool_offset']
     model = ArmModel(tool_offset=tool_offset)
     window = (states['t'] >= t_last - 1e-9) & (states['t'] <= reset_t + 1e-9)
     tool = np.array([model.tool_pose(q)[0] for q in states['position'][window]])
     moved = float(np.linalg.norm(tool - tool[0], axis=1).max())
+    assert moved < MOST_TRAVEL, f'the tool moved {moved * 1e3:.1f} mm after the kill'
 
     # Back: every active drive enabled and the restarted servo answering to the end.
     assert all(diags[-1][1][j]['state'] == 'Operation enabled' for j in ACTIVE)

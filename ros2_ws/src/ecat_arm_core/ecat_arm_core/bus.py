@@ -181,7 +181,7 @@ class EthercatBus:
 
     def __init__(self, rated_torque: ArrayLike, cycle_time: float, *,
                  encoder_resolution: int = 2**19, torque_sensor_resolution: float = 0.01,
-                 watchdog_timeout: float = 0.1, command_timeout: float = 0.1,
+                 watchdog_timeout: float = 0.1, command_timeout: float = 0.01,
                  frame_loss: float = 0.0,
                  rng: np.random.Generator | None = None,
                  dropout: tuple[int, float] | None = None, names: Sequence[str] | None = None,

@@ -162,10 +162,10 @@ HARDWARE_PARAMETERS: tuple[ParamSpec, ...] = tuple(
     ParamSpec('watchdog_timeout', 0.1, 'ESC sync-manager watchdog (s, at least two cycles): no '
               'frame wrote a drive\'s outputs for this long -> SAFE-OP, AL status 0x001B, '
               'outputs zero', 0.0005, 10.0, read_only=True),
-    ParamSpec('command_timeout', 0.1, 'drive command timeout (s, at least two cycles): '
+    ParamSpec('command_timeout', 0.01, 'drive command timeout (s, at least two cycles): '
               'Operation enabled without a new target for this long -> fault 0x8250',
               0.0005, 10.0, read_only=True),
-    ParamSpec('quick_stop.option_code', 6, 'quick stop option code 0x605A of every drive: 0 '
+    ParamSpec('quick_stop.option_code', 7, 'quick stop option code 0x605A of every drive: 0 '
               'torque off, 1/2 torque ramp, 3/4 torque off, each then Switch on disabled; 5/6 '
               'ramp, 7/8 torque off, each then staying in Quick stop active', 0, 8,
               read_only=True),

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from ecat_arm.analysis.bench import documents, explanations, paper, planning
-from ecat_arm.analysis.report import _parameter, analyse_bag
+from ecat_arm.analysis.report import analyse_bag
 from ecat_arm.bag import BagReader
 from ecat_arm.cli import main
 from ecat_arm_core import metrics
@@ -59,8 +59,8 @@ def test_table1_inprocess_writes_every_file_and_one_bag_per_run(table1_inprocess
                 bag = out / 'bags' / f'torque_step_{env}_{controller}{suffix}'
                 run = analyse_bag(bag)
                 assert (run.controller, run.experiment['environment']) == (controller, env)
-                params = BagReader(bag).run_info().run_parameters
-                assert _parameter(params, 'hardware', 'io_delay_cycles') == delay
+                hardware = BagReader(bag).run_info().run_parameters['hardware']
+                assert hardware['ros__parameters']['io_delay_cycles'] == delay
     report = (out / 'report.md').read_text()
     assert report.count('| PD-ADRC | rigid | ideal |') == 1
     assert report.count('| DLR | elastic | io_delay_cycles = 1 |') == 1
@@ -183,6 +183,39 @@ def test_a_failed_run_exits_1_names_it_and_keeps_the_others(tmp_path, monkeypatc
     table = json.loads((out / 'table1.json').read_text())
     assert set(table) == {'pid'} and set(table['pid']) == {'rigid', 'elastic'}
     assert '**Failed runs:** torque_step_rigid_dlr' in (out / 'report.md').read_text()
+
+
+@pytest.mark.parametrize('stopped_cleanly, code', [(True, 0), (False, 1)])
+def test_ctrl_c_of_a_composed_bench_is_exit_0_only_when_the_graph_stopped_cleanly(
+        stopped_cleanly, code, tmp_path, monkeypatch, capsys):
+    """The Ctrl-C reaches the supervisor, which stops the graph and says how it ended: 0 when
+    every node ended 0, 1 when one died or did not end 0. The bench ends with that."""
+    import os
+    import signal
+
+    class Supervisor:
+        def __init__(self, *args, **kwargs) -> None:
+            pass
+
+        def start(self) -> None:
+            pass
+
+        def wait(self) -> int:
+            try:
+                os.kill(os.getpid(), signal.SIGINT)
+            except KeyboardInterrupt:  # as the real one: stop the graph, report how it ended
+                return 0 if stopped_cleanly else 1
+            raise AssertionError('no Ctrl-C came')
+
+    monkeypatch.setattr(planning, 'Supervisor', Supervisor)
+    out = tmp_path / 'stopped'
+    assert main(['bench', 'table1', '--controllers', 'pid', '--duration', '0.5',
+                 '--out', str(out)]) == code
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert last == ('ecat-arm bench: stopped (Ctrl-C)' if stopped_cleanly else
+                    'ecat-arm bench: stopped (Ctrl-C), but the graph did not stop cleanly '
+                    '(see its log above)')
+    assert not (out / 'report.md').exists()
 
 
 def test_rerun_replaces_its_own_bags_but_not_foreign_directories(tmp_path, capsys):

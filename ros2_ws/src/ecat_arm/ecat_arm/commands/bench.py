@@ -39,6 +39,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ecat_arm.analysis.bench import run_bench
+    from ecat_arm.analysis.bench.planning import UncleanStop
     from ecat_arm_core.config import ConfigError
     try:
         result = run_bench(args.bench, args.controllers, args.out, inprocess=args.inprocess,
@@ -46,6 +47,9 @@ def run(args: argparse.Namespace) -> int:
                            verbose=args.verbose)
     except (ConfigError, ValueError) as exc:
         raise UsageError(str(exc)) from None
+    except UncleanStop as exc:
+        print(f'ecat-arm bench: {exc}', file=sys.stderr)
+        return 1
     print(f'{Path(args.out) / "report.md"} ({result.wall_s:.0f} s)')
     if result.failed:
         for r in result.failed:

@@ -121,6 +121,11 @@ def plan_case(case: BenchCase, duration: float | None) -> RunPlan:
                     sets=case.sets, bag=str(case.bag_dir))
 
 
+class UncleanStop(Exception):
+    """A Ctrl-C stopped the bench, and the graph it stopped did not end cleanly (a node died or
+    did not end 0): the bench fails (exit 1), where a clean stop is exit 0."""
+
+
 def run_case(case: BenchCase, plan: RunPlan, *, inprocess: bool, log: Log,
              verbose: bool = False) -> BenchRun:
     """Run one planned case and analyse its bag; a failure is recorded, not raised
@@ -136,7 +141,7 @@ def run_case(case: BenchCase, plan: RunPlan, *, inprocess: bool, log: Log,
             simulate(plan)
         elif _run_composed(plan, log, verbose) != 0:
             run.error = 'the composed graph failed (see its log above)'
-    except (KeyboardInterrupt, SystemExit):
+    except (KeyboardInterrupt, SystemExit, UncleanStop):
         raise
     except Exception as exc:  # a crash of one run must not lose the others' results
         run.error = f'{type(exc).__name__}: {exc}'
@@ -190,6 +195,9 @@ def _run_composed(plan: RunPlan, log: Log, verbose: bool) -> int:
         if main_thread:
             signal.signal(signal.SIGINT, previous)
     if interrupted:
+        if code != 0:
+            raise UncleanStop('stopped (Ctrl-C), but the graph did not stop cleanly (see its '
+                              'log above)')
         raise KeyboardInterrupt
     return code
 

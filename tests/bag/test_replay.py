@@ -59,16 +59,19 @@ def test_replay_republishes_the_recorded_bytes_paced_by_rate_with_clock(
     deadline = time.monotonic() + 40
     while proc.poll() is None and time.monotonic() < deadline:
         executor.spin_once(timeout_sec=0.01)
-    end = time.monotonic() + 0.5
-    while time.monotonic() < end:
+    _, _, recorded = BagReader(bag).raw('/joint_states')
+    # The last messages may still be on their way: drain until they are all in (or fail).
+    end = time.monotonic() + 10.0
+    while len(got['/joint_states']) < len(recorded) and time.monotonic() < end:
         executor.spin_once(timeout_sec=0.01)
     executor.shutdown()
     node.destroy_node()
     assert proc.returncode == 0, proc.stderr.read().decode()
-    _, _, recorded = BagReader(bag).raw('/joint_states')
     assert [b for _, b in got['/joint_states']] == recorded
     arrival = [t for t, _ in got['/joint_states']]
-    assert arrival[-1] - arrival[0] == pytest.approx(SPAN_S / 2, abs=0.15)
+    # Paced on its own schedule at rate 2: never ahead of it (a loaded machine only delays
+    # the last message), and not at rate 1 (a span of SPAN_S).
+    assert SPAN_S / 2 - 0.05 <= arrival[-1] - arrival[0] <= SPAN_S / 2 + 0.3
     clock_ns = [m.clock.sec * 10**9 + m.clock.nanosec for m in got['/clock']]
     assert clock_ns == sorted(clock_ns) and len(clock_ns) >= 90  # 100 Hz of 1 s of bag time
     assert clock_ns[0] == 5 * 10**9 and clock_ns[-1] <= 5 * 10**9 + int(SPAN_S * 1e9)

@@ -70,6 +70,22 @@ def _publish_steps(context, n):
     return node
 
 
+def _wait_written(bag, n):
+    """Until the bag file on disk holds ``n`` messages of every topic (the recorder took them
+    all and a flush wrote them out), or fail after a generous timeout."""
+    from ecat_arm.bag import BagReader
+
+    deadline = time.monotonic() + 30
+    counts: dict[str, int] = {}
+    while counts != {t: n for t in TOPICS}:
+        assert time.monotonic() < deadline, f'not written in time: {counts}'
+        time.sleep(0.05)
+        try:
+            counts = {t: i.count for t, i in BagReader(bag).topics.items()}
+        except Exception:  # not created yet, or read in the middle of a record
+            counts = {}
+
+
 def test_sigkill_leaves_every_message_up_to_the_last_flush_readable(
         tmp_path, ros_env, rclpy_context, processes, capsys):
     from ecat_arm.bag import BagReader
@@ -78,7 +94,7 @@ def test_sigkill_leaves_every_message_up_to_the_last_flush_readable(
     proc, bag = _start_recorder(tmp_path, ros_env, processes, 'killed')
     n = 1200
     node = _publish_steps(rclpy_context, n)
-    time.sleep(3 * FLUSH_PERIOD + 0.5)  # every message is older than a flush period
+    _wait_written(bag, n)
     for pid in [*descendants(proc.pid), proc.pid]:  # its writer process (own session), then it
         os.kill(pid, signal.SIGKILL)
     proc.wait(timeout=10)
@@ -103,7 +119,7 @@ def test_sigkill_of_the_recorder_alone_leaves_a_complete_bag(tmp_path, ros_env, 
     proc, bag = _start_recorder(tmp_path, ros_env, processes, 'node_killed')
     n = 600
     node = _publish_steps(rclpy_context, n)
-    time.sleep(0.5)  # taken and handed over (a batch goes out at least when the queue is idle)
+    _wait_written(bag, n)  # taken and handed over to the writer process
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=10)
     node.destroy_node()
@@ -124,7 +140,7 @@ def test_sigint_leaves_a_complete_bag(tmp_path, ros_env, rclpy_context, processe
     proc, bag = _start_recorder(tmp_path, ros_env, processes, 'stopped')
     n = 400
     node = _publish_steps(rclpy_context, n)
-    time.sleep(0.5)
+    _wait_written(bag, n)
     proc.send_signal(signal.SIGINT)
     assert proc.wait(timeout=20) == 0, proc.stdout.read().decode()
     node.destroy_node()

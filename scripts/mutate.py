@@ -142,6 +142,39 @@ EQUIVALENT.update({f'{_STEADY}{n}': reason for numbers, reason in (
                 'after a cycle off the steady path has written it'),
     ((75, 79), 'limiting at equality: -m and m are the values themselves'),
 ) for n in numbers})
+_BUS = 'ecat_arm_core.bus.xǁEthercatBusǁ'
+EQUIVALENT.update({f'{_BUS}{function}__mutmut_{n}': reason for function, numbers, reason in (
+    ('_controlword', (10, 14), 'None instead of the goal DISABLED: a goal is only ever tested '
+                               'for RESET, ENABLED or QUICK_STOP, so None acts as DISABLED'),
+    ('exchange_lists', (180,), 'None instead of the goal DISABLED: a goal is only ever tested '
+                               'for RESET, ENABLED or QUICK_STOP, so None acts as DISABLED'),
+    ('_statusword_list', (4, 7, 8), 'zip of per-drive lists of one length n by construction'),
+    ('diagnostics', (64, 77, 78), 'zip of per-drive lists of one length n by construction'),
+    ('enable', (7, 11, 12), 'zip of per-drive lists of one length n by construction'),
+    ('reset_faults', (4, 7, 8), 'zip of per-drive lists of one length n by construction'),
+    ('reset_faults', (33,), 'at most one drive drops out (dropout is one index and time), so '
+                            'the list of unreachable drives joined has one name'),
+    ('exchange', (18,), 'received without dtype=bool: exchange_lists reads each entry by its '
+                        'truth value, which numpy\'s bool cast of a number, bool, string or '
+                        'None equals'),
+    ('exchange_lists', (27,), 'culprit -2 instead of -1: it is only compared with 0'),
+    ('exchange_lists', (107,), 'the enabled drive\'s shortcut dropped: _controlword gives the '
+                               'same 0x0F (_ENABLE_STEP of Operation enabled), goal unchanged'),
+    ('exchange_lists', (129, 132), 'clipping at equality: the bound is the value itself'),
+    ('exchange_lists', (159,), 'None instead of False: the acknowledge is read only as a '
+                               'condition'),
+    ('exchange_lists', (174,), 'None instead of False: the AL state is read only by truth '
+                               'value (the diagnostics signature compares it only with its own '
+                               'earlier values)'),
+    ('exchange_lists', (185, 186),
+     'a later culprit when drive 0 dropped out or tripped: the watchdog trips every slave in OP '
+     'on the bus in one cycle (the same frames wrote them), so no drive is left to quick-stop '
+     'and the culprit\'s name is never shown'),
+    ('exchange_lists', (230,), 'the held target of a drive without torque is not read: it is '
+                               'applied, and compared with its limit, only with torque on'),
+    ('feedback_lists', (59,), 'the placeholder of a non-finite measurement is never read: its '
+                              'drive keeps its previous input (zero before the first)'),
+) for n in numbers})
 EQUIVALENT.update({
     'ecat_arm_core.cia402.xǁCia402Driveǁquick_stop_done__mutmut_1':
         'or instead of and: _stopping is only ever True in Quick stop active, and a done stop '

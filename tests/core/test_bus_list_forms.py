@@ -49,8 +49,8 @@ def _field(bus: EthercatBus, key: str) -> list:
 def test_list_forms_give_the_numpy_forms_results_over_a_faulty_run():
     """exchange_lists/feedback_lists on two identically built buses give exactly what
     exchange/feedback give, cycle by cycle, through lost frames, NaN commands and feedback,
-    saturation, missed commands, a stop-all quick stop ramp with open brakes, reset and
-    re-enable; the numpy forms return float arrays of the lists' values."""
+    saturation, missed commands, steady cycles, stop-all quick stop ramps with open brakes,
+    resets and re-enables; the numpy forms return float arrays of the lists' values."""
     buses = [EthercatBus(RATED, H, rng=np.random.default_rng(3), frame_loss=0.2,
                          stop_all_on_fault=True, io_delay_cycles=1, quick_stop_slope=50_000.0,
                          max_torque=[1000, 1500, 2000, 1000, 1000, 3000, 1000])
@@ -58,7 +58,7 @@ def test_list_forms_give_the_numpy_forms_results_over_a_faulty_run():
     draw = np.random.default_rng(11)
     for bus in buses:
         bus.enable()
-    ramped = False
+    ramped = went_steady = False
     for k in range(400):
         command = draw.uniform(-1.6, 1.6, N) * RATED
         received = draw.random(N) > 0.05
@@ -67,14 +67,18 @@ def test_list_forms_give_the_numpy_forms_results_over_a_faulty_run():
         measured = draw.normal(0.0, 50.0, (4, N))
         if k == 150:
             measured[1, 5] = math.inf
-        if k in (100, 300):
+        # Each fault is reset 40-50 cycles later and the drives re-enabled 10 cycles after.
+        if k in (100, 200, 300):
             resets = [bus.reset_faults() for bus in buses]
+            assert resets[0] == resets[1] and resets[0][0]
+        if k in (110, 210, 310):
             enables = [bus.enable() for bus in buses]
-            assert resets[0] == resets[1] and enables[0] == enables[1]
+            assert enables[0] == enables[1] and enables[0][0]
         numpy_form = buses[0].exchange(k * H, command, received)
         list_form = buses[1].exchange_lists(k * H, command.tolist(), received.tolist())
         assert numpy_form.dtype == float and numpy_form.tolist() == list_form
         ramped |= any(d.quick_stopping for d in buses[0].drives)
+        went_steady |= buses[0].steady
         decoded = buses[0].feedback(*measured)
         listed = buses[1].feedback_lists(*measured.tolist())
         assert [v.tolist() for v in decoded] == [list(v) for v in listed]
@@ -82,7 +86,8 @@ def test_list_forms_give_the_numpy_forms_results_over_a_faulty_run():
         assert buses[0].txpdo.tobytes() == buses[1].txpdo.tobytes()
         assert buses[0].diagnostics() == buses[1].diagnostics()
         assert buses[0].steady == buses[1].steady
-    assert ramped and buses[0].cycles == buses[1].cycles == 400
+    assert ramped and went_steady and buses[0].cycles == buses[1].cycles == 400
+    assert buses[0].operation_enabled().all()
     assert buses[0].lost_frames == buses[1].lost_frames > 0
     assert sum(_field(buses[0], 'rejected_commands')) == 2
     assert sum(_field(buses[0], 'clamped_commands')) > 0

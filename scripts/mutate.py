@@ -370,12 +370,13 @@ def summarise(modules: dict[str, dict[str, Any]], diffs: dict[str, str]) -> dict
         reasons = {n: equivalence(n, diffs.get(n, '')) for n in survivors}
         equivalent = sum(reason is not None for reason in reasons.values())
         not_killed = counts['survived'] + counts['no tests']
+        checked = total - counts['not checked']  # the shares are of what was checked
         rows[module] = {
             'mutants': total, **{c: counts[c] for c in COLUMNS},
             'equivalent': equivalent,
-            'not_killed_pct': round(100.0 * not_killed / total, 1) if total else 0.0,
+            'not_killed_pct': round(100.0 * not_killed / checked, 1) if checked else 0.0,
             'not_killed_non_equivalent_pct': (
-                round(100.0 * (not_killed - equivalent) / total, 1) if total else 0.0),
+                round(100.0 * (not_killed - equivalent) / checked, 1) if checked else 0.0),
             'survivors': [{'name': n, 'status': statuses[n], 'equivalent': reasons[n],
                            'diff': diffs.get(n, '')} for n in survivors],
         }
@@ -390,7 +391,7 @@ def table(summary: dict[str, Any]) -> str:
     keys = ('mutants', 'killed', 'timeout', 'survived', 'no tests', 'equivalent',
             'not checked', 'other')
     lines = ['| module | mutants | killed | timeout | survived | no tests | of these equivalent '
-             '| not checked | other | not killed | not killed, equivalent aside |',
+             '| not checked | other | not killed, of checked | not killed, equivalent aside |',
              '|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|']
     total: Counter[str] = Counter()
 
@@ -399,15 +400,17 @@ def table(summary: dict[str, Any]) -> str:
 
     for module, row in summary['modules'].items():
         not_killed = row['survived'] + row['no tests']
+        checked = row['mutants'] - row['not checked']
         lines.append(f"| {module.removeprefix('ecat_arm_core.')} | "
                      + ' | '.join(str(row[k]) for k in keys)
-                     + f" | {pct(not_killed, row['mutants'])} "
-                     f"| {pct(not_killed - row['equivalent'], row['mutants'])} |")
+                     + f" | {pct(not_killed, checked)} "
+                     f"| {pct(not_killed - row['equivalent'], checked)} |")
         total.update({k: row[k] for k in keys})
     not_killed = total['survived'] + total['no tests']
+    checked = total['mutants'] - total['not checked']
     lines.append('| **all** | ' + ' | '.join(str(total[k]) for k in keys)
-                 + f" | {pct(not_killed, total['mutants'])} "
-                 f"| {pct(not_killed - total['equivalent'], total['mutants'])} |")
+                 + f" | {pct(not_killed, checked)} "
+                 f"| {pct(not_killed - total['equivalent'], checked)} |")
     return '\n'.join(lines)
 
 

@@ -201,3 +201,52 @@ def test_ctrl_c_to_the_whole_group_finalises_the_bag(mode, ros_env, processes, t
     reader = BagReader(bag)
     assert reader.complete
     assert reader.topics['/joint_states'].count > 100
+
+
+_NODE = '''
+import signal, sys, time
+name, code = sys.argv[1], sys.argv[2]
+
+def on_sigint(*_):
+    with open(sys.argv[3], 'a') as f:
+        f.write(name + '\\n')
+    sys.exit(int(code))
+
+signal.signal(signal.SIGINT, signal.SIG_IGN if code == 'ignore' else on_sigint)
+print('ready', flush=True)
+time.sleep(120)
+'''
+
+
+def test_stop_fails_the_run_for_every_node_that_does_not_end_0(tmp_path, monkeypatch) -> None:
+    """After the SIGINT every node must end 0 (its bag finalised): one ending 3 and one that
+    ignores the SIGINT (killed after the stop timeout) fail the run, each named; those ending 0
+    do not; the recorder gets its SIGINT once the others have ended."""
+    from ecat_arm.runtime import launcher
+    from ecat_arm.runtime.launcher import Supervisor, plan_run
+
+    monkeypatch.setattr(launcher, 'STOP_TIMEOUT', 2.0)
+    lines: list[str] = []
+    supervisor = Supervisor(plan_run('torque_step_rigid', bag=str(tmp_path / 'bag')),
+                            processes=True, env={'ROS_DOMAIN_ID': '1'}, log=lines.append)
+    order = tmp_path / 'sigint_order'
+    for name, code in (('hardware', '0'), ('joint4_torque_servo', '3'),
+                       ('reference', 'ignore'), ('recorder', '0')):
+        child = subprocess.Popen([sys.executable, '-c', _NODE, name, code, str(order)],
+                                 stdout=subprocess.PIPE, text=True, start_new_session=True)
+        assert child.stdout is not None and child.stdout.readline() == 'ready\n'
+        supervisor.children[name] = child
+    try:
+        supervisor.stop()
+    finally:
+        for child in supervisor.children.values():
+            if child.poll() is None:
+                child.kill()
+            child.wait()
+    assert supervisor.failed == ['joint4_torque_servo', 'reference']
+    assert {n: c.returncode for n, c in supervisor.children.items()} == {
+        'hardware': 0, 'joint4_torque_servo': 3, 'reference': -signal.SIGKILL, 'recorder': 0}
+    assert 'ecat-arm run: joint4_torque_servo ended with exit code 3' in lines
+    assert f'ecat-arm run: reference ended with exit code {-signal.SIGKILL}' in lines
+    assert any(line.endswith('did not stop: killing it') for line in lines), lines
+    assert order.read_text().split() == ['hardware', 'joint4_torque_servo', 'recorder']

@@ -11,6 +11,10 @@ ECAT_ARM = [sys.executable, '-m', 'ecat_arm.cli']
 
 
 def _cli(args, env, timeout=60):
+    if args[0] == 'param' and '--timeout' not in args:
+        # The node is up: give a loaded machine's discovery time (the call returns as soon
+        # as the node answers), instead of the 5 s default a user waits at a terminal.
+        args = [*args, '--timeout', '30']
     return subprocess.run([*ECAT_ARM, *args], env=env, capture_output=True, text=True,
                           timeout=timeout)
 
@@ -51,10 +55,10 @@ def test_param_list_get_set_and_refusals(ros_env, processes) -> None:
     servo = subprocess.Popen(
         [sys.executable, '-c', 'import sys; from ecat_arm.nodes.torque_servo import main; '
          'sys.exit(main())', '--ros-args', '-r', '__node:=joint4_torque_servo',
-         '-p', 'joint:=joint4'], env=ros_env, stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT, text=True, start_new_session=True)
+         '-p', 'joint:=joint4'], env=ros_env, stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL, start_new_session=True)  # a pipe nobody reads could fill
     processes.append(servo)
-    deadline = time.monotonic() + 30
+    deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
         out = _cli([*GET_W0, '--timeout', '2'], ros_env)
         if out.returncode == 0:

@@ -159,6 +159,11 @@ def test_killed_servo_trips_its_command_timeout_stops_the_arm_and_recovers_after
     states = reader.series('/joint_states')
     np.testing.assert_allclose(np.diff(states['t']), H, atol=1e-9)  # no cycle missing
     t_cmd = reader.series(f'/{SERVO[:6]}/motor_torque_command')['t']
+    # The kill leaves a gap in joint 4's commands until the restarted servo answers.
+    assert np.diff(t_cmd).max() > COMMAND_TIMEOUT, (
+        f'no gap in joint 4\'s recorded commands (the last at {t_cmd[-1]:.3f} s, states up to '
+        f'{states["t"][-1]:.3f} s): the restarted servo\'s messages are not in the bag '
+        f'({counts.get("/parameter_events", 0)} /parameter_events)')
     t_last = t_cmd[int(np.argmax(np.diff(t_cmd)))]  # the killed servo's last command
     # From the kill on, the recorder has every cycle of the living servos and the impedance
     # node (the stop may cut the last one).

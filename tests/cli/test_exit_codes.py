@@ -88,13 +88,15 @@ def _recorded(bag: Path, cycles: int) -> Callable[[], bool]:
 
 
 def assert_complete_prefix(bag: Path, *, finalised: bool = True) -> int:
-    """Each state topic holds cycles 0..count-1, no gap, and each state answered but perhaps
-    the last; finalised (MCAP summary) unless cut short. Returns n, the cycles every state
-    topic holds.
+    """Each state topic holds cycles 0..count-1, and joint 4's commands 0..m-1: no gap;
+    finalised (MCAP summary) unless cut short. Returns n, the cycles every state topic holds.
 
-    A finalised bag holds the same n cycles of every state topic. A bag cut short ends at its
-    last complete chunk, and a chunk may end between two messages of one cycle: there the
-    topics' counts differ by one at most."""
+    A finalised bag holds the same n cycles of every state topic, and each state answered but
+    perhaps the last. A bag cut short ends at its last complete chunk, and a chunk may end
+    between two messages of one cycle: there the state topics' counts (one publisher, in
+    order) differ by one at most, and the commands (another process: the recorder may take
+    the state of cycle k+1 before the command answering cycle k) may end a few cycles
+    earlier."""
     reader = BagReader(bag)
     assert reader.complete is finalised
     assert (bag / 'metadata.yaml').exists()
@@ -107,7 +109,7 @@ def assert_complete_prefix(bag: Path, *, finalised: bool = True) -> int:
         np.testing.assert_array_equal(np.sort(stamps), np.arange(counts[topic]) * H_NS,
                                       err_msg=topic)
     _log, answered, _data = reader.raw('/joint4/motor_torque_command')
-    assert n - 1 <= len(answered) <= most
+    assert (n - 1 if finalised else 1) <= len(answered) <= most, (len(answered), counts)
     np.testing.assert_array_equal(np.sort(answered), np.arange(len(answered)) * H_NS)
     return n
 

@@ -70,13 +70,30 @@ def processes() -> Iterator[list[subprocess.Popen]]:
     """Processes a test starts: appended here, killed (with their process groups) at teardown."""
     started: list[subprocess.Popen] = []
     yield started
+    killed = False
     for p in started:
         if p.poll() is None:
+            killed = True
             try:
                 os.killpg(p.pid, 9)
             except (ProcessLookupError, PermissionError):
                 p.kill()
         p.wait(timeout=10)
+    if killed or any(p.returncode < 0 for p in started):
+        # Killed nodes leave Fast DDS shared memory behind, which a later node could reuse.
+        from ecat_arm.runtime.launcher import clean_shared_memory
+        clean_shared_memory()
+
+
+@pytest.fixture(scope='session', autouse=True)
+def _no_stale_shared_memory() -> None:
+    """Start from Fast DDS shared memory that live processes hold only (an earlier run may
+    have left a killed node's behind)."""
+    try:
+        from ecat_arm.runtime.launcher import clean_shared_memory
+    except ImportError:  # the core alone (e.g. the mutation run's copy): no nodes to clean for
+        return
+    clean_shared_memory()
 
 
 def descendants(pid: int) -> list[int]:

@@ -118,6 +118,9 @@ def test_killed_servo_trips_its_command_timeout_stops_the_arm_and_recovers_after
     probe.wait(lambda: probe.states['joint4'] == 'Fault' and all(
         probe.states[j] == 'Quick stop active' for j in ('joint2', 'joint6')), 60,
         'the command timeout and the quick stop of the others')
+    # The launcher has seen the death, and cleaned the shared memory the servo left behind.
+    probe.wait(lambda: f'node {SERVO} died' in (tmp_path / 'run.log').read_text(), 30,
+               'the launcher to report the dead servo')
 
     restarted = subprocess.Popen(
         [sys.executable, '-c', 'import sys; from ecat_arm.nodes.torque_servo import main; '
@@ -164,7 +167,13 @@ def test_killed_servo_trips_its_command_timeout_stops_the_arm_and_recovers_after
         f'no gap in joint 4\'s recorded commands (the last at {t_cmd[-1]:.3f} s, states up to '
         f'{states["t"][-1]:.3f} s): the restarted servo\'s messages are not in the bag '
         f'({counts.get("/parameter_events", 0)} /parameter_events)')
-    t_last = t_cmd[int(np.argmax(np.diff(t_cmd)))]  # the killed servo's last command
+    # The killed servo's last command: the last one before the drive tripped (the restarted
+    # servo answers only after the trip, and may itself pause while the bus is held).
+    diags = _diagnostics(reader)
+    trip_t, trip = next((t, d) for t, d in diags if d['joint4']['state'] in (
+        'Fault reaction active', 'Fault'))
+    last = int(np.flatnonzero(t_cmd < trip_t)[-1])
+    t_last = t_cmd[last]
     # From the kill on, the recorder has every cycle of the living servos and the impedance
     # node (the stop may cut the last one).
     for topic in ('/joint2/motor_torque_command', '/joint6/motor_torque_command',
@@ -176,9 +185,6 @@ def test_killed_servo_trips_its_command_timeout_stops_the_arm_and_recovers_after
         np.testing.assert_allclose(np.diff(after), H, atol=1e-9, err_msg=topic)
 
     # The command timeout: command_timeout +- 1 cycle after the last command of the killed servo.
-    diags = _diagnostics(reader)
-    trip_t, trip = next((t, d) for t, d in diags if d['joint4']['state'] in (
-        'Fault reaction active', 'Fault'))
     # A state published at t_k shows the drives after the exchange of cycle k-1.
     assert abs((trip_t - H) - t_last - COMMAND_TIMEOUT) <= H + 1e-9
     j4 = trip['joint4']
@@ -204,7 +210,7 @@ def test_killed_servo_trips_its_command_timeout_stops_the_arm_and_recovers_after
                    'Switch on disabled')
     motors = reader.series('/motor_states')
     u_last = float(reader.series(f'/{SERVO[:6]}/motor_torque_command')['effort'][
-        int(np.argmax(np.diff(t_cmd)))][0])
+        last][0])
     step = hw['joint4.torque_limit'] / 1000.0  # the PDO's torque resolution (per mille)
     held = (motors['t'] >= t_last + (hw['io_delay_cycles'] + 1) * H - 1e-9) & (
         motors['t'] <= trip_t - H + 1e-9)

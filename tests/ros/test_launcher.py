@@ -249,7 +249,10 @@ def test_stop_fails_the_run_for_every_node_that_does_not_end_0(tmp_path, monkeyp
     assert 'ecat-arm run: joint4_torque_servo ended with exit code 3' in lines
     assert f'ecat-arm run: reference ended with exit code {-signal.SIGKILL}' in lines
     assert any(line.endswith('did not stop: killing it') for line in lines), lines
-    assert order.read_text().split() == ['hardware', 'joint4_torque_servo', 'recorder']
+    # The others get their SIGINT together (in any order they handle it), the recorder after.
+    handled = order.read_text().split()
+    assert sorted(handled[:2]) == ['hardware', 'joint4_torque_servo'] and handled[2:] == [
+        'recorder']
 
 
 def test_clean_shared_memory_removes_what_a_killed_node_left_and_keeps_a_live_ones(

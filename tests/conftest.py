@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -80,19 +81,29 @@ def processes() -> Iterator[list[subprocess.Popen]]:
                 p.kill()
         p.wait(timeout=10)
     if killed or any(p.returncode < 0 for p in started):
-        # Killed nodes leave Fast DDS shared memory behind, which a later node could reuse.
-        from ecat_arm.runtime.launcher import clean_shared_memory
+        # Killed nodes leave Fast DDS shared memory behind, which a later test's node of the
+        # same domain and participant id would reuse. Every process of this test is gone now.
         clean_shared_memory()
+
+
+def clean_shared_memory() -> bool:
+    """``fastdds shm clean``: remove the Fast DDS shared-memory ports and segments no live
+    process holds (a node killed by a signal leaves its own behind). Only between tests: run
+    while a graph runs, it would unlink a dead node's port that the live ones still write to,
+    and a node started again in its place would then create a new one they never reach.
+    False when the tool is not installed."""
+    tool = shutil.which('fastdds', path=os.pathsep.join(
+        [str(Path(sys.prefix) / 'bin'), os.environ.get('PATH', '')]))
+    if tool is None:
+        return False
+    return subprocess.run([tool, 'shm', 'clean'], stdout=subprocess.DEVNULL,
+                          stderr=subprocess.DEVNULL, timeout=30).returncode == 0
 
 
 @pytest.fixture(scope='session', autouse=True)
 def _no_stale_shared_memory() -> None:
     """Start from Fast DDS shared memory that live processes hold only (an earlier run may
     have left a killed node's behind)."""
-    try:
-        from ecat_arm.runtime.launcher import clean_shared_memory
-    except ImportError:  # the core alone (e.g. the mutation run's copy): no nodes to clean for
-        return
     clean_shared_memory()
 
 

@@ -118,9 +118,6 @@ def test_killed_servo_trips_its_command_timeout_stops_the_arm_and_recovers_after
     probe.wait(lambda: probe.states['joint4'] == 'Fault' and all(
         probe.states[j] == 'Quick stop active' for j in ('joint2', 'joint6')), 60,
         'the command timeout and the quick stop of the others')
-    # The launcher has seen the death, and cleaned the shared memory the servo left behind.
-    probe.wait(lambda: f'node {SERVO} died' in (tmp_path / 'run.log').read_text(), 30,
-               'the launcher to report the dead servo')
 
     restarted = subprocess.Popen(
         [sys.executable, '-c', 'import sys; from ecat_arm.nodes.torque_servo import main; '

@@ -255,11 +255,11 @@ def test_stop_fails_the_run_for_every_node_that_does_not_end_0(tmp_path, monkeyp
         'recorder']
 
 
-def test_clean_shared_memory_removes_what_a_killed_node_left_and_keeps_a_live_ones(
+def test_shared_memory_clean_removes_what_a_killed_node_left_and_keeps_a_live_ones(
         ros_env) -> None:
     """A node killed by SIGKILL leaves its Fast DDS port and segment files in /dev/shm; the
     clean removes those and leaves the files a live node holds."""
-    from ecat_arm.runtime.launcher import clean_shared_memory
+    from conftest import clean_shared_memory
 
     shm = Path('/dev/shm')
     node = ('import rclpy, time; rclpy.init(); n = rclpy.create_node("shm_probe"); '

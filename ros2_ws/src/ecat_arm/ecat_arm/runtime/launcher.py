@@ -28,7 +28,6 @@ import ctypes
 import datetime
 import os
 import re
-import shutil
 import signal
 import subprocess
 import sys
@@ -203,19 +202,6 @@ def run_domain_id() -> int:
     return 100 + os.getpid() % 100
 
 
-def clean_shared_memory() -> bool:
-    """Remove the Fast DDS shared-memory ports and segments no live process holds
-    (``fastdds shm clean``): a node killed by a signal leaves its own behind, and a node
-    started again in its place reuses the port and may then get no data through it. Only
-    what no process has locked goes. False when the tool is not installed."""
-    tool = shutil.which('fastdds', path=os.pathsep.join(
-        [str(Path(sys.prefix) / 'bin'), os.environ.get('PATH', '')]))
-    if tool is None:
-        return False
-    return subprocess.run([tool, 'shm', 'clean'], stdout=subprocess.DEVNULL,
-                          stderr=subprocess.DEVNULL, timeout=30).returncode == 0
-
-
 # rcutils' console format, '[SEVERITY] [time] [node]: message', and run_node's 'error: ...'.
 _ALARM = re.compile(rb'^(\[(WARN|ERROR|FATAL)\]|error:)')
 TAIL_LINES = 20
@@ -374,8 +360,6 @@ class Supervisor:
                     self.log(f'ecat-arm run: recorder died (exit code {rc}): stopping')
                     self.stop()
                     return 1
-                # Before anyone starts it again: a killed node's shared memory would be reused.
-                clean_shared_memory()
                 self.log(f'ecat-arm run: node {name} died (exit code {rc}); the drives it '
                          'commanded stop on their watchdog, the run goes on')
             time.sleep(0.05)

@@ -100,7 +100,11 @@ def test_references_name_existing_sections() -> None:
 
 def test_the_document_refers_to_nothing_outside_the_repository() -> None:
     text = DOC.read_text()
-    assert 'DESIGN.md' not in text
+    # Every document it names by its upper-case file name (README.md ...) is in the repository.
+    tracked = {Path(f).name for f in subprocess.run(
+        ['git', 'ls-files'], cwd=REPO, capture_output=True, text=True, check=True).stdout.split()}
+    named = set(re.findall(r'\b[A-Z][A-Z_]*\.md\b', text))
+    assert named <= tracked, named - tracked
     links = re.findall(r'\]\(([^)#]+)', text)
     missing = [link for link in links if not link.startswith('http')
                and not (DOC.parent / link).exists()]

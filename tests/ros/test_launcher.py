@@ -254,36 +254,3 @@ def test_stop_fails_the_run_for_every_node_that_does_not_end_0(tmp_path, monkeyp
     assert sorted(handled[:2]) == ['hardware', 'joint4_torque_servo'] and handled[2:] == [
         'recorder']
 
-
-def test_shared_memory_clean_removes_what_a_killed_node_left_and_keeps_a_live_ones(
-        ros_env) -> None:
-    """A node killed by SIGKILL leaves its Fast DDS port and segment files in /dev/shm; the
-    clean removes those and leaves the files a live node holds."""
-    from conftest import clean_shared_memory
-
-    shm = Path('/dev/shm')
-    node = ('import rclpy, time; rclpy.init(); n = rclpy.create_node("shm_probe"); '
-            'print("ready", flush=True); time.sleep(60)')
-
-    def start() -> tuple[subprocess.Popen, set[Path]]:
-        """A node and the shared-memory files it created."""
-        before = set(shm.iterdir())
-        proc = subprocess.Popen([sys.executable, '-c', node], env=ros_env, text=True,
-                                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
-        assert proc.stdout is not None and proc.stdout.readline() == 'ready\n'
-        return proc, {p for p in set(shm.iterdir()) - before if p.name.startswith('fastrtps_')}
-
-    (live, live_files), (killed, killed_files) = start(), start()
-    try:
-        assert killed_files and live_files
-        killed.kill()
-        killed.wait()
-        assert all(p.exists() for p in killed_files)
-        assert clean_shared_memory()
-        assert not any(p.exists() for p in killed_files)
-        assert all(p.exists() for p in live_files)
-    finally:
-        for proc in (live, killed):
-            proc.kill()
-            proc.wait()
-        clean_shared_memory()

@@ -6,7 +6,7 @@ change: no I/O delay, no torque sensor noise on the task joints, the wrist's fri
 sixth, or the wrist (joint 6) braked. If a law keeps the contact once a cause is gone, that
 cause is the one. The script also prints each task joint's spring mode with the link free,
 ``w_free = sqrt(Km (1/Dm + 1/Jl))`` (Jl: the link-side inertia about the joint, the diagonal of
-the arm's mass matrix at the start pose), against the mode with the link held,
+the arm's mass matrix, tool included, at the start pose), against the mode with the link held,
 ``sqrt(Km/Dm)``, which is the model ``tau'' = (Km/Dm) u + f`` of both laws.
 
     PYTHONPATH=ros2_ws/src/ecat_arm_core:ros2_ws/src/ecat_arm \\
@@ -16,20 +16,16 @@ from __future__ import annotations
 
 import argparse
 import csv
-import math
 import sys
 import tempfile
 from multiprocessing import Pool
 from pathlib import Path
 
-import numpy as np
-import pinocchio as pin
-
 from ecat_arm.analysis.report import analyse_bag
 from ecat_arm.runtime.inprocess import simulate
 from ecat_arm.runtime.launcher import plan_run
-from ecat_arm_core.actuator import ACTUATORS
-from ecat_arm_core.arm_model import ArmModel
+from ecat_arm_core.actuator import ACTUATORS, spring_mode
+from ecat_arm_core.calibration import link_inertias
 
 TASK_JOINTS = ('joint2', 'joint4', 'joint6')
 BRAKED = 'hardware.braked_joints=[joint1,joint3,joint5,joint7]'
@@ -62,16 +58,14 @@ def run(job: tuple[str, str]) -> dict[str, object]:
 def spring_modes() -> list[dict[str, object]]:
     """Per task joint: Dm, Jl at the start pose, and the spring mode held and free (rad/s)."""
     plan = plan_run('polishing')
-    q0 = np.array(plan.params['hardware']['initial_positions'], dtype=float)
-    model = ArmModel(tool_offset=plan.params['impedance']['tool_offset'])
-    inertia = np.diag(pin.crba(model.model, model.data, q0))
+    inertia = link_inertias(plan.params['hardware']['initial_positions'])
     out = []
     for joint in TASK_JOINTS:
         a = ACTUATORS[joint]
         jl = float(inertia[int(joint[-1]) - 1])
         out.append({'joint': joint, 'dm': a.rotor_inertia, 'jl': jl,
-                    'held': math.sqrt(a.stiffness / a.rotor_inertia),
-                    'free': math.sqrt(a.stiffness * (1.0 / a.rotor_inertia + 1.0 / jl))})
+                    'held': spring_mode(a.stiffness, a.rotor_inertia),
+                    'free': spring_mode(a.stiffness, a.rotor_inertia, jl)})
     return out
 
 

@@ -49,21 +49,25 @@ def test_table1_inprocess_writes_every_file_and_one_bag_per_run(table1_inprocess
         assert (out / name).stat().st_size > 0, name
     assert not (out / 'table2.json').exists()
     bags = sorted(p.name for p in (out / 'bags').iterdir())
-    # The bench's own runs, and DLR and PD-ADRC with the ideal loop beside them.
-    assert bags == sorted(f'torque_step_{env}_{c}{suffix}' for env in ('rigid', 'elastic')
-                          for c in ('dlr', 'pd_adrc')
-                          for suffix in ('', f'_{env}_ideal_loop'))
+    # The bench's own runs, DLR and PD-ADRC with the ideal loop beside them, and PD-ADRC with
+    # a longer delay.
+    variants = {('dlr', ''): 1, ('pd_adrc', ''): 1, ('dlr', 'ideal_loop'): 0,
+                ('pd_adrc', 'ideal_loop'): 0, ('pd_adrc', 'io_delay_2'): 2}
+    assert bags == sorted(f'torque_step_{env}_{c}' + (f'_{env}_{v}' if v else '')
+                          for env in ('rigid', 'elastic') for c, v in variants)
     for env in ('rigid', 'elastic'):
-        for controller in ('dlr', 'pd_adrc'):
-            for suffix, delay in (('', 1), (f'_{env}_ideal_loop', 0)):
-                bag = out / 'bags' / f'torque_step_{env}_{controller}{suffix}'
-                run = analyse_bag(bag)
-                assert (run.controller, run.experiment['environment']) == (controller, env)
-                hardware = BagReader(bag).run_info().run_parameters['hardware']
-                assert hardware['ros__parameters']['io_delay_cycles'] == delay
+        for (controller, variant), delay in variants.items():
+            bag = out / 'bags' / (f'torque_step_{env}_{controller}'
+                                  + (f'_{env}_{variant}' if variant else ''))
+            run = analyse_bag(bag)
+            assert (run.controller, run.experiment['environment']) == (controller, env)
+            hardware = BagReader(bag).run_info().run_parameters['hardware']
+            assert hardware['ros__parameters']['io_delay_cycles'] == delay
     report = (out / 'report.md').read_text()
     assert report.count('| PD-ADRC | rigid | ideal |') == 1
     assert report.count('| DLR | elastic | io_delay_cycles = 1 |') == 1
+    assert report.count('| PD-ADRC | elastic | io_delay_cycles = 2 |') == 1
+    assert report.count('| DLR | elastic | io_delay_cycles = 2 |') == 0
 
 
 def test_table1_json_equals_step_metrics_recomputed_from_each_bag(table1_inprocess):
@@ -118,7 +122,7 @@ def test_composed_graph_gives_the_inprocess_numbers(table1_inprocess, tmp_path, 
          '--duration', str(STEP_DURATION), '--out', str(out)],
         env=ros_env, capture_output=True, text=True, timeout=150)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert '[4/4 |' in proc.stdout and 'e_ss' in proc.stdout  # progress per run, ideal loop too
+    assert '[6/6 |' in proc.stdout and 'e_ss' in proc.stdout  # progress per run, variants too
     composed = json.loads((out / 'table1.json').read_text())
     expected = json.loads((inprocess_out / 'table1.json').read_text())
     assert composed == {'pd_adrc': expected['pd_adrc']}

@@ -5,15 +5,17 @@ rendering are the ones the physics gives."""
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import re
 from pathlib import Path
 
 import pytest
 
-from ecat_arm.analysis.bench import BenchCase, BenchResult, BenchRun, narrative, paper
+from ecat_arm.analysis.bench import BenchCase, BenchResult, BenchRun, narrative, paper, targets
+from ecat_arm.analysis.bench.results import DELAYED_LOOP, DELAYED_LOOP_CYCLES
 from ecat_arm.analysis.report import RunReport
-from ecat_arm_core import arm_world, metrics
+from ecat_arm_core import arm_world, calibration, metrics
 from ecat_arm_core.control import tuning
 
 CONTROLLERS = ('tdc', 'dlr', 'adrc', 'pd_adrc', 'pid')
@@ -48,21 +50,24 @@ SETUP = {
               period=2.0, offset=25.0, amplitude=20.0, frequencies=(0.1, 1.0), k_t=23.0,
               m=1.5e-5, k_p=900.0, k_d=60.0, kp=0.0299644, kd=0.000573826, wc=60.883,
               fzd=-20.0, k_e=5000.0, f_s6=6.0, n_steps=5, link=(8236.0, 706.0, 596.0),
-              wall=183.0, run_wall=2.0, duration=6.0),
+              wall=183.0, run_wall=2.0, duration=6.0, joint2=(3.3, 20000.0),
+              joint6=(0.17, 3000.0), start=(0.0, -0.6, 0.0, 1.2, 0.0, -1.3416, 0.0)),
     'B': dict(noise=0.09, f_s=26.0, f_c=17.5, km=13500.0, dm=2.1, h=0.0005, low=4.0, high=28.0,
               period=3.0, offset=27.0, amplitude=18.0, frequencies=(0.15, 1.3), k_t=31.0,
               m=2.1e-5, k_p=1600.0, k_d=70.0, kp=0.035, kd=0.0007, wc=55.0,
               fzd=-17.0, k_e=6100.0, f_s6=7.5, n_steps=7, link=(9100.0, 950.0, 700.0),
-              wall=211.0, run_wall=2.7, duration=9.0),
+              wall=211.0, run_wall=2.7, duration=9.0, joint2=(3.6, 23000.0),
+              joint6=(0.21, 3400.0), start=(0.1, -0.5, 0.1, 1.4, 0.1, -1.1, 0.2)),
 }
 
 
 def _run(bench, experiment, key, controller, s, metric_section, values, link=None):
     joint = None if bench == 'table2' else 'joint4'
     hardware = {'cycle_time': s['h'], 'environment.type': 'rigid' if key == 'rigid' else 'elastic',
-                'environment.stiffness': s['k_e'], 'joint6.static_friction': s['f_s6']}
-    for j, (dm, km) in {'joint2': (3.3, 20000.0), 'joint4': (s['dm'], s['km']),
-                        'joint6': (0.17, 3000.0)}.items():
+                'environment.stiffness': s['k_e'], 'joint6.static_friction': s['f_s6'],
+                'initial_positions': list(s['start'])}
+    for j, (dm, km) in {'joint2': s['joint2'], 'joint4': (s['dm'], s['km']),
+                        'joint6': s['joint6']}.items():
         hardware |= {f'{j}.rotor_inertia': dm, f'{j}.stiffness': km}
     hardware |= {'joint4.sensor_noise': s['noise'], 'joint4.static_friction': s['f_s'],
                  'joint4.coulomb_friction': s['f_c']}
@@ -135,7 +140,7 @@ def _other_constants(monkeypatch):
 #: Numbers that are names or parts of a formula, not values: joints, the paper's figures,
 #: tables and equations, constants of the formulas printed, a count of runs.
 NOT_VALUES = (r'joint \d', r'\b(Fig\.|Table|eqs\.) \d+(–\d+)?', r'√\(2/π\)', r'\(1 \+ K',
-              r'1 − e_ss', r'k−1', r'− 1\b', r'(?<![\d.])1/h', r'\d+ runs')
+              r'1 − e_ss', r'k−1', r'− 1\b', r'(?<![\d.])1/(h|Dm|J_l)\b', r'\d+ runs', r'§\d+')
 NUMBER = re.compile(r'(?<![\w.])[−-]?\d+(?:\.\d+)?(?!\w)')
 
 
@@ -194,7 +199,16 @@ def test_the_numbers_are_the_ones_of_the_physics():
     assert 'a quarter period (250 ms) takes ω_n = 2π·1 Hz = 6.3 rad/s, 0.21 of this one' in text
     assert 'k_e = 5000 N/m' in text and '(joint 6 here: F_s = 6 Nm)' in text
     assert "(here: TDC, ADRC)" in text
-    assert "on joint 4's steps, its loops on joint 2 and joint 6" in text
+    # their held-link model against each task joint's spring mode with the link free
+    inertia = calibration.link_inertias(s['start'])
+    modes = []
+    for joint, (dm, km) in (('joint2', s['joint2']), ('joint4', (s['dm'], s['km'])),
+                            ('joint6', s['joint6'])):
+        jl = inertia[int(joint[-1]) - 1]
+        modes.append(f'joint {joint[-1]} {math.sqrt(km * (1 / dm + 1 / jl)):.0f} rad/s against '
+                     f'{math.sqrt(km / dm):.0f}')
+    assert 'moves the spring mode to √(Km(1/Dm + 1/J_l)): ' + ', '.join(modes) + ' (' in text
+    assert 'joint 6 450 rad/s against 133' in text  # the shipped wrist and tool
     assert '## Table 2: impedance control, polishing stroke on the foam (f_zd = −20 N)' in text
 
 
@@ -218,3 +232,51 @@ def test_a_law_that_did_not_run_leaves_out_its_explanation(controller):
     assert {'dlr': 'DLR tracks well here', 'tdc': "TDC's error dynamics"}[controller] \
         not in text
     assert 'Why PD-ADRC is not the best tracker here' in text
+
+
+def _with_delayed_loop(result: BenchResult) -> BenchResult:
+    """``result`` plus PD-ADRC's runs under the longer I/O delay: rigid never settles, elastic
+    settles in 300 ms."""
+    s = SETUP['A']
+    for key, experiment, settling in (('rigid', 'torque_step_rigid', None),
+                                      ('elastic', 'torque_step_elastic', 300.0)):
+        step = {'rise_time_ms': 50.0, 'overshoot_pct': 2.0, 'settling_time_ms': settling,
+                'ess_nm': 0.07, 'friction_reduction_pct': 99.7, 'n_steps': s['n_steps']}
+        run = _run('table1', experiment, key, 'pd_adrc', s, 'step', step)
+        case = dataclasses.replace(run.case, key=f'{key}_io_delay_{DELAYED_LOOP_CYCLES}',
+                                   sets=(DELAYED_LOOP,), variant=True)
+        result.runs.append(dataclasses.replace(run, case=case))
+    return result
+
+
+def test_the_targets_of_every_law_come_from_the_runs():
+    rows = {label: (here, status)
+            for label, here, status in targets.law_target_status(synthetic('A'))}
+    contact = 'keeps the contact: mean \\|F_z error\\| ≤ '
+    assert rows[f'TDC {contact}25.2 N'] == ('240.30 N', 'missed')  # 3 × 8.41
+    assert rows[f'DLR {contact}3.9 N'] == ('1.14 N', 'met')
+    assert rows[f'ADRC {contact}5.28 N'] == ('110.87 N', 'missed')
+    assert rows[f'PID {contact}10 N'] == ('0.22 N', 'met')
+    assert f'PD-ADRC {contact}1.26 N' not in rows  # its own target is the paper's 0.42 N
+    assert rows["Fig. 11, 1 Hz: PD-ADRC's RMS ≤ DLR's"] == ('7.24 vs 2.15 Nm', 'missed')
+    assert rows["Fig. 11, 1 Hz: ADRC's RMS ≤ 1.5× PD-ADRC's"] == ('20.73 vs 7.24 Nm', 'missed')
+    assert rows['PD-ADRC has the lowest e_ss, rigid'] == ('lowest: PD-ADRC', 'met')
+    # within 3× either way: 7× better than the paper is as far off as 7× worse
+    assert rows["DLR e_ss within 3× of the paper's, rigid"] == ('0.082 vs 0.58 Nm', 'missed')
+    assert rows["TDC e_ss within 3× of the paper's, rigid"] == ('2.189 vs 0.42 Nm', 'missed')
+    assert rows["DLR e_ss within 3× of the paper's, elastic"] == ('0.087 vs 2.82 Nm', 'missed')
+    assert rows["ADRC e_ss within 3× of the paper's, rigid"] == ('2.036 vs 0.22 Nm', 'missed')
+    assert rows['PD-ADRC settles with io_delay_cycles = 2, rigid'] == ('t_s – ms', 'not run')
+    delayed = {label: (here, status) for label, here, status in
+               targets.law_target_status(_with_delayed_loop(synthetic('A')))}
+    assert delayed['PD-ADRC settles with io_delay_cycles = 2, rigid'] == ('t_s ∞ ms', 'missed')
+    assert delayed['PD-ADRC settles with io_delay_cycles = 2, elastic'] == ('t_s 300 ms', 'met')
+
+
+def test_the_loop_section_reports_the_longer_delay():
+    text = narrative.markdown(_with_delayed_loop(synthetic('A')), [])
+    assert '| PD-ADRC | rigid | io_delay_cycles = 2 | 50.0 | 2.0 | ∞ | 0.070 |' in text
+    assert ('With io_delay_cycles = 2: PD-ADRC rigid never settles; PD-ADRC elastic settles '
+            'in 300 ms.') in text
+    assert '| PD-ADRC keeps the contact' not in text
+    assert '| TDC keeps the contact: mean \\|F_z error\\| ≤ 25.2 N | 240.30 N | missed |' in text

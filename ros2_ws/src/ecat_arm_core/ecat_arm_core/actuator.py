@@ -305,6 +305,17 @@ class FlexibleJointActuator:
         return average
 
 
+def spring_mode(stiffness: float, rotor_inertia: float, link_inertia: float = math.inf) -> float:
+    """Natural frequency (rad/s) of the joint's spring between rotor and link, damping and
+    friction aside: ``sqrt(Km (1/Dm + 1/J_l))``. With the link held (``J_l`` infinite) it is
+    ``sqrt(Km/Dm)``, the mode of a torque model ``tau'' = (Km/Dm) u + f``; a free link of
+    inertia ``J_l`` moves it up by ``sqrt(1 + Dm/J_l)``."""
+    if not (stiffness > 0.0 and rotor_inertia > 0.0 and link_inertia > 0.0):
+        raise ValueError('spring_mode needs a positive stiffness, rotor and link inertia, got '
+                         f'{stiffness}, {rotor_inertia}, {link_inertia}')
+    return math.sqrt(stiffness * (1.0 / rotor_inertia + 1.0 / link_inertia))
+
+
 @dataclass(frozen=True)
 class ActuatorData:
     """One actuator type of the design table (link-referred SI units)."""

@@ -29,9 +29,11 @@ pressure: the open loop presses ~0.7 N too little.
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 
 from ecat_arm_core.arm_model import ArmModel
 from ecat_arm_core.arm_world import (
@@ -115,6 +117,17 @@ def surface_stiffness() -> float:
     nominal = ENVIRONMENTS[ENVIRONMENT]
     assert nominal is not None
     return configured or nominal[0]
+
+
+def link_inertias(q: Sequence[float] | None = None) -> np.ndarray:
+    """Per joint, the inertia (kg m^2) its link side moves with every other joint held: the
+    diagonal of the plant's joint-space mass matrix (the URDF and the hardware's tool body,
+    exact) at ``q`` (default: the hardware's ``initial_positions``)."""
+    hw = _hardware()
+    mass, com, inertia = tool_body(hardware_tool())
+    model = ArmModel(str(hw['urdf']) or None, tool_mass=mass, tool_com=com, tool_inertia=inertia)
+    position = np.asarray(hw['initial_positions'] if q is None else q, dtype=float)
+    return np.diag(pin.crba(model.model, model.data, position)).copy()
 
 
 def impedance_knowledge(errors: CalibrationErrors = STATED_ERRORS) -> dict[str, Value]:

@@ -336,9 +336,14 @@ def _tdc_lag_paragraph(result: BenchResult, doc: ByKeyDocument, key: str) -> lis
 # -- Table 2 ------------------------------------------------------------------------------------
 
 
+#: The laws whose model is the torque of a motor on its spring against a held link,
+#: ``tau'' = (Km/Dm) u + f`` (ADRC's ESO, TDC's time-delay estimate).
+TORQUE_MODEL_LAWS = ('tdc', 'adrc')
+
+
 def table2_explanation(result: BenchResult, doc: Table2Document) -> str:
-    """What the emulated polishing stroke leaves out of the paper's, and which laws lost the
-    contact."""
+    """What the emulated polishing stroke leaves out of the paper's, and why the laws that
+    lost the contact lost it."""
     run = result.run('table2', 'polishing', 'pd_adrc') or result.run('table2')
     stuck = paper.DLR_STUCK_JOINT
     f_s = None if run is None else run.number('hardware', f'{stuck}.static_friction')
@@ -346,24 +351,59 @@ def table2_explanation(result: BenchResult, doc: Table2Document) -> str:
     lost = [c for c in result.controllers if fzd is not None
             and (fz := doc.get(c, {}).get('fz_max_n')) is not None and fz > abs(fzd)]
     times = ' s and '.join(f'{t:g}' for t in paper.DLR_FORCE_DEVIATIONS_S)
-    return ('Why they differ: the emulated foam is a linear spring-damper ('
-            + _contact_stiffness(run) + ') with a flat surface, and the impedance node is '
-            'given its exact height and stiffness for x_r (eqs. 30–31) and an exact arm model, '
-            'so the force error is what the joint torque loops leave; the real foam is '
-            'nonlinear, hysteretic and uneven, the identified dynamics imperfect. The friction '
-            'at the joints is the clean model of Table 1: the paper\'s DLR force deviations '
-            f'around {times} s, {joint_label(stuck)} sticking for {paper.DLR_STUCK_S:g} s at '
-            'its reversal, need a stiction that DLR\'s proportional action cannot overcome'
+    text = ('Why they differ: the emulated foam is a linear spring-damper ('
+            + _contact_stiffness(run) + ') with a flat surface, and the impedance node knows '
+            'the arm, the tool and the surface (x_e, k_e of eqs. 30–31) with the calibration '
+            'errors of its defaults (docs/design.md §5); the real foam is nonlinear, hysteretic '
+            'and uneven. The friction at the joints is the clean model of Table 1: the '
+            f'paper\'s DLR force deviations around {times} s, {joint_label(stuck)} sticking for '
+            f'{paper.DLR_STUCK_S:g} s at its reversal, need a stiction that DLR\'s '
+            'proportional action cannot overcome'
             + (f' ({joint_label(stuck)} here: F_s = {f_s:g} Nm)' if f_s else '')
             + '; and the F/T sensor here has only white noise and a wheel modelled as a '
             'low-friction sphere, the paper\'s ATI sensor measured through a rubber wheel that '
             'rolls and bounces on the foam. Rankings follow from the same torque loop '
             'properties as in Table 1; a law whose F_z error exceeds |f_zd| itself did not '
-            'hold the contact'
-            + (f' (here: {titles(lost)})' if lost else '') + ': with the gains the rule chose '
-            f'on {_other_actuators(run)}'
-            ' (other Dm, Km and a far softer environment through the arm) drift or saturate — '
-            'see its curves in the figure.')
+            'hold the contact' + (f' (here: {titles(lost)})' if lost else '') + '.')
+    held = [c for c in lost if c in TORQUE_MODEL_LAWS]
+    others = [c for c in lost if c not in TORQUE_MODEL_LAWS]
+    if held:
+        text += ' ' + _held_link_model(run, held)
+    if others:
+        text += (f' {titles(others)}: with the gains the rule chose on {_other_actuators(run)}'
+                 ' (other Dm, Km and a far softer environment through the arm) drift or '
+                 'saturate — see the curves in the figure.')
+    return text
+
+
+def _held_link_model(run: BenchRun | None, laws: Sequence[str]) -> str:
+    """Why a law modelling the torque against a held link loses a soft contact: the spring
+    modes of the active joints with the link free, against the model's."""
+    from ecat_arm_core.actuator import spring_mode
+    from ecat_arm_core.calibration import link_inertias
+    names = ' and '.join(title(c) for c in laws)
+    text = (f'{names} model{"s" if len(laws) == 1 else ""} the torque of a motor on its spring against a held link, '
+            'τ\'\' = (Km/Dm)·u + f, whose mode is √(Km/Dm); on the foam the links are all but '
+            'free, and a free link of inertia J_l moves the spring mode to '
+            '√(Km(1/Dm + 1/J_l))')
+    modes = []
+    if run is not None:
+        start = run.params.get('hardware', {}).get('initial_positions')
+        inertia = link_inertias(start)
+        for joint in run.params.get('impedance', {}).get('active_joints') or []:
+            dm = run.number('hardware', f'{joint}.rotor_inertia')
+            km = run.number('hardware', f'{joint}.stiffness')
+            if dm and km:
+                jl = float(inertia[int(str(joint)[-1]) - 1])
+                modes.append(f'{joint_label(str(joint))} {spring_mode(km, dm, jl):.0f} rad/s '
+                             f'against {spring_mode(km, dm):.0f}')
+    if modes:
+        text += (': ' + ', '.join(modes) + ' (J_l from the arm\'s mass matrix at the start '
+                 'pose, tool included)')
+    return (text + '. The difference lands in f and changes faster than an estimate one cycle '
+            'old follows (ADRC\'s ESO, TDC\'s second difference), so cancelling it feeds the '
+            'spring\'s own restoring torque back with a lag (docs/controllers.md, "Polishing: '
+            'the diagnosis").')
 
 
 def _contact_stiffness(run: BenchRun | None) -> str:

@@ -1,5 +1,5 @@
 """report.md: the bench's tables next to the paper's, the comparison with it, the paper's
-statements checked, the issue's targets and the runs.
+statements checked, where the targets stand and the runs.
 
 Every number in it is computed from the runs or taken from a constant of the code (the
 analysis, the paper's published values); the paragraphs that explain a disagreement come from
@@ -7,6 +7,7 @@ analysis, the paper's published values); the paragraphs that explain a disagreem
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -27,8 +28,8 @@ from ecat_arm.analysis.bench.explanations import (
     table2_explanation,
     title,
 )
-from ecat_arm.analysis.bench.results import BenchResult, fmt, headline
-from ecat_arm.analysis.bench.targets import target_status
+from ecat_arm.analysis.bench.results import DELAYED_LOOP_CYCLES, BenchResult, fmt, headline
+from ecat_arm.analysis.bench.targets import law_target_status, target_status
 from ecat_arm_core import metrics
 
 T1_ROWS = (('rise_time_ms', 't_r [ms]', 1), ('overshoot_pct', 'M_p [%]', 1),
@@ -144,39 +145,54 @@ def _table1_section(result: BenchResult, figures: Sequence[str]) -> list[str]:
 
 
 def _loop_section(result: BenchResult, doc: ByKeyDocument) -> list[str]:
-    """Table 1 of the laws run with the ideal loop too, beside the default loop."""
-    ideal = result.metrics('table1', 'step', variants=True)
-    if not ideal:
+    """Table 1 of the laws run with the ideal loop, and PD-ADRC with a longer delay, beside
+    the default loop."""
+    variants = result.metrics('table1', 'step', variants=True)
+    if not variants:
         return []
     planned = result.planned('table1')
     delay = None if planned is None else planned.number('hardware', 'io_delay_cycles')
     default = 'the default loop' if delay is None else f'io_delay_cycles = {delay:g}'
+    longer = f'io_delay_cycles = {DELAYED_LOOP_CYCLES}'
     lines = ['', '### The loop\'s effect', '',
              f'The same runs with the ideal loop (io_delay_cycles = 0: the command answering '
-             f'the state of t_k acts from t_k) and with {default} (it acts from '
-             't_{k+d}, as on a DC-synchronous EtherCAT bus).', '',
+             f'the state of t_k acts from t_k), with {default} (it acts from '
+             f't_{{k+d}}, as on a DC-synchronous EtherCAT bus) and, for PD-ADRC, with {longer}, '
+             'which its gains were not tuned for.', '',
              '| controller | environment | loop | '
              + ' | '.join(label for _, label, _ in T1_ROWS[:4]) + ' |',
              '|---|---|---|' + '---:|' * 4]
-    sentences = []
+    sentences, delayed = [], []
     for c in result.controllers:
         for env, _environment in T1_ENVIRONMENTS:
-            pair = ((f'{env}_ideal_loop', 'ideal'), (env, default))
-            values = [(ideal if key != env else doc).get(c, {}).get(key) for key, _ in pair]
-            if any(v is None for v in values):
+            loops = ((f'{env}_ideal_loop', 'ideal'), (env, default),
+                     (f'{env}_io_delay_{DELAYED_LOOP_CYCLES}', longer))
+            values = {label: (variants if key != env else doc).get(c, {}).get(key)
+                      for key, label in loops}
+            if values['ideal'] is None and values[longer] is None:
                 continue
-            for (_key, loop), m in zip(pair, values, strict=True):
-                assert m is not None
-                lines.append(f'| {title(c)} | {env} | {loop} | ' + ' | '.join(
-                    fmt(paper.metric_value(m.get(metric), metric), digits)
-                    for metric, _, digits in T1_ROWS[:4]) + ' |')
-            before, after = (fmt(v.get('ess_nm') if v else None, 3) for v in values)
-            mp0, mp1 = (fmt(v.get('overshoot_pct') if v else None, 1) for v in values)
-            sentences.append(f'{title(c)} {env}: e_ss {before} → {after} Nm, '
-                             f'M_p {mp0} → {mp1} %')
+            for _key, loop in loops:
+                m = values[loop]
+                if m is not None:
+                    lines.append(f'| {title(c)} | {env} | {loop} | ' + ' | '.join(
+                        fmt(paper.metric_value(m.get(metric), metric), digits)
+                        for metric, _, digits in T1_ROWS[:4]) + ' |')
+            ideal, now, late = values['ideal'], values[default], values[longer]
+            if ideal is not None and now is not None:
+                sentences.append(f'{title(c)} {env}: e_ss {fmt(ideal.get("ess_nm"), 3)} → '
+                                 f'{fmt(now.get("ess_nm"), 3)} Nm, M_p '
+                                 f'{fmt(ideal.get("overshoot_pct"), 1)} → '
+                                 f'{fmt(now.get("overshoot_pct"), 1)} %')
+            if late is not None:
+                t_s = paper.metric_value(late.get('settling_time_ms'), 'settling_time_ms')
+                delayed.append(f'{title(c)} {env} ' + (
+                    'never settles' if t_s is None or math.isinf(t_s)
+                    else f'settles in {t_s:.0f} ms'))
     if sentences:
         lines += ['', 'From the ideal loop to ' + default + ': ' + '; '.join(sentences)
                   + '.']
+    if delayed:
+        lines += ['', f'With {longer}: ' + '; '.join(delayed) + '.']
     return lines
 
 
@@ -337,25 +353,31 @@ def _force_correction_lines(result: BenchResult, doc: Mapping[str, Mapping[str, 
 
 def _targets_section(result: BenchResult) -> list[str]:
     rows = target_status(result)
+    lines = ['', '## Where the targets stand', '']
     if all(status == 'not run' for _, _, status in rows):
-        return ['', '## Targets of the issue (PD-ADRC)', '', 'Not run (needs pd_adrc in table1 '
-                'or table2).']
-    lines = ['', '## Targets of the issue (PD-ADRC)', '']
-    run = result.run('table1', 'rigid', 'pd_adrc') or result.run('table1', 'elastic', 'pd_adrc')
-    f_s = joint_number(run, 'static_friction')
-    if f_s is not None:
-        lines += [f'Friction reduction with the joint\'s F_s = {f_s:g} Nm (the target assumes '
-                  f'{paper.STATIC_FRICTION_NM:g} Nm).', '']
-    lines += ['| target | limit | here | |', '|---|---:|---:|---|']
-    for t, value, status in rows:
-        limit = ('≥ ' if t.at_least else '≤ ') + f'{t.limit:g}' + (
-            f' (aim {t.aim:g})' if t.aim is not None else '')
-        mark = status
-        if status == 'met' and t.aim is not None and value is not None and value > t.aim:
-            mark = 'met, aim missed'
-        elif status == 'met' and t.aim is not None:
-            mark = 'met, aim met'
-        lines.append(f'| {t.label} | {limit} | {fmt(value, 3)} | {mark} |')
+        lines += ['PD-ADRC: not run (needs pd_adrc in table1 or table2).']
+    else:
+        lines += ['### PD-ADRC', '']
+        run = result.run('table1', 'rigid', 'pd_adrc') or \
+            result.run('table1', 'elastic', 'pd_adrc')
+        f_s = joint_number(run, 'static_friction')
+        if f_s is not None:
+            lines += [f'Friction reduction with the joint\'s F_s = {f_s:g} Nm (the target '
+                      f'assumes {paper.STATIC_FRICTION_NM:g} Nm).', '']
+        lines += ['| target | limit | here | |', '|---|---:|---:|---|']
+        for t, value, status in rows:
+            limit = ('≥ ' if t.at_least else '≤ ') + f'{t.limit:g}' + (
+                f' (aim {t.aim:g})' if t.aim is not None else '')
+            mark = status
+            if status == 'met' and t.aim is not None and value is not None and value > t.aim:
+                mark = 'met, aim missed'
+            elif status == 'met' and t.aim is not None:
+                mark = 'met, aim met'
+            lines.append(f'| {t.label} | {limit} | {fmt(value, 3)} | {mark} |')
+    laws = law_target_status(result)
+    if laws:
+        lines += ['', '### Every law', '', '| target | here | |', '|---|---:|---|']
+        lines += [f'| {label} | {here} | {status} |' for label, here, status in laws]
     return lines
 
 

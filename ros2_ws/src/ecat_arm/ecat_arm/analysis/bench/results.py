@@ -30,13 +30,19 @@ class Variant:
     controllers: tuple[str, ...] | None = None
 
 
-#: The ideal loop (no I/O delay) for the paper's two headline laws, and the polishing stroke
-#: with the force correction from the joint torque sensors.
+#: The ideal loop (no I/O delay) for the paper's two headline laws; PD-ADRC under a longer
+#: delay than the one it was tuned for; the polishing stroke with the force correction from the
+#: joint torque sensors.
 IDEAL_LOOP = 'hardware.io_delay_cycles=0'
+DELAYED_LOOP_CYCLES = 2
+DELAYED_LOOP = f'hardware.io_delay_cycles={DELAYED_LOOP_CYCLES}'
 VARIANTS: dict[str, tuple[Variant, ...]] = {
-    'table1': (Variant('torque_step_rigid', 'rigid_ideal_loop', (IDEAL_LOOP,), ('dlr', 'pd_adrc')),
-               Variant('torque_step_elastic', 'elastic_ideal_loop', (IDEAL_LOOP,),
-                       ('dlr', 'pd_adrc'))),
+    'table1': tuple(
+        Variant(experiment, f'{env}_{name}', (sets,), controllers)
+        for name, sets, controllers in (('ideal_loop', IDEAL_LOOP, ('dlr', 'pd_adrc')),
+                                        (f'io_delay_{DELAYED_LOOP_CYCLES}', DELAYED_LOOP,
+                                         ('pd_adrc',)))
+        for experiment, env in BENCHES['table1']),
     'table2': (Variant('polishing_force_corrected', 'force_corrected'),),
 }
 #: Table column order: the paper's (TDC, DLR, ADRC, PD-ADRC), then the PID baseline.

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from ecat_arm_core.actuator import FlexibleJointActuator
+from ecat_arm_core.actuator import FlexibleJointActuator, spring_mode
 from ecat_arm_core.hardware import actuator_from_parameters, resolve_parameters
 
 # Design table groups: joint 1 (Km 2e4, Dm 3.3), joint 4 (1.2e4, 1.8), joint 5 (8e3, 1.34),
@@ -394,3 +394,21 @@ def test_a_fresh_actuator_rests_at_zero_and_names_each_bad_array():
         actuator.advance_lists([0.0, 0.0], [0.0, 0.0], [math.inf, 0.0], 1e-3)
     with pytest.raises(ValueError, match=r'^q has 3 values, expected 2$'):
         actuator.reset([0.0, 0.0], q=[0.0, 0.0, 0.0])
+
+
+@pytest.mark.parametrize('km, dm, jl', [(12000.0, 1.8, 0.589), (3000.0, 0.17, 0.0162),
+                                        (20000.0, 3.3, 2.68)])
+def test_spring_mode_is_the_two_mass_eigenfrequency(km, dm, jl):
+    # rotor and link on the spring: M x'' + K x = 0, K = km [[1, -1], [-1, 1]]
+    stiffness = km * np.array([[1.0, -1.0], [-1.0, 1.0]])
+    omega2 = np.linalg.eigvals(np.linalg.solve(np.diag([dm, jl]), stiffness)).real.max()
+    assert spring_mode(km, dm, jl) == pytest.approx(math.sqrt(omega2), rel=1e-12)
+    assert spring_mode(km, dm) == pytest.approx(math.sqrt(km / dm), rel=1e-15)  # link held
+    assert spring_mode(km, dm) < spring_mode(km, dm, 1e3 * dm) < spring_mode(km, dm, jl)
+
+
+@pytest.mark.parametrize('args', [(0.0, 1.0, 1.0), (1.0, 0.0, 1.0), (1.0, 1.0, 0.0),
+                                  (-1.0, 1.0), (1.0, -1.0)])
+def test_spring_mode_refuses_a_nonpositive_stiffness_or_inertia(args):
+    with pytest.raises(ValueError, match='spring_mode needs a positive'):
+        spring_mode(*args)

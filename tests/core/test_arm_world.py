@@ -4,9 +4,17 @@ from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
+import pybullet
 import pytest
 
-from ecat_arm_core.arm_world import ArmWorld, ToolSpec, default_urdf, urdf_with_tool
+from ecat_arm_core import calibration
+from ecat_arm_core.arm_world import (
+    DEFAULT_INITIAL_POSITIONS,
+    ArmWorld,
+    ToolSpec,
+    default_urdf,
+    urdf_with_tool,
+)
 from ecat_arm_core.hardware import actuator_from_parameters, resolve_parameters
 
 PRESS_JOINT = 3  # joint 4 presses the tool down at the default pose
@@ -170,3 +178,15 @@ def test_bad_world_arguments_raise_value_errors(tmp_path):
         ArmWorld(initial_positions=[0.0] * 6)
     with pytest.raises(ValueError, match='no revolute joint'):
         ArmWorld(joints=['lbr_iiwa_joint_1'] * 6 + ['elbow'])
+
+
+def test_link_inertias_are_the_diagonal_of_the_plants_mass_matrix_in_pybullet():
+    # Pinocchio's model of the URDF and the tool body against the plant PyBullet integrates
+    world = ArmWorld(tool=calibration.hardware_tool())
+    q = [0.3, -0.5, 0.2, 1.1, -0.4, -1.0, 0.7]
+    plant = np.array(pybullet.calculateMassMatrix(world._body, q,
+                                                  physicsClientId=world._client))
+    np.testing.assert_allclose(calibration.link_inertias(q), np.diag(plant), rtol=1e-9)
+    start = calibration.link_inertias()  # the hardware's initial positions
+    np.testing.assert_allclose(start, calibration.link_inertias(DEFAULT_INITIAL_POSITIONS))
+    assert not np.allclose(start, calibration.link_inertias(q), rtol=1e-3)

@@ -33,7 +33,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import pinocchio as pin
 
 from ecat_arm_core.arm_model import ArmModel
 from ecat_arm_core.arm_world import (
@@ -127,7 +126,7 @@ def link_inertias(q: Sequence[float] | None = None) -> np.ndarray:
     mass, com, inertia = tool_body(hardware_tool())
     model = ArmModel(str(hw['urdf']) or None, tool_mass=mass, tool_com=com, tool_inertia=inertia)
     position = np.asarray(hw['initial_positions'] if q is None else q, dtype=float)
-    return np.diag(pin.crba(model.model, model.data, position)).copy()
+    return np.diag(model.mass_matrix(position)).copy()
 
 
 def impedance_knowledge(errors: CalibrationErrors = STATED_ERRORS) -> dict[str, Value]:

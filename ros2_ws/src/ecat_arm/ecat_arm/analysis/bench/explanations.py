@@ -382,7 +382,8 @@ def _held_link_model(run: BenchRun | None, laws: Sequence[str]) -> str:
     from ecat_arm_core.actuator import spring_mode
     from ecat_arm_core.calibration import link_inertias
     names = ' and '.join(title(c) for c in laws)
-    text = (f'{names} model{"s" if len(laws) == 1 else ""} the torque of a motor on its spring against a held link, '
+    text = (f'{names} model{"s" if len(laws) == 1 else ""} the torque of a motor on its '
+            'spring against a held link, '
             'τ\'\' = (Km/Dm)·u + f, whose mode is √(Km/Dm); on the foam the links are all but '
             'free, and a free link of inertia J_l moves the spring mode to '
             '√(Km(1/Dm + 1/J_l))')

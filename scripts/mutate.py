@@ -174,6 +174,23 @@ EQUIVALENT.update({f'{_BUS}{function}__mutmut_{n}': reason for function, numbers
                                'applied, and compared with its limit, only with torque on'),
     ('feedback_lists', (59,), 'the placeholder of a non-finite measurement is never read: its '
                               'drive keeps its previous input (zero before the first)'),
+    ('__init__', (166,), 'None instead of () as the last signature: the first signature, a '
+                         'tuple of 13 fields, differs from either'),
+    ('__init__', (174,), 'the first cycle writes every master controlword before any is read '
+                         '(only for its bit 7, after a Fault was seen)'),
+    ('__init__', (177,), 'the first cycle sets every master target (the command, or 0: no '
+                         'drive has been seen in Operation enabled yet) before it is sent'),
+    ('__init__', (184, 186), 'what a drive applied is read only by the first cycle of a quick '
+                             'stop ramp, from Operation enabled: after a cycle has written it'),
+    ('__init__', (189,), 'the ramp is read only after the first cycle of a quick stop (from '
+                         'Operation enabled, starting from the torque applied) has written it'),
+    ('__init__', (193,), 'no drive has torque on in the first cycle, which zeroes every row in '
+                         'flight before any is latched'),
+    ('__init__', (215,), 'the first cycle restarts every command timer (no drive was in '
+                         'Operation enabled) before a timeout reads it'),
+    ('exchange_lists', (238, 242), 'limiting at equality: the bound is the value itself'),
+    ('exchange_lists', (262, 266), 'the ramp at exactly one step from zero: ramp -/+ step is '
+                                   '0.0 too'),
 ) for n in numbers})
 EQUIVALENT.update({
     'ecat_arm_core.cia402.xǁCia402Driveǁquick_stop_done__mutmut_1':

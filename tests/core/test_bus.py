@@ -13,8 +13,9 @@ RATED = np.array([320.0, 320.0, 176.0, 176.0, 110.0, 40.0, 40.0])
 N = RATED.size
 
 
-def _enabled_bus(h: float = 1e-3, **kwargs) -> tuple[EthercatBus, float]:
-    """A bus whose drives are all in Operation enabled; returns it and the next cycle time."""
+def _enabled_bus(h: float = 1e-3, **kwargs) -> tuple[EthercatBus, int]:
+    """A bus whose drives are all in Operation enabled; returns it and the next cycle number
+    (cycle k runs at t = k * h)."""
     bus = EthercatBus(RATED, h, **kwargs)
     assert bus.enable()[0]
     k = 0
@@ -22,7 +23,7 @@ def _enabled_bus(h: float = 1e-3, **kwargs) -> tuple[EthercatBus, float]:
         bus.exchange(k * h, np.zeros(N))
         k += 1
         assert k < 10
-    return bus, k * h
+    return bus, k
 
 
 def test_enable_walks_the_controlword_sequence_in_four_cycles():
@@ -43,7 +44,8 @@ def test_enable_walks_the_controlword_sequence_in_four_cycles():
 
 
 def test_applied_torque_is_quantised_to_one_per_mille():
-    bus, t = _enabled_bus()
+    bus, k = _enabled_bus()
+    t = k * 1e-3
     command = np.array([100.07, -0.17, 9.9, 10.05, 1.0, 0.019, 0.021])
     torque = bus.exchange(t, command)
     assert torque.tolist() == pytest.approx([100.16, -0.32, 9.856, 10.032, 0.99, 0.0, 0.04])
@@ -51,7 +53,8 @@ def test_applied_torque_is_quantised_to_one_per_mille():
 
 
 def test_over_range_commands_are_clamped_to_rated_and_counted():
-    bus, t = _enabled_bus()
+    bus, k = _enabled_bus()
+    t = k * 1e-3
     command = np.array([400.0, -1e12, 176.0, 177.0, 1e300, -40.1, 0.0])
     for k in range(3):
         torque = bus.exchange(t + k * 1e-3, command)
@@ -64,7 +67,8 @@ def test_over_range_commands_are_clamped_to_rated_and_counted():
 
 
 def test_nan_command_faults_only_that_drive():
-    bus, t = _enabled_bus()
+    bus, k = _enabled_bus()
+    t = k * 1e-3
     command = np.full(N, 5.0)
     command[2] = math.nan
     torque = bus.exchange(t, command)
@@ -84,7 +88,8 @@ def test_nan_command_faults_only_that_drive():
 
 @pytest.mark.parametrize('bad', [math.inf, -math.inf])
 def test_infinite_command_faults_the_drive(bad):
-    bus, t = _enabled_bus()
+    bus, k = _enabled_bus()
+    t = k * 1e-3
     command = np.zeros(N)
     command[6] = bad
     assert bus.exchange(t, command)[6] == 0.0
@@ -92,7 +97,8 @@ def test_infinite_command_faults_the_drive(bad):
 
 
 def test_nan_of_a_drive_not_received_is_ignored():
-    bus, t = _enabled_bus()
+    bus, k = _enabled_bus()
+    t = k * 1e-3
     received = np.ones(N, dtype=bool)
     received[4] = False
     command = np.zeros(N)
@@ -103,7 +109,8 @@ def test_nan_of_a_drive_not_received_is_ignored():
 
 
 def test_not_received_drive_keeps_previous_target_and_warns():
-    bus, t = _enabled_bus()
+    bus, k = _enabled_bus()
+    t = k * 1e-3
     bus.exchange(t, np.full(N, 20.0))
     received = np.ones(N, dtype=bool)
     received[3] = False
@@ -118,7 +125,8 @@ def test_not_received_drive_keeps_previous_target_and_warns():
 
 @pytest.mark.parametrize('h', [1e-3, 0.25e-3])
 def test_command_timeout_trips_within_timeout_of_the_last_command(h):
-    bus, t = _enabled_bus(h, command_timeout=0.1)
+    bus, k = _enabled_bus(h, command_timeout=0.1)
+    t = k * h
     received = np.ones(N, dtype=bool)
     cycles = 0
     for cycles in range(20):
@@ -147,7 +155,8 @@ def test_command_timeout_trips_within_timeout_of_the_last_command(h):
 
 
 def test_sm_watchdog_drops_the_slaves_to_safe_op_after_the_timeout_without_frames():
-    bus, t = _enabled_bus(command_timeout=1.0)  # longer: the watchdog trips first
+    bus, k = _enabled_bus(command_timeout=1.0)  # longer: the watchdog trips first
+    t = k * 1e-3
     bus.exchange(t, np.full(N, 6.0))
     bus.frame_loss = 1.0
     trips, torques = [], []
@@ -201,7 +210,8 @@ def test_default_watchdog_is_100_ms_and_command_timeout_10_ms_as_configured():
                                                   (True, True, 10, (0, 1)),
                                                   (False, True, 100, (1, 0))):
         if enabled:
-            bus, t = _enabled_bus()
+            bus, k = _enabled_bus()
+            t = k * 1e-3
         else:
             bus, t = EthercatBus(RATED, 1e-3), 0.0
         bus.exchange(t, np.zeros(N))
@@ -236,7 +246,8 @@ def test_sm_watchdog_trips_in_any_drive_state_and_stops_the_others():
 
 
 def test_watchdog_restarts_when_drive_is_enabled_again():
-    bus, t = _enabled_bus()
+    bus, k = _enabled_bus()
+    t = k * 1e-3
     bus.disable()
     for k in range(300):  # far longer than the timeout without any command
         bus.exchange(t + k * 1e-3, np.zeros(N), np.zeros(N, dtype=bool))
@@ -251,7 +262,8 @@ def test_watchdog_restarts_when_drive_is_enabled_again():
 
 
 def test_lost_frame_delivers_nothing_and_feedback_is_stale():
-    bus, t = _enabled_bus()
+    bus, k = _enabled_bus()
+    t = k * 1e-3
     bus.feedback(np.full(N, 0.1), np.zeros(N), np.zeros(N), np.full(N, 1.0))
     bus.exchange(t, np.full(N, 8.0))
     bus.frame_loss = 1.0
@@ -268,7 +280,8 @@ def test_lost_frame_delivers_nothing_and_feedback_is_stale():
 
 
 def test_frame_loss_rate_over_100k_cycles_is_within_statistical_bounds():
-    bus, t = _enabled_bus(frame_loss=0.01, rng=np.random.default_rng(20260101))
+    bus, k = _enabled_bus(frame_loss=0.01, rng=np.random.default_rng(20260101))
+    t = k * 1e-3
     cycles = 100_000
     command = np.zeros(N)
     lost_before = bus.lost_frames
@@ -291,6 +304,18 @@ def _loss_pattern(seed: int, cycles: int = 5000) -> list[int]:
     return [k for k, lost in enumerate(pattern) if lost]
 
 
+def test_default_loss_generator_is_seeded_with_0():
+    """Without an rng the frame losses are drawn from np.random.default_rng(0): the same
+    pattern on every run, one draw per cycle."""
+    bus = EthercatBus(RATED, 1e-3, frame_loss=0.5)
+    lost = []
+    for k in range(64):
+        before = bus.lost_frames
+        bus.exchange(k * 1e-3, np.zeros(N))
+        lost.append(bus.lost_frames - before)
+    assert lost == (np.random.default_rng(0).random(64) < 0.5).astype(int).tolist()
+
+
 def test_same_seed_gives_same_loss_pattern():
     first, again, other = _loss_pattern(7), _loss_pattern(7), _loss_pattern(8)
     assert first == again
@@ -299,7 +324,8 @@ def test_same_seed_gives_same_loss_pattern():
 
 
 def test_drive_dropout_faults_it_and_removes_it_from_the_bus():
-    bus, t = _enabled_bus(dropout=(1, 0.05))
+    bus, k = _enabled_bus(dropout=(1, 0.05))
+    t = k * 1e-3
     bus.feedback(np.full(N, 0.3), np.zeros(N), np.zeros(N), np.zeros(N))
     k = 0
     while t + k * 1e-3 < 0.05:
@@ -319,7 +345,8 @@ def test_drive_dropout_faults_it_and_removes_it_from_the_bus():
 
 
 def test_reset_faults_then_enable_recovers_a_faulted_drive():
-    bus, t = _enabled_bus(fault_reaction_cycles=2)
+    bus, k = _enabled_bus(fault_reaction_cycles=2)
+    t = k * 1e-3
     command = np.zeros(N)
     command[0] = math.nan
     bus.exchange(t, command)
@@ -344,7 +371,8 @@ def test_reset_faults_then_enable_recovers_a_faulted_drive():
 
 
 def test_reset_fault_edge_follows_the_statusword_and_survives_a_lost_frame():
-    bus, t = _enabled_bus(command_timeout=0.01, watchdog_timeout=1.0)
+    bus, k = _enabled_bus(command_timeout=0.01, watchdog_timeout=1.0)
+    t = k * 1e-3
     bus.frame_loss = 1.0
     for k in range(15):  # all drives trip their command timeout (lost frames bring nothing new)
         bus.exchange(t + k * 1e-3, np.zeros(N))
@@ -377,7 +405,8 @@ def test_reset_fault_edge_follows_the_statusword_and_survives_a_lost_frame():
 
 
 def test_disable_closes_brakes_and_zeroes_torque_at_the_next_cycle():
-    bus, t = _enabled_bus()
+    bus, k = _enabled_bus()
+    t = k * 1e-3
     assert bus.disable()[0]
     torque = bus.exchange(t, np.full(N, 10.0))
     assert torque.tolist() == [0.0] * N
@@ -398,7 +427,8 @@ def test_feedback_is_quantised_as_the_master_reads_it():
 
 
 def test_non_finite_feedback_faults_that_drive():
-    bus, t = _enabled_bus()
+    bus, k = _enabled_bus()
+    t = k * 1e-3
     bus.feedback(np.full(N, 0.5), np.zeros(N), np.zeros(N), np.zeros(N))
     qm = np.full(N, 0.6)
     qm[4] = math.nan
@@ -421,6 +451,22 @@ def test_bad_bus_parameters_raise_value_error(kwargs, message):
         EthercatBus(RATED, **kwargs)
 
 
+def test_none_in_a_command_or_a_measurement_reads_as_nan():
+    """The numpy forms convert their inputs to float: a None entry is NaN, so a None command
+    is rejected (its drive faults, the others apply theirs) and a None measurement faults its
+    drive as non-finite feedback."""
+    bus, k = _enabled_bus()
+    torque = bus.exchange(k * 1e-3, [None, 5.0, 5.0, 5.0, 5.0, 5.0, 5.0])
+    assert torque.tolist() == pytest.approx([0.0, 5.12, 4.928, 4.928, 4.95, 5.0, 5.0])
+    assert bus.diagnostics()[0]['fault_code'] == 0xFF01
+    assert bus.diagnostics()[0]['rejected_commands'] == 1
+    bus, k = _enabled_bus()
+    vm = [0.0] * N
+    vm[5] = None
+    bus.feedback(np.zeros(N), vm, np.zeros(N), np.zeros(N))
+    assert [d['fault_code'] for d in bus.diagnostics()] == [0] * 5 + [0x7300, 0]
+
+
 def test_bad_exchange_inputs_raise_value_error():
     bus = EthercatBus(RATED, 1e-3)
     with pytest.raises(ValueError, match=r'command_nm must have shape \(7,\)'):
@@ -435,7 +481,8 @@ def test_bad_exchange_inputs_raise_value_error():
 
 
 def test_stop_all_on_fault_quick_stops_the_other_drives_one_cycle_later():
-    bus, t = _enabled_bus(stop_all_on_fault=True)
+    bus, k = _enabled_bus(stop_all_on_fault=True)
+    t = k * 1e-3
     command = np.full(N, 10.0)
     command[3] = math.nan
     torque = bus.exchange(t, command)  # joint4 faults; the master reads it in this frame
@@ -461,7 +508,8 @@ def test_stop_all_on_fault_quick_stops_the_other_drives_one_cycle_later():
 
 
 def test_reset_faults_and_enable_bring_every_drive_back_after_a_stop_all():
-    bus, t = _enabled_bus(stop_all_on_fault=True, command_timeout=0.01)
+    bus, k = _enabled_bus(stop_all_on_fault=True, command_timeout=0.01)
+    t = k * 1e-3
     silent = np.ones(N, dtype=bool)
     silent[5] = False
     k = 0
@@ -499,7 +547,8 @@ def test_drives_being_enabled_are_stopped_too_and_dropout_triggers_the_policy():
 
 
 def test_without_stop_all_the_other_drives_keep_their_torque():
-    bus, t = _enabled_bus()  # the bus's default: the policy is off
+    bus, k = _enabled_bus()  # the bus's default: the policy is off
+    t = k * 1e-3
     command = np.full(N, 10.0)
     command[3] = math.nan
     for k in range(5):
@@ -510,7 +559,8 @@ def test_without_stop_all_the_other_drives_keep_their_torque():
 
 
 def test_diagnostics_are_fresh_dicts_that_follow_every_change():
-    bus, t = _enabled_bus()
+    bus, k = _enabled_bus()
+    t = k * 1e-3
     first = bus.diagnostics()
     first[0]['state'] = 'scribbled'
     assert bus.diagnostics()[0]['state'] == 'Operation enabled'
@@ -572,7 +622,8 @@ def test_diagnostics_version_moves_exactly_when_the_diagnostics_change():
 
 
 def test_io_delay_applies_each_target_exactly_d_cycles_after_its_frame():
-    bus, t = _enabled_bus(io_delay_cycles=2)
+    bus, k = _enabled_bus(io_delay_cycles=2)
+    t = k * 1e-3
     commands = [np.full(N, 1.76 * k) for k in range(1, 7)]  # 10, 20, ... per mille on joint 3
     applied = [bus.exchange(t + k * 1e-3, c)[2] for k, c in enumerate(commands)]
     # The first two cycles latch what was in flight while enabling (the hold value 0 here,
@@ -593,7 +644,8 @@ def test_io_delay_starts_from_zero_when_the_drive_enters_operation_enabled():
 
 
 def test_io_delay_fifo_is_emptied_by_a_stop_and_reenabling_starts_clean():
-    bus, t = _enabled_bus(io_delay_cycles=3, stop_all_on_fault=True)
+    bus, k = _enabled_bus(io_delay_cycles=3, stop_all_on_fault=True)
+    t = k * 1e-3
     k = 0
     for _ in range(5):
         bus.exchange(t + k * 1e-3, np.full(N, 30.0))
@@ -623,7 +675,8 @@ def test_io_delay_fifo_is_emptied_by_a_stop_and_reenabling_starts_clean():
 
 
 def test_io_delay_repeats_the_held_target_over_a_lost_frame():
-    bus, t = _enabled_bus(io_delay_cycles=1)
+    bus, k = _enabled_bus(io_delay_cycles=1)
+    t = k * 1e-3
     bus.exchange(t, np.full(N, 4.0))
     bus.frame_loss = 1.0
     bus.exchange(t + 1e-3, np.full(N, -4.0))  # lost: the buffer keeps 4 Nm
@@ -640,7 +693,8 @@ def test_io_delay_must_be_an_integer_up_to_four(delay):
 
 def test_max_torque_clamps_per_drive_above_the_rated_torque():
     limits = [2000, 2000, 3000, 1000, 2500, 2000, 1500]  # per mille of rated
-    bus, t = _enabled_bus(max_torque=limits)
+    bus, k = _enabled_bus(max_torque=limits)
+    t = k * 1e-3
     for k in range(2):  # the first cycle takes the per-drive loop, the second the steady one
         torque = bus.exchange(t + k * 1e-3, np.full(N, 350.0))
         assert torque.tolist() == pytest.approx([350.08, 350.08, 350.064, 176.0, 275.0, 80.0,
@@ -660,7 +714,8 @@ def test_max_torque_must_be_whole_per_mille_in_the_int16_range(limits):
 
 
 def test_txpdo_carries_statusword_bit_12_mode_display_and_error_code():
-    bus, t = _enabled_bus()
+    bus, k = _enabled_bus()
+    t = k * 1e-3
     command = np.full(N, 3.0)
     command[4] = math.nan
     bus.exchange(t, command)
@@ -685,8 +740,9 @@ def test_txpdo_carries_statusword_bit_12_mode_display_and_error_code():
     (6, True, State.QUICK_STOP_ACTIVE), (2, True, State.SWITCH_ON_DISABLED),
     (0, False, State.SWITCH_ON_DISABLED), (7, False, State.QUICK_STOP_ACTIVE)])
 def test_quick_stop_ramps_the_torque_to_zero_at_the_slope_per_option_code(code, ramps, after):
-    bus, t = _enabled_bus(stop_all_on_fault=True, quick_stop_option=code,
+    bus, k = _enabled_bus(stop_all_on_fault=True, quick_stop_option=code,
                           quick_stop_slope=25_000.0)  # 25 per mille per 1 ms cycle
+    t = k * 1e-3
     bus.exchange(t, np.full(N, 40.0))  # joint 4: 227 per mille of 176 Nm
     command = np.full(N, 40.0)
     command[0] = math.nan
@@ -707,7 +763,8 @@ def test_quick_stop_ramps_the_torque_to_zero_at_the_slope_per_option_code(code, 
 
 
 def test_quick_stop_ramp_starts_from_the_torque_applied_last_under_io_delay():
-    bus, t = _enabled_bus(stop_all_on_fault=True, quick_stop_slope=100_000.0, io_delay_cycles=2)
+    bus, k = _enabled_bus(stop_all_on_fault=True, quick_stop_slope=100_000.0, io_delay_cycles=2)
+    t = k * 1e-3
     for k, value in enumerate([-20.0, -20.0, -30.0, 50.0]):
         bus.exchange(t + k * 1e-3, np.full(N, value))
     command = np.full(N, 60.0)
@@ -750,6 +807,10 @@ def test_quick_stop_slope_must_be_positive():
     ({'quick_stop_slope': 0.0}, r'^quick_stop_slope must be > 0 per mille per second '
                                 r'\(inf: at once\), got 0\.0$'),
     ({'quick_stop_slope': False}, r'^quick_stop_slope must be > 0'),
+    ({'quick_stop_slope': True}, r'^quick_stop_slope must be > 0 per mille per second '
+                               r'\(inf: at once\), got True$'),
+    ({'quick_stop_slope': '100'}, r"^quick_stop_slope must be > 0 per mille per second "
+                                  r"\(inf: at once\), got '100'$"),
     ({'stop_all_on_fault': 1}, r'^stop_all_on_fault must be a bool, got 1$'),
     ({'frame_loss': 1.5}, r'^frame_loss must be a probability in \[0, 1\], got 1\.5$'),
     ({'frame_loss': -0.1}, r'^frame_loss must be a probability in \[0, 1\], got -0\.1$'),
@@ -769,6 +830,7 @@ def test_the_edges_of_the_bus_parameters_are_accepted():
     assert bus.max_torque == (1.0,) * 3 + (32767.0,) * 4
     assert bus.names == tuple(f'd{i}' for i in range(N))
     assert EthercatBus(RATED, 1e-3, io_delay_cycles=0).io_delay_cycles == 0
+    assert EthercatBus(RATED, 1e-3, quick_stop_slope=1.0).size == N  # 1 per mille per second
     assert EthercatBus(RATED, 1e-3, dropout=(0, 0.0)).size == N
     assert EthercatBus(RATED, 1e-3).names == tuple(f'joint{i + 1}' for i in range(N))
 
@@ -776,11 +838,13 @@ def test_the_edges_of_the_bus_parameters_are_accepted():
 def test_device_control_messages():
     bus = EthercatBus(RATED, 1e-3)
     assert bus.enable() == (True, 'enabling 7 drives: Operation enabled within 4 bus cycles')
-    bus, t = _enabled_bus()
+    bus, k = _enabled_bus()
+    t = k * 1e-3
     assert bus.enable() == (True, 'all 7 drives already in Operation enabled')
     assert bus.reset_faults() == (True, 'no drive in fault')
     assert bus.disable() == (True, 'disabling 7 drives: Switch on disabled at the next bus cycle')
-    bus, t = _enabled_bus()
+    bus, k = _enabled_bus()
+    t = k * 1e-3
     bus.exchange(t, np.array([0.0, math.nan, 0, 0, 0, 0, 0]))
     assert bus.enable() == (False, 'not enabled: joint2 in Fault reaction active (non-finite '
                                    'target torque); reset faults first')
@@ -790,7 +854,8 @@ def test_device_control_messages():
     bus.exchange(0.0, np.zeros(N))
     assert bus.reset_faults() == (False, 'joint3: drive dropped out (not on the bus), cannot '
                                          'reset')
-    bus, t = _enabled_bus(watchdog_timeout=0.002)
+    bus, k = _enabled_bus(watchdog_timeout=0.002)
+    t = k * 1e-3
     bus.frame_loss = 1.0
     for k in range(3):
         bus.exchange(t + k * 1e-3, np.zeros(N))
@@ -823,7 +888,8 @@ def test_exchange_and_feedback_refuse_bad_inputs_with_the_exact_reason():
 
 
 def test_diagnostics_fields_of_a_healthy_and_a_watchdog_tripped_bus():
-    bus, t = _enabled_bus(command_timeout=1.0)
+    bus, k = _enabled_bus(command_timeout=1.0)
+    t = k * 1e-3
     entry = bus.diagnostics()[3]
     assert entry == {
         'name': 'joint4', 'state': 'Operation enabled', 'statusword': 0x1237,
@@ -846,7 +912,8 @@ def test_diagnostics_fields_of_a_healthy_and_a_watchdog_tripped_bus():
 
 def _steady_bus(**kwargs) -> tuple[EthercatBus, float]:
     """An enabled bus that has reached its steady state (the per-cycle shortcut)."""
-    bus, t = _enabled_bus(**kwargs)
+    bus, k = _enabled_bus(**kwargs)
+    t = k * 1e-3
     for _ in range(3):
         bus.exchange(t, np.zeros(N))
         t += 1e-3

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from test_bus import _enabled_bus
 
 from ecat_arm_core.bus import EthercatBus
 from ecat_arm_core.cia402 import State
@@ -17,19 +18,6 @@ H = 1e-3
 # timeout trips at exactly the cycle the comparison reaches equality.
 H2 = 2.0**-10
 LIMIT_BIT = 0x0800
-
-
-def _enabled_bus(h: float = H, **kwargs) -> tuple[EthercatBus, int]:
-    """A bus whose drives are all in Operation enabled; returns it and the next cycle number
-    (cycle k runs at t = k * h)."""
-    bus = EthercatBus(RATED, h, **kwargs)
-    assert bus.enable()[0]
-    k = 0
-    while not bus.operation_enabled().all():
-        bus.exchange(k * h, np.zeros(N))
-        k += 1
-        assert k < 10
-    return bus, k
 
 
 def _steady_bus(**kwargs) -> tuple[EthercatBus, int]:
@@ -453,3 +441,118 @@ def test_received_is_read_by_truth_value():
     torque = bus.exchange((k + 1) * H, np.full(N, -21.0), [None, 0, 1, 1, 1, 1, 1])
     assert torque[:3].tolist() == pytest.approx([21.12, 21.12, -20.944])  # 66, 66, -119
     assert _field(bus, 'missed_commands') == [1, 1, 0, 0, 0, 0, 0]
+
+
+def test_a_fresh_bus_reads_its_power_on_values():
+    """Before the first cycle: not steady, no working counter, every drive in Not ready to
+    switch on (statusword 0, brake closed, no cause), zero output and input images, and the
+    diagnostics at version 1 (their first read)."""
+    bus = EthercatBus(RATED, H)
+    assert bus.steady is False
+    assert (bus.cycles, bus.lost_frames, bus.working_counter) == (0, 0, 0)
+    assert bus.expected_working_counter == 3 * N
+    assert bus.diagnostics_version == 1
+    assert bus.diagnostics_version == 1
+    assert bus.diagnostics() == [{
+        'name': f'joint{i + 1}', 'state': 'Not ready to switch on', 'statusword': 0,
+        'mode_of_operation': 0, 'fault_code': 0, 'fault_cause': '', 'cause': '',
+        'al_state': 'OP', 'al_status_code': 0, 'on_bus': True, 'brake_engaged': True,
+        'working_counter': 0, 'lost_frames': 0, 'missed_commands': 0, 'clamped_commands': 0,
+        'rejected_commands': 0, 'watchdog_trips': 0, 'command_timeouts': 0}
+        for i in range(N)]
+    assert bus.statuswords().tolist() == [0] * N
+    rx = bus.rxpdo
+    assert rx['controlword'].tolist() == [0] * N
+    assert rx['modes_of_operation'].tolist() == [10] * N
+    assert rx['target_torque'].tolist() == [0] * N
+    tx = bus.txpdo
+    for field in tx.dtype.names:
+        assert tx[field].tolist() == [0] * N, field
+
+
+def test_encoder_and_sensor_resolutions_set_the_input_quantisation():
+    """encoder_resolution and torque_sensor_resolution reach the TxPDO scaling: 4096
+    increments per revolution and 0.05 Nm per sensor count."""
+    bus = EthercatBus(RATED, H, encoder_resolution=2**12, torque_sensor_resolution=0.05)
+    position, velocity, torque, sensor = bus.feedback_lists([0.1] * N, [-0.1] * N,
+                                                            [1.234] * N, [1.234] * N)
+    step = 2.0 * math.pi / 4096
+    assert position == [65 * step] * N and velocity == [-65 * step] * N
+    assert sensor == [25 * 0.05] * N  # 24.68 counts
+    assert torque == pytest.approx([1.28, 1.28, 1.232, 1.232, 1.21, 1.24, 1.24])
+    tx = bus.txpdo
+    assert tx['position_actual'].tolist() == [65] * N
+    assert tx['velocity_actual'].tolist() == [-65] * N
+    assert tx['torque_sensor'].tolist() == [25] * N
+
+
+def test_a_watchdog_trip_before_any_frame_arrived_needs_a_reset():
+    """Slaves whose watchdog trips before the first frame reached them stay in SAFE-OP when
+    frames arrive (working counter 1 each: inputs read, outputs not written) until
+    reset_faults, and are back in OP at the next frame."""
+    bus = EthercatBus(RATED, H, watchdog_timeout=2 * H, command_timeout=1.0, frame_loss=1.0)
+    for k in range(3):
+        bus.exchange(k * H, np.zeros(N))
+    assert _field(bus, 'watchdog_trips') == [1] * N  # at t = 2 ms: 2 ms - 0 >= 1.5 ms
+    bus.frame_loss = 0.0
+    for k in (3, 4):
+        bus.exchange(k * H, np.zeros(N))
+        assert _field(bus, 'al_state') == ['SAFE-OP + ERR'] * N
+        assert _field(bus, 'al_status_code') == [0x001B] * N
+        assert _field(bus, 'working_counter') == [1] * N and bus.working_counter == N
+    assert bus.reset_faults() == (True, 'resetting ' + ', '.join(f'joint{i + 1}' for i in
+                                                                 range(N))
+                                  + ': Switch on disabled after the fault reaction')
+    bus.exchange(5 * H, np.zeros(N))
+    assert _field(bus, 'al_state') == ['OP'] * N
+    assert _field(bus, 'working_counter') == [3] * N and bus.working_counter == 3 * N
+
+
+def test_two_drives_faulting_in_one_cycle_name_the_first_in_the_stop_cause():
+    """Under stop-all, when drives 1 and 4 fault in the same cycle the others' quick stop
+    names joint1, the first drive the master reads faulted."""
+    bus, k = _enabled_bus(stop_all_on_fault=True)
+    command = np.zeros(N)
+    command[[0, 3]] = math.nan
+    bus.exchange(k * H, command)
+    bus.exchange((k + 1) * H, np.zeros(N))
+    stopped = 'quick stop: joint1 faulted'
+    assert _field(bus, 'cause') == ['non-finite target torque', stopped, stopped,
+                                    'non-finite target torque', stopped, stopped, stopped]
+
+
+def test_the_bus_is_steady_from_the_cycle_after_its_drives_enter_operation_enabled():
+    """steady is set by a cycle in which every drive was already in Operation enabled and held
+    there by 0x0F, not by the cycle that enabled them; a per-drive cycle of a bus whose drives
+    hold 0x0F (a command not received) leaves it steady."""
+    bus = EthercatBus(RATED, H)
+    bus.enable()
+    steady = []
+    for k in range(6):
+        bus.exchange(k * H, np.zeros(N))
+        steady.append(bus.steady)
+    assert steady == [False, False, False, False, True, True]
+    assert bus.operation_enabled().all()
+    received = [True] * N
+    received[2] = False
+    bus.exchange_lists(6 * H, [0.0] * N, received)
+    assert bus.steady is True
+    assert _field(bus, 'missed_commands') == [0, 0, 1, 0, 0, 0, 0]
+
+
+def test_a_quick_stop_ramp_with_a_fractional_step_keeps_its_unrounded_value():
+    """A ramp of 7.5 per mille per cycle runs on its exact value, the drive applying the
+    nearest whole per mille (ties to even) of each: 227 -> 219.5 (220), 212, 204.5 (204),
+    197, ..."""
+    bus, k = _enabled_bus(stop_all_on_fault=True, quick_stop_slope=7_500.0)
+    bus.exchange(k * H, np.full(N, 40.0))  # joint 4: 227 per mille of 176 Nm
+    command = np.full(N, 40.0)
+    command[0] = math.nan
+    bus.exchange((k + 1) * H, command)  # the others quick-stop from the next cycle
+    ramp = []
+    for cycle in range(k + 2, k + 33):
+        ramp.append(round(bus.exchange(cycle * H, np.full(N, 40.0))[3] / 0.176))
+    exact = [227 - 7.5 * j for j in range(1, 31)] + [0.0]
+    assert ramp == [int(np.rint(x)) for x in exact]
+    assert ramp[:5] == [220, 212, 204, 197, 190] and ramp[-3:] == [10, 2, 0]
+    assert bus.brake_engaged()[3]

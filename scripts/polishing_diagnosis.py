@@ -3,7 +3,9 @@ removed at a time (docs/controllers.md, "Polishing: the diagnosis").
 
 Each variant is the bench's polishing run (seed 1, the 5e3 N/m foam, the shipped gains) with one
 change: no I/O delay, no torque sensor noise on the task joints, the wrist's friction cut to a
-sixth, or the wrist (joint 6) braked. If a law keeps the contact once a cause is gone, that
+sixth, the wrist (joint 6) braked, a tool five times heavier (the impedance knowing it, with its
+stated +10 %), or the law's slowest knobs (the point of its tuning grid that came closest to
+keeping the contact on the tuning case). If a law keeps the contact once a cause is gone, that
 cause is the one. The script also prints each task joint's spring mode with the link free,
 ``w_free = sqrt(Km (1/Dm + 1/Jl))`` (Jl: the link-side inertia about the joint, the diagonal of
 the arm's mass matrix, tool included, at the start pose), against the mode with the link held,
@@ -16,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import sys
 import tempfile
 from multiprocessing import Pool
@@ -25,7 +28,10 @@ from ecat_arm.analysis.report import analyse_bag
 from ecat_arm.runtime.inprocess import simulate
 from ecat_arm.runtime.launcher import plan_run
 from ecat_arm_core.actuator import ACTUATORS, spring_mode
-from ecat_arm_core.calibration import link_inertias
+from ecat_arm_core.calibration import STATED_ERRORS, hardware_tool, link_inertias, tool_body
+from ecat_arm_core.control import tuning
+from ecat_arm_core.hardware import HARDWARE_PARAMETERS
+from ecat_arm_core.parameters import defaults
 
 TASK_JOINTS = ('joint2', 'joint4', 'joint6')
 BRAKED = 'hardware.braked_joints=[joint1,joint3,joint5,joint7]'
@@ -40,15 +46,42 @@ VARIANTS: dict[str, list[str]] = {
         f'hardware.{WRIST}.coulomb_friction={ACTUATORS[WRIST].coulomb_friction / 6}'],
     'wrist braked': ['hardware.braked_joints=[joint1,joint3,joint5,joint6,joint7]'],
 }
-LAWS = {'adrc': tuple(VARIANTS), 'tdc': tuple(VARIANTS),
+HEAVY_TOOL_KG = 1.5
+CYCLE_TIME = float(defaults(HARDWARE_PARAMETERS)['cycle_time'])
+#: Per law, its knobs (bandwidth, second knob) of docs/tuning_grid.csv that came closest to
+#: keeping the contact on the polishing tuning case: ADRC's only point that kept it (8.4 N),
+#: TDC's best (10.3 N).
+SLOW_KNOBS = {'adrc': (0.01, 16.0), 'tdc': (0.01, 0.05)}
+RULES = {'adrc': tuning.adrc_gains, 'tdc': tuning.tdc_gains}
+LAWS = {'adrc': (*VARIANTS, 'heavy tool', 'slowest knobs'),
+        'tdc': (*VARIANTS, 'heavy tool', 'slowest knobs'),
         'pd_adrc': ('as reported', 'wrist braked'), 'dlr': ('as reported', 'wrist braked')}
+
+
+def variant_sets(law: str, variant: str) -> list[str]:
+    """The ``--set`` values of one variant for one law."""
+    if variant == 'heavy tool':
+        tool = dataclasses.replace(hardware_tool(), mass=HEAVY_TOOL_KG)
+        mass, _, inertia = tool_body(tool)
+        scale = 1.0 + STATED_ERRORS.tool_mass
+        return [f'hardware.tool.mass={HEAVY_TOOL_KG}', f'impedance.tool_mass={mass * scale}',
+                'impedance.tool_inertia=[' + ','.join(f'{i * scale}' for i in inertia) + ']']
+    if variant == 'slowest knobs':
+        sets = []
+        for joint in TASK_JOINTS:
+            a = ACTUATORS[joint]
+            plant = tuning.PlantKnowledge(a.rotor_inertia, a.stiffness, a.tau_max, CYCLE_TIME)
+            gains = RULES[law](plant, *SLOW_KNOBS[law])
+            sets += [f'{joint}_torque_servo.{name}={value}' for name, value in gains.items()]
+        return sets
+    return VARIANTS[variant]
 
 
 def run(job: tuple[str, str]) -> dict[str, object]:
     law, variant = job
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(tmp) / 'run'
-        plan = plan_run('polishing', controller=law, sets=VARIANTS[variant], bag=str(bag))
+        plan = plan_run('polishing', controller=law, sets=variant_sets(law, variant), bag=str(bag))
         simulate(plan)
         pol = analyse_bag(bag).metrics['polishing']
     return {'law': law, 'variant': variant, 'fz_mean_n': pol['fz_mean_n'],

@@ -407,8 +407,14 @@ def test_spring_mode_is_the_two_mass_eigenfrequency(km, dm, jl):
     assert spring_mode(km, dm) < spring_mode(km, dm, 1e3 * dm) < spring_mode(km, dm, jl)
 
 
+def test_spring_mode_takes_any_positive_stiffness_and_inertia():
+    assert spring_mode(0.5, 2.0) == 0.5
+    assert spring_mode(0.5, 0.25, 0.25) == 2.0
+
+
 @pytest.mark.parametrize('args', [(0.0, 1.0, 1.0), (1.0, 0.0, 1.0), (1.0, 1.0, 0.0),
                                   (-1.0, 1.0), (1.0, -1.0)])
 def test_spring_mode_refuses_a_nonpositive_stiffness_or_inertia(args):
-    with pytest.raises(ValueError, match='spring_mode needs a positive'):
+    with pytest.raises(ValueError, match=r'^spring_mode needs a positive stiffness, rotor and '
+                                         r'link inertia, got '):
         spring_mode(*args)

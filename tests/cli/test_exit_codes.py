@@ -224,3 +224,99 @@ def test_ctrl_c_of_a_bench_is_exit_0_the_current_bag_complete_and_no_report(
     assert not (out / 'bags' / 'torque_step_elastic_pd_adrc').exists()  # nothing after it
     assert not (out / 'report.md').exists()  # all or nothing: no report of half a bench
     assert not descendants(run.proc.pid)
+
+
+# A Ctrl-C at a chosen moment of start-up, without timing luck: a sitecustomize (imported by
+# every Python process before its main code) sends the process a SIGINT from code run by
+# exec(), as dataclasses and namedtuples make their methods at import, at the point that
+# ECAT_ARM_TEST_CTRL_C names: 'import:MODULE' as MODULE is about to be imported, 'spawn:TEXT'
+# as soon as a child whose command line holds TEXT has been started, 'register:MODULE' while
+# a class of MODULE is registered with an ABC (Cython's memoryview code does so at import,
+# in a bare try/except). Only in the ecat-arm process: the variable is out of the
+# environment before any child could inherit it.
+_CTRL_C_AT = '''
+import abc, os, signal, subprocess, sys
+
+kind, _, name = os.environ.pop('ECAT_ARM_TEST_CTRL_C', '').partition(':')
+
+
+def ctrl_c():
+    exec('os.kill(os.getpid(), signal.SIGINT)\\nfor _ in range(9): pass')
+
+
+class Finder:
+    def find_spec(self, fullname, path=None, target=None):
+        if fullname == name:
+            sys.meta_path.remove(self)
+            ctrl_c()
+        return None
+
+
+popen_init = subprocess.Popen.__init__
+
+
+def init(self, args, *rest, **kwargs):
+    popen_init(self, args, *rest, **kwargs)
+    if any(name in str(arg) for arg in args):
+        subprocess.Popen.__init__ = popen_init
+        ctrl_c()
+
+
+def register(cls, subclass):
+    if getattr(subclass, '__module__', None) == name:
+        abc.ABCMeta.register = abc_register
+        ctrl_c()
+    return abc_register(cls, subclass)
+
+
+abc_register = abc.ABCMeta.register
+if kind == 'import':
+    sys.meta_path.insert(0, Finder())
+elif kind == 'spawn':
+    subprocess.Popen.__init__ = init
+elif kind == 'register':
+    abc.ABCMeta.register = register
+'''
+
+
+@pytest.mark.parametrize(('mode', 'at', 'said', 'begun'), [
+    (['--inprocess'], 'import:argparse', 'ecat-arm: stopped (Ctrl-C)', False),
+    (['--inprocess'], 'import:ecat_arm.commands.run', 'ecat-arm: stopped (Ctrl-C)', False),
+    (['--inprocess'], 'register:numpy.random._generator', 'ecat-arm run: stopped (Ctrl-C)',
+     True),
+    (['--inprocess'], 'spawn:ecat_arm.bag.writer_process', 'ecat-arm run: stopped (Ctrl-C)',
+     True),
+    ([], 'spawn:ecat_arm.runtime.composition', 'ecat-arm run: stopping (Ctrl-C)', None),
+    (['--processes'], 'spawn:ecat_arm.nodes.', 'ecat-arm run: stopping (Ctrl-C)', None),
+], ids=['cli-imports', 'command-imports', 'plant-imports', 'bag-writer-starting',
+        'composed-graph-starting', 'first-node-starting'])
+def test_ctrl_c_at_any_moment_of_start_up_is_a_clean_stop(mode, at, said, begun, ros_env,
+                                                           processes, tmp_path) -> None:
+    """Before the command runs (the CLI's own imports, the command's), while the in-process
+    run sets up (its plant's imports, which would swallow the KeyboardInterrupt, its bag
+    writer starting) or the graph's processes are starting: exit 0 and the one line saying
+    it stopped, never a traceback, nothing left running, and a bag begun is complete with the
+    run's topics (``begun``: whether one must be, or None: either)."""
+    inject = tmp_path / 'inject'
+    inject.mkdir()
+    (inject / 'sitecustomize.py').write_text(_CTRL_C_AT)
+    path = os.pathsep.join(p for p in (str(inject), ros_env.get('PYTHONPATH')) if p)
+    env = {**ros_env, 'ECAT_ARM_TEST_CTRL_C': at, 'PYTHONPATH': path}
+    bags = tmp_path / 'bags'
+    bag = bags / 'stop'
+    run = Run(['run', 'torque_step_rigid', '--duration', '600', '--bag', str(bag), *mode], env,
+              tmp_path, processes)
+    assert run.finish(timeout=60) == 0, run.output()
+    out = run.out_path.read_text()
+    assert 'Traceback' not in run.output() and 'exit code' not in out, run.output()
+    if said.endswith('stopped (Ctrl-C)'):  # the command unwound to main, which says so
+        assert run.stderr.splitlines() == [said], run.output()
+    else:  # the graph's supervisor stopped every process it had started, each by itself
+        assert said in out.splitlines(), run.output()
+    assert not descendants(run.proc.pid)
+    if begun is not None:
+        assert bag.exists() is begun, run.output()
+    if bag.exists():
+        reader = BagReader(bag)
+        assert reader.complete and '/joint_states' in reader.topics, run.output()
+    assert not bags.exists() or not list(bags.glob('.*'))  # no staged node log left behind

@@ -8,13 +8,15 @@ where the command decides it (``run`` through the graph: 1 if a node had died).
 """
 from __future__ import annotations
 
-import argparse
-import importlib
 import sys
-from types import ModuleType
-from typing import NoReturn
 
-from ecat_arm.runtime.environment import apply_defaults
+# Only sys at module level (loaded with the interpreter): an import here would run before
+# main's try, where a Ctrl-C ends in a traceback. TYPE_CHECKING as typing's, not importing it.
+TYPE_CHECKING = False
+if TYPE_CHECKING:
+    import argparse
+    from types import ModuleType
+    from typing import NoReturn
 
 COMMANDS = {
     'run': 'run an experiment: the whole graph, composed, one process per node, or in-process',
@@ -32,14 +34,16 @@ class UsageError(Exception):
     """Bad input found after argument parsing: printed as one line, exit code 2."""
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:  # one line, exit 2 (argparse's convention)
-        self.exit(2, f'{self.prog}: error: {message}\n')
-
-
 def build_parser() -> tuple[argparse.ArgumentParser, dict[str, ModuleType]]:
-    parser = _Parser(prog='ecat-arm', description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest='command', metavar='COMMAND', parser_class=_Parser)
+    import argparse
+    import importlib
+
+    class Parser(argparse.ArgumentParser):
+        def error(self, message: str) -> NoReturn:  # one line, exit 2 (argparse's convention)
+            self.exit(2, f'{self.prog}: error: {message}\n')
+
+    parser = Parser(prog='ecat-arm', description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest='command', metavar='COMMAND', parser_class=Parser)
     modules: dict[str, ModuleType] = {}
     for name, help_text in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
@@ -52,6 +56,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, ModuleType]]:
 def main(argv: list[str] | None = None) -> int:
     command = ''
     try:
+        from ecat_arm.runtime.environment import apply_defaults
         apply_defaults()
         parser, modules = build_parser()  # imports every command: a Ctrl-C may come here too
         args = parser.parse_args(argv)
@@ -71,6 +76,8 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f'ecat-arm{command}: stopped (Ctrl-C)', file=sys.stderr)
         return 0
+    finally:
+        _forget_caught_interrupt()
 
 
 def _interrupted(exc: BaseException | None) -> bool:
@@ -81,6 +88,16 @@ def _interrupted(exc: BaseException | None) -> bool:
             return True
         exc, seen = exc.__cause__ or exc.__context__, seen + 1
     return False
+
+
+def _forget_caught_interrupt() -> None:
+    """CPython marks a KeyboardInterrupt that leaves code run by exec() or eval() of a string
+    as unhandled (``_Py_UnhandledKeyboardInterrupt``) even once it is caught, and ``python -m``
+    then ends the process by SIGINT after main returned its code. Dataclasses and namedtuples
+    build their methods so, at import: a Ctrl-C during start-up often lands there. A string
+    exec that completes clears the mark (a KeyboardInterrupt main lets through is marked again
+    as it leaves)."""
+    exec('pass')
 
 
 if __name__ == '__main__':

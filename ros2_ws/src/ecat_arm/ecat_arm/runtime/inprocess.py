@@ -17,6 +17,7 @@ bag: /rosout, /parameter_events.
 """
 from __future__ import annotations
 
+import contextlib
 import sys
 import time
 from collections.abc import Callable
@@ -25,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from ecat_arm.bag.writer_process import _sigint_deferred
 from ecat_arm.nodes.hardware_cycle import HardwareCycle
 from ecat_arm.nodes.torque_servo import ServoCycle
 from ecat_arm.runtime import graph
@@ -89,23 +91,32 @@ def simulate(plan: RunPlan, *, on_progress: Progress | None = None,
              record: bool = True) -> InprocessResult:
     """The loop of the module docstring; returns cycle count and wall time. ``on_progress``
     gets the simulated time t_k (s) every PROGRESS_PERIOD of wall clock."""
-    hardware = HardwareCycle(plan.params['hardware'], 'in-process')
-    h = hardware.hardware.cycle_time
-    cycles = max(1, hardware.cycles)
-    servos = [ServoCycle(plan.params[n], h) for n in plan.nodes if graph.kind_of(n) == 'servo']
-    sources = [SOURCES[n](plan.params[n]) for n in plan.nodes if n in SOURCES]
-    received = np.zeros(hardware.hardware.n, dtype=bool)
-    for s in servos:
-        received[s.index] = True
-    command = np.zeros(hardware.hardware.n)
-    writer = _open_bag(plan, [s.joint for s in servos]) \
-        if record and plan.bag_dir is not None else None
-    channels = writer.channels if writer is not None else {}
-    # Every payload here is exact CDR: the codecs' own, or types without 8-byte sequences.
-    write = writer.writer.write if writer is not None else None
-    start = time.perf_counter()
-    next_report = start + PROGRESS_PERIOD
-    try:
+    with contextlib.ExitStack() as started:  # what set-up started, closed whatever comes
+        # A Ctrl-C during set-up is held until all of it is ours to close (a bag writer it
+        # started would finalise its bag only after we exit) and then raised here, not inside
+        # a library: Cython's memoryview code, imported with numpy.random by the plant,
+        # swallows a KeyboardInterrupt at import (a bare except), and the run would go on.
+        with _sigint_deferred():
+            hardware = HardwareCycle(plan.params['hardware'], 'in-process')
+            started.callback(hardware.close)
+            h = hardware.hardware.cycle_time
+            cycles = max(1, hardware.cycles)
+            servos = [ServoCycle(plan.params[n], h) for n in plan.nodes
+                      if graph.kind_of(n) == 'servo']
+            sources = [SOURCES[n](plan.params[n]) for n in plan.nodes if n in SOURCES]
+            received = np.zeros(hardware.hardware.n, dtype=bool)
+            for s in servos:
+                received[s.index] = True
+            command = np.zeros(hardware.hardware.n)
+            writer = _open_bag(plan, [s.joint for s in servos]) \
+                if record and plan.bag_dir is not None else None
+            if writer is not None:
+                started.callback(writer.writer.close)
+        channels = writer.channels if writer is not None else {}
+        # Every payload here is exact CDR: the codecs' own, or types without 8-byte sequences.
+        write = writer.writer.write if writer is not None else None
+        start = time.perf_counter()
+        next_report = start + PROGRESS_PERIOD
         for k in range(cycles + 1):
             t_ns = hardware.t_ns
             state = hardware.state()
@@ -133,10 +144,6 @@ def simulate(plan: RunPlan, *, on_progress: Progress | None = None,
             if on_progress is not None and time.perf_counter() > next_report:
                 next_report += PROGRESS_PERIOD
                 on_progress(k * h)
-    finally:
-        if writer is not None:
-            writer.writer.close()
-        hardware.close()
     return InprocessResult(cycles, time.perf_counter() - start, h)
 
 

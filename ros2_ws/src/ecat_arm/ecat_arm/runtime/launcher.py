@@ -32,11 +32,14 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import FrameType
+from typing import Any
 
 import yaml
 
@@ -175,8 +178,13 @@ def parameter_file(starts: Sequence[NodeStart]) -> str:
 
 
 # -- child processes ------------------------------------------------------------------------
-def _die_with_parent() -> None:
-    """In the child, before exec: SIGKILL when the launcher dies (no orphans)."""
+def _child_setup() -> None:
+    """In the child, before exec: SIGKILL when the launcher dies (no orphans); SIGINT blocked
+    (the mask survives exec) until the node's stop handler is installed and unblocks it
+    (:class:`~ecat_arm.runtime.node_runtime.StopRequest`), so a stop sent while the child is
+    still starting is a stop request once it can take one, not a KeyboardInterrupt in the
+    middle of an import."""
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
         ctypes.CDLL('libc.so.6', use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
     except OSError:
@@ -187,7 +195,7 @@ def _spawn(cmd: list[str], env: Mapping[str, str], output: int | None) -> subpro
     """Start a child in a session of its own; ``output`` (a file descriptor) takes its stdout
     and stderr, None leaves them on the launcher's."""
     return subprocess.Popen(cmd, env=env, stdout=output, stderr=output, start_new_session=True,
-                            preexec_fn=_die_with_parent)
+                            preexec_fn=_child_setup)
 
 
 def _node_command(start: NodeStart, params_file: Path) -> list[str]:
@@ -309,10 +317,27 @@ class Supervisor:
         self._starts = startup_plan(plan) if processes else []
         self.params_file.write_text(parameter_file(self._starts) if processes
                                     else dump_parameters(plan.params))
-        self.node_log = (None if plan.bag_dir is None
-                         else NodeLog(plan.bag_dir, log, verbose))
+        self.verbose = verbose
+        self.node_log: NodeLog | None = None
+        # The caller's SIGINT handler while start() holds a Ctrl-C (None: not holding).
+        self._sigint_handler: Callable[[int, FrameType | None], Any] | int | None = None
+        self._sigint_held = False
 
     def start(self) -> None:
+        """Start the graph's processes. From here until :meth:`wait` supervises them, a
+        Ctrl-C is held, not raised (it would leave a graph half started and unsupervised):
+        wait() then hands it on, which stops the graph. A second one is raised at once."""
+        self._hold_sigint()
+        try:
+            self._start_children()
+        except BaseException:
+            self._sigint_held = False  # the error is raised anyway
+            self._release_sigint()
+            raise
+
+    def _start_children(self) -> None:
+        if self.plan.bag_dir is not None:
+            self.node_log = NodeLog(self.plan.bag_dir, self.log, self.verbose)
         output = None if self.node_log is None else self.node_log.fd
         if self.processes:
             # The progress file from a node on /clock: the recorder's process when there is one.
@@ -335,11 +360,33 @@ class Supervisor:
     def wait(self) -> int:
         """Supervise until the run ends; returns the exit code (0, or 1 when it failed)."""
         try:
+            self._release_sigint()
             return self._supervise()
         except KeyboardInterrupt:
             self.log('ecat-arm run: stopping (Ctrl-C)')
             self.stop()
             return 1 if self.failed else 0
+
+    def _hold_sigint(self) -> None:
+        if threading.current_thread() is not threading.main_thread():
+            return  # signals reach the main thread only
+
+        def hold(_signum: int, _frame: object) -> None:
+            if self._sigint_held:
+                raise KeyboardInterrupt
+            self._sigint_held = True
+
+        self._sigint_handler = signal.signal(signal.SIGINT, hold)
+
+    def _release_sigint(self) -> None:
+        """Put the caller's SIGINT handler back and give it the Ctrl-C held, if one came."""
+        if self._sigint_handler is None:
+            return
+        handler, self._sigint_handler = self._sigint_handler, None
+        signal.signal(signal.SIGINT, handler)
+        if self._sigint_held:
+            self._sigint_held = False
+            signal.raise_signal(signal.SIGINT)
 
     def _supervise(self) -> int:
         main = 'hardware' if self.processes else 'composed graph'
@@ -410,3 +457,4 @@ class Supervisor:
         if self.node_log is not None:
             self.node_log.close(failed=bool(self.failed))
         self._tmp.cleanup()
+        self._release_sigint()  # stopped without wait(): a Ctrl-C held goes on now

@@ -33,12 +33,16 @@ from ecat_arm.runtime.lean_executor import LeanExecutor
 class StopRequest:
     """SIGINT/SIGTERM as a request: the handler only sets a flag, so a cycle in progress
     (a state half published, a command half handled) always completes; the spin loop sees
-    the flag between callbacks and the node is torn down with a live context."""
+    the flag between callbacks and the node is torn down with a live context.
+
+    The launcher starts its children with SIGINT blocked (``launcher._child_setup``): a stop
+    it sent while this process was still starting is delivered here, as a request."""
 
     def __init__(self) -> None:
         self.requested = False
         self._previous = {s: signal.signal(s, self._handle) for s in (signal.SIGINT,
                                                                       signal.SIGTERM)}
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
 
     def _handle(self, _signum: int, _frame: Any) -> None:
         if self.requested:  # a second Ctrl-C: stop now

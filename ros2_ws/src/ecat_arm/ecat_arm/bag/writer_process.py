@@ -60,7 +60,7 @@ def writer_delay() -> float:
 
 
 @contextlib.contextmanager
-def _sigint_deferred() -> Iterator[None]:
+def sigint_deferred() -> Iterator[None]:
     """On the main thread: a SIGINT during the block is handed to the handler it would have
     reached (KeyboardInterrupt by default) when the block ends; a second one at once."""
     if threading.current_thread() is not threading.main_thread():
@@ -172,7 +172,7 @@ class WriterProcess:
         self._closed = False
         self.topic_counts: dict[str, int] = {}  # known after close()
         self.message_count = 0  # messages handed over by write()
-        with _sigint_deferred():
+        with sigint_deferred():
             self._reply()
 
     @property
@@ -197,7 +197,7 @@ class WriterProcess:
         """Send a request (and with ``reply`` wait for its answer) as one uninterrupted step."""
         if self._error is not None:
             raise self._error
-        with _sigint_deferred():
+        with sigint_deferred():
             if self._conn.poll():  # only errors arrive unasked
                 self._reply()
             try:
@@ -246,7 +246,7 @@ class WriterProcess:
         if self._closed:
             return sum(self.topic_counts.values())
         self._closed = True
-        with _sigint_deferred():  # a Ctrl-C now must not cut the bag short
+        with sigint_deferred():  # a Ctrl-C now must not cut the bag short
             try:
                 self._flush_batch()
                 self._send(('close',))

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from ecat_arm.bag.writer_process import _sigint_deferred
+from ecat_arm.bag.writer_process import sigint_deferred
 from ecat_arm.nodes.hardware_cycle import HardwareCycle
 from ecat_arm.nodes.torque_servo import ServoCycle
 from ecat_arm.runtime import graph
@@ -96,7 +96,7 @@ def simulate(plan: RunPlan, *, on_progress: Progress | None = None,
         # started would finalise its bag only after we exit) and then raised here, not inside
         # a library: Cython's memoryview code, imported with numpy.random by the plant,
         # swallows a KeyboardInterrupt at import (a bare except), and the run would go on.
-        with _sigint_deferred():
+        with sigint_deferred():
             hardware = HardwareCycle(plan.params['hardware'], 'in-process')
             started.callback(hardware.close)
             h = hardware.hardware.cycle_time

@@ -20,6 +20,7 @@ entities; coroutine callbacks are not supported (none of the project's nodes use
 """
 from __future__ import annotations
 
+import os
 import threading
 import time
 from collections.abc import Callable
@@ -31,6 +32,8 @@ from rclpy.executors import Executor, ExternalShutdownException, ShutdownExcepti
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.subscription import Subscription
+
+from ecat_arm.runtime.intra_process import IntraProcessRouter
 
 
 def _run(coro_or_value: Any) -> None:
@@ -46,8 +49,11 @@ class LeanExecutor(Executor):
     """Executor for many nodes in one process at a high message rate (see module docstring)."""
 
     def __init__(self, *, context: Any = None, slow_period: float = 0.05,
-                 event_period: float = 0.5) -> None:
+                 event_period: float = 0.5, intra_process: bool | None = None) -> None:
         super().__init__(context=context)
+        if intra_process is None:
+            intra_process = os.environ.get('ECAT_ARM_INTRA_PROCESS', '1') != '0'
+        self._intra = IntraProcessRouter(self._mark_dirty) if intra_process else None
         self._slow_period = slow_period
         self._event_period = event_period
         self._next_slow = self._next_events = 0.0
@@ -90,6 +96,8 @@ class LeanExecutor(Executor):
             s.handle.pointer: (s.handle.take_message, s.callback, s.msg_type, s.raw,
                                s._callback_type is not Subscription.CallbackType.MessageOnly)
             for s in self._subs}
+        if self._intra is not None:
+            self._intra.route(nodes, self._subs, self._drain_by_ptr)
         self._timer_by_ptr = {t.handle.pointer: t for t in self._timers}
         self._srv_by_ptr = {s.handle.pointer: s for s in self._services}
         self._cli_by_ptr = {c.handle.pointer: c for c in self._clients}
@@ -110,6 +118,9 @@ class LeanExecutor(Executor):
             raise ShutdownException() if self._is_shutdown else ExternalShutdownException()
         if self._fast_ws is None or self._dirty:
             self._rebuild()
+        intra = self._intra
+        if intra is not None:
+            intra.spinning_in(threading.get_ident())
         now = time.monotonic()
         if now >= self._next_slow:
             self._next_slow = now + self._slow_period
@@ -121,6 +132,8 @@ class LeanExecutor(Executor):
         # Never block past the next slow poll, so services stay responsive.
         slow_ns = int((self._next_slow - now) * 1e9)
         wait_ns = slow_ns if wait_ns < 0 else min(wait_ns, slow_ns)
+        if intra is not None and intra.pending:
+            wait_ns = 0  # messages in memory: only look at what DDS has too
         ws = self._fast_ws
         ws.clear_entities()
         for s in self._subs:
@@ -154,6 +167,11 @@ class LeanExecutor(Executor):
             for g in self._guards:
                 if g.handle.pointer in ready_guards and g.callback is not None:
                     g.callback()
+        if intra is not None:
+            intra.deliver()
+
+    def _mark_dirty(self) -> None:
+        self._dirty = True
 
     @staticmethod
     def _drain(take: Callable[..., Any], callback: Callable[..., None], msg_type: Any,
@@ -229,6 +247,8 @@ class LeanExecutor(Executor):
 
     def _release(self) -> None:
         with self._release_lock:
+            if self._intra is not None:
+                self._intra.unroute()
             self._hold.close()
             self._fast_ws = None
             self._dirty = True

@@ -1,0 +1,138 @@
+"""Intra-process delivery for the nodes of one executor: what rclcpp's intra-process manager does,
+for rclpy, which has none.
+
+A message a node publishes as serialized bytes, from the spinning thread, to a topic whose every
+reader is a subscription of this executor's nodes, is handed to those subscriptions in memory:
+no DDS write, no take. Every other publish goes through DDS as before, and so do the readers of
+other processes, the messages of outside publishers, services, ``/parameter_events`` and
+``/rosout`` (rcl publishes those itself).
+
+The rule, per publish: the publisher's matched-reader count (DDS's, which counts local and
+outside readers, and which local (un)matching updates synchronously) must equal the number of
+local subscriptions routed to it. Equal: memory. Not equal (an outside reader, or a local
+subscription created or destroyed since the routes were built): DDS, and if the count changed
+since the routes were built the executor is asked to rebuild them. A publish thus takes
+exactly one path, so nothing is delivered twice, and a reader the routes do not know still
+gets every message.
+
+Delivery keeps DDS's timing: a message published during a callback is delivered by the
+executor's next ``spin_once``, after the messages DDS brought in, one pass per call (so a
+publish from inside a callback cannot starve timers and services), to the subscriptions in the
+executor's order. KEEP_LAST readers keep at most ``depth`` messages, as DDS would.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Iterable
+from typing import Any
+
+from rclpy.node import Node
+from rclpy.publisher import Publisher
+from rclpy.qos import HistoryPolicy
+from rclpy.serialization import deserialize_message
+from rclpy.subscription import Subscription
+
+#: Topics rcl publishes itself, or rclpy as message objects: they stay on DDS.
+DDS_ONLY_TOPICS = frozenset({'/rosout', '/parameter_events'})
+
+#: (queue, callback, message type, raw, with_info) of one routed subscription.
+_Route = tuple[deque, Callable[..., None], Any, bool, bool]
+
+
+class IntraProcessRouter:
+    """The routes of one executor's publishers to its own subscriptions (module docstring)."""
+
+    def __init__(self, on_stale: Callable[[], None]) -> None:
+        self._on_stale = on_stale
+        self._routes: list[_Route] = []
+        self._patched: list[Publisher] = []
+        self.pending = False
+        self.delivered = 0
+        self._thread: int | None = None
+
+    def spinning_in(self, thread: int) -> None:
+        """Memory delivery only for publishes of ``thread`` (the one that drains)."""
+        self._thread = thread
+
+    def route(self, nodes: Iterable[Node], subscriptions: Iterable[Subscription],
+              drains: dict[int, tuple[Any, ...]]) -> None:
+        """Route every bytes publisher of ``nodes`` to the ``subscriptions`` of its topic and
+        type (``drains``: the executor's per-subscription callback entries, by handle
+        pointer). Messages queued for a subscription that is still there are kept."""
+        old = {id(r[1]): r[0] for r in self._routes}
+        self.unroute()
+        by_topic: dict[tuple[str, Any], list[_Route]] = {}
+        for s in subscriptions:
+            entry = drains.get(s.handle.pointer)
+            if entry is None or s.topic_name in DDS_ONLY_TOPICS:
+                continue
+            _take, callback, msg_type, raw, with_info = entry
+            qos = s.qos_profile
+            depth = qos.depth if qos.history == HistoryPolicy.KEEP_LAST and qos.depth > 0 \
+                else None
+            queue: deque = old.get(id(callback), deque())
+            route = (deque(queue, maxlen=depth), callback, msg_type, raw, with_info)
+            by_topic.setdefault((s.topic_name, msg_type), []).append(route)
+            self._routes.append(route)
+        for node in nodes:
+            for pub in node.publishers:
+                if pub.topic_name in DDS_ONLY_TOPICS:
+                    continue
+                routes = by_topic.get((pub.topic_name, pub.msg_type), [])
+                # an instance attribute, ahead of the class's method (unroute pops it)
+                pub.__dict__['publish'] = self._publisher(pub, [r[0] for r in routes])
+                self._patched.append(pub)
+        self.pending = any(r[0] for r in self._routes)
+
+    def unroute(self) -> None:
+        """Give every publisher its own ``publish`` back."""
+        for pub in self._patched:
+            pub.__dict__.pop('publish', None)
+        self._patched = []
+        self._routes = []
+        self.pending = False
+
+    def _publisher(self, pub: Publisher, queues: list[deque]) -> Callable[[Any], None]:
+        handle = pub.handle
+        dds = Publisher.publish.__get__(pub)
+        local = len(queues)
+        matched = handle.get_subscription_count()  # when routed: local + outside readers
+
+        def publish(msg: Any) -> None:
+            if type(msg) is not bytes or threading.get_ident() != self._thread:
+                dds(msg)
+                return
+            count = handle.get_subscription_count()
+            if count != local:
+                if count != matched:
+                    self._on_stale()  # readers came or went since the routes were built
+                dds(msg)
+                return
+            for q in queues:
+                q.append(msg)
+            if queues:
+                self.pending = True
+        return publish
+
+    def deliver(self) -> None:
+        """One pass: every message queued before it, in subscription order."""
+        if not self.pending:
+            return
+        self.pending = False
+        routes = self._routes
+        for (queue, callback, msg_type, raw, with_info), n in zip(
+                routes, [len(r[0]) for r in routes], strict=True):
+            for _ in range(n):
+                data = queue.popleft()
+                msg = data if raw else deserialize_message(data, msg_type)
+                if with_info:
+                    now = time.time_ns()
+                    callback(msg, {'source_timestamp': now, 'received_timestamp': now,
+                                   'publication_sequence_number': None,
+                                   'reception_sequence_number': None})
+                else:
+                    callback(msg)
+                self.delivered += 1
+        self.pending = self.pending or any(r[0] for r in self._routes)

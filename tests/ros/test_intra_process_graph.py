@@ -1,0 +1,66 @@
+"""The composed graph delivers between its nodes in memory (ecat_arm/runtime/intra_process.py),
+and a reader in another process still gets every message: a counter of /joint_states started
+beside a lock-step and a real-time run sees each cycle's state exactly once, from the cycle it
+was matched to the last, the same stamps as the bag."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from ecat_arm.bag.reader import BagReader
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+COUNTER = '''
+import signal, sys, rclpy
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from ecat_arm.topics import STATE_QOS
+rclpy.init()
+node = Node('outside_counter')
+stamps = []
+node.create_subscription(JointState, '/joint_states',
+                         lambda b: stamps.append(int.from_bytes(b[4:8], 'little') * 10**9
+                                                 + int.from_bytes(b[8:12], 'little')),
+                         STATE_QOS, raw=True)
+stop = []
+signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
+print('ready', flush=True)
+while not stop:
+    rclpy.spin_once(node, timeout_sec=0.05)
+for _ in range(40):  # what is still queued
+    rclpy.spin_once(node, timeout_sec=0.005)
+open(sys.argv[1], 'w').write('\\n'.join(map(str, stamps)))
+node.destroy_node()
+rclpy.shutdown()
+'''
+
+
+@pytest.mark.parametrize('mode', ['lockstep', 'realtime'])
+def test_a_reader_in_another_process_gets_every_state_once(mode, ros_env, tmp_path, processes):
+    out = tmp_path / 'stamps.txt'
+    counter = subprocess.Popen([sys.executable, '-c', COUNTER, str(out)], env=ros_env,
+                               stdout=subprocess.PIPE, text=True, start_new_session=True)
+    processes.append(counter)
+    assert counter.stdout is not None and counter.stdout.readline().strip() == 'ready'
+    args = [sys.executable, '-m', 'ecat_arm.cli', 'run', 'torque_step_rigid', '--duration', '2',
+            '--bag', str(tmp_path / 'bag')] + (['--realtime'] if mode == 'realtime' else [])
+    run = subprocess.run(args, env=ros_env, capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    os.killpg(counter.pid, signal.SIGTERM)
+    counter.wait(timeout=30)
+    assert counter.returncode == 0
+    heard = np.array([int(s) for s in out.read_text().split()], dtype=np.int64)
+    _log, recorded, _data = BagReader(tmp_path / 'bag').raw('/joint_states')
+    recorded = np.sort(recorded)
+    assert heard.size > recorded.size // 2, (heard.size, recorded.size)  # matched early on
+    assert np.unique(heard).size == heard.size  # no state twice
+    # every state from the first one heard to the last, in the order published
+    assert np.array_equal(heard, recorded[recorded >= heard[0]])
+    if mode == 'lockstep':
+        assert np.array_equal(recorded, np.arange(2001) * 1_000_000)

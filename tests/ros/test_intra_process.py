@@ -230,3 +230,25 @@ def test_an_outside_publisher_reaches_the_local_reader(graph, ros_env):
         writer.destroy_node()
     finally:
         rclpy.shutdown(context=outside)
+
+
+def test_a_callback_that_raises_leaves_the_rest_for_the_next_spin(graph):
+    graph.executor.spin_once(0.0)
+    fail = [True]
+    subscription = next(iter(graph.sink.subscriptions))
+    sink = subscription.callback
+
+    def flaky(data):
+        if fail:
+            fail.clear()
+            raise RuntimeError('one failure')
+        sink(data)
+    subscription.callback = flaky
+    graph.executor._dirty = True  # the executor looks callbacks up when it builds its routes
+    graph.executor.spin_once(0.0)
+    for i in range(3):
+        graph.pub.publish(_data(i))
+    with pytest.raises(RuntimeError, match='one failure'):
+        graph.executor.spin_once(0.0)
+    graph.executor.spin_once(0.0)
+    assert graph.got == [1, 2] and graph.delivered == 2

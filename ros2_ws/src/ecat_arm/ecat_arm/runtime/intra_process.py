@@ -61,7 +61,7 @@ class IntraProcessRouter:
         """Route every bytes publisher of ``nodes`` to the ``subscriptions`` of its topic and
         type (``drains``: the executor's per-subscription callback entries, by handle
         pointer). Messages queued for a subscription that is still there are kept."""
-        old = {id(r[1]): r[0] for r in self._routes}
+        old = {r[1]: r[0] for r in self._routes}  # by callback, held until rerouted
         self.unroute()
         by_topic: dict[tuple[str, Any], list[_Route]] = {}
         for s in subscriptions:
@@ -72,7 +72,7 @@ class IntraProcessRouter:
             qos = s.qos_profile
             depth = qos.depth if qos.history == HistoryPolicy.KEEP_LAST and qos.depth > 0 \
                 else None
-            queue: deque = old.get(id(callback), deque())
+            queue: deque = old.get(callback, deque())
             route = (deque(queue, maxlen=depth), callback, msg_type, raw, with_info)
             by_topic.setdefault((s.topic_name, msg_type), []).append(route)
             self._routes.append(route)
@@ -122,17 +122,19 @@ class IntraProcessRouter:
             return
         self.pending = False
         routes = self._routes
-        for (queue, callback, msg_type, raw, with_info), n in zip(
-                routes, [len(r[0]) for r in routes], strict=True):
-            for _ in range(n):
-                data = queue.popleft()
-                msg = data if raw else deserialize_message(data, msg_type)
-                if with_info:
-                    now = time.time_ns()
-                    callback(msg, {'source_timestamp': now, 'received_timestamp': now,
-                                   'publication_sequence_number': None,
-                                   'reception_sequence_number': None})
-                else:
-                    callback(msg)
-                self.delivered += 1
-        self.pending = self.pending or any(r[0] for r in self._routes)
+        try:
+            for (queue, callback, msg_type, raw, with_info), n in zip(
+                    routes, [len(r[0]) for r in routes], strict=True):
+                for _ in range(n):
+                    data = queue.popleft()
+                    msg = data if raw else deserialize_message(data, msg_type)
+                    if with_info:
+                        now = time.time_ns()
+                        callback(msg, {'source_timestamp': now, 'received_timestamp': now,
+                                       'publication_sequence_number': None,
+                                       'reception_sequence_number': None})
+                    else:
+                        callback(msg)
+                    self.delivered += 1
+        finally:  # a callback that raised leaves the rest queued, for the next pass
+            self.pending = self.pending or any(r[0] for r in routes)

@@ -90,6 +90,7 @@ def main(argv: list[str] | None = None) -> int:
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)  # see run_node
     created: dict[str, Any] = {}
     executor = None
+    drained = False
     try:
         executor = make_executor(context)
         created = build(argv[1:], params, context)
@@ -108,9 +109,8 @@ def main(argv: list[str] | None = None) -> int:
         elif hardware is not None and hardware.finished.done():
             code = int(hardware.finished.result() or 0)
             # Let the last cycle's messages reach the recorder before tearing down.
-            drain_until = time.monotonic() + DRAIN_TIME
-            while time.monotonic() < drain_until:
-                executor.spin_once(0.01)
+            drain(executor, DRAIN_TIME)
+            drained = True
     except ValueError as exc:
         print(f'error: {exc}', file=sys.stderr)
         code = 2
@@ -119,9 +119,15 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         for name in sorted(created, key=lambda n: n == 'recorder'):
             node = created[name]
+            if name == 'recorder' and not drained and executor is not None and context.ok():
+                # Stopped early (Ctrl-C): the other nodes are gone, so nothing new is published;
+                # what they published last is delivered to the recorder before its bag closes.
+                drain(executor, DRAIN_TIME)
             close = getattr(node, 'close', None)
             if close is not None:
                 close()
+            if executor is not None:
+                executor.remove_node(node)  # its callbacks get nothing more, not even a drain's
             node.destroy_node()
         if 'recorder' in created and created['recorder'].write_error is not None:
             code = max(code, 1)  # the bag is cut short: not a run that finished
@@ -131,6 +137,16 @@ def main(argv: list[str] | None = None) -> int:
         if context.ok():
             rclpy.shutdown(context=context)
     return code
+
+
+def drain(executor: Any, seconds: float) -> None:
+    """Spin for ``seconds``: the messages in flight reach their readers."""
+    until = time.monotonic() + seconds
+    while time.monotonic() < until:
+        try:
+            executor.spin_once(0.01)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            return
 
 
 if __name__ == '__main__':

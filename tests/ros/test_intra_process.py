@@ -67,6 +67,15 @@ def graph(rclpy_context):
     g.close()
 
 
+@pytest.fixture
+def outside(ros_env):
+    """Another context on the same domain: another DDS participant, as another process is."""
+    context = Context()
+    rclpy.init(context=context, domain_id=int(ros_env['ROS_DOMAIN_ID']))
+    yield context
+    rclpy.shutdown(context=context)
+
+
 def test_messages_between_nodes_go_through_memory_once_and_in_order(graph):
     for i in range(N):
         graph.pub.publish(_data(i))
@@ -100,40 +109,35 @@ def test_a_publish_from_a_callback_is_delivered_by_the_next_spin(rclpy_context):
         g.close()
 
 
-def test_an_outside_reader_gets_every_message_and_the_local_one_no_duplicate(graph, ros_env):
-    outside = Context()
-    rclpy.init(context=outside, domain_id=int(ros_env['ROS_DOMAIN_ID']))
-    try:
-        reader = Node('outside', context=outside)
-        heard: list[int] = []
-        reader.create_subscription(
-            Int64, '/numbers', lambda b: heard.append(int.from_bytes(b[4:12], 'little')),
-            STATE_QOS, raw=True)
-        other = LeanExecutor(context=outside)
-        other.add_node(reader)
-        deadline = time.monotonic() + 10
-        while graph.pub.get_subscription_count() < 2:
-            assert time.monotonic() < deadline, 'the outside reader was never matched'
-            graph.executor.spin_once(0.01)
-            other.spin_once(0.01)
-        before = graph.delivered
-        for i in range(N):
-            graph.pub.publish(_data(i))
-            graph.executor.spin_once(0.0)
-            other.spin_once(0.0)
-        deadline = time.monotonic() + 10
-        while len(heard) < N or len(graph.got) < N:
-            assert time.monotonic() < deadline, (len(heard), len(graph.got))
-            graph.executor.spin_once(0.01)
-            other.spin_once(0.01)
-        for _ in range(20):
-            graph.executor.spin_once(0.01)
-        assert heard == list(range(N)) and graph.got == list(range(N))
-        assert graph.delivered == before  # all through DDS while someone outside reads
-        other.shutdown()
-        reader.destroy_node()
-    finally:
-        rclpy.shutdown(context=outside)
+def test_an_outside_reader_gets_every_message_and_the_local_one_no_duplicate(graph, outside):
+    reader = Node('outside', context=outside)
+    heard: list[int] = []
+    reader.create_subscription(
+        Int64, '/numbers', lambda b: heard.append(int.from_bytes(b[4:12], 'little')),
+        STATE_QOS, raw=True)
+    other = LeanExecutor(context=outside)
+    other.add_node(reader)
+    deadline = time.monotonic() + 10
+    while graph.pub.get_subscription_count() < 2:
+        assert time.monotonic() < deadline, 'the outside reader was never matched'
+        graph.executor.spin_once(0.01)
+        other.spin_once(0.01)
+    before = graph.delivered
+    for i in range(N):
+        graph.pub.publish(_data(i))
+        graph.executor.spin_once(0.0)
+        other.spin_once(0.0)
+    deadline = time.monotonic() + 10
+    while len(heard) < N or len(graph.got) < N:
+        assert time.monotonic() < deadline, (len(heard), len(graph.got))
+        graph.executor.spin_once(0.01)
+        other.spin_once(0.01)
+    for _ in range(20):
+        graph.executor.spin_once(0.01)
+    assert heard == list(range(N)) and graph.got == list(range(N))
+    assert graph.delivered == before  # all through DDS while someone outside reads
+    other.shutdown()
+    reader.destroy_node()
 
 
 def test_a_subscription_made_after_the_routes_gets_every_later_message(graph):
@@ -214,22 +218,17 @@ def test_switched_off_everything_goes_through_dds(rclpy_context):
         g.close()
 
 
-def test_an_outside_publisher_reaches_the_local_reader(graph, ros_env):
-    outside = Context()
-    rclpy.init(context=outside, domain_id=int(ros_env['ROS_DOMAIN_ID']))
-    try:
-        writer = Node('outside', context=outside)
-        pub = writer.create_publisher(Int64, '/numbers', STATE_QOS)
-        _spin_until(graph.executor, lambda: pub.get_subscription_count() == 1)
-        for i in range(N):
-            pub.publish(_data(i))
-        _spin_until(graph.executor, lambda: len(graph.got) >= N)
-        for _ in range(20):
-            graph.executor.spin_once(0.01)
-        assert graph.got == list(range(N)) and graph.delivered == 0
-        writer.destroy_node()
-    finally:
-        rclpy.shutdown(context=outside)
+def test_an_outside_publisher_reaches_the_local_reader(graph, outside):
+    writer = Node('outside', context=outside)
+    pub = writer.create_publisher(Int64, '/numbers', STATE_QOS)
+    _spin_until(graph.executor, lambda: pub.get_subscription_count() == 1)
+    for i in range(N):
+        pub.publish(_data(i))
+    _spin_until(graph.executor, lambda: len(graph.got) >= N)
+    for _ in range(20):
+        graph.executor.spin_once(0.01)
+    assert graph.got == list(range(N)) and graph.delivered == 0
+    writer.destroy_node()
 
 
 def test_a_callback_that_raises_leaves_the_rest_for_the_next_spin(graph):

@@ -237,12 +237,12 @@ def test_a_callback_that_raises_leaves_the_rest_for_the_next_spin(graph):
     subscription = next(iter(graph.sink.subscriptions))
     sink = subscription.callback
 
-    def flaky(data):
+    def fails_once(data):
         if fail:
             fail.clear()
             raise RuntimeError('one failure')
         sink(data)
-    subscription.callback = flaky
+    subscription.callback = fails_once
     graph.executor._dirty = True  # the executor looks callbacks up when it builds its routes
     graph.executor.spin_once(0.0)
     for i in range(3):

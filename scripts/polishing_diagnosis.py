@@ -24,14 +24,13 @@ import tempfile
 from multiprocessing import Pool
 from pathlib import Path
 
+from tune_gains import GRIDS, plant  # the tuning's own rule per law and plant knowledge
+
 from ecat_arm.analysis.report import analyse_bag
 from ecat_arm.runtime.inprocess import simulate
 from ecat_arm.runtime.launcher import plan_run
 from ecat_arm_core.actuator import ACTUATORS, spring_mode
 from ecat_arm_core.calibration import STATED_ERRORS, hardware_tool, link_inertias, tool_body
-from ecat_arm_core.control import tuning
-from ecat_arm_core.hardware import HARDWARE_PARAMETERS
-from ecat_arm_core.parameters import defaults
 
 TASK_JOINTS = ('joint2', 'joint4', 'joint6')
 BRAKED = 'hardware.braked_joints=[joint1,joint3,joint5,joint7]'
@@ -47,12 +46,10 @@ VARIANTS: dict[str, list[str]] = {
     'wrist braked': ['hardware.braked_joints=[joint1,joint3,joint5,joint6,joint7]'],
 }
 HEAVY_TOOL_KG = 1.5
-CYCLE_TIME = float(defaults(HARDWARE_PARAMETERS)['cycle_time'])
 #: Per law, its knobs (bandwidth, second knob) of docs/tuning_grid.csv that came closest to
 #: keeping the contact on the polishing tuning case: ADRC's only point that kept it (8.4 N),
 #: TDC's best (10.3 N).
 SLOW_KNOBS = {'adrc': (0.01, 16.0), 'tdc': (0.01, 0.05)}
-RULES = {'adrc': tuning.adrc_gains, 'tdc': tuning.tdc_gains}
 LAWS = {'adrc': (*VARIANTS, 'heavy tool', 'slowest knobs'),
         'tdc': (*VARIANTS, 'heavy tool', 'slowest knobs'),
         'pd_adrc': ('as reported', 'wrist braked'), 'dlr': ('as reported', 'wrist braked')}
@@ -67,13 +64,10 @@ def variant_sets(law: str, variant: str) -> list[str]:
         return [f'hardware.tool.mass={HEAVY_TOOL_KG}', f'impedance.tool_mass={mass * scale}',
                 'impedance.tool_inertia=[' + ','.join(f'{i * scale}' for i in inertia) + ']']
     if variant == 'slowest knobs':
-        sets = []
-        for joint in TASK_JOINTS:
-            a = ACTUATORS[joint]
-            plant = tuning.PlantKnowledge(a.rotor_inertia, a.stiffness, a.tau_max, CYCLE_TIME)
-            gains = RULES[law](plant, *SLOW_KNOBS[law])
-            sets += [f'{joint}_torque_servo.{name}={value}' for name, value in gains.items()]
-        return sets
+        rule, names = GRIDS[law][0], list(GRIDS[law][1])
+        knobs = dict(zip(names, SLOW_KNOBS[law], strict=True))
+        return [f'{joint}_torque_servo.{name}={value}' for joint in TASK_JOINTS
+                for name, value in rule(plant(joint), **knobs).items()]
     return VARIANTS[variant]
 
 

@@ -113,8 +113,8 @@ def test_recorder_loses_no_message_of_three_topics_under_backpressure(
                 pubs[t].publish(msg)
                 sent[t].append(stamp_ns)
         _wait(lambda: recorder._writer.message_count == 3 * N_CYCLES,
-              lambda: f'every message handed over ({recorder._writer.message_count}, queue '
-                      f'{len(recorder._queue)}, holds {hold.holds}, written {hold.written_t})',
+              lambda: f'every message handed over ({recorder._writer.message_count}, '
+                      f'holds {hold.holds}, written {hold.written_t})',
               timeout=20)
     finally:
         stop.set()
@@ -147,3 +147,42 @@ def test_recorder_loses_no_message_of_three_topics_under_backpressure(
               for c, _, raw in rb.messages() if c.topic == '/ft_sensor/wrench']
     assert counts == {t: N_CYCLES for t in topics}
     np.testing.assert_allclose(sorted(fz, reverse=True), -20.0 - np.arange(N_CYCLES) * 1e-3)
+
+
+def test_a_topic_offered_best_effort_only_is_recorded_best_effort(rclpy_context, tmp_path):
+    """A reliable reader would never match a best-effort writer: the recorder sees the
+    publisher on the graph, unmatched, and subscribes again best effort."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import String
+
+    from ecat_arm.bag import BagReader
+    from ecat_arm.nodes.recorder import RecorderNode
+
+    bag = tmp_path / 'best_effort'
+    recorder = RecorderNode(context=rclpy_context, parameter_overrides=[
+        Parameter('bag_dir', value=str(bag)),
+        Parameter('topics', value=['/chatter:std_msgs/msg/String'])])
+    source = rclpy.create_node('talker', context=rclpy_context)
+    pub = source.create_publisher(String, '/chatter', QoSProfile(
+        depth=100, reliability=ReliabilityPolicy.BEST_EFFORT))
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(recorder)
+    stop, thread = _spin_in_thread(executor)
+    try:
+        _wait(lambda: pub.get_subscription_count() == 1, 'a best-effort match of the recorder')
+        for k in range(50):
+            pub.publish(String(data=f'hello {k}'))
+            time.sleep(0.002)  # best effort on loopback: paced, not a burst into the history
+        _wait(lambda: recorder._writer.message_count >= 40, 'messages handed over', 20)
+    finally:
+        stop.set()
+        thread.join()
+        executor.shutdown()
+        recorder.destroy_node()
+        source.destroy_node()
+    reader = BagReader(bag)
+    info = reader.topics['/chatter']
+    assert info.count >= 40 and info.offered_qos[0]['reliability'] == 'best_effort'

@@ -94,3 +94,58 @@ def test_when_the_producer_dies_the_child_finalises_what_it_was_sent(tmp_path):
     reader = BagReader(tmp_path / 'b')
     assert reader.message_count == 100
     assert (tmp_path / 'b' / 'metadata.yaml').exists()  # finalised, not just flushed
+
+
+def test_a_stalled_child_never_blocks_the_producer_and_gets_everything_later(tmp_path):
+    """The child stopped (SIGSTOP, a disk that hangs): write() and flush_if_due() go on without
+    blocking, handed_over_ns stays at what the socket took, and once the child runs again the
+    bag has every message in order. A write that blocked would hang this test."""
+    payload = b'\x00\x01\x00\x00' + bytes(4096)
+    n = 2000                                      # ~8 MB: far more than a socket buffer holds
+    writer = WriterProcess(tmp_path / 'stalled', batch=16)
+    channel = writer.add_topic('/big', 'std_msgs/msg/ByteMultiArray')
+    os.kill(writer._process.pid, signal.SIGSTOP)
+    try:
+        for k in range(n):
+            writer.write(channel, payload, k, k)
+        writer.flush_if_due()
+        assert 0 <= writer.handed_over_ns < n - 1  # the rest waits in memory, none lost
+        writer.flush_if_due()                      # a retry while stalled: still no blocking
+    finally:
+        os.kill(writer._process.pid, signal.SIGCONT)
+    assert writer.close() == n
+    stamps, _, data = BagReader(tmp_path / 'stalled').raw('/big')
+    assert stamps.tolist() == list(range(n)) and all(d == payload for d in data)
+
+
+def test_past_max_unsent_the_producer_waits_for_the_child(tmp_path):
+    """Backpressure as the last resort: the child stopped, at most 64 kB (and the block being
+    queued) wait in memory; the write that goes past it waits until the child takes it (a
+    watcher lets the child run again once it sees that much waiting)."""
+    import threading
+    limit = 64 * 1024
+    writer = WriterProcess(tmp_path / 'bounded', batch=16, max_unsent=limit)
+    channel = writer.add_topic('/big', 'std_msgs/msg/ByteMultiArray')
+    payload = b'\x00\x01\x00\x00' + bytes(4096)
+    block = 16 * (len(payload) + 24) + 8
+    os.kill(writer._process.pid, signal.SIGSTOP)
+    done = threading.Event()
+
+    def resume_when_full() -> None:
+        while not done.is_set():
+            if len(writer._unsent) > limit:
+                os.kill(writer._process.pid, signal.SIGCONT)
+                return
+            done.wait(0.001)
+
+    watcher = threading.Thread(target=resume_when_full)
+    watcher.start()
+    try:
+        for k in range(2000):
+            writer.write(channel, payload, k, k)
+            assert len(writer._unsent) <= limit + block
+    finally:
+        done.set()
+        watcher.join()
+        os.kill(writer._process.pid, signal.SIGCONT)
+    assert writer.close() == 2000

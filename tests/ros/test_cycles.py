@@ -114,18 +114,59 @@ def test_recorder_hold_releases_once_the_lag_is_back_within_bounds() -> None:
     assert not hold.behind(10_000 * MS)
 
 
-def test_realtime_pacer_counts_whole_missed_periods_and_latencies() -> None:
+def test_realtime_pacer_keeps_absolute_deadlines_and_counts_whole_missed_periods() -> None:
     pacer = RealtimePacer(0.001, 2)
+    expected = np.array([True, True])
     pacer.start(now=0.0)
-    pacer.tick(0.0012)                       # 0.2 ms late: on time
-    assert pacer.deadline_misses == 0
-    pacer.tick(0.0055)                       # due at 2 ms, 3.5 periods late: 3 missed
-    assert pacer.deadline_misses == 3
-    pacer.begin(now=1.0)
-    pacer.take(0, 1.0002)
-    pacer.take(0, 1.0009)                    # a second command of the cycle: not a latency
-    assert pacer.received.tolist() == [True, False]
-    assert pacer.latency_summary()['p50_us'] == pytest.approx(200.0)
+    for k in range(1, 101):                  # every tick 0.9 periods late: lateness never adds up
+        pacer.tick(k * 0.001 + 0.0009, expected)
+    assert pacer.deadline_misses == 0 and pacer.cycles == 100
+    assert pacer.wakeup.percentile(50) == pytest.approx(900.0)
+    pacer.tick(0.1035, expected)             # due at 101 ms, 2.5 periods late: 2 missed
+    assert pacer.deadline_misses == 2
+    pacer.tick(0.1041, expected)             # due at 104 ms: on time again
+    assert pacer.deadline_misses == 2 and pacer.cycles == 102
+
+
+def test_realtime_pacer_counts_the_commands_each_drive_missed_and_late_latencies() -> None:
+    pacer = RealtimePacer(0.001, 3)
+    expected = np.array([True, True, False])  # drive 2 has no servo: never counted
+    pacer.start(now=0.0)
+    pacer.begin(0, now=0.0)
+    pacer.take(0, 0, now=0.0002)
+    pacer.take(0, 0, now=0.0004)             # a second command for the state: one latency
+    assert pacer.received.tolist() == [True, False, False]
+    pacer.tick(0.001, expected)              # drive 1 sent nothing for t_0
+    assert pacer.missed_commands.tolist() == [0, 1, 0]
+    pacer.begin(1_000_000, now=0.001)
+    pacer.take(1, 0, now=0.0012)             # drive 1 answers t_0 now: late, measured, applied
+    assert pacer.received.tolist() == [False, True, False]
+    pacer.take(0, 1_000_000, now=0.0015)
+    pacer.tick(0.002, expected)
+    assert pacer.missed_commands.tolist() == [0, 2, 0]
+    summary = pacer.summary()
+    # 200 µs and 500 µs on time, 1200 µs late (from t_0's publication)
+    assert pacer.latency.count == 3 and summary['max_us'] == pytest.approx(1200.0)
+    assert summary['p50_us'] == pytest.approx(510.0)  # the upper edge of [500, 510)
+    hist = summary['latency_histogram_us']
+    assert hist['<200'] == 0 and hist['<300'] == 1  # 200 µs: [200, 300)
+    assert hist['<500'] == 0 and hist['<750'] == 1 and hist['<2000'] == 1
+    assert sum(summary['latency_histogram_us'].values()) == 3
+    assert summary['frames'] == 2 and summary['deadline_misses'] == 0
+
+
+def test_latency_histogram_percentiles_bins_and_the_overflow() -> None:
+    from ecat_arm.nodes.hardware_pacing import LatencyHistogram
+    hist = LatencyHistogram()
+    assert hist.percentile(50) is None
+    for us in (5.0, 15.0, 15.0, 95.0, 12_345.0):
+        hist.add(us)
+    assert hist.percentile(20) == 10.0       # 5 µs: bin [0, 10)
+    assert hist.percentile(50) == 20.0       # 15 µs: bin [10, 20)
+    assert hist.percentile(80) == 100.0
+    assert hist.percentile(100) == 12_345.0  # past 10 ms: the longest itself
+    report = hist.report()
+    assert report['<100'] == 4 and report['>=5000'] == 1 and sum(report.values()) == 5
 
 
 def test_the_reference_publishes_v_ff_as_the_rate_over_the_series_stiffness() -> None:

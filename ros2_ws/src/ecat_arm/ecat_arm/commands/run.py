@@ -3,16 +3,21 @@
 On a terminal a live line shows the simulated time of the duration, the real-time factor and the
 time left (:class:`ProgressLine`); piped or redirected, the output stays the few lines that
 say what ran and where its bag is. The nodes' own lines go to ``log.txt`` in the bag directory
-(warnings and errors are shown as well, everything with ``--verbose``).
+(warnings and errors are shown as well, everything with ``--verbose``). A graph run ends with
+what its pacing counted (:func:`pacing_lines`): the frames lock-step lost, or the deadlines
+and commands a real-time run missed, and its state-to-command latency.
 """
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
+import tempfile
 import time
 from collections import deque
 from collections.abc import Callable
+from pathlib import Path
 from typing import TextIO
 
 from ecat_arm.cli import UsageError
@@ -126,6 +131,36 @@ class ProgressLine:
         self.stream.flush()
 
 
+def _share(count: int, total: int) -> str:
+    return f'{count} of {total} ({100.0 * count / total:.1f} %)' if total else str(count)
+
+
+def pacing_lines(stats: dict) -> list[str]:
+    """The closing lines of a graph run from the hardware's statistics (its ``stats_file``)."""
+    cycles = int(stats['cycles'])
+    wall = float(stats['wall_s'])
+    simulated = cycles * float(stats['cycle_time'])
+    rate = f', {simulated / wall:.2f}x real time' if wall > 0 else ''
+    if stats.get('mode') != 'realtime':
+        lost = int(stats['lockstep_timeouts'])
+        return [f'lock-step: {cycles} cycles in {wall:.1f} s{rate}; '
+                + (f'{lost} frames lost (a command came later than lockstep_timeout)' if lost
+                   else 'no frame lost')]
+    frames = int(stats['frames'])
+    misses = int(stats['deadline_misses'])
+    missed = [int(m) for m in stats['missed_commands']]
+    by_joint = [f'{name} {_share(m, frames)}'
+                for name, m in zip(stats['joint_names'], missed, strict=True) if m]
+    lines = [f'real time: {cycles} cycles in {wall:.1f} s; deadlines missed: '
+             f'{_share(misses, frames + misses)}; scheduling: {stats["scheduling"]}',
+             'commands missed (the drive applied an older one): '
+             + ('; '.join(by_joint) if by_joint else 'none')]
+    if stats.get('p50_us') is not None:
+        lines.append(f'state to command: p50 {stats["p50_us"]:.0f} us, p99 '
+                     f'{stats["p99_us"]:.0f} us, max {stats["max_us"]:.0f} us')
+    return lines
+
+
 def _minutes(seconds: float) -> str:
     m, s = divmod(int(round(seconds)), 60)
     return f'{m}:{s:02d}'
@@ -155,6 +190,11 @@ def run(args: argparse.Namespace) -> int:
         if line is not None:
             line.finish(duration if code == 0 and duration > 0 else None)
     else:
+        stats_dir = tempfile.TemporaryDirectory(prefix='ecat_arm_run_')
+        hardware = plan.params['hardware']
+        if not hardware.get('stats_file'):  # a user's own is kept
+            hardware['stats_file'] = str(Path(stats_dir.name) / 'hardware_stats.json')
+        stats_file = Path(str(hardware['stats_file']))
         supervisor = Supervisor(plan, processes=args.processes, verbose=args.verbose,
                                 log=print if line is None else line.log,
                                 progress=None if line is None else line.update)
@@ -165,6 +205,10 @@ def run(args: argparse.Namespace) -> int:
         code = supervisor.wait()
         if line is not None:
             line.finish(duration if code == 0 and duration > 0 else None)
+        if stats_file.exists():
+            for text in pacing_lines(json.loads(stats_file.read_text())):
+                print(text)
+        stats_dir.cleanup()
     if plan.bag_dir is not None:
         print(f'bag: {plan.bag_dir}')
         if (plan.bag_dir / LOG_NAME).exists():

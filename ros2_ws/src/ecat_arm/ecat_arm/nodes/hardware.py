@@ -43,6 +43,8 @@ from std_srvs.srv import Trigger
 from ecat_arm.joint_state_codec import JointStateCodec, LayoutMismatch
 from ecat_arm.nodes.hardware_cycle import HardwareCycle, clock_stamp_ns
 from ecat_arm.nodes.hardware_pacing import LockstepPacer, RealtimePacer, RecorderHold
+from ecat_arm.runtime import realtime
+from ecat_arm.runtime.lean_executor import LeanExecutor
 from ecat_arm.runtime.node_runtime import run_node
 from ecat_arm.runtime.parameter_binding import ParameterBinding
 from ecat_arm.topics import HARDWARE_TOPICS, RECORDER_PROGRESS, STATE_QOS, motor_torque_command
@@ -69,6 +71,10 @@ NODE_PARAMETERS: tuple[ParamSpec, ...] = (
               read_only=True),
     ParamSpec('diagnostics_period', 0.1, 'simulated time between /diagnostics messages (s)',
               0.001, 10.0),
+    ParamSpec('realtime.priority', 80, 'real-time mode: SCHED_FIFO priority of the spinning '
+              'thread when the kernel permits (0: normal scheduling)', 0, 99, read_only=True),
+    ParamSpec('realtime.cpu', -1, 'real-time mode: pin the spinning thread to this CPU when it '
+              'is one the process may use (-1: no pinning)', -1, 1023, read_only=True),
     ParamSpec('stats_file', '', 'write cycle count, wall time, lost frames, deadline misses '
               'and latency percentiles here (JSON) when the run ends', read_only=True),
 )
@@ -185,6 +191,7 @@ class HardwareNode(Node):
         self._dropped_warned = 0.0
         self.dropped_warnings = 0   # warnings about malformed commands (one a second at most)
         self._run_started = time.monotonic()
+        self._stats_written = False
         self._startup_timer = self.create_timer(0.02, self._startup_check, clock=self._wall)
 
     # -- what the run reports ------------------------------------------------------------------
@@ -219,10 +226,21 @@ class HardwareNode(Node):
         self._run_started = time.monotonic()
         self._publish_state()
         if self.realtime is not None:
+            self._enter_realtime()
             self.realtime.start(time.monotonic())
             self.create_timer(self.realtime.period, self._realtime_tick, clock=self._wall)
         else:
             self.create_timer(0.001, self._lockstep_watchdog, clock=self._wall)
+
+    def _enter_realtime(self) -> None:
+        """Real-time scheduling for the thread that spins this node (the whole graph when
+        composed), and the garbage collector moved to the executor's idle time."""
+        p = self.params.values
+        granted = realtime.enter(int(p['realtime.priority']), int(p['realtime.cpu']))
+        executor = self.executor
+        if isinstance(executor, LeanExecutor):
+            executor.idle_collection = realtime.IdleCollection()
+        self.get_logger().info(f'real-time scheduling: {granted}')
 
     # -- the cycle ---------------------------------------------------------------------------
     def _publish_state(self) -> None:
@@ -231,7 +249,7 @@ class HardwareNode(Node):
             pubs[topic].publish(data)
         now = time.monotonic()
         if self.realtime is not None:
-            self.realtime.begin(now)
+            self.realtime.begin(self._cycle.t_ns, now)
         else:
             self.lockstep.begin(now)
 
@@ -245,8 +263,8 @@ class HardwareNode(Node):
                 self._warn_dropped(f'dropped a command on {self._cmd_subs[i].topic_name}: {exc}')
                 return
             if self.realtime is not None:
-                self._cmd[i] = effort
-                self.realtime.take(i, time.monotonic())
+                self._cmd[i] = effort  # the newest, as a drive's PDO holds it
+                self.realtime.take(i, sec * 1_000_000_000 + nsec, time.monotonic())
                 return
             if sec * 1_000_000_000 + nsec != self._cycle.t_ns or not self._started \
                     or self.finished.done():
@@ -344,34 +362,49 @@ class HardwareNode(Node):
     def _realtime_tick(self) -> None:
         if self.finished.done():
             return
-        assert self.realtime is not None
-        self.realtime.tick(time.monotonic())
-        self._cycle.counters.deadline_misses = self.realtime.deadline_misses
+        pacer = self.realtime
+        assert pacer is not None
+        pacer.tick(time.monotonic(), self.lockstep.expected)
+        counters = self._cycle.counters
+        counters.deadline_misses = pacer.deadline_misses
+        counters.realtime = pacer
         self._advance()
 
     def _finish(self) -> None:
         if self.finished.done():
             return
-        stats_file = str(self.params.values['stats_file'])
-        if stats_file:
-            hold = self.recorder_hold
-            counters = self._cycle.counters
-            stats = {'cycles': self._cycle.hardware.cycle,
-                     'wall_s': time.monotonic() - self._run_started,
-                     'cycle_time': self._cycle.h_ns * 1e-9,
-                     'lockstep_timeouts': counters.lockstep_timeouts,
-                     'deadline_misses': counters.deadline_misses,
-                     'recorder_holds': hold.holds if hold is not None else 0,
-                     'recorder_hold_s': hold.held_s if hold is not None else 0.0,
-                     **self.latency_summary()}
-            Path(stats_file).write_text(json.dumps(stats, indent=2))
+        self._leave_realtime()
+        self._write_stats()
         self.finished.set_result(self.exit_code)
 
-    def latency_summary(self) -> dict[str, float | None]:
-        """Real-time mode: percentiles of state publish → command arrival (µs)."""
-        if self.realtime is None:
-            return {'p50_us': None, 'p99_us': None}
-        return self.realtime.latency_summary()
+    def _leave_realtime(self) -> None:
+        """The garbage collector back as usual, for the teardown."""
+        executor = self.executor
+        if isinstance(executor, LeanExecutor) and executor.idle_collection is not None:
+            executor.idle_collection.stop()
+            executor.idle_collection = None
+
+    def _write_stats(self) -> None:
+        """The run's statistics into ``stats_file``, once: when the duration is run, or at
+        the teardown of a run stopped early (the closing lines of ``ecat-arm run``)."""
+        stats_file = str(self.params.values['stats_file'])
+        if stats_file and not self._stats_written:
+            self._stats_written = True
+            hold = self.recorder_hold
+            counters = self._cycle.counters
+            stats = {'mode': 'realtime' if self._realtime else 'lockstep',
+                     'cycles': self._cycle.hardware.cycle,
+                     'wall_s': time.monotonic() - self._run_started,
+                     'cycle_time': self._cycle.h_ns * 1e-9,
+                     'joint_names': self._names,
+                     'lockstep_timeouts': counters.lockstep_timeouts,
+                     'dropped_commands': counters.dropped_commands,
+                     'recorder_holds': hold.holds if hold is not None else 0,
+                     'recorder_hold_s': hold.held_s if hold is not None else 0.0,
+                     'scheduling': realtime.scheduling(),
+                     **(self.realtime.summary() if self.realtime is not None
+                        else {'deadline_misses': 0})}
+            Path(stats_file).write_text(json.dumps(stats, indent=2))
 
     # -- services ------------------------------------------------------------------------------
     def _service(self, action):
@@ -387,6 +420,9 @@ class HardwareNode(Node):
         # processes would otherwise miss it).
         for pub in self.state_publishers.values():
             pub.wait_for_all_acked(Duration(seconds=1.0))
+        if self._started:
+            self._leave_realtime()
+            self._write_stats()
         self._cycle.close()
 
 

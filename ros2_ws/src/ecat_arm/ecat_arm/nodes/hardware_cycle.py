@@ -187,17 +187,31 @@ def diagnostics_message(t_ns: int, drives: Sequence[dict], bus: Mapping[str, obj
 @dataclass
 class BusCounters:
     """What the bus status of ``/diagnostics`` reports besides the drives: the pacing mode
-    and what the pacing counted (always zero in-process, where no frame can be late)."""
+    and what the pacing counted (always zero in-process, where no frame can be late); in
+    real-time mode also the commands each drive missed and the state-to-command latency
+    (``realtime``: the hardware's RealtimePacer, see hardware_pacing)."""
 
     mode: str
     lockstep_timeouts: int = 0
     deadline_misses: int = 0
     dropped_commands: int = 0
+    realtime: Any = None
 
     def status(self, cycle: int) -> dict[str, object]:
-        return {'mode': self.mode, 'cycle': cycle, 'lockstep_timeouts': self.lockstep_timeouts,
-                'deadline_misses': self.deadline_misses,
-                'dropped_commands': self.dropped_commands}
+        out: dict[str, object] = {
+            'mode': self.mode, 'cycle': cycle, 'lockstep_timeouts': self.lockstep_timeouts,
+            'deadline_misses': self.deadline_misses, 'dropped_commands': self.dropped_commands}
+        if self.realtime is not None:
+            summary = self.realtime.summary()
+            missed = summary['missed_commands']
+            out['missed_commands'] = sum(missed)
+            out['missed_commands_by_drive'] = ' '.join(str(m) for m in missed)
+            out['latency_p50_us'] = summary['p50_us']
+            out['latency_p99_us'] = summary['p99_us']
+            out['latency_max_us'] = summary['max_us']
+            out['latency_histogram_us'] = ' '.join(
+                f'{edge}:{count}' for edge, count in summary['latency_histogram_us'].items())
+        return out
 
 
 class HardwareCycle:

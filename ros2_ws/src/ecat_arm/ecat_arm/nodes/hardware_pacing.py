@@ -8,15 +8,14 @@ what to do (docs/design.md §2).
   loses that frame (it keeps its previous target, as a real drive does on a working-counter
   error); after ``lockstep_max_misses`` consecutive losses it is no longer waited for (its
   watchdog then trips in simulated time) until it sends again.
-- :class:`RealtimePacer`: the cycle runs on a wall-clock period with the newest commands;
-  counts deadline misses and the state-to-command latency, as an EtherCAT master does.
+- :class:`RealtimePacer`: the cycle runs on absolute wall-clock deadlines with the newest
+  commands; counts deadline misses, the commands each drive missed and the state-to-command
+  latency (:class:`LatencyHistogram`), as an EtherCAT master does.
 - :class:`RecorderHold`: lock-step with the recorder in the graph holds the bus while the
   recorder has written less than t_k minus ``recorder_max_lag`` (a recorder that falls behind
   makes the run slower, never lossy).
 """
 from __future__ import annotations
-
-from collections import deque
 
 import numpy as np
 
@@ -73,44 +72,123 @@ class LockstepPacer:
         return np.flatnonzero(given_up).tolist()
 
 
+class LatencyHistogram:
+    """Latencies in 10 µs bins [0, 10), [10, 20), ... up to 10 ms, and one bin for longer:
+    constant memory for a run of any length, percentiles to 10 µs (a bin's upper edge)."""
+
+    BIN_US = 10.0
+    BINS = 1000
+    #: Upper edges (µs) of the coarse histogram that ``/diagnostics`` and ``perf`` report.
+    REPORT_EDGES_US = (100, 200, 300, 400, 500, 750, 1000, 2000, 5000)
+
+    def __init__(self) -> None:
+        self.counts = np.zeros(self.BINS + 1, dtype=np.int64)
+        self.count = 0
+        self.max_us = 0.0
+
+    def add(self, us: float) -> None:
+        index = int(us / self.BIN_US)
+        self.counts[index if index < self.BINS else self.BINS] += 1
+        self.count += 1
+        if us > self.max_us:
+            self.max_us = us
+
+    def percentile(self, q: float) -> float | None:
+        """The upper edge (µs) of the bin holding the q-th percentile; None when empty; the
+        longest latency when it lies beyond 10 ms."""
+        if self.count == 0:
+            return None
+        index = int(np.searchsorted(np.cumsum(self.counts), q / 100.0 * self.count))
+        return self.max_us if index >= self.BINS else (index + 1) * self.BIN_US
+
+    def report(self) -> dict[str, int]:
+        """Counts per coarse bin, keyed by its range ('<100', '<200', ..., '>=5000' µs)."""
+        out: dict[str, int] = {}
+        low = 0
+        for edge in self.REPORT_EDGES_US:
+            high = int(edge / self.BIN_US)
+            out[f'<{edge}'] = int(self.counts[low:high].sum())
+            low = high
+        out[f'>={self.REPORT_EDGES_US[-1]}'] = int(self.counts[low:].sum())
+        return out
+
+
 class RealtimePacer:
-    """A cycle every ``period`` s of wall clock: deadline misses and command latencies."""
+    """The cyclic task of an EtherCAT master: a frame every ``period`` s of wall clock.
+
+    Deadlines are absolute, t_0 + k x period, so lateness never accumulates into drift. Counts
+
+    - deadline misses: the whole periods a tick came late by (cycles that never ran);
+    - missed commands: per drive, the cycles whose frame went without that drive's command for
+      the state just published (stamped t_k), so the drive applied an older one;
+    - latencies: state t_k published → drive's command stamped t_k (µs), late ones included
+      (up to ``KEPT_STATES`` cycles late), and how late each tick woke up (µs).
+    """
+
+    KEPT_STATES = 16  # a command answering an older state is too late to be measured
 
     def __init__(self, period: float, n: int) -> None:
         self.period = period
-        self.received = np.zeros(n, dtype=bool)
+        self.received = np.zeros(n, dtype=bool)   # a command came since the last frame
         self.deadline_misses = 0
-        self.latencies_us: deque[float] = deque(maxlen=1_000_000)
+        self.cycles = 0                           # frames sent (ticks)
+        self.missed_commands = np.zeros(n, dtype=np.int64)
+        self.latency = LatencyHistogram()
+        self.wakeup = LatencyHistogram()
+        self._on_time = [False] * n
         self._next_tick = 0.0
-        self._published_at = 0.0
+        self._t_ns = -1
+        # Publish times of the last states by stamp: a late command's latency is measured too.
+        self._published: dict[int, float] = {}
+        self._answered: set[tuple[int, int]] = set()
 
     def start(self, now: float) -> None:
         self._next_tick = now + self.period
 
-    def tick(self, now: float) -> None:
-        """The timer fired at ``now``: counts the whole periods it is late by."""
+    def tick(self, now: float, expected: np.ndarray) -> None:
+        """The timer fired at ``now`` to send the frame; ``expected``: the drives whose
+        servos answer (their missing commands count)."""
         late = now - self._next_tick
-        if late > self.period:
+        self.wakeup.add(max(late, 0.0) * 1e6)
+        if late >= self.period:
             missed = int(late / self.period)
             self.deadline_misses += missed
             self._next_tick += missed * self.period
         self._next_tick += self.period
+        self.cycles += 1
+        self.missed_commands += expected & ~np.array(self._on_time)
 
-    def begin(self, now: float) -> None:
+    def begin(self, t_ns: int, now: float) -> None:
+        """The state stamped ``t_ns`` has been published at ``now``."""
         self.received[:] = False
-        self._published_at = now
+        self._on_time = [False] * len(self._on_time)
+        self._t_ns = t_ns
+        published = self._published
+        published[t_ns] = now
+        if len(published) > self.KEPT_STATES:
+            oldest = min(published)
+            del published[oldest]
+            self._answered = {a for a in self._answered if a[1] != oldest}
 
-    def take(self, i: int, now: float) -> None:
-        if not self.received[i]:
-            self.latencies_us.append((now - self._published_at) * 1e6)
+    def take(self, i: int, stamp_ns: int, now: float) -> None:
+        """Drive ``i``'s command stamped ``stamp_ns`` came at ``now``."""
         self.received[i] = True
+        if stamp_ns == self._t_ns:
+            self._on_time[i] = True
+        published = self._published.get(stamp_ns)
+        if published is not None and (i, stamp_ns) not in self._answered:
+            self._answered.add((i, stamp_ns))
+            self.latency.add((now - published) * 1e6)
 
-    def latency_summary(self) -> dict[str, float | None]:
-        """Percentiles of state publish → command arrival (µs)."""
-        lat = np.asarray(self.latencies_us)
-        if lat.size == 0:
-            return {'p50_us': None, 'p99_us': None}
-        return {'p50_us': float(np.percentile(lat, 50)), 'p99_us': float(np.percentile(lat, 99))}
+    def summary(self) -> dict[str, object]:
+        """What the run's statistics and ``/diagnostics`` report."""
+        return {'frames': self.cycles, 'deadline_misses': self.deadline_misses,
+                'missed_commands': self.missed_commands.tolist(),
+                'p50_us': self.latency.percentile(50), 'p99_us': self.latency.percentile(99),
+                'max_us': self.latency.max_us if self.latency.count else None,
+                'latency_histogram_us': self.latency.report(),
+                'wakeup_p99_us': self.wakeup.percentile(99),
+                'wakeup_max_us': self.wakeup.max_us if self.wakeup.count else None}
 
 
 class RecorderHold:

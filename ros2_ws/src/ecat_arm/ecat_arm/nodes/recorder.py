@@ -2,20 +2,21 @@
 
 Subscriptions are raw (serialized bytes, never deserialized), reliable and ``queue_depth`` deep,
 so nothing is lost at 1 kHz; a topic whose publishers all offer best effort is re-subscribed best
-effort (a reliable request would not match them). The callback only queues (bytes, receive
-time); a writer thread creates each topic's channel on its first message, with the QoS its
-publishers offer (``get_publishers_info_by_topic``), and hands the messages to a
-:class:`~ecat_arm.bag.writer_process.WriterProcess` (the MCAP writing runs in a child process,
-off the core of a composed graph's 1 kHz loop):
+effort (a reliable request would not match them). The callback creates the topic's channel on
+its first message, with the QoS its publishers offer (``get_publishers_info_by_topic``), and
+hands each message to a :class:`~ecat_arm.bag.writer_process.WriterProcess`: the MCAP writing
+runs in a child process, off the core of a composed graph's 1 kHz loop, and the hand-off is a
+few microseconds of the callback, with no thread of the recorder's own competing with the
+cycle for the interpreter:
 
 - log time = receive time on the node's clock (simulated time under ``use_sim_time``, like
   ``ros2 bag record --use-sim-time``),
 - publish time = the message's own stamp (the first 8 bytes after the 4-byte CDR header for
   types that start with a Header or a Time), else the log time.
 
-Every ``progress_period`` of simulated time the writer thread publishes ``/recorder/progress``
-(rosgraph_msgs/Clock): the stamp of the last message it has written (its log time if it has no
-stamp or a later one, e.g. /rosout's wall-clock stamps). Not the log time alone: that is the
+Every ``progress_period`` of simulated time the recorder publishes ``/recorder/progress``
+(rosgraph_msgs/Clock): the stamp of the last message it has handed over (its log time if it has
+no stamp or a later one, e.g. /rosout's wall-clock stamps). Not the log time alone: that is the
 clock when the callback took the message, and a recorder whose executor fell behind takes old
 messages under a new clock (its time source keeps only the newest /clock), which would report
 it further than it is. The lock-step hardware holds the bus while that lags too far behind
@@ -34,11 +35,9 @@ readable.
 """
 from __future__ import annotations
 
-import collections
 import importlib
 import struct
 import sys
-import threading
 import time
 from typing import Any
 
@@ -78,7 +77,7 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec('git_revision', '', 'source revision stored in the bag', read_only=True),
 )
 _DISCOVERY_PERIOD = 0.5  # s between looks at the graph for new publishers and their QoS
-_IDLE_SLEEP = 0.002      # s the writer thread sleeps when the queue is empty
+_HAND_OFF_PERIOD = 0.02  # s (wall clock) a partial batch may wait for the writer process
 
 
 def parse_topic_entry(entry: str) -> tuple[str, str | None]:
@@ -148,25 +147,24 @@ class RecorderNode(Node):
         self._depth = int(values['queue_depth'])
         self._topics: dict[str, _Topic] = {}
         self._untyped = [name for name, type_name in wanted if type_name is None]
-        self._queue: collections.deque[tuple[_Topic, bytes, int]] = collections.deque()
         # The clock's own time point, not Clock.now(): that builds a Time per message, ~5 us
         # each, at ~15 messages per 1 ms cycle (the clock lives as long as the node).
         self._now = self.get_clock().handle.get_now
-        for name, type_name in wanted:
-            if type_name is not None:
-                self._subscribe(_Topic(name, type_name))
         self._running = True
         self._closed = False
         self._progress_ns = int(round(float(values['progress_period']) * 1e9))
+        self._next_progress = 0
         self._progress = self.create_publisher(Clock, RECORDER_PROGRESS, 10)
-        self._thread = threading.Thread(target=self._write_loop, name='bag-writer', daemon=True)
-        self._thread.start()
-        self.create_timer(_DISCOVERY_PERIOD, self._discover)
         self._matched = False
-        self._written_ns = -1  # stamp (or log time) of the last message written
+        self._written_ns = -1  # stamp (or log time) of the last message handed over
+        for name, type_name in wanted:
+            if type_name is not None:
+                self._subscribe(_Topic(name, type_name))
+        self.create_timer(_DISCOVERY_PERIOD, self._discover)
+        wall = RosClock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(_HAND_OFF_PERIOD, self._hand_off, clock=wall)
         if self._progress_ns:
-            self.create_timer(0.05, self._tick_progress,
-                              clock=RosClock(clock_type=ClockType.STEADY_TIME))
+            self.create_timer(0.05, self._tick_progress, clock=wall)
         self.get_logger().info(f'recording {len(wanted)} topics to {self._writer.bag_dir}')
 
     @property
@@ -186,11 +184,11 @@ class RecorderNode(Node):
                          reliability=(ReliabilityPolicy.BEST_EFFORT if best_effort
                                       else ReliabilityPolicy.RELIABLE),
                          durability=DurabilityPolicy.VOLATILE)
-        queue = self._queue
         now = self._now
+        record = self._record
 
         def on_message(data: bytes) -> None:
-            queue.append((topic, data, now().nanoseconds))
+            record(topic, data, now().nanoseconds)
 
         if topic.subscription is not None:
             self.destroy_subscription(topic.subscription)
@@ -208,7 +206,10 @@ class RecorderNode(Node):
                     self._untyped.remove(name)
                     self._subscribe(_Topic(name, types[name][0]))
         for topic in list(self._topics.values()):
-            if topic.best_effort:
+            # A matched publisher offers reliable (or the topic is best effort already): the
+            # graph need not be asked, which costs milliseconds per look at a full graph.
+            if topic.best_effort or topic.subscription.get_publisher_count() > 0 \
+                    or self.count_publishers(topic.name) == 0:
                 continue
             offers = self.get_publishers_info_by_topic(topic.name)
             if offers and all(o.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
@@ -228,45 +229,45 @@ class RecorderNode(Node):
             return []
         return [qos_to_dict(o.qos_profile) for o in infos]
 
-    def _write_loop(self) -> None:
-        queue = self._queue
+    def _record(self, topic: _Topic, data: bytes, log_ns: int) -> None:
+        """Hand one message to the writer process (its channel created on the first)."""
+        if not self._running:
+            return
         writer = self._writer
-        period = self._progress_ns
-        next_progress = 0
-        while True:
-            try:
-                topic, data, log_ns = queue.popleft()
-            except IndexError:
-                if not self._running:
-                    return
-                try:
-                    writer.flush_if_due()
-                except BagWriteError as exc:
-                    self._fail(exc)
-                    return
-                time.sleep(_IDLE_SLEEP)
-                continue
-            try:
-                if topic.channel is None:
-                    topic.channel = writer.add_topic(topic.name, topic.type_name,
-                                                     self._offered_qos(topic.name))
-                publish_ns = log_ns
-                if topic.stamped and len(data) >= 12:
-                    # A zero stamp too: in simulated time it is cycle 0, not "unstamped".
-                    order = '<' if data[1] == 1 else '>'
-                    sec, nsec = struct.unpack_from(order + 'iI', data, 4)
-                    publish_ns = sec * 1_000_000_000 + nsec
-                writer.write(topic.channel, data, log_ns, publish_ns, exact=True)  # from DDS
-                written = publish_ns if publish_ns <= log_ns else log_ns
-                self._written_ns = written
-                if period and written >= next_progress and self._matched:
-                    next_progress = written + period
-                    self._report_progress(written)
-            except BagWriteError as exc:
-                self._fail(exc)
-                return
-            except ValueError as exc:  # a malformed message: keep recording the others
-                self.get_logger().error(f'{topic.name}: message not recorded: {exc}')
+        try:
+            if topic.channel is None:
+                topic.channel = writer.add_topic(topic.name, topic.type_name,
+                                                 self._offered_qos(topic.name))
+            publish_ns = log_ns
+            if topic.stamped and len(data) >= 12:
+                # A zero stamp too: in simulated time it is cycle 0, not "unstamped".
+                order = '<' if data[1] == 1 else '>'
+                sec, nsec = struct.unpack_from(order + 'iI', data, 4)
+                publish_ns = sec * 1_000_000_000 + nsec
+            writer.write(topic.channel, data, log_ns, publish_ns, exact=True)  # from DDS
+        except BagWriteError as exc:
+            self._fail(exc)
+            return
+        except ValueError as exc:  # a malformed message: keep recording the others
+            self.get_logger().error(f'{topic.name}: message not recorded: {exc}')
+            return
+        written = writer.handed_over_ns
+        self._written_ns = written
+        if self._progress_ns and written >= self._next_progress and self._matched:
+            self._next_progress = written + self._progress_ns
+            self._report_progress(written)
+
+    def _hand_off(self) -> None:
+        """Send the partial batch: a message waits at most ``_HAND_OFF_PERIOD`` (wall clock)
+        for the writer process, also when the graph is idle."""
+        if not self._running:
+            return
+        try:
+            self._writer.flush_if_due()
+        except BagWriteError as exc:
+            self._fail(exc)
+            return
+        self._written_ns = self._writer.handed_over_ns
 
     def _tick_progress(self) -> None:
         """Progress on the wall clock, 20 times a second: none until every subscription has
@@ -282,7 +283,21 @@ class RecorderNode(Node):
                         topic.name):
                     return
             self._matched = True
+            self._add_channels()
         self._report_progress(max(self._written_ns, 0))
+
+    def _add_channels(self) -> None:
+        """The channels of every topic with publishers, before its first message: a topic's
+        first message would otherwise wait for the writer process and the graph's QoS in the
+        middle of a cycle (milliseconds for each topic, at cycle 0)."""
+        try:
+            for topic in self._topics.values():
+                sub = topic.subscription
+                if topic.channel is None and sub is not None and sub.get_publisher_count():
+                    topic.channel = self._writer.add_topic(topic.name, topic.type_name,
+                                                           self._offered_qos(topic.name))
+        except BagWriteError as exc:
+            self._fail(exc)
 
     def _report_progress(self, log_ns: int) -> None:
         try:
@@ -293,7 +308,6 @@ class RecorderNode(Node):
     def _fail(self, exc: BagWriteError) -> None:
         self.get_logger().error(str(exc))
         self._running = False
-        self._queue.clear()
         if not self.finished.done():
             self.finished.set_result(1)  # the spin loop looks at it at least every 50 ms
 
@@ -309,7 +323,6 @@ class RecorderNode(Node):
                 self.destroy_subscription(topic.subscription)
                 topic.subscription = None
         self._running = False
-        self._thread.join()
         failed_before = self._writer.error is not None
         try:
             for topic in self._topics.values():

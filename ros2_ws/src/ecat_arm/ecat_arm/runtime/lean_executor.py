@@ -34,6 +34,7 @@ from rclpy.node import Node
 from rclpy.subscription import Subscription
 
 from ecat_arm.runtime.intra_process import IntraProcessRouter
+from ecat_arm.runtime.realtime import IdleCollection
 
 
 def _run(coro_or_value: Any) -> None:
@@ -66,6 +67,12 @@ class LeanExecutor(Executor):
         self._hold = ExitStack()
         self._release_lock = threading.Lock()  # shutdown() and the spinning thread both release
         self._in_wait = False
+        #: In-memory delivery passes per spin_once at most, and the wall time (s) after which
+        #: no further pass starts.
+        self.intra_passes = 8
+        self.intra_budget = 0.0005
+        #: Real-time mode: the garbage collector runs here, when idle (ecat_arm.runtime.realtime).
+        self.idle_collection: IdleCollection | None = None
 
     # -- entity bookkeeping ---------------------------------------------------------------
     def _held(self, entities: list) -> list:
@@ -134,6 +141,8 @@ class LeanExecutor(Executor):
         wait_ns = slow_ns if wait_ns < 0 else min(wait_ns, slow_ns)
         if intra is not None and intra.pending:
             wait_ns = 0  # messages in memory: only look at what DDS has too
+        elif self.idle_collection is not None and self.idle_collection.due():
+            self.idle_collection.collect(self._time_to_next_timer)
         ws = self._fast_ws
         ws.clear_entities()
         for s in self._subs:
@@ -168,7 +177,19 @@ class LeanExecutor(Executor):
                 if g.handle.pointer in ready_guards and g.callback is not None:
                     g.callback()
         if intra is not None:
-            intra.deliver()
+            # A chain of in-memory hand-offs (state → impedance → servos → command) in this
+            # call, not one wait-set round per link; bounded, so timers and services still run.
+            until = time.monotonic() + self.intra_budget
+            for _ in range(self.intra_passes):
+                intra.deliver()
+                if not intra.pending or time.monotonic() > until:
+                    break
+
+    def _time_to_next_timer(self) -> float | None:
+        """Wall time (s) until the soonest timer is due; None without timers."""
+        due = [t.handle.time_until_next_call() for t in self._timers]
+        known = [ns for ns in due if ns is not None]
+        return min(known) * 1e-9 if known else None
 
     def _mark_dirty(self) -> None:
         self._dirty = True

@@ -34,8 +34,14 @@ def test_perf_json_has_every_measurement(ros_env, tmp_path: Path) -> None:
     doc = json.loads(out.read_text())
     for key in ('rtf_lockstep_composed', 'rtf_lockstep_processes', 'rtf_inprocess'):
         assert 0.0 < doc[key] < 1000.0, key
-    assert doc['rt_miss_per_10k'] >= 0.0
+    assert doc['rt_miss_per_10k'] >= 0.0 and 0.0 <= doc['rt_missed_commands_per_10k'] <= 1e4
     assert 0.0 < doc['rt_latency_p50_us'] <= doc['rt_latency_p99_us']
+    assert sum(doc['rt_latency_histogram_us'].values()) > 0 and doc['rt_scheduling']
+    # A reader in another process takes /joint_states off the in-memory path, and only that.
+    assert doc['outside_reader_states'] > 0
+    assert doc['memory_publications_per_cycle'] > 0
+    assert doc['dds_publications_per_cycle_outside_reader'] \
+        == pytest.approx(doc['dds_publications_per_cycle'] + 1.0, abs=0.01)
     assert doc['machine']['cpus'] >= 1 and doc['cycles'] == 300
     assert doc['lockstep_timeouts_composed'] == 0  # no stall of 30 s: no frame lost
 

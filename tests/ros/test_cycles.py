@@ -96,7 +96,9 @@ def test_lockstep_pacer_counts_lost_frames_and_gives_up_after_max_misses() -> No
 def test_lockstep_pacer_with_nothing_to_wait_for_is_idle() -> None:
     pacer = LockstepPacer(np.zeros(3, dtype=bool))
     assert pacer.idle
-    pacer.expected[0] = True
+    with pytest.raises(ValueError):
+        pacer.expected[0] = True             # read-only: set as a whole, so idle is recomputed
+    pacer.expected = np.array([True, False, False])
     assert not pacer.idle
 
 

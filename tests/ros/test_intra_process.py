@@ -88,7 +88,7 @@ def test_messages_between_nodes_go_through_memory_once_and_in_order(graph):
     assert graph.delivered == N
 
 
-def test_a_publish_from_a_callback_is_delivered_by_the_next_spin(rclpy_context):
+def test_a_chain_of_publishes_from_callbacks_is_delivered_in_one_spin(rclpy_context):
     g = Graph(rclpy_context)
     try:
         echo = g.sink.create_publisher(Int64, '/echo', STATE_QOS)
@@ -101,10 +101,33 @@ def test_a_publish_from_a_callback_is_delivered_by_the_next_spin(rclpy_context):
         _spin_until(g.executor, lambda: g.pub.get_subscription_count() == 2)
         g.executor.spin_once(0.0)
         g.pub.publish(_data(5))
-        g.executor.spin_once(0.0)  # delivers 5 to both sinks; the echo is queued
-        assert g.got == [5] and back == []
+        g.executor.spin_once(0.0)  # 5 to both sinks, then the echo: a second pass
+        assert g.got == [5] and back == [5]
+    finally:
+        g.close()
+
+
+def test_a_callback_that_publishes_to_itself_cannot_hold_the_executor(rclpy_context):
+    """Passes are bounded in number and in time: a message loop leaves each spin_once."""
+    g = Graph(rclpy_context)
+    try:
+        loop = g.sink.create_publisher(Int64, '/loop', STATE_QOS)
+        seen: list[int] = []
+
+        def again(data: bytes) -> None:
+            k = int.from_bytes(data[4:12], 'little')
+            seen.append(k)
+            loop.publish(_data(k + 1))
+
+        g.sink.create_subscription(Int64, '/loop', again, STATE_QOS, raw=True)
+        _spin_until(g.executor, lambda: loop.get_subscription_count() == 1)
         g.executor.spin_once(0.0)
-        assert back == [5]
+        loop.publish(_data(0))
+        g.executor.spin_once(0.0)
+        assert seen == list(range(g.executor.intra_passes))
+        g.executor.intra_budget = 0.0  # no pass begins after the first
+        g.executor.spin_once(0.0)
+        assert seen == list(range(g.executor.intra_passes + 1))
     finally:
         g.close()
 

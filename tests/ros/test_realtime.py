@@ -89,3 +89,50 @@ def test_closing_line_of_a_lock_step_run_says_its_speed_and_lost_frames() -> Non
     assert pacing_lines(stats)[0].endswith(
         '3 frames lost (a command came later than lockstep_timeout)')
     assert json.loads(json.dumps(stats)) == stats  # what the hardware writes: plain JSON
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_a_real_time_run_counts_its_misses_consistently_and_says_them(ros_env, tmp_path) -> None:
+    """Whatever this machine's timing (nothing here depends on it), the statistics of a
+    real-time run add up: one frame per cycle, a missed command only for the drive that has a
+    servo, one latency per command answering a state, the same on /diagnostics as counted by
+    then, and the closing lines say it."""
+    from rosbags.typesys import Stores, get_typestore
+
+    from ecat_arm.bag.reader import BagReader
+
+    stats_file = tmp_path / 'stats.json'
+    result = subprocess.run(
+        [sys.executable, '-m', 'ecat_arm.cli', 'run', 'torque_step_rigid', '--realtime',
+         '--duration', '2', '--bag', str(tmp_path / 'bag'),
+         '--set', f'hardware.stats_file={stats_file}'],
+        env=ros_env, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-3000:]
+    stats = json.loads(stats_file.read_text())
+    assert stats['mode'] == 'realtime' and stats['cycles'] == 2000
+    assert stats['frames'] == 2000  # one frame per cycle run; skipped periods are misses
+    joint4 = stats['joint_names'].index('joint4')
+    missed = stats['missed_commands']
+    assert len(missed) == 7 and all(m == 0 for i, m in enumerate(missed) if i != joint4)
+    assert 0 <= missed[joint4] <= 2000
+    answered = sum(stats['latency_histogram_us'].values())
+    assert 0 < answered <= 2001  # at most one per state, late ones included
+    assert stats['p50_us'] <= stats['p99_us'] <= max(stats['max_us'], stats['p99_us'])
+    # joint4's commands in the bag answer states; fewer than the states only if some were
+    # skipped, never more
+    reader = BagReader(tmp_path / 'bag')
+    assert answered <= reader.topics['/joint4/motor_torque_command'].count <= 2001
+    store = get_typestore(Stores.ROS2_JAZZY)
+    last = store.deserialize_cdr(reader.raw('/diagnostics')[2][-1],
+                                 'diagnostic_msgs/msg/DiagnosticArray')
+    bus = {kv.key: kv.value for kv in last.status[-1].values}
+    by_drive = [int(x) for x in bus['missed_commands_by_drive'].split()]
+    assert len(by_drive) == 7 and by_drive[joint4] <= missed[joint4]
+    assert int(bus['missed_commands']) == sum(by_drive)
+    histogram = dict(item.split(':') for item in bus['latency_histogram_us'].split())
+    assert list(histogram) == list(stats['latency_histogram_us'])
+    out = result.stdout
+    assert ('real time: 2000 cycles in ' in out
+            and f'scheduling: {stats["scheduling"]}' in out), out
+    assert 'commands missed (the drive applied an older one): ' in out

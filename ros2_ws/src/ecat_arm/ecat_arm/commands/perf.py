@@ -6,10 +6,20 @@ PD-ADRC servos, the impedance node, the recorder) for a fixed number of cycles a
 - ``rtf_lockstep_composed`` / ``rtf_lockstep_processes``: simulated time per wall time of the
   lock-step graph, composed and one process per node (measured by the hardware from its first
   to its last cycle, start-up excluded);
-- ``rt_miss_per_10k``, ``rt_latency_p50_us``, ``rt_latency_p99_us``: the composed graph in
-  real-time mode at 1/h — missed bus deadlines per 10,000 cycles and the delay from publishing a
-  state to receiving each servo's command;
+- ``dds_publications_per_cycle`` (composed; the rest of its publications stay in memory,
+  ``memory_publications_per_cycle``), and the same with a reader of ``/joint_states`` in
+  another process (``outside`` mode, with its ``rtf_lockstep_composed_outside_reader``);
+- ``rt_miss_per_10k``, ``rt_missed_commands_per_10k``, ``rt_latency_p50_us``,
+  ``rt_latency_p99_us``, ``rt_latency_max_us``, ``rt_latency_histogram_us``,
+  ``rt_wakeup_p99_us``, ``rt_scheduling``: the composed graph in real-time mode at 1/h —
+  missed bus deadlines per 10,000 cycles, commands that missed their frame per 10,000 drive
+  cycles, the delay from publishing a state to receiving each servo's command for it (late ones
+  included), how late the cycle's timer woke, and the scheduling the cycle got;
 - ``rtf_inprocess``: the same experiment in the in-process runner (no DDS), with its bag.
+
+``--soak SECONDS`` instead runs the composed real-time graph with its recorder for that long
+and reports its misses, the growth of the process's resident memory from the end of the first
+tenth of the run to the end, and whether the bag holds every cycle's messages.
 
 Every number comes from a run made by this command; nothing is copied.
 """
@@ -19,8 +29,12 @@ import argparse
 import json
 import os
 import platform
+import signal
+import subprocess
 import sys
 import tempfile
+import threading
+import time
 from pathlib import Path
 
 from ecat_arm.cli import UsageError
@@ -31,24 +45,131 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--cycles', type=int, default=5000, help='bus cycles per measurement')
     p.add_argument('--experiment', default='free_space', help='experiment whose graph to run')
     p.add_argument('--json', type=Path, help='write the results here')
-    p.add_argument('--only', help='comma-separated subset: composed,processes,realtime,inprocess')
+    p.add_argument('--only', help='comma-separated subset: ' + ','.join(MODES))
+    p.add_argument('--soak', type=float, metavar='SECONDS',
+                   help='only a soak run: the composed real-time graph for this long')
     add_executor_argument(p)
 
 
-MODES = ('composed', 'processes', 'realtime', 'inprocess')
+MODES = ('composed', 'outside', 'processes', 'realtime', 'inprocess')
+
+#: A reader of /joint_states in a process of its own (``outside`` mode): counts what it gets.
+OUTSIDE_READER = '''
+import signal, sys, rclpy
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from ecat_arm.topics import STATE_QOS
+rclpy.init()
+node = Node('perf_outside_reader')
+heard = []
+node.create_subscription(JointState, '/joint_states', lambda b: heard.append(1), STATE_QOS,
+                         raw=True)
+stop = []
+signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
+print('ready', flush=True)
+while not stop:
+    rclpy.spin_once(node, timeout_sec=0.05)
+print(len(heard), flush=True)
+'''
 
 
-def _graph(plan, processes: bool) -> dict:
+def _rss_kib(pid: int) -> int | None:
+    try:
+        for line in Path(f'/proc/{pid}/status').read_text().splitlines():
+            if line.startswith('VmRSS:'):
+                return int(line.split()[1])
+    except OSError:
+        pass
+    return None
+
+
+def _graph(plan, processes: bool, outside_reader: bool = False,
+           rss_samples: list[tuple[float, int]] | None = None) -> dict:
+    """Run the plan's graph; the hardware's statistics (and the outside reader's count,
+    ``outside_heard``; the composed process's RSS every second into ``rss_samples``)."""
     from ecat_arm.runtime.launcher import Supervisor
     stats = Path(tempfile.mkdtemp(prefix='ecat_arm_perf_')) / 'stats.json'
     plan.params['hardware']['stats_file'] = str(stats)
     supervisor = Supervisor(plan, processes=processes, log=lambda line: print(line,
                                                                              file=sys.stderr))
-    supervisor.start()
-    code = supervisor.wait()
+    reader = None
+    if outside_reader:  # started first: the hardware's start-up waits until it has matched
+        reader = subprocess.Popen([sys.executable, '-c', OUTSIDE_READER], env=supervisor.env,
+                                  stdout=subprocess.PIPE, text=True, start_new_session=True)
+        assert reader.stdout is not None
+        if reader.stdout.readline().strip() != 'ready':
+            reader.kill()
+            raise RuntimeError('the outside reader did not start')
+    stop = threading.Event()
+    sampler = None
+    try:
+        supervisor.start()
+        if rss_samples is not None:
+            pid = next(iter(supervisor.children.values())).pid
+            start = time.monotonic()
+
+            def sample() -> None:
+                while not stop.wait(1.0):
+                    rss = _rss_kib(pid)
+                    if rss is not None:
+                        rss_samples.append((time.monotonic() - start, rss))
+            sampler = threading.Thread(target=sample, daemon=True)
+            sampler.start()
+        code = supervisor.wait()
+    finally:
+        stop.set()
+        if sampler is not None:
+            sampler.join()
+        heard = None
+        if reader is not None:
+            reader.send_signal(signal.SIGTERM)
+            out, _ = reader.communicate(timeout=30)
+            heard = int(out.split()[-1]) if out.split() else None
     if code != 0 or not stats.exists():
         raise RuntimeError(f'the graph run failed (exit code {code})')
-    return json.loads(stats.read_text())
+    result = json.loads(stats.read_text())
+    result['outside_heard'] = heard
+    return result
+
+
+def _per_cycle(stats: dict, key: str) -> float | None:
+    value = stats.get(key)
+    return None if value is None else value / max(int(stats['cycles']), 1)
+
+
+def _realtime_results(stats: dict) -> dict[str, object]:
+    drives = sum(1 for _ in stats['missed_commands'])
+    return {'rt_miss_per_10k': stats['deadline_misses'] / stats['cycles'] * 1e4,
+            'rt_missed_commands_per_10k': sum(stats['missed_commands'])
+            / max(stats['frames'] * drives, 1) * 1e4,
+            'rt_latency_p50_us': stats['p50_us'], 'rt_latency_p99_us': stats['p99_us'],
+            'rt_latency_max_us': stats['max_us'],
+            'rt_latency_histogram_us': stats['latency_histogram_us'],
+            'rt_wakeup_p99_us': stats['wakeup_p99_us'], 'rt_scheduling': stats['scheduling']}
+
+
+def soak(plan, seconds: float) -> dict[str, object]:
+    """The composed real-time graph with its recorder for ``seconds`` (module docstring)."""
+    from ecat_arm.bag.reader import BagReader
+    from ecat_arm.topics import HARDWARE_TOPICS
+    samples: list[tuple[float, int]] = []
+    stats = _graph(plan, processes=False, rss_samples=samples)
+    out: dict[str, object] = {'soak_s': seconds, 'cycles': stats['cycles'],
+                              **_realtime_results(stats)}
+    settled = [rss for t, rss in samples if t >= seconds / 10]
+    if len(settled) >= 2:
+        out['rss_start_kib'], out['rss_end_kib'] = settled[0], settled[-1]
+        out['rss_growth_percent'] = 100.0 * (settled[-1] - settled[0]) / settled[0]
+    if plan.bag_dir is not None:
+        reader = BagReader(plan.bag_dir)
+        counts = {name: info.count for name, info in reader.topics.items()}
+        per_cycle = [t for t in HARDWARE_TOPICS if t != '/diagnostics']
+        # Every state of cycles 0..N and its servos' commands (one per state each).
+        states = int(stats['cycles']) + 1
+        out['bag_complete'] = reader.complete
+        out['bag_states_missing'] = {t: states - counts.get(t, 0) for t in per_cycle
+                                     if counts.get(t, 0) != states}
+    return out
 
 
 def _machine() -> dict[str, object]:
@@ -70,6 +191,8 @@ def run(args: argparse.Namespace) -> int:
     from ecat_arm_core.config import ConfigError
     if args.cycles < 100:
         raise UsageError('--cycles must be at least 100')
+    if args.soak is not None and not args.soak >= 1.0:
+        raise UsageError('--soak must be at least 1 second')
     executor = choose_executor(args)
     modes = MODES if not args.only else tuple(m.strip() for m in args.only.split(','))
     unknown = set(modes) - set(MODES)
@@ -89,6 +212,12 @@ def run(args: argparse.Namespace) -> int:
     results: dict[str, object] = {'experiment': args.experiment, 'cycles': args.cycles,
                                   'executor': executor,
                                   'machine': _machine()}
+    if args.soak is not None:
+        modes = ()
+        print(f'perf: soak of {args.soak:g} s ...', file=sys.stderr, flush=True)
+        p, h = plan('soak', realtime=True)
+        p.params['hardware']['duration'] = args.soak
+        results.update(soak(p, args.soak))
     for mode in modes:
         print(f'perf: {mode} ...', file=sys.stderr, flush=True)
         if mode == 'inprocess':
@@ -97,16 +226,24 @@ def run(args: argparse.Namespace) -> int:
             results['rtf_inprocess'] = r.real_time_factor
         elif mode == 'realtime':
             p, h = plan('realtime', realtime=True)
-            stats = _graph(p, processes=False)
-            results['rt_miss_per_10k'] = stats['deadline_misses'] / stats['cycles'] * 1e4
-            results['rt_latency_p50_us'] = stats['p50_us']
-            results['rt_latency_p99_us'] = stats['p99_us']
+            results.update(_realtime_results(_graph(p, processes=False)))
+        elif mode == 'outside':
+            p, h = plan('outside')
+            stats = _graph(p, processes=False, outside_reader=True)
+            results['rtf_lockstep_composed_outside_reader'] = stats['cycles'] * h / stats['wall_s']
+            results['dds_publications_per_cycle_outside_reader'] = _per_cycle(
+                stats, 'dds_publications')
+            results['outside_reader_states'] = stats['outside_heard']
         else:
             p, h = plan(mode)
             stats = _graph(p, processes=mode == 'processes')
             results[f'rtf_lockstep_{mode}'] = stats['cycles'] * h / stats['wall_s']
             results[f'lockstep_timeouts_{mode}'] = stats['lockstep_timeouts']
             results[f'recorder_hold_s_{mode}'] = stats['recorder_hold_s']
+            if mode == 'composed':
+                results['dds_publications_per_cycle'] = _per_cycle(stats, 'dds_publications')
+                results['memory_publications_per_cycle'] = _per_cycle(
+                    stats, 'memory_publications')
     for key, value in results.items():
         if key != 'machine':
             print(f'{key}: {value:.3g}' if isinstance(value, float) else f'{key}: {value}')

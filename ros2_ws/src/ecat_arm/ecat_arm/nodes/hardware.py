@@ -402,9 +402,20 @@ class HardwareNode(Node):
                      'recorder_holds': hold.holds if hold is not None else 0,
                      'recorder_hold_s': hold.held_s if hold is not None else 0.0,
                      'scheduling': realtime.scheduling(),
+                     **self._publication_counts(),
                      **(self.realtime.summary() if self.realtime is not None
                         else {'deadline_misses': 0})}
             Path(stats_file).write_text(json.dumps(stats, indent=2))
+
+    def _publication_counts(self) -> dict[str, int | None]:
+        """Publishes of this process's graph topics through DDS and in memory (None when
+        the executor delivers nothing in memory)."""
+        executor = self.executor
+        router = executor.intra_process if isinstance(executor, LeanExecutor) else None
+        if router is None:
+            return {'dds_publications': None, 'memory_publications': None}
+        return {'dds_publications': router.dds_publications,
+                'memory_publications': router.memory_publications}
 
     # -- services ------------------------------------------------------------------------------
     def _service(self, action):

@@ -25,8 +25,9 @@ class LockstepPacer:
 
     def __init__(self, expected: np.ndarray) -> None:
         n = len(expected)
-        self.expected = np.asarray(expected, dtype=bool).copy()
+        self._expected = self._frozen(expected)
         self.gone = np.zeros(n, dtype=bool)       # no longer waited for
+        self._idle: bool | None = None            # cached: asked every millisecond
         self.misses = np.zeros(n, dtype=np.int64)  # consecutive lost frames
         self.received = np.zeros(n, dtype=bool)
         self.timeouts = 0                          # cycles that lost a frame
@@ -36,10 +37,27 @@ class LockstepPacer:
         self._waited: list[bool] = [False] * n
         self._outstanding = 0
 
+    @property
+    def expected(self) -> np.ndarray:
+        """The drives whose commands a cycle waits for (those not given up on)."""
+        return self._expected
+
+    @expected.setter
+    def expected(self, value: np.ndarray) -> None:
+        self._expected = self._frozen(value)
+        self._idle = None
+
+    @staticmethod
+    def _frozen(value: np.ndarray) -> np.ndarray:
+        """A read-only copy: a change must go through the setter (it clears the cache)."""
+        out = np.array(value, dtype=bool)
+        out.flags.writeable = False
+        return out
+
     def begin(self, now: float) -> None:
         """A new cycle's state has been published at wall time ``now``."""
         self.received[:] = False
-        self._waited = (self.expected & ~self.gone).tolist()
+        self._waited = (self._expected & ~self.gone).tolist()
         self._outstanding = sum(self._waited)
         self.started_at = now
 
@@ -51,24 +69,29 @@ class LockstepPacer:
             if self._waited[i]:
                 self._outstanding -= 1
         self.misses[i] = 0
-        self.gone[i] = False
+        if self.gone[i]:
+            self.gone[i] = False
+            self._idle = None
         return self._outstanding <= 0
 
     @property
     def idle(self) -> bool:
         """No drive is waited for (all braked, faulted or given up on): the bus free-runs."""
-        return not np.any(self.expected & ~self.gone)
+        if self._idle is None:
+            self._idle = not bool(np.any(self._expected & ~self.gone))
+        return self._idle
 
     def overdue(self, now: float, timeout: float) -> bool:
         return now - self.started_at >= timeout
 
     def lose_frame(self, max_misses: int) -> list[int]:
         """The drives still missing lose this cycle's frame; returns those now given up on."""
-        late = self.expected & ~self.gone & ~self.received
+        late = self._expected & ~self.gone & ~self.received
         self.timeouts += 1
         self.misses[late] += 1
         given_up = late & (self.misses >= max_misses)
         self.gone |= given_up
+        self._idle = None
         return np.flatnonzero(given_up).tolist()
 
 

@@ -15,10 +15,11 @@ since the routes were built the executor is asked to rebuild them. A publish thu
 exactly one path, so nothing is delivered twice, and a reader the routes do not know still
 gets every message.
 
-Delivery keeps DDS's timing: a message published during a callback is delivered by the
-executor's next ``spin_once``, after the messages DDS brought in, one pass per call (so a
-publish from inside a callback cannot starve timers and services), to the subscriptions in the
-executor's order. KEEP_LAST readers keep at most ``depth`` messages, as DDS would.
+Delivery: :meth:`IntraProcessRouter.deliver` is one pass over what was queued before it, to the
+subscriptions in the executor's order, after the messages DDS brought in; the executor calls it
+again while callbacks keep publishing, a bounded number of times (``LeanExecutor.intra_passes``
+and ``intra_budget``), so a publish from inside a callback cannot starve timers and services.
+KEEP_LAST readers keep at most ``depth`` messages, as DDS would.
 """
 from __future__ import annotations
 
@@ -50,6 +51,9 @@ class IntraProcessRouter:
         self._patched: list[Publisher] = []
         self.pending = False
         self.delivered = 0
+        #: Publishes of routed publishers that went through DDS / stayed in memory.
+        self.dds_publications = 0
+        self.memory_publications = 0
         self._thread: int | None = None
 
     def spinning_in(self, thread: int) -> None:
@@ -102,14 +106,17 @@ class IntraProcessRouter:
 
         def publish(msg: Any) -> None:
             if type(msg) is not bytes or threading.get_ident() != self._thread:
+                self.dds_publications += 1
                 dds(msg)
                 return
             count = handle.get_subscription_count()
             if count != local:
                 if count != matched:
                     self._on_stale()  # readers came or went since the routes were built
+                self.dds_publications += 1
                 dds(msg)
                 return
+            self.memory_publications += 1
             for q in queues:
                 q.append(msg)
             if queues:

@@ -7,8 +7,8 @@ learn the bus cycle and whether to wait for a desired-torque source, the recorde
 directory, the experiment, every node's resolved parameters and the git revision.
 
 The graph then runs **composed** (one child process, every node on one
-:class:`~ecat_arm.runtime.lean_executor.LeanExecutor`; the recorder's writer thread does the
-writing) or with **one process per node**. The launcher
+:class:`~ecat_arm.runtime.lean_executor.LeanExecutor`; the recorder's writer process does
+the writing) or with **one process per node**. The launcher
 supervises the children: the run ends when the hardware finishes its duration (exit 0) or on
 Ctrl-C; when the hardware or the recorder dies, everything is stopped and the run fails (exit
 1, naming the node); when a servo, impedance or reference node dies the arm is kept safe by the

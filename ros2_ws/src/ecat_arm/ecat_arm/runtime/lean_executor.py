@@ -185,6 +185,11 @@ class LeanExecutor(Executor):
                 if not intra.pending or time.monotonic() > until:
                     break
 
+    @property
+    def intra_process(self) -> IntraProcessRouter | None:
+        """The in-memory delivery of this executor (None when disabled)."""
+        return self._intra
+
     def _time_to_next_timer(self) -> float | None:
         """Wall time (s) until the soonest timer is due; None without timers."""
         due = [t.handle.time_until_next_call() for t in self._timers]

@@ -8,7 +8,7 @@ thread that calls it (the one that spins the executor), and never requires it:
   scheduling back), when the kernel permits (root, ``CAP_SYS_NICE`` or an ``rtprio`` limit);
 - affinity to ``cpu``, when that CPU is one the process may use;
 - Python's GIL switch interval shortened to ``switch_interval``: a thread that wakes for the
-  cycle waits at most that long for another Python thread (the recorder's writer thread) to
+  cycle waits at most that long for another Python thread of the process (rclpy's, a user's) to
   give up the interpreter, instead of the default 5 ms;
 - the garbage collector taken off allocation counts: :class:`IdleCollection` runs the same
   generational collections, but only when the executor is about to wait with nothing to do

@@ -61,6 +61,19 @@ def test_diagnostics_are_canonical_cdr_with_every_field() -> None:
          [('mode', 'lock-step'), ('cycle', '1234'), ('lockstep_timeouts', '0')])]
 
 
+def test_the_cached_drive_statuses_give_the_same_bytes_as_encoding_everything() -> None:
+    from ecat_arm.nodes.hardware_cycle import DiagnosticsEncoder
+    encoder = DiagnosticsEncoder()
+    drives = [{'name': 'joint1', 'state': 'Operation enabled'}, {'name': 'joint2', 'state': 'x'}]
+    for t_ns, bus in ((0, {'mode': 'real-time', 'cycle': 0}),
+                      (100_000_000, {'mode': 'real-time', 'cycle': 100, 'missed_commands': 7})):
+        assert encoder.encode(t_ns, drives, bus) == diagnostics_message(t_ns, drives, bus)
+    changed = [{'name': 'joint1', 'state': 'Fault', 'fault': 'over-current'}]  # a new object
+    bus = {'mode': 'real-time', 'cycle': 200}
+    assert encoder.encode(200_000_000, changed, bus) == diagnostics_message(200_000_000,
+                                                                          changed, bus)
+
+
 def test_the_hardwares_diagnostics_are_canonical_cdr(tmp_path) -> None:
     """Of the real plant (7 drives, every key of docs/design.md §2.2), first cycle."""
     plan = plan_run('polishing', bag=str(tmp_path / 'unused'))

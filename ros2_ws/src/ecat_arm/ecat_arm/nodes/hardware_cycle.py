@@ -154,34 +154,58 @@ class _CdrWriter:
         return bytes(self.buf + bytes(-len(self.buf) % 4))
 
 
-def diagnostics_message(t_ns: int, drives: Sequence[dict], bus: Mapping[str, object]) -> bytes:
+def _status(out: _CdrWriter, level: bytes, name: str, message: str, hardware_id: str,
+            values: Mapping[str, object]) -> None:
+    out.byte(level)
+    out.string(name)
+    out.string(message)
+    out.string(hardware_id)
+    out.uint32(len(values))
+    for k, v in values.items():
+        out.string(str(k))
+        out.string(str(v))
+
+
+class DiagnosticsEncoder:
     """/diagnostics: one status per drive (ERROR with the cause when faulted) and the bus.
 
     A diagnostic_msgs/DiagnosticArray in CDR (header; status[]: level, name, message,
     hardware_id, values[]: key, value), written here with zero padding (:class:`_CdrWriter`),
-    so equal diagnostics are equal bytes in every run and every runtime."""
-    statuses: list[tuple[bytes, str, str, str, Mapping[str, object]]] = []
-    for d in drives:
-        fault = str(d.get('fault', '') or d.get('cause', '') or '')
-        statuses.append((DiagnosticStatus.ERROR if fault else DiagnosticStatus.OK,
-                         f'hardware: drive {d.get("name")}', fault or str(d.get('state')),
-                         str(d.get('name')), d))
-    statuses.append((DiagnosticStatus.OK, 'hardware: bus', str(bus.get('mode', '')),
-                     'ethercat', bus))
-    out = _CdrWriter()
-    out.stamp(*ns_to_stamp(t_ns))
-    out.string('')  # frame_id
-    out.uint32(len(statuses))
-    for level, name, message, hardware_id, values in statuses:
-        out.byte(level)
-        out.string(name)
-        out.string(message)
-        out.string(hardware_id)
-        out.uint32(len(values))
-        for k, v in values.items():
-            out.string(str(k))
-            out.string(str(v))
-    return out.payload()
+    so equal diagnostics are equal bytes in every run and every runtime.
+
+    The drives' statuses, ~300 strings, are encoded again only when ``drives`` is another
+    object (DiagnosticsSchedule rebuilds it when a drive changes): the header before them has a
+    fixed size, so their bytes do not depend on the stamp, and the bus status is written after
+    them each time (encoding everything took ~0.5 ms, a 1 kHz cycle's deadline every 100 ms)."""
+
+    def __init__(self) -> None:
+        self._drives: Sequence[dict] | None = None
+        self._count = -1
+        self._prefix = b''  # frame_id, status count and the drives' statuses
+
+    def encode(self, t_ns: int, drives: Sequence[dict], bus: Mapping[str, object]) -> bytes:
+        if drives is not self._drives or self._count != len(drives):
+            out = _CdrWriter()
+            out.stamp(0, 0)
+            out.string('')  # frame_id
+            out.uint32(len(drives) + 1)
+            for d in drives:
+                fault = str(d.get('fault', '') or d.get('cause', '') or '')
+                _status(out, DiagnosticStatus.ERROR if fault else DiagnosticStatus.OK,
+                        f'hardware: drive {d.get("name")}', fault or str(d.get('state')),
+                        str(d.get('name')), d)
+            self._drives, self._count, self._prefix = drives, len(drives), bytes(out.buf[12:])
+        out = _CdrWriter()
+        out.stamp(*ns_to_stamp(t_ns))
+        out.buf += self._prefix
+        _status(out, DiagnosticStatus.OK, 'hardware: bus', str(bus.get('mode', '')),
+                'ethercat', bus)
+        return out.payload()
+
+
+def diagnostics_message(t_ns: int, drives: Sequence[dict], bus: Mapping[str, object]) -> bytes:
+    """:class:`DiagnosticsEncoder`'s message, on its own (no cache)."""
+    return DiagnosticsEncoder().encode(t_ns, drives, bus)
 
 
 @dataclass
@@ -229,6 +253,7 @@ class HardwareCycle:
         self.counters = BusCounters(mode)
         self._encoder = HardwareEncoder(hw.joint_names)
         self._schedule = DiagnosticsSchedule(float(params.get('diagnostics_period', 0.1)))
+        self._diagnostics = DiagnosticsEncoder()
 
     @property
     def t_ns(self) -> int:
@@ -256,8 +281,8 @@ class HardwareCycle:
         out = self._encoder.cycle(t_ns, hw.state() if state is None else state)
         drives = self._schedule.poll(t_ns, hw)
         if drives is not None:
-            out.append((DIAGNOSTICS, diagnostics_message(t_ns, drives,
-                                                         self.counters.status(hw.cycle))))
+            out.append((DIAGNOSTICS, self._diagnostics.encode(t_ns, drives,
+                                                              self.counters.status(hw.cycle))))
         return out
 
     def advance(self, command: ArrayLike, received: ArrayLike) -> None:

@@ -69,8 +69,8 @@ class LeanExecutor(Executor):
         self._in_wait = False
         #: In-memory delivery passes per spin_once at most, and the wall time (s) after which
         #: no further pass starts.
-        self.intra_passes = 8
-        self.intra_budget = 0.0005
+        self.intra_passes = 64
+        self.intra_budget = 0.002
         #: Real-time mode: the garbage collector runs here, when idle (ecat_arm.runtime.realtime).
         self.idle_collection: IdleCollection | None = None
 

@@ -63,6 +63,10 @@ class IdleCollection:
         self.thresholds = gc.get_threshold()
         self.collections = [0, 0, 0]
         self.forced = 0
+        # What start-up left young (graph queries, first messages) would make the first
+        # collection a long one: collected now, before cycle 0, and frozen with the rest.
+        gc.collect()
+        gc.freeze()
         gc.disable()
 
     def due(self) -> bool:

@@ -10,7 +10,8 @@ RUN apt-get update && apt-get install -y --no-install-recommends \
     && rm -rf /var/lib/apt/lists/*
 # What Ubuntu/ROS do not package, at the versions pinned in requirements.txt.
 RUN pip3 install --no-cache-dir --break-system-packages \
-        pybullet==3.2.7 mcap==1.6.0 mcap-ros2-support==0.6.0 control==0.10.2
+        pybullet==3.2.7 mcap==1.6.0 mcap-ros2-support==0.6.0 control==0.10.2 \
+        numba==0.68.1
 
 WORKDIR /ecat_arm
 COPY . .

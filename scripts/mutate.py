@@ -305,7 +305,9 @@ def prepare(keep: bool) -> None:
 def run_mutmut(workers: int, names: list[str]) -> bool:
     """``mutmut run`` in the copy; False when it did not finish (the results so far stay, and
     ``--keep`` resumes with the mutants not checked yet)."""
-    env = dict(os.environ, ECAT_ARM_CONFIG=str(WORK / 'config'))
+    # ECAT_ARM_COMPILED=0: the tests exercise the actuator's pure-Python loop, the one mutated
+    # (the compiled twin is checked against it bit for bit by tests/core/test_actuator_kernel.py).
+    env = dict(os.environ, ECAT_ARM_CONFIG=str(WORK / 'config'), ECAT_ARM_COMPILED='0')
     env.pop('HYPOTHESIS_PROFILE', None)  # the suite's derandomized profile (tests/conftest.py)
     mutmut = Path(sys.executable).with_name('mutmut')
     try:

@@ -30,6 +30,12 @@ settings.register_profile('explore', derandomize=False)
 settings.load_profile(os.environ.get('HYPOTHESIS_PROFILE', 'derandomized'))
 _domains = itertools.count(os.getpid() % 80)
 
+# The actuator's compiled loop costs every process that builds a plant ~0.7 s to load, more
+# than the short runs of the suite gain from it: the suite runs the pure-Python loop, which
+# tests/core/test_actuator_kernel.py shows gives the compiled loop's results bit for bit (and
+# runs the compiled one end to end). An exported value wins.
+os.environ.setdefault('ECAT_ARM_COMPILED', '0')
+
 
 def _next_domain() -> int:
     # 20..99: clear of the default domain 0 and of the 100..199 that `ecat-arm run` picks.

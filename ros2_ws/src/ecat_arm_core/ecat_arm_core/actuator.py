@@ -43,6 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from ecat_arm_core import actuator_kernel
 from ecat_arm_core.friction import StribeckFriction, _as_joint_array
 
 
@@ -109,6 +110,11 @@ class FlexibleJointActuator:
         # The last dt and its (sub-step count, sub-step, per-joint constants).
         self._steps_dt = math.nan
         self._steps: tuple[int, float, list[tuple]] = (0, 0.0, [])
+        #: The compiled motor-side loop (ecat_arm_core.actuator_kernel), or None: the pure-
+        #: Python loop of advance_lists, bit-identical.
+        self.kernel = actuator_kernel.default()
+        self._table = np.zeros((n, actuator_kernel.CONSTANTS))
+        self._out = np.zeros((5, n))
 
     @property
     def qm(self) -> np.ndarray:
@@ -189,6 +195,7 @@ class FlexibleJointActuator:
                                            zoh[1][1], zoh[0][2], zoh[1][2])))
         self._steps_dt = dt
         self._steps = (count, d, constants)
+        self._table = np.array([[km, dj, fs, *moving] for km, dj, fs, moving in constants])
         return self._steps
 
     def advance(self, tau_m: ArrayLike, q: ArrayLike, dq: ArrayLike, dt: float,
@@ -219,6 +226,8 @@ class FlexibleJointActuator:
             raise ValueError('advance: tau_m, q and dq must be finite')
         brakes = self._no_brakes if locked is None else locked
         count, d, constants = self._steps if dt == self._steps_dt else self._joint_constants(dt)
+        if self.kernel is not None:
+            return self._advance_compiled(count, d, dt, torques, positions, velocities, brakes)
         qm_out: list[float] = []
         vm_out: list[float] = []
         average: list[float] = []
@@ -302,6 +311,18 @@ class FlexibleJointActuator:
         self._vm = vm_out
         self._tau_spring = end_spring
         self._tau_friction = end_friction
+        return average
+
+    def _advance_compiled(self, count: int, d: float, dt: float, torques: list[float],
+                          positions: list[float], velocities: list[float],
+                          brakes: list[bool]) -> list[float]:
+        """advance_lists' loop through :attr:`kernel` (actuator_kernel: the same results)."""
+        out = self._out
+        assert self.kernel is not None
+        self.kernel(self._table, count, d, dt, np.array(torques), np.array(positions),
+                    np.array(velocities), np.array(self._qm), np.array(self._vm),
+                    np.array(brakes, dtype=np.bool_), out)
+        self._qm, self._vm, average, self._tau_spring, self._tau_friction = out.tolist()
         return average
 
 

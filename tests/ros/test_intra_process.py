@@ -122,12 +122,13 @@ def test_a_callback_that_publishes_to_itself_cannot_hold_the_executor(rclpy_cont
         g.sink.create_subscription(Int64, '/loop', again, STATE_QOS, raw=True)
         _spin_until(g.executor, lambda: loop.get_subscription_count() == 1)
         g.executor.spin_once(0.0)
+        g.executor.intra_passes, g.executor.intra_budget = 8, 60.0  # the count bounds it
         loop.publish(_data(0))
         g.executor.spin_once(0.0)
-        assert seen == list(range(g.executor.intra_passes))
+        assert seen == list(range(8))
         g.executor.intra_budget = 0.0  # no pass begins after the first
         g.executor.spin_once(0.0)
-        assert seen == list(range(g.executor.intra_passes + 1))
+        assert seen == list(range(9))
     finally:
         g.close()
 

@@ -68,9 +68,10 @@ class LeanExecutor(Executor):
         self._release_lock = threading.Lock()  # shutdown() and the spinning thread both release
         self._in_wait = False
         #: In-memory delivery passes per spin_once at most, and the wall time (s) after which
-        #: no further pass starts.
-        self.intra_passes = 64
-        self.intra_budget = 0.002
+        #: no further pass starts: in lock-step the chain never runs dry, and the wait set
+        #: (what DDS, timers and services need) costs ~0.4 ms on the full graph.
+        self.intra_passes = 1000
+        self.intra_budget = 0.01
         #: Real-time mode: the garbage collector runs here, when idle (ecat_arm.runtime.realtime).
         self.idle_collection: IdleCollection | None = None
 

@@ -46,9 +46,13 @@ def test_replay_republishes_the_recorded_bytes_paced_by_rate_with_clock(
 
     node = rclpy.create_node('listener', context=rclpy_context)
     got: dict[str, list] = {'/joint_states': [], '/clock': []}
-    node.create_subscription(JointState, '/joint_states',
-                             lambda b: got['/joint_states'].append((time.monotonic(), b)),
-                             QoSProfile(depth=1000), raw=True)
+    # The replay's own publication times (the source timestamp DDS carries), not when this
+    # process got round to taking each message: a pause of the test process (its garbage
+    # collector, a loaded machine) must not count as the replay's pacing.
+    node.create_subscription(
+        JointState, '/joint_states',
+        lambda b, info: got['/joint_states'].append((info['source_timestamp'] * 1e-9, b)),
+        QoSProfile(depth=1000), raw=True)
     node.create_subscription(Clock, '/clock', lambda m: got['/clock'].append(m), 100)
     executor = SingleThreadedExecutor(context=rclpy_context)
     executor.add_node(node)
@@ -69,7 +73,7 @@ def test_replay_republishes_the_recorded_bytes_paced_by_rate_with_clock(
     assert proc.returncode == 0, proc.stderr.read().decode()
     assert [b for _, b in got['/joint_states']] == recorded
     arrival = [t for t, _ in got['/joint_states']]
-    # Paced on its own schedule at rate 2: never ahead of it (a loaded machine only delays
+    # Published on its own schedule at rate 2: never ahead of it (a loaded machine only delays
     # the last message), and not at rate 1 (a span of SPAN_S).
     assert SPAN_S / 2 - 0.05 <= arrival[-1] - arrival[0] <= SPAN_S / 2 + 0.3
     clock_ns = [m.clock.sec * 10**9 + m.clock.nanosec for m in got['/clock']]

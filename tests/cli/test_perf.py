@@ -43,6 +43,7 @@ def test_perf_json_has_every_measurement(ros_env, tmp_path: Path) -> None:
     assert doc['dds_publications_per_cycle_outside_reader'] \
         == pytest.approx(doc['dds_publications_per_cycle'] + 1.0, abs=0.01)
     assert doc['machine']['cpus'] >= 1 and doc['cycles'] == 300
+    assert doc['machine']['reference_loop_s'] > 0.0
     assert doc['lockstep_timeouts_composed'] == 0  # no stall of 30 s: no frame lost
 
 

@@ -10,8 +10,12 @@ import pytest
 from ecat_arm_core import actuator_kernel
 from ecat_arm_core.hardware import ArmHardware, actuator_from_parameters, resolve_parameters
 
-KERNEL = actuator_kernel.compiled()
-pytestmark = pytest.mark.skipif(KERNEL is None, reason='numba is not installed')
+
+@pytest.fixture(scope='module')
+def kernel():
+    """The compiled loop (numba loaded only when these tests run, not at collection)."""
+    pytest.importorskip('numba')
+    return actuator_kernel.compiled()
 
 
 def _pair():
@@ -23,9 +27,9 @@ def _state(actuator):
     return [list(x) for x in actuator.state_lists()]
 
 
-def test_one_step_from_random_states_is_the_same_to_the_last_bit():
+def test_one_step_from_random_states_is_the_same_to_the_last_bit(kernel):
     compiled, python = _pair()
-    compiled.kernel, python.kernel = KERNEL, None
+    compiled.kernel, python.kernel = kernel, None
     rng = np.random.default_rng(7)
     n = compiled.n
     cases = {'moving': 0, 'resting': 0, 'braked': 0}
@@ -51,10 +55,10 @@ def test_one_step_from_random_states_is_the_same_to_the_last_bit():
     assert min(cases.values()) > 1000  # every path was taken many times
 
 
-def test_the_plant_driven_for_a_second_is_the_same_either_way():
-    def run(kernel) -> list[list[float]]:
+def test_the_plant_driven_for_a_second_is_the_same_either_way(kernel):
+    def run(loop) -> list[list[float]]:
         hardware = ArmHardware({'seed': 3})
-        hardware.actuator.kernel = kernel
+        hardware.actuator.kernel = loop
         hardware.enable()
         rng = np.random.default_rng(11)
         rows = []
@@ -65,11 +69,11 @@ def test_the_plant_driven_for_a_second_is_the_same_either_way():
             rows.append(np.concatenate((s.q, s.dq, s.tau, s.qm, s.vm, s.friction)).tolist())
         return rows
 
-    assert run(KERNEL) == run(None)
+    assert run(kernel) == run(None)
 
 
 @pytest.mark.slow
-def test_an_in_process_run_writes_the_same_bag_compiled_or_not(tmp_path):
+def test_an_in_process_run_writes_the_same_bag_compiled_or_not(kernel, tmp_path):
     import os
     import subprocess
     import sys

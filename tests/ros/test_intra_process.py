@@ -275,3 +275,39 @@ def test_a_callback_that_raises_leaves_the_rest_for_the_next_spin(graph):
         graph.executor.spin_once(0.0)
     graph.executor.spin_once(0.0)
     assert graph.got == [1, 2] and graph.delivered == 2
+
+
+def _waited(graph, sub) -> bool:
+    intra = graph.executor.intra_process
+    entries = intra.wait_entries([sub])
+    return sub.handle in list(intra.subscriptions_to_wait(entries))
+
+
+def test_only_the_subscriptions_dds_can_feed_are_in_the_wait_set(graph, outside):
+    """Fed by memory only, a subscription stays out of the executor's DDS wait set (each
+    entity costs every poll); an outside publisher it has matched puts it back for good."""
+    intra = graph.executor.intra_process
+    assert intra is not None
+    sub = next(iter(graph.sink.subscriptions))
+    assert not _waited(graph, sub)
+    writer = Node('outside', context=outside)
+    pub = writer.create_publisher(Int64, '/numbers', STATE_QOS)
+    _spin_until(graph.executor, lambda: pub.get_subscription_count() == 1)
+    _spin_until(graph.executor, lambda: _waited(graph, sub))  # once the reader matched it
+    pub.publish(_data(0))
+    _spin_until(graph.executor, lambda: graph.got == [0])
+    writer.destroy_node()
+    assert _waited(graph, sub)  # still: what it sent may be queued after it left
+    graph.executor._dirty = True                  # routes built again: still waited on
+    graph.executor.spin_once(0.0)
+    assert _waited(graph, sub)
+
+
+def test_a_local_publish_through_dds_keeps_its_readers_in_the_wait_set(graph):
+    intra = graph.executor.intra_process
+    assert intra is not None
+    sub = next(iter(graph.sink.subscriptions))
+    assert not _waited(graph, sub)
+    threading.Thread(target=graph.pub.publish, args=(_data(1),)).start()  # through DDS
+    _spin_until(graph.executor, lambda: graph.got == [1])  # so it was waited on
+    assert _waited(graph, sub)

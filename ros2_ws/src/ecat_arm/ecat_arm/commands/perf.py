@@ -182,7 +182,19 @@ def _machine() -> dict[str, object]:
     except OSError:
         pass
     return {'cpus': os.cpu_count(), 'cpu_model': model, 'python': platform.python_version(),
-            'platform': platform.platform(), 'load_average_1min': os.getloadavg()[0]}
+            'platform': platform.platform(), 'load_average_1min': os.getloadavg()[0],
+            'reference_loop_s': reference_loop()}
+
+
+def reference_loop() -> float:
+    """Seconds this Python takes for a fixed loop (5 million multiply-adds): how fast the
+    machine is at the moment, so runs made at different times (a shared host, a CPU that
+    throttles) can be compared."""
+    start = time.perf_counter()
+    total = 0
+    for i in range(5_000_000):
+        total += i * i
+    return time.perf_counter() - start
 
 
 def run(args: argparse.Namespace) -> int:

@@ -223,10 +223,11 @@ class HardwareNode(Node):
             f'{"real-time" if self._realtime else "lock-step"} at h = '
             f'{self._cycle.h_ns / 1e6:g} ms'
             + (f' for {self._cycle.duration_ns * 1e-9:g} s' if self._cycle.duration_ns else ''))
+        if self.realtime is not None:
+            self._enter_realtime()  # first: its collection must not delay state 0's answers
         self._run_started = time.monotonic()
         self._publish_state()
         if self.realtime is not None:
-            self._enter_realtime()
             self.realtime.start(time.monotonic())
             self.create_timer(self.realtime.period, self._realtime_tick, clock=self._wall)
         else:

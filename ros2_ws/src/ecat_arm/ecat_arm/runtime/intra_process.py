@@ -26,9 +26,10 @@ from __future__ import annotations
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
+from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.qos import HistoryPolicy
@@ -40,6 +41,8 @@ DDS_ONLY_TOPICS = frozenset({'/rosout', '/parameter_events'})
 
 #: (queue, callback, message type, raw, with_info) of one routed subscription.
 _Route = tuple[deque, Callable[..., None], Any, bool, bool]
+#: (handle, (topic, type), routed local publishers or -1) of one subscription of the executor.
+_WaitEntry = tuple[Any, tuple[str, Any], int]
 
 
 class IntraProcessRouter:
@@ -55,6 +58,12 @@ class IntraProcessRouter:
         self.dds_publications = 0
         self.memory_publications = 0
         self._thread: int | None = None
+        # Per (topic, type) with routes: the local publishers; and the topics DDS has ever
+        # carried to a local reader (kept across re-routing, see subscriptions_to_wait).
+        self._local_publishers: dict[tuple[str, Any], int] = {}
+        self._dds_topics: set[tuple[str, Any]] = set()
+        #: A topic has just been added to those DDS carries: the wait set must be redone.
+        self.waits_changed = True
 
     def spinning_in(self, thread: int) -> None:
         """Memory delivery only for publishes of ``thread`` (the one that drains)."""
@@ -68,6 +77,7 @@ class IntraProcessRouter:
         old = {r[1]: r[0] for r in self._routes}  # by callback, held until rerouted
         self.unroute()
         by_topic: dict[tuple[str, Any], list[_Route]] = {}
+        local: dict[tuple[str, Any], int] = {}
         for s in subscriptions:
             entry = drains.get(s.handle.pointer)
             if entry is None or s.topic_name in DDS_ONLY_TOPICS:
@@ -84,10 +94,13 @@ class IntraProcessRouter:
             for pub in node.publishers:
                 if pub.topic_name in DDS_ONLY_TOPICS:
                     continue
-                routes = by_topic.get((pub.topic_name, pub.msg_type), [])
+                key = (pub.topic_name, pub.msg_type)
+                routes = by_topic.get(key, [])
+                local[key] = local.get(key, 0) + 1
                 # an instance attribute, ahead of the class's method (unroute pops it)
-                pub.__dict__['publish'] = self._publisher(pub, [r[0] for r in routes])
+                pub.__dict__['publish'] = self._publisher(pub, key, [r[0] for r in routes])
                 self._patched.append(pub)
+        self._local_publishers = local
         self.pending = any(r[0] for r in self._routes)
 
     def unroute(self) -> None:
@@ -96,9 +109,45 @@ class IntraProcessRouter:
             pub.__dict__.pop('publish', None)
         self._patched = []
         self._routes = []
+        self._local_publishers = {}
         self.pending = False
 
-    def _publisher(self, pub: Publisher, queues: list[deque]) -> Callable[[Any], None]:
+    def wait_entries(self, subscriptions: Iterable[Subscription]) -> list[_WaitEntry]:
+        """Per subscription (as routed now): its handle, its (topic, type) and how many local
+        publishers are routed to it (-1: not routed, always waited on); see
+        :meth:`subscriptions_to_wait`."""
+        entries = []
+        for s in subscriptions:
+            key = (s.topic_name, s.msg_type)
+            entries.append((s.handle, key, self._local_publishers.get(key, -1)))
+        return entries
+
+    def subscriptions_to_wait(self, entries: list[_WaitEntry]) -> Iterator[Any]:
+        """The handles the executor's DDS wait set must hold: those DDS can bring anything,
+        a subscription having ever matched a publisher that is not one of the routed local
+        ones (another process's, one created since the routes were built), or on a topic a
+        routed publisher has ever published on through DDS (an outside reader of its topic, a
+        message object, another thread, a reader the routes did not know yet). What
+        everything else gets comes through memory, and leaving it out of the wait set saves
+        a few microseconds of DDS per entity and poll. "Ever": what DDS queued for a reader
+        must still be taken after its publisher left."""
+        dds = self._dds_topics
+        for handle, key, local in entries:
+            if local < 0 or key in dds:
+                yield handle
+                continue
+            try:
+                matched = handle.get_publisher_count()
+            except InvalidHandle:  # destroyed, still held by the executor until it rebuilds
+                yield handle
+                continue
+            if matched != local:
+                dds.add(key)
+                self.waits_changed = True
+                yield handle
+
+    def _publisher(self, pub: Publisher, key: tuple[str, Any],
+                   queues: list[deque]) -> Callable[[Any], None]:
         handle = pub.handle
         dds = Publisher.publish.__get__(pub)
         local = len(queues)
@@ -106,14 +155,14 @@ class IntraProcessRouter:
 
         def publish(msg: Any) -> None:
             if type(msg) is not bytes or threading.get_ident() != self._thread:
-                self.dds_publications += 1
+                self._through_dds(key)
                 dds(msg)
                 return
             count = handle.get_subscription_count()
             if count != local:
                 if count != matched:
                     self._on_stale()  # readers came or went since the routes were built
-                self.dds_publications += 1
+                self._through_dds(key)
                 dds(msg)
                 return
             self.memory_publications += 1
@@ -122,6 +171,12 @@ class IntraProcessRouter:
             if queues:
                 self.pending = True
         return publish
+
+    def _through_dds(self, key: tuple[str, Any]) -> None:
+        self.dds_publications += 1
+        if key not in self._dds_topics:
+            self._dds_topics.add(key)
+            self.waits_changed = True
 
     def deliver(self) -> None:
         """One pass: every message queued before it, in subscription order."""

@@ -36,6 +36,8 @@ from rclpy.subscription import Subscription
 from ecat_arm.runtime.intra_process import IntraProcessRouter
 from ecat_arm.runtime.realtime import IdleCollection
 
+WAIT_CHECK_PERIOD = 0.005  # s
+
 
 def _run(coro_or_value: Any) -> None:
     """Drive a coroutine that never awaits a pending future (rclpy's waitables) to its end."""
@@ -67,6 +69,9 @@ class LeanExecutor(Executor):
         self._hold = ExitStack()
         self._release_lock = threading.Lock()  # shutdown() and the spinning thread both release
         self._in_wait = False
+        self._sub_waits: list = []
+        self._waited: list = []
+        self._next_wait_check = 0.0
         #: In-memory delivery passes per spin_once at most, and the wall time (s) after which
         #: no further pass starts: in lock-step the chain never runs dry, and the wait set
         #: (what DDS, timers and services need) costs ~0.4 ms on the full graph.
@@ -106,6 +111,8 @@ class LeanExecutor(Executor):
             for s in self._subs}
         if self._intra is not None:
             self._intra.route(nodes, self._subs, self._drain_by_ptr)
+            self._sub_waits = self._intra.wait_entries(self._subs)
+            self._next_wait_check = 0.0
         self._timer_by_ptr = {t.handle.pointer: t for t in self._timers}
         self._srv_by_ptr = {s.handle.pointer: s for s in self._services}
         self._cli_by_ptr = {c.handle.pointer: c for c in self._clients}
@@ -146,8 +153,19 @@ class LeanExecutor(Executor):
             self.idle_collection.collect(self._time_to_next_timer)
         ws = self._fast_ws
         ws.clear_entities()
-        for s in self._subs:
-            ws.add_subscription(s.handle)
+        if intra is None:
+            for s in self._subs:
+                ws.add_subscription(s.handle)
+        else:
+            # Which subscriptions DDS can feed, looked at again every WAIT_CHECK_PERIOD (an
+            # outside publisher's first message waits at most that long) or at once when a
+            # local publish went through DDS.
+            if intra.waits_changed or now >= self._next_wait_check:
+                intra.waits_changed = False
+                self._next_wait_check = now + WAIT_CHECK_PERIOD
+                self._waited = list(intra.subscriptions_to_wait(self._sub_waits))
+            for handle in self._waited:
+                ws.add_subscription(handle)
         for g in self._guards:
             ws.add_guard_condition(g.handle)
         for t in self._timers:

@@ -53,6 +53,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 MODES = ('composed', 'outside', 'processes', 'realtime', 'inprocess')
 
+OUTSIDE_READER_NODE = 'perf_outside_reader'
 #: A reader of /joint_states in a process of its own (``outside`` mode): counts what it gets.
 OUTSIDE_READER = '''
 import signal, sys, rclpy
@@ -60,7 +61,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from ecat_arm.topics import STATE_QOS
 rclpy.init()
-node = Node('perf_outside_reader')
+node = Node('perf_outside_reader')  # OUTSIDE_READER_NODE
 heard = []
 node.create_subscription(JointState, '/joint_states', lambda b: heard.append(1), STATE_QOS,
                          raw=True)
@@ -90,10 +91,13 @@ def _graph(plan, processes: bool, outside_reader: bool = False,
     from ecat_arm.runtime.launcher import Supervisor
     stats = Path(tempfile.mkdtemp(prefix='ecat_arm_perf_')) / 'stats.json'
     plan.params['hardware']['stats_file'] = str(stats)
+    if outside_reader:  # the hardware waits for it as for its own nodes
+        plan.params['hardware']['wait_for_nodes'] = [
+            *plan.params['hardware']['wait_for_nodes'], OUTSIDE_READER_NODE]
     supervisor = Supervisor(plan, processes=processes, log=lambda line: print(line,
                                                                              file=sys.stderr))
     reader = None
-    if outside_reader:  # started first: the hardware's start-up waits until it has matched
+    if outside_reader:  # started first
         reader = subprocess.Popen([sys.executable, '-c', OUTSIDE_READER], env=supervisor.env,
                                   stdout=subprocess.PIPE, text=True, start_new_session=True)
         assert reader.stdout is not None

@@ -72,6 +72,7 @@ class LeanExecutor(Executor):
         self._sub_waits: list = []
         self._waited: list = []
         self._next_wait_check = 0.0
+        self._full_poll = True
         #: In-memory delivery passes per spin_once at most, and the wall time (s) after which
         #: no further pass starts: in lock-step the chain never runs dry, and the wait set
         #: (what DDS, timers and services need) costs ~0.4 ms on the full graph.
@@ -113,6 +114,7 @@ class LeanExecutor(Executor):
             self._intra.route(nodes, self._subs, self._drain_by_ptr)
             self._sub_waits = self._intra.wait_entries(self._subs)
             self._next_wait_check = 0.0
+            self._full_poll = True
         self._timer_by_ptr = {t.handle.pointer: t for t in self._timers}
         self._srv_by_ptr = {s.handle.pointer: s for s in self._services}
         self._cli_by_ptr = {c.handle.pointer: c for c in self._clients}
@@ -153,7 +155,10 @@ class LeanExecutor(Executor):
             self.idle_collection.collect(self._time_to_next_timer)
         ws = self._fast_ws
         ws.clear_entities()
-        if intra is None:
+        if intra is None or self._full_poll:
+            # Also the first poll after (re)building: what DDS brought before the routes
+            # existed (a publish before the first spin) is taken, whatever the filter says.
+            self._full_poll = False
             for s in self._subs:
                 ws.add_subscription(s.handle)
         else:

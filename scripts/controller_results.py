@@ -17,6 +17,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from doc_block import write_block  # scripts/: its own directory is on sys.path
+
 from ecat_arm.analysis.bench.explanations import title
 from ecat_arm.analysis.bench.results import fmt
 
@@ -81,12 +83,7 @@ def block(bench: Path) -> str:
 
 
 def write_doc(text: str, doc: Path = DOC) -> None:
-    begin, end = f'<!-- {BLOCK}:begin -->', f'<!-- {BLOCK}:end -->'
-    old = doc.read_text()
-    pattern = re.compile(re.escape(begin) + r'.*?' + re.escape(end), re.S)
-    if not pattern.search(old):
-        raise ValueError(f'{doc.name} has no {begin} … {end} block')
-    doc.write_text(pattern.sub(lambda _: f'{begin}\n{text}{end}', old, count=1))
+    write_block(doc, BLOCK, text)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -14,11 +14,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import statistics
 import sys
 from collections.abc import Callable
 from pathlib import Path
+
+from doc_block import write_block  # scripts/: its own directory is on sys.path
 
 DOC = Path(__file__).resolve().parents[1] / 'README.md'
 BLOCK = 'perf-results'
@@ -49,15 +50,38 @@ ROWS: tuple[tuple[str, str, int, dict[str, Target]], ...] = (
 )
 
 
+SOAK = 'soak'  # the key of `perf --soak` runs among the experiments
+
+
 def load(paths: list[Path]) -> dict[str, list[dict]]:
-    """The perf documents by experiment (ValueError for a file that is not one)."""
+    """The perf documents by experiment, soak runs apart (ValueError for a file that is not
+    one)."""
     runs: dict[str, list[dict]] = {}
     for path in paths:
         doc = json.loads(path.read_text())
         if not isinstance(doc, dict) or 'experiment' not in doc or 'machine' not in doc:
             raise ValueError(f'{path}: not an ecat-arm perf --json file')
-        runs.setdefault(Path(str(doc['experiment'])).stem, []).append(doc)
+        key = SOAK if 'soak_s' in doc else Path(str(doc['experiment'])).stem
+        runs.setdefault(key, []).append(doc)
     return runs
+
+
+def _soak_lines(soaks: list[dict]) -> list[str]:
+    lines = ['', '`perf --soak` (the composed real-time graph with its recorder):', '',
+             '| run | cycles | missed deadlines per 10k | missed commands per 10k | '
+             'p99 state → command µs | RSS growth | bag |', '|---|---:|---:|---:|---:|---:|---|']
+    for d in soaks:
+        missing = d.get('bag_states_missing')
+        bag = ('every cycle of every state topic' if d.get('bag_complete') and not missing
+               else f'missing: {missing}')
+        growth = d.get('rss_growth_percent')
+        lines.append(f'| {d["soak_s"]:g} s of `{d["experiment"]}` | {d["cycles"]:,} | '
+                     f'{d["rt_miss_per_10k"]:,.0f} | {d["rt_missed_commands_per_10k"]:,.0f} | '
+                     f'{d["rt_latency_p99_us"]:,.0f} | '
+                     + (f'{growth:.1f} % ({d["rss_start_kib"] / 1024:.0f} → '
+                        f'{d["rss_end_kib"] / 1024:.0f} MiB)' if growth is not None else '—')
+                     + f' (target < 5 %) | {bag} |')
+    return lines
 
 
 def _summary(values: list[float], digits: int) -> str:
@@ -69,6 +93,7 @@ def _summary(values: list[float], digits: int) -> str:
 
 
 def block(runs: dict[str, list[dict]]) -> str:
+    soaks = runs.pop(SOAK, [])
     experiments = [e for e in (FULL, STEP) if e in runs] + sorted(set(runs) - {FULL, STEP})
     if not experiments:
         raise ValueError('no perf files given')
@@ -100,16 +125,13 @@ def block(runs: dict[str, list[dict]]) -> str:
               'Real-time scheduling of the runs: '
               + '; '.join(sorted({str(d.get('rt_scheduling')) for e in experiments
                                   for d in runs[e] if d.get('rt_scheduling')})) + '.']
+    if soaks:
+        lines += _soak_lines(soaks)
     return '\n'.join(lines) + '\n'
 
 
 def write_doc(text: str, doc: Path = DOC) -> None:
-    begin, end = f'<!-- {BLOCK}:begin -->', f'<!-- {BLOCK}:end -->'
-    old = doc.read_text()
-    pattern = re.compile(re.escape(begin) + r'.*?' + re.escape(end), re.S)
-    if not pattern.search(old):
-        raise ValueError(f'{doc.name} has no {begin} … {end} block')
-    doc.write_text(pattern.sub(lambda _: f'{begin}\n{text}{end}', old, count=1))
+    write_block(doc, BLOCK, text)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -64,3 +64,16 @@ def test_the_block_is_rewritten_between_its_markers_and_bad_input_exits_2(tmp_pa
     result = _run(bad)
     assert result.returncode == 2 and 'not an ecat-arm perf --json file' in result.stderr
     assert result.stderr.count('\n') == 1
+
+
+def test_a_soak_run_gets_a_table_of_its_own(tmp_path) -> None:
+    full = _perf(tmp_path, 'a', 'free_space', rtf_lockstep_composed=1.2, rt_miss_per_10k=4.0)
+    soak = _perf(tmp_path, 'soak', 'free_space', soak_s=600.0, cycles=600000,
+                 rt_miss_per_10k=12.5, rt_missed_commands_per_10k=3.0, rt_latency_p99_us=880.0,
+                 rss_growth_percent=1.25, rss_start_kib=204800, rss_end_kib=207360,
+                 bag_complete=True, bag_states_missing={})
+    result = _run(full, soak)
+    assert result.returncode == 0, result.stderr
+    assert '`free_space` (1 run)' in result.stdout  # the soak is not a run of the table
+    assert ('| 600 s of `free_space` | 600,000 | 12 | 3 | 880 | 1.2 % (200 → 202 MiB) '
+            '(target < 5 %) | every cycle of every state topic |') in result.stdout

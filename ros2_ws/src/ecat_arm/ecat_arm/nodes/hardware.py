@@ -178,8 +178,13 @@ class HardwareNode(Node):
         self.lockstep = LockstepPacer(listed if self._servo_listed else hw.commanded_joints())
         self.realtime = RealtimePacer(hw.cycle_time, hw.n) if self._realtime else None
         lag = float(p['recorder_max_lag'])
+        # With the recorder in the graph cycle 0 waits for its first progress (its readers
+        # matched, its channels made), in real time too, where its progress never holds the
+        # bus: a recorder still making its channels would stall the first cycles.
         self.recorder_hold = RecorderHold(int(round(lag * 1e9))) if (
-            lag > 0.0 and not self._realtime and 'recorder' in wait_for) else None
+            (lag > 0.0 or self._realtime) and 'recorder' in wait_for) else None
+        if self.recorder_hold is not None and self._realtime:
+            self.recorder_hold.active = False
         if self.recorder_hold is not None:
             self.create_subscription(Clock, RECORDER_PROGRESS, self._on_recorder_progress,
                                      STATE_QOS, raw=True)

@@ -184,3 +184,28 @@ def test_unknown_joint_in_mask_is_refused_at_construction(rclpy_context):
         ImpedanceNode(context=rclpy_context,
                       parameter_overrides=[Parameter('active_joints',
                                                      value=['joint2', 'joint9'])])
+
+
+def _rss_kib() -> int:
+    with open('/proc/self/status') as status:
+        return next(int(line.split()[1]) for line in status if line.startswith('VmRSS:'))
+
+
+def test_pose_quaternion_is_eigens_and_holds_no_memory():
+    """The published orientation is Eigen's rotation-to-quaternion (pin.Quaternion's numbers),
+    and converting a million cycles' worth does not grow the process: pin.Quaternion's Python
+    object leaked 80 bytes per call, 14 % RSS growth in a 10-minute real-time run."""
+    import pinocchio as pin
+
+    from ecat_arm.nodes.impedance import _quaternion
+    rng = np.random.default_rng(4)
+    for _ in range(200):
+        rotation = pin.exp3(rng.normal(size=3) * 2.0)
+        assert _quaternion(rotation) == pin.Quaternion(rotation).coeffs().tolist()
+    rotation = pin.exp3(np.array([0.3, -0.2, 0.1]))
+    for _ in range(10_000):  # warm the allocator
+        _quaternion(rotation)
+    before = _rss_kib()
+    for _ in range(200_000):
+        _quaternion(rotation)
+    assert _rss_kib() - before < 4 * 1024  # the leak: ~16 MB here

@@ -70,9 +70,14 @@ def pose_codec(frame_id: str) -> StampedDoublesCodec:
     return StampedDoublesCodec(msg, assign, 7)
 
 
+_NO_TRANSLATION = np.zeros(3)
+
+
 def _quaternion(rotation: np.ndarray) -> list[float]:
-    """[x, y, z, w] of a rotation matrix (PoseStamped's order)."""
-    return pin.Quaternion(rotation).coeffs().tolist()
+    """[x, y, z, w] of a rotation matrix (PoseStamped's order): Eigen's conversion, the same
+    numbers as ``pin.Quaternion(rotation).coeffs()``, whose Python object leaks 80 bytes per
+    call in pinocchio 4.1 (~80 kB/s at 1 kHz)."""
+    return pin.SE3ToXYZQUAT(pin.SE3(rotation, _NO_TRANSLATION))[3:].tolist()
 
 
 class ImpedanceCycle:

@@ -41,6 +41,7 @@ setup(
             'impedance = ecat_arm.nodes.impedance:main',
             'reference = ecat_arm.nodes.reference:main',
             'recorder = ecat_arm.nodes.recorder:main',
+            'foxglove = ecat_arm.nodes.foxglove:main',
         ],
     },
 )

@@ -60,6 +60,11 @@ STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
 
+#: ros2_control's topic-based hardware interfaces: a command topic is reliable, depth 1.
+JOINT_COMMANDS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                                reliability=ReliabilityPolicy.RELIABLE,
+                                durability=DurabilityPolicy.VOLATILE)
+
 
 def published_topics(nodes: list[str], servo_joints: list[str]) -> dict[str, str]:
     """The data topics a graph of these nodes publishes (no middleware topics): what an

@@ -60,7 +60,14 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ecat_arm_core.actuator import ACTUATORS, FlexibleJointActuator
-from ecat_arm_core.arm_world import DEFAULT_INITIAL_POSITIONS, ENVIRONMENTS, ArmWorld, ToolSpec
+from ecat_arm_core.arm_world import (
+    DEFAULT_INITIAL_POSITIONS,
+    ENVIRONMENTS,
+    ArmWorld,
+    ToolSpec,
+    default_urdf,
+    urdf_with_tool,
+)
 from ecat_arm_core.bus import MAX_IO_DELAY_CYCLES, EthercatBus
 from ecat_arm_core.parameters import ParamSpec, Value, defaults, joint_names, spec_table, validate
 from ecat_arm_core.pdo import rint
@@ -261,23 +268,41 @@ def actuator_from_parameters(values: Mapping[str, Value]) -> FlexibleJointActuat
         substep=float(values['actuator_substep']))
 
 
-def world_from_parameters(values: Mapping[str, Value]) -> ArmWorld:
-    """The PyBullet arm and environment of resolved hardware parameters."""
+def _tool(values: Mapping[str, Value]) -> ToolSpec:
+    return ToolSpec(*(float(values[f'tool.{name}'])
+                      for name in ('flange_offset', 'length', 'wheel_radius', 'mass',
+                                   'friction')))
+
+
+def _urdf_joints(values: Mapping[str, Value]) -> tuple[str, ...]:
     mapped = [str(values[f'{joint}.urdf_joint']) for joint in JOINTS]
     if any(mapped) and not all(mapped):
         raise ValueError('hardware: set urdf_joint for every joint or for none')
-    tool = ToolSpec(*(float(values[f'tool.{name}'])
-                      for name in ('flange_offset', 'length', 'wheel_radius', 'mass',
-                                   'friction')))
+    return tuple(mapped) if all(mapped) else ()
+
+
+def robot_description(params: Mapping[str, Value]) -> tuple[str, tuple[str, ...]]:
+    """The URDF text of the plant as the hardware loads it (arm, F/T sensor joint and tool) and
+    the URDF joints that joint1 … joint7 drive (empty: the revolute joints in URDF order), from
+    hardware parameters by flat dotted name (missing names take their defaults, names that are
+    no plant parameter are ignored)."""
+    values = resolve_parameters({k: v for k, v in params.items() if k in _SPECS})
+    tool = _tool(values)
+    tool.validate()
+    return urdf_with_tool(str(values['urdf']) or default_urdf(), tool)[0], _urdf_joints(values)
+
+
+def world_from_parameters(values: Mapping[str, Value]) -> ArmWorld:
+    """The PyBullet arm and environment of resolved hardware parameters."""
     world = ArmWorld(
-        urdf=str(values['urdf']), joints=mapped if all(mapped) else (),
+        urdf=str(values['urdf']), joints=_urdf_joints(values),
         environment=str(values['environment.type']),
         stiffness=float(values['environment.stiffness']),
         damping=float(values['environment.damping']),
         gap=float(values['environment.gap']),
         surface_friction=float(values['environment.friction']),
         initial_positions=values['initial_positions'],
-        tool=tool, max_time_step=float(values['physics_time_step']))
+        tool=_tool(values), max_time_step=float(values['physics_time_step']))
     if world.n != len(JOINTS):
         world.close()
         raise ValueError(f'hardware: the URDF has {world.n} revolute joints, '

@@ -69,23 +69,53 @@ def _dependencies(text: str, package: str) -> list[str]:
     return sorted(deps)
 
 
+def _with_dependencies(text: str, package: str, what: str) -> str:
+    """``text`` followed by the definition of every type it depends on (module docstring)."""
+    seen: set[str] = set()
+
+    def expand(text: str, package: str, depth: int) -> str:
+        if depth > 50:
+            raise ValueError(f'definition of {what} nests deeper than 50 levels')
+        for dep in _dependencies(text, package):
+            if dep not in seen:
+                seen.add(dep)
+                text += '\n' + DELIMITER + f'MSG: {dep}\n' + expand(_msg_text(dep),
+                                                                  dep.split('/')[0], depth + 1)
+        return text
+
+    return expand(text, package, 0)
+
+
 @cache
 def message_definition(type_name: str) -> str:
     """The ``ros2msg`` schema text rosbag2 writes for ``type_name`` (pkg/msg/Type)."""
     package, name = split_type_name(type_name)
-    seen: set[str] = set()
+    return _with_dependencies(_msg_text(f'{package}/{name}'), package, type_name)
 
-    def expand(short_name: str, depth: int) -> str:
-        if depth > 50:
-            raise ValueError(f'message definition of {type_name} nests deeper than 50 levels')
-        text = _msg_text(short_name)
-        for dep in _dependencies(text, short_name.split('/')[0]):
-            if dep not in seen:
-                seen.add(dep)
-                text += '\n' + DELIMITER + f'MSG: {dep}\n' + expand(dep, depth + 1)
-        return text
 
-    return expand(f'{package}/{name}', 0)
+_SERVICE_NAME = re.compile(r'^([a-zA-Z][a-zA-Z0-9_]*)/srv/([a-zA-Z][a-zA-Z0-9_]*)$')
+
+
+@cache
+def service_definitions(type_name: str) -> tuple[str, str]:
+    """The ``ros2msg`` schema texts of a service's request and response (pkg/srv/Type): the
+    two halves of its ``.srv``, each with its dependencies as :func:`message_definition`."""
+    match = _SERVICE_NAME.match(type_name)
+    if match is None:
+        raise ValueError(f'service type {type_name!r} is not of the form pkg/srv/Type')
+    package, name = match.groups()
+    for share in share_dirs():
+        path = share / package / 'srv' / f'{name}.srv'
+        if path.is_file():
+            break
+    else:
+        raise ValueError(f'no interface file {package}/srv/{name}.srv in any share directory '
+                         'of AMENT_PREFIX_PATH (is the interface package installed?)')
+    parts = re.split(r'^---[ \t]*\n?', path.read_text(), maxsplit=1, flags=re.MULTILINE)
+    if len(parts) != 2:
+        raise ValueError(f'{path} has no --- line between request and response')
+    return (_with_dependencies(parts[0], package, type_name),
+            _with_dependencies(parts[1], package, type_name))
 
 
 @cache

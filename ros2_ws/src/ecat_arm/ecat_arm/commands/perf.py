@@ -15,6 +15,10 @@ PD-ADRC servos, the impedance node, the recorder) for a fixed number of cycles a
   missed bus deadlines per 10,000 cycles, commands that missed their frame per 10,000 drive
   cycles, the delay from publishing a state to receiving each servo's command for it (late ones
   included), how late the cycle's timer woke, and the scheduling the cycle got;
+- ``rtf_lockstep_composed_foxglove``: the composed lock-step graph with its live view and a
+  Foxglove client (``foxglove`` mode: a websockets client in a process of its own) subscribed to
+  ``/joint_states``, ``/ft_sensor/wrench`` and ``/transforms``, ``foxglove_messages`` what it
+  got and ``foxglove_first_stamp_s`` the stamp of the first (how soon it was subscribed);
 - ``rtf_inprocess``: the same experiment in the in-process runner (no DDS), with its bag.
 
 ``--soak SECONDS`` instead runs the composed real-time graph with its recorder for that long
@@ -51,7 +55,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_executor_argument(p)
 
 
-MODES = ('composed', 'outside', 'processes', 'realtime', 'inprocess')
+MODES = ('composed', 'outside', 'foxglove', 'processes', 'realtime', 'inprocess')
 
 OUTSIDE_READER_NODE = 'perf_outside_reader'
 #: A reader of /joint_states in a process of its own (``outside`` mode): counts what it gets.
@@ -73,6 +77,58 @@ while not stop:
 print(len(heard), flush=True)
 '''
 
+FOXGLOVE_TOPICS = ('/joint_states', '/ft_sensor/wrench', '/transforms')
+#: A Foxglove client of the live view (``foxglove`` mode): subscribes to FOXGLOVE_TOPICS,
+#: counts the messages and remembers the first one's log time.
+FOXGLOVE_WATCHER = '''
+import json, signal, struct, sys, time
+from websockets.sync.client import connect
+url, topics = sys.argv[1], set(sys.argv[2:])
+stop = []
+signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
+deadline = time.monotonic() + 120
+while True:
+    try:
+        ws = connect(url, subprotocols=['foxglove.sdk.v1'], max_size=None, proxy=None)
+        break
+    except OSError:
+        if time.monotonic() > deadline:
+            raise
+        time.sleep(0.05)
+count, first = 0, None
+with ws:
+    wanted = {}
+    while len(wanted) < len(topics):
+        msg = ws.recv()
+        if isinstance(msg, str):
+            msg = json.loads(msg)
+            if msg.get('op') == 'advertise':
+                wanted.update({c['topic']: c['id'] for c in msg['channels']
+                               if c['topic'] in topics})
+    ws.send(json.dumps({'op': 'subscribe', 'subscriptions': [
+        {'id': i, 'channelId': c} for i, c in enumerate(wanted.values())]}))
+    print('ready', flush=True)
+    while not stop:
+        try:
+            msg = ws.recv(timeout=0.05)
+        except TimeoutError:
+            continue
+        except Exception:
+            break
+        if isinstance(msg, bytes) and msg[0] == 1:
+            count += 1
+            if first is None:
+                first = struct.unpack_from('<Q', msg, 5)[0]
+print(count, first, flush=True)
+'''
+
+
+def _free_port() -> int:
+    import socket
+    with socket.socket() as s:
+        s.bind(('127.0.0.1', 0))
+        return int(s.getsockname()[1])
+
 
 def _rss_kib(pid: int) -> int | None:
     try:
@@ -85,9 +141,12 @@ def _rss_kib(pid: int) -> int | None:
 
 
 def _graph(plan, processes: bool, outside_reader: bool = False,
-           rss_samples: list[tuple[float, int]] | None = None) -> dict:
+           rss_samples: list[tuple[float, int]] | None = None,
+           foxglove_port: int | None = None) -> dict:
     """Run the plan's graph; the hardware's statistics (and the outside reader's count,
-    ``outside_heard``; the composed process's RSS every second into ``rss_samples``)."""
+    ``outside_heard``; the composed process's RSS every second into ``rss_samples``; the
+    Foxglove client's count and first log time, ``foxglove_heard``, when the plan serves a live
+    view on ``foxglove_port``)."""
     from ecat_arm.runtime.launcher import Supervisor
     stats = Path(tempfile.mkdtemp(prefix='ecat_arm_perf_')) / 'stats.json'
     plan.params['hardware']['stats_file'] = str(stats)
@@ -106,8 +165,13 @@ def _graph(plan, processes: bool, outside_reader: bool = False,
             raise RuntimeError('the outside reader did not start')
     stop = threading.Event()
     sampler = None
+    watcher = None
     try:
         supervisor.start()
+        if foxglove_port is not None:  # subscribes while the hardware waits for its graph
+            watcher = subprocess.Popen(
+                [sys.executable, '-c', FOXGLOVE_WATCHER, f'ws://127.0.0.1:{foxglove_port}',
+                 *FOXGLOVE_TOPICS], stdout=subprocess.PIPE, text=True, start_new_session=True)
         if rss_samples is not None:
             pid = next(iter(supervisor.children.values())).pid
             start = time.monotonic()
@@ -124,6 +188,13 @@ def _graph(plan, processes: bool, outside_reader: bool = False,
         stop.set()
         if sampler is not None:
             sampler.join()
+        foxglove_heard = None
+        if watcher is not None:
+            watcher.send_signal(signal.SIGTERM)
+            out, _ = watcher.communicate(timeout=30)
+            words = out.split()
+            foxglove_heard = (int(words[-2]), None if words[-1] == 'None' else int(words[-1])) \
+                if len(words) >= 3 else None
         heard = None
         if reader is not None:
             reader.send_signal(signal.SIGTERM)
@@ -133,6 +204,7 @@ def _graph(plan, processes: bool, outside_reader: bool = False,
         raise RuntimeError(f'the graph run failed (exit code {code})')
     result = json.loads(stats.read_text())
     result['outside_heard'] = heard
+    result['foxglove_heard'] = foxglove_heard
     return result
 
 
@@ -216,12 +288,12 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f'--only: unknown mode {sorted(unknown)[0]!r} ({", ".join(MODES)})')
     work = Path(tempfile.mkdtemp(prefix='ecat_arm_perf_'))
 
-    def plan(name: str, realtime: bool = False):
+    def plan(name: str, realtime: bool = False, foxglove: tuple[str, int] | None = None):
         try:
             probe = plan_run(args.experiment, bag=str(work / f'{name}_probe'), realtime=realtime)
             h = float(probe.params['hardware']['cycle_time'])
             return plan_run(args.experiment, duration=args.cycles * h, bag=str(work / name),
-                            realtime=realtime), h
+                            realtime=realtime, foxglove=foxglove), h
         except ConfigError as exc:
             raise UsageError(str(exc)) from None
 
@@ -243,6 +315,15 @@ def run(args: argparse.Namespace) -> int:
         elif mode == 'realtime':
             p, h = plan('realtime', realtime=True)
             results.update(_realtime_results(_graph(p, processes=False)))
+        elif mode == 'foxglove':
+            port = _free_port()
+            p, h = plan('foxglove', foxglove=('127.0.0.1', port))
+            stats = _graph(p, processes=False, foxglove_port=port)
+            results['rtf_lockstep_composed_foxglove'] = stats['cycles'] * h / stats['wall_s']
+            heard = stats['foxglove_heard']
+            results['foxglove_messages'] = heard[0] if heard else None
+            results['foxglove_first_stamp_s'] = (heard[1] * 1e-9 if heard and heard[1] is not None
+                                                  else None)
         elif mode == 'outside':
             p, h = plan('outside')
             stats = _graph(p, processes=False, outside_reader=True)

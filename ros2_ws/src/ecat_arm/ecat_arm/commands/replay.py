@@ -6,6 +6,10 @@ that were recorded, on a publisher with the QoS its original publishers offered 
 recorded log times divided by ``--rate``. ``/clock`` carries the bag's time: the recorded
 ``/clock`` messages when the bag has them, else a rosgraph_msgs/Clock of the current log time
 every ``1/--clock-rate`` s of bag time, so nodes with ``use_sim_time`` follow the replay.
+
+``--foxglove [HOST:]PORT`` serves the replay to Foxglove as a run's live view (the ``foxglove``
+node in this process, on the replay's clock), with the robot the bag's hardware parameters
+describe.
 """
 from __future__ import annotations
 
@@ -30,6 +34,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--wait', type=float, default=0.5,
                    help='seconds to wait for discovery: playing starts as soon as every topic '
                         'has a subscriber, or when they are over (default 0.5)')
+    from ecat_arm.commands.run import add_foxglove_argument
+    add_foxglove_argument(p)
 
 
 def qos_from_offers(offers: list[dict[str, Any]]) -> Any:
@@ -79,8 +85,11 @@ def run(args: argparse.Namespace) -> int:
     if args.wait < 0:
         raise UsageError(f'--wait must not be negative, got {args.wait}')
     from ecat_arm.bag import BagReader
+    from ecat_arm.commands.run import foxglove_address
+    live = foxglove_address(args)
     try:
         reader = BagReader(args.bag)
+        robot = _robot(reader) if live is not None else None
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     topics = reader.topics
@@ -101,7 +110,10 @@ def run(args: argparse.Namespace) -> int:
 
     rclpy.init()  # Jazzy's rclpy.init is no context manager
     node = rclpy.create_node('replay')
+    viewer = None
     try:
+        if live is not None and robot is not None:
+            viewer = _LiveView(live, robot)
         publishers = {t: node.create_publisher(message_class(topics[t].type), t,
                                                qos_from_offers(topics[t].offered_qos))
                       for t in selected}
@@ -124,10 +136,64 @@ def run(args: argparse.Namespace) -> int:
                 break
         for publisher in publishers.values():  # let reliable readers get the tail before exit
             publisher.wait_for_all_acked(Duration(seconds=2))
+    except ValueError as exc:  # the live view could not start
+        raise UsageError(str(exc)) from None
     finally:
+        if viewer is not None:
+            viewer.close()
         node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def _robot(reader: Any) -> tuple[str, list[str]]:
+    """The URDF and joints of the recorded run: the live view's own when it had one, else the
+    hardware parameters' (the default arm for a bag without them)."""
+    from ecat_arm_core.hardware import robot_description
+    params = reader.run_info().run_parameters
+
+    def section(name: str) -> dict[str, Any]:
+        return (params.get(name) or {}).get('ros__parameters') or {}
+
+    live = section('foxglove')
+    if live.get('robot_description'):
+        return str(live['robot_description']), [str(j) for j in live.get('urdf_joints') or []]
+    urdf, joints = robot_description(section('hardware'))
+    return urdf, list(joints)
+
+
+class _LiveView:
+    """The ``foxglove`` node of the replay, spun in a thread of its own."""
+
+    def __init__(self, address: tuple[str, int], robot: tuple[str, list[str]]) -> None:
+        import threading
+
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.parameter import Parameter
+
+        from ecat_arm.nodes.foxglove import FoxgloveNode
+        host, port = address
+        self.node = FoxgloveNode(parameter_overrides=[
+            Parameter('host', value=host), Parameter('port', value=port),
+            Parameter('robot_description', value=robot[0]),
+            Parameter('urdf_joints', value=robot[1] or ['']),
+            Parameter('nodes', value=['replay']), Parameter('use_sim_time', value=True)])
+        self._executor = SingleThreadedExecutor()
+        self._executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        from rclpy.executors import ExternalShutdownException
+        try:
+            self._executor.spin()
+        except ExternalShutdownException:
+            pass
+
+    def close(self) -> None:
+        self._executor.shutdown()
+        self._thread.join(timeout=5.0)
+        self.node.destroy_node()
 
 
 def _play(messages: list[Any], publishers: dict[str, Any], own_clock: Any, rate: float,

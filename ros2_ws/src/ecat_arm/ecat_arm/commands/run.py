@@ -39,7 +39,34 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--realtime', action='store_true', help='wall-clock real time, not lock-step')
     p.add_argument('--verbose', '-v', action='store_true',
                    help='show every line the nodes log (they always go to log.txt in the bag)')
+    add_foxglove_argument(p)
     add_executor_argument(p)
+
+
+def add_foxglove_argument(p: argparse.ArgumentParser) -> None:
+    from ecat_arm.live_server import DEFAULT_HOST, DEFAULT_PORT
+    p.add_argument('--foxglove', nargs='?', const=f'{DEFAULT_HOST}:{DEFAULT_PORT}',
+                   metavar='[HOST:]PORT',
+                   help='serve a live view to Foxglove (default 127.0.0.1:8765)')
+
+
+def foxglove_address(args: argparse.Namespace) -> tuple[str, int] | None:
+    """The --foxglove address, checked free to listen on (UsageError: one line, exit 2)."""
+    if args.foxglove is None:
+        return None
+    import socket
+
+    from ecat_arm.live_server import parse_address
+    try:
+        host, port = parse_address(args.foxglove)
+        with socket.create_server((host, port)):
+            pass
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    except OSError as exc:
+        raise UsageError(f'--foxglove {args.foxglove}: cannot listen there '
+                         f'({exc.strerror or exc})') from None
+    return host, port
 
 
 def add_executor_argument(p: argparse.ArgumentParser) -> None:
@@ -169,9 +196,13 @@ def _minutes(seconds: float) -> str:
 def run(args: argparse.Namespace) -> int:
     from ecat_arm.runtime.launcher import LOG_NAME, Supervisor, plan_run
     choose_executor(args)
+    if args.inprocess and args.foxglove is not None:
+        raise UsageError('--inprocess runs no ROS graph to watch; --foxglove needs one')
+    live = foxglove_address(args)
     try:
         plan = plan_run(args.experiment, controller=args.controller, duration=args.duration,
-                        seed=args.seed, sets=args.set, bag=args.bag, realtime=args.realtime)
+                        seed=args.seed, sets=args.set, bag=args.bag, realtime=args.realtime,
+                        foxglove=live)
     except ConfigError as exc:
         raise UsageError(str(exc)) from None
     exp = plan.experiment
@@ -201,6 +232,10 @@ def run(args: argparse.Namespace) -> int:
         if supervisor.domain_chosen:
             print(f'ecat-arm run: graph on ROS_DOMAIN_ID={supervisor.env["ROS_DOMAIN_ID"]} '
                   '(export ROS_DOMAIN_ID to choose one)', flush=True)
+        if live is not None:
+            print(f'ecat-arm run: live view on ws://{live[0]}:{live[1]} (Foxglove: open '
+                  'connection, Foxglove WebSocket; layout config/foxglove/ecat_arm.json)',
+                  flush=True)
         supervisor.start()
         code = supervisor.wait()
         if line is not None:

@@ -20,6 +20,13 @@ reported nothing for ``lockstep_max_misses`` x ``lockstep_timeout``. ``/diagnost
 every drive (CiA 402 state, statusword, fault cause, working counter, lost frames, clamped
 commands) every ``diagnostics_period`` and at once on a drive state change. Services
 ``~/enable``, ``~/disable``, ``~/reset_faults``.
+
+``joint_commands_topic`` adds a second way in, for ros2_control's
+``joint_state_topic_hardware_interface/JointStateTopicSystem`` and any controller that speaks
+its convention: one sensor_msgs/JointState with ``effort[i]`` the motor torque command of joint
+``name[i]`` (reliable, depth 1). Each named joint's command is taken exactly as one on its own
+command topic: held by the drive until the next, the same command timeout, and in lock-step
+only when stamped t_k.
 """
 from __future__ import annotations
 
@@ -47,7 +54,13 @@ from ecat_arm.runtime import realtime
 from ecat_arm.runtime.lean_executor import LeanExecutor
 from ecat_arm.runtime.node_runtime import run_node
 from ecat_arm.runtime.parameter_binding import ParameterBinding
-from ecat_arm.topics import HARDWARE_TOPICS, RECORDER_PROGRESS, STATE_QOS, motor_torque_command
+from ecat_arm.topics import (
+    HARDWARE_TOPICS,
+    JOINT_COMMANDS_QOS,
+    RECORDER_PROGRESS,
+    STATE_QOS,
+    motor_torque_command,
+)
 from ecat_arm_core.hardware import HARDWARE_PARAMETERS
 from ecat_arm_core.parameters import ParamSpec
 
@@ -75,6 +88,10 @@ NODE_PARAMETERS: tuple[ParamSpec, ...] = (
               'thread when the kernel permits (0: normal scheduling)', 0, 99, read_only=True),
     ParamSpec('realtime.cpu', -1, 'real-time mode: pin the spinning thread to this CPU when it '
               'is one the process may use (-1: no pinning)', -1, 1023, read_only=True),
+    ParamSpec('joint_commands_topic', '', 'also take motor torque commands on this one '
+              'sensor_msgs/JointState topic: effort[] by name[] (ros2_control\'s '
+              'JointStateTopicSystem convention; reliable, depth 1); empty: none',
+              read_only=True),
     ParamSpec('stats_file', '', 'write cycle count, wall time, lost frames, deadline misses '
               'and latency percentiles here (JSON) when the run ends', read_only=True),
 )
@@ -166,6 +183,11 @@ class HardwareNode(Node):
             self.create_subscription(JointState, motor_torque_command(name),
                                      self._command_callback(i), STATE_QOS, raw=True)
             for i, name in enumerate(self._names)]
+        self._index = {name: i for i, name in enumerate(self._names)}
+        bridge = str(p['joint_commands_topic'])
+        if bridge:
+            self.create_subscription(JointState, bridge, self._on_joint_commands,
+                                     JOINT_COMMANDS_QOS)
         for service, action in (('enable', hw.enable), ('disable', hw.disable),
                                 ('reset_faults', hw.reset_faults)):
             self.create_service(Trigger, f'~/{service}', self._service(action))
@@ -279,6 +301,34 @@ class HardwareNode(Node):
             if self.lockstep.take(i):
                 self._advance()
         return on_command
+
+    def _on_joint_commands(self, msg: JointState) -> None:
+        """Commands of the named joints in one message, each taken as its joint's command
+        topic takes it (same stamp rule, same hold and timeout)."""
+        names, effort = list(msg.name), list(msg.effort)
+        unknown = [n for n in names if n not in self._index]
+        if len(effort) != len(names) or unknown:
+            self._warn_dropped(f'dropped a joint command message: {len(names)} names, '
+                               f'{len(effort)} efforts' + (f', unknown joints {unknown}'
+                                                           if unknown else ''))
+            return
+        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if self.realtime is not None:
+            now = time.monotonic()
+            for name, value in zip(names, effort):
+                i = self._index[name]
+                self._cmd[i] = value
+                self.realtime.take(i, stamp_ns, now)
+            return
+        if stamp_ns != self._cycle.t_ns or not self._started or self.finished.done():
+            return
+        complete = False
+        for name, value in zip(names, effort):
+            i = self._index[name]
+            self._cmd[i] = value
+            complete = self.lockstep.take(i)
+        if complete:
+            self._advance()
 
     def _warn_dropped(self, text: str) -> None:
         self._cycle.counters.dropped_commands += 1

@@ -1,8 +1,8 @@
 """The node kinds of the graph: which module implements a node name and which parameters it has.
 
 Node names follow docs/design.md §2: ``hardware``, ``joint1_torque_servo`` …
-``joint7_torque_servo``, ``impedance``, ``reference``, ``recorder``. Modules are imported only
-when needed, so listing the graph does not start anything.
+``joint7_torque_servo``, ``impedance``, ``reference``, ``recorder``, ``foxglove``. Modules are
+imported only when needed, so listing the graph does not start anything.
 """
 from __future__ import annotations
 
@@ -28,6 +28,7 @@ KINDS = {
     'impedance': NodeKind('ecat_arm.nodes.impedance', 'ImpedanceNode', 'impedance'),
     'reference': NodeKind('ecat_arm.nodes.reference', 'ReferenceNode', 'reference'),
     'recorder': NodeKind('ecat_arm.nodes.recorder', 'RecorderNode', 'recorder'),
+    'foxglove': NodeKind('ecat_arm.nodes.foxglove', 'FoxgloveNode', 'foxglove'),
 }
 _SERVO = re.compile(r'^joint([1-7])_torque_servo$')
 

@@ -46,6 +46,7 @@ import yaml
 from ecat_arm.runtime import graph
 from ecat_arm.runtime.environment import PROGRESS_FILE, PROGRESS_PERIOD, apply_defaults
 from ecat_arm_core.config import ConfigError, Experiment, dump_parameters, load_experiment, resolve
+from ecat_arm_core.hardware import robot_description
 from ecat_arm_core.parameters import Value
 
 STOP_TIMEOUT = 15.0
@@ -99,9 +100,13 @@ class RunPlan:
 
 def plan_run(experiment: str, *, controller: str | None = None, duration: float | None = None,
              seed: int | None = None, sets: Sequence[str] = (), bag: str | None = None,
-             realtime: bool = False, bag_root: Path = Path('bags')) -> RunPlan:
-    """Resolve and wire every node's parameters; raises ConfigError on bad input."""
+             realtime: bool = False, bag_root: Path = Path('bags'),
+             foxglove: tuple[str, int] | None = None) -> RunPlan:
+    """Resolve and wire every node's parameters; raises ConfigError on bad input.
+    ``foxglove``: (host, port) of a live view, the ``foxglove`` node added to the graph."""
     exp = load_experiment(experiment)
+    if foxglove is not None and 'foxglove' not in exp.nodes:
+        exp.nodes = [*exp.nodes, 'foxglove']
     if duration is not None and not duration > 0:
         raise ConfigError('--duration must be positive')
     params = resolve(exp, graph.specs_for, sets=sets, controller=controller, duration=duration,
@@ -114,7 +119,20 @@ def plan_run(experiment: str, *, controller: str | None = None, duration: float 
     if realtime:
         hw['mode'] = 'realtime'
     lockstep = hw.get('mode', 'lockstep') == 'lockstep'
-    hw['wait_for_nodes'] = [n for n in exp.nodes if n != 'hardware']
+    # The live view needs no cycle: the hardware does not wait for it.
+    hw['wait_for_nodes'] = [n for n in exp.nodes if n not in ('hardware', 'foxglove')]
+    if 'foxglove' in exp.nodes:
+        live = params['foxglove']
+        if foxglove is not None:
+            live['host'], live['port'] = foxglove
+        if not live['robot_description']:
+            try:
+                live['robot_description'], joints = robot_description(hw)
+            except ValueError as exc:
+                raise ConfigError(str(exc)) from None
+            live['urdf_joints'] = list(joints)
+        if not live['nodes']:
+            live['nodes'] = [n for n in exp.nodes if n != 'foxglove']
     has_source = any(n in exp.nodes for n in ('reference', 'impedance'))
     servos = [n for n in exp.nodes if graph.kind_of(n) == 'servo']
     chosen = sorted({str(params[n]['controller']) for n in servos}) if servos else []

@@ -33,6 +33,10 @@ ROWS: tuple[tuple[str, str, int, dict[str, Target]], ...] = (
      {FULL: ('≥ 1.5 (stretch 2.5)', lambda v: v >= 1.5), STEP: ('≥ 3', lambda v: v >= 3.0)}),
     ('rtf_lockstep_composed_outside_reader',
      '… with a reader of /joint_states in another process', 2, {}),
+    ('rtf_lockstep_composed_foxglove',
+     '… with the live view and a Foxglove client of /joint_states, wrench, transforms', 2, {}),
+    ('foxglove_slowdown_percent', '… the live view\'s cost, % slower than composed', 1,
+     {FULL: ('≤ 10', lambda v: v <= 10.0), STEP: ('≤ 10', lambda v: v <= 10.0)}),
     ('dds_publications_per_cycle', 'DDS publications per cycle (composed)', 1, {}),
     ('dds_publications_per_cycle_outside_reader', '… with the outside reader', 1, {}),
     ('memory_publications_per_cycle', 'in-memory publications per cycle', 1, {}),
@@ -62,6 +66,9 @@ def load(paths: list[Path]) -> dict[str, list[dict]]:
         if not isinstance(doc, dict) or 'experiment' not in doc or 'machine' not in doc:
             raise ValueError(f'{path}: not an ecat-arm perf --json file')
         key = SOAK if 'soak_s' in doc else Path(str(doc['experiment'])).stem
+        composed, live = doc.get('rtf_lockstep_composed'), doc.get('rtf_lockstep_composed_foxglove')
+        if composed and live:  # the same run's two measurements
+            doc['foxglove_slowdown_percent'] = 100.0 * (1.0 - live / composed)
         runs.setdefault(key, []).append(doc)
     return runs
 

@@ -60,7 +60,7 @@ class FoxgloveClient:
         self._ids = itertools.count(1)
         self._ended: BaseException | None = None
         self._ws: ClientConnection = connect(url, subprotocols=SUBPROTOCOLS, open_timeout=timeout,
-                                             proxy=None, max_size=None)
+                                             proxy=None, max_size=None, legacy=True)
         self.subprotocol: str = self._ws.subprotocol or ''
         self._reader = threading.Thread(target=self._read, name='foxglove-client', daemon=True)
         self._reader.start()

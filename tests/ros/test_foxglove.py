@@ -23,10 +23,10 @@ import time
 from pathlib import Path
 
 import pytest
-from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+from foxglove_client import FoxgloveClient
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from ecat_arm.bag.reader import BagReader
-from foxglove_client import FoxgloveClient
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 ECAT_ARM = [sys.executable, '-m', 'ecat_arm.cli']
@@ -113,8 +113,10 @@ def test_live_view_of_a_run(tmp_path, ros_env, processes, typestore):
 
         # Parameters: listed, set, refused with the node's reason.
         name = f'/{SERVO}.pd_adrc.kp'
-        client.wait_until(lambda: any(p['name'] == name for p in client.get_parameters([])),
-                          'the servo parameters', timeout=60)
+        deadline = time.monotonic() + 60
+        while not any(p['name'] == name for p in client.get_parameters([])):
+            assert time.monotonic() < deadline, 'the servo parameters are not offered'
+            time.sleep(0.2)
         before = client.get_parameters([name])[0]['value']
         wanted = round(float(before) * 1.25, 6)
         reply = client.set_parameters([{'name': name, 'value': wanted}])
@@ -130,14 +132,15 @@ def test_live_view_of_a_run(tmp_path, ros_env, processes, typestore):
         # Services: the hardware's answer, decoded from the advertised schema.
         service = client.wait_for_service('/hardware/reset_faults')
         assert service['type'] == 'std_srvs/srv/Trigger'
-        response_type = service['response']['schemaName']
+        assert service['response']['schemaName'] == 'std_srvs/srv/Trigger_Response'
+        response_type = 'std_srvs/msg/Trigger_Response'  # rosbags files types under msg/
         types = get_types_from_msg(service['response']['schema'], response_type)
         store = get_typestore(Stores.ROS2_JAZZY)
         store.register(types)
         request = b'\x00\x01\x00\x00\x00'  # Trigger_Request: its one placeholder uint8
         answer = store.deserialize_cdr(client.call_service(service['id'], request, timeout=30),
                                        response_type)
-        assert answer.message.startswith('no drive') or 'fault' in answer.message
+        assert (answer.success, answer.message) == (True, 'no drive in fault')
     assert _stop(run) == 0, output.read_text()[-3000:]
 
     # Every message the client got is the bag's message of that stamp, byte for byte.

@@ -89,7 +89,8 @@ signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
 deadline = time.monotonic() + 120
 while True:
     try:
-        ws = connect(url, subprotocols=['foxglove.sdk.v1'], max_size=None, proxy=None)
+        ws = connect(url, subprotocols=['foxglove.sdk.v1'], max_size=None, proxy=None,
+                     legacy=True)
         break
     except OSError:
         if time.monotonic() > deadline:

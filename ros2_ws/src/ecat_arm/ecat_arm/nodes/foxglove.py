@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import struct
 import threading
+import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -104,10 +105,13 @@ def _coerce(value: ParameterValue, type_id: int) -> ParameterValue:
 
 
 def _wait(future: Future, what: str) -> Any:
-    done = threading.Event()
-    future.add_done_callback(lambda _f: done.set())
-    if not done.wait(_CALL_TIMEOUT):
-        raise TimeoutError(f'{what} did not answer within {_CALL_TIMEOUT:g} s')
+    """The result of a future the executor completes (polled: a done callback would run as a
+    task of the executor, which the lean executor does not run)."""
+    deadline = time.monotonic() + _CALL_TIMEOUT
+    while not future.done():
+        if time.monotonic() > deadline:
+            raise TimeoutError(f'{what} did not answer within {_CALL_TIMEOUT:g} s')
+        time.sleep(0.001)
     return future.result()
 
 
@@ -121,38 +125,39 @@ class GraphParameters:
         self._lock = threading.Lock()
         self._values: dict[str, tuple[ParameterValue, int]] = {}
         self._clients: dict[str, AsyncParameterClient] = {}
-        self._loading: set[str] = set()
+        self._pending: dict[str, tuple[Future, list[str] | None]] = {}  # listing, then values
         self._read: set[str] = set()
         self.on_change: Any = None   # callable([(name, value)]) for values that changed
 
     def watch(self) -> None:
-        """Start reading the nodes not read yet (executor thread)."""
+        """Go on reading the nodes not read yet: list a node's parameters, then get them
+        (executor thread; each step when the previous one's answer is in)."""
         names = self._fixed or [n for n, ns in self._node.get_node_names_and_namespaces()
                                 if ns == '/' and n != self._node.get_name()]
         for name in names:
-            if name in self._read or name in self._loading:
+            if name in self._read:
                 continue
             client = self._clients.get(name)
             if client is None:  # kept: rclpy's parameter client cannot be destroyed
                 client = self._clients[name] = AsyncParameterClient(self._node, name)
-            if not client.services_are_ready():
-                continue
-            self._loading.add(name)
-            client.list_parameters().add_done_callback(
-                lambda f, name=name: self._listed(name, f))
+            pending = self._pending.get(name)
+            if pending is None:
+                if client.services_are_ready():
+                    self._pending[name] = (client.list_parameters(), None)
+            elif pending[0].done():
+                future, listed = pending
+                if listed is None:
+                    listed = sorted(future.result().result.names)
+                    self._pending[name] = (client.get_parameters(listed), listed)
+                else:
+                    self._got(name, listed, list(future.result().values))
 
-    def _listed(self, node: str, future: Future) -> None:
-        names = sorted(future.result().result.names)
-        self._clients[node].get_parameters(names).add_done_callback(
-            lambda f: self._got(node, names, f))
-
-    def _got(self, node: str, names: list[str], future: Future) -> None:
-        values = list(future.result().values)
+    def _got(self, node: str, names: list[str], values: list[Any]) -> None:
         with self._lock:
             for name, value in zip(names, values):
                 if value.type != RosType.PARAMETER_NOT_SET:
                     self._values[f'/{node}.{name}'] = (_python(value), value.type)
-        self._loading.discard(node)
+        del self._pending[node]
         self._read.add(node)
 
     def event(self, event: ParameterEvent) -> None:

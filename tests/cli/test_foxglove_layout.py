@@ -7,7 +7,6 @@ import subprocess
 import sys
 
 from conftest import REPO
-
 from ecat_arm.topics import GRAPH_TOPICS
 
 LAYOUT = REPO / 'config' / 'foxglove' / 'ecat_arm.json'

@@ -26,6 +26,7 @@ SECTIONS = {
     7: 'Bags',
     8: 'Runtimes',
     9: 'Command line and file contracts',
+    10: 'Live view and external controllers',
 }
 
 

@@ -110,8 +110,10 @@ def test_stick_band_edge_is_exactly_the_static_level_not_the_coulomb_level():
     v = np.array([1e-3, -1e-3, 0.0, 0.0, 0.0, 0.0])
     assert friction.sticks(v, np.zeros(6)).tolist() == [False, False, True, True, True, True]
     level = F_C + (F_S - F_C) * math.exp(-0.01)
-    np.testing.assert_array_equal(friction.torque(v, np.full(6, 100.0))[:2],
-                                  [level + F_V * 1e-3, -level - F_V * 1e-3])
+    # numpy's vectorised exp and math.exp may differ in the last bit (CPU-dependent SIMD
+    # paths): the curve is checked to 1e-14, which no wrong level or term passes.
+    np.testing.assert_allclose(friction.torque(v, np.full(6, 100.0))[:2],
+                               [level + F_V * 1e-3, -level - F_V * 1e-3], rtol=1e-14, atol=0)
     np.testing.assert_array_equal(friction.sliding(np.zeros(6)), np.zeros(6))
 
 

@@ -86,10 +86,13 @@ def test_a_topic_controller_drives_the_real_time_arm(tmp_path, ros_env, rclpy_co
     controller = TopicController(rclpy_context)
     bag = tmp_path / 'bag'
     try:
+        # The hardware waits for the controller as for a node of its graph: up, and its
+        # reader of /joint_states matched, before cycle 0.
         run = subprocess.Popen(
             [*ECAT_ARM, 'run', 'external_controller', '--duration', '3', '--bag', str(bag),
              '--set', 'hardware.environment.type=rigid', '--set',
-             f'hardware.braked_joints={BRAKED}'],
+             f'hardware.braked_joints={BRAKED}', '--set',
+             'hardware.wait_for_nodes=[recorder,topic_controller]'],
             env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
             start_new_session=True)
         processes.append(run)

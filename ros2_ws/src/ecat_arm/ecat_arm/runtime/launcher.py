@@ -119,8 +119,11 @@ def plan_run(experiment: str, *, controller: str | None = None, duration: float 
     if realtime:
         hw['mode'] = 'realtime'
     lockstep = hw.get('mode', 'lockstep') == 'lockstep'
-    # The live view needs no cycle: the hardware does not wait for it.
-    hw['wait_for_nodes'] = [n for n in exp.nodes if n not in ('hardware', 'foxglove')]
+    # The live view needs no cycle: the hardware does not wait for it. Nodes outside the
+    # graph that must get cycle 0 (an external controller) are the user's to add.
+    waited = [n for n in exp.nodes if n not in ('hardware', 'foxglove')]
+    hw['wait_for_nodes'] = waited + [str(n) for n in hw.get('wait_for_nodes') or []
+                                     if n and n not in waited]
     if 'foxglove' in exp.nodes:
         live = params['foxglove']
         if foxglove is not None:

@@ -1,4 +1,4 @@
-"""`ecat-arm sweep`: a parallel in-process grid whose numbers come from each point's bag."""
+"""`ecat-arm sweep`: an in-process grid on Ray whose numbers come from each point's bag."""
 from __future__ import annotations
 
 import csv
@@ -20,21 +20,32 @@ def test_grid_runs_every_point_and_reports_the_best(ros_env, tmp_path: Path) -> 
     out = tmp_path / 'sweep'
     result = subprocess.run(
         [*ECAT_ARM, 'sweep', 'torque_step_rigid', '--grid', f'{WC}=60,240', '--duration', '1.6',
-         '--jobs', '2', '--out', str(out)],
+         '--jobs', '2', '--out', str(out), '--keep-bags'],
         env=ros_env, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]
-    rows = list(csv.DictReader((out / 'sweep.csv').open()))
+    rows = list(csv.DictReader((out / 'results.csv').open()))
     assert sorted(r[WC] for r in rows) == ['240', '60']
     doc = json.loads((out / 'sweep.json').read_text())
     for row in rows:
-        recomputed = analyse_bag(row['bag']).metrics['step']['ess_nm']
-        assert float(row['step.ess_nm']) == pytest.approx(recomputed, rel=1e-12)
+        recomputed = analyse_bag(out / 'bags' / row['key']).metrics['step']['ess_nm']
+        assert float(row['step.ess_nm']) == recomputed  # the row holds the bag's number
     best = min(rows, key=lambda r: float(r['step.ess_nm']))
     assert doc['best'][WC] == best[WC]
     assert f'best: {WC}={best[WC]}' in result.stdout
     # Different gains, different responses: the sweep really changed the controller.
-    rise = [analyse_bag(r['bag']).metrics['step']['rise_time_ms'] for r in rows]
+    rise = [float(r['step.rise_time_ms']) for r in rows]
     assert rise[0] != rise[1]
+    # Without --keep-bags only the numbers are kept.
+    lean = tmp_path / 'lean'
+    again = subprocess.run(
+        [*ECAT_ARM, 'sweep', 'torque_step_rigid', '--grid', f'{WC}=60', '--duration', '1.6',
+         '--jobs', '1', '--out', str(lean)], env=ros_env, capture_output=True, text=True,
+        timeout=600)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert sorted(p.name for p in lean.iterdir()) == ['results.csv', 'sweep.json']
+    kept = next(r for r in rows if r[WC] == '60')
+    assert list(csv.DictReader((lean / 'results.csv').open()))[0]['step.ess_nm'] \
+        == kept['step.ess_nm']
 
 
 @pytest.mark.parametrize('grid, message', [

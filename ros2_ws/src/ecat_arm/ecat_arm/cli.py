@@ -26,7 +26,8 @@ COMMANDS = {
     'export': 'write the topics of a bag as CSV or Parquet tables, one file per topic',
     'param': 'list, get or set parameters of a running node',
     'perf': 'measure real-time factor and latency of the graph',
-    'sweep': 'run an experiment over a grid of parameter values in parallel (in-process)',
+    'sweep': 'run an experiment over a grid of parameter values on Ray (in-process runs)',
+    'robustness': 'a Monte-Carlo study of an experiment over varied plant parameters (Ray)',
 }
 
 

@@ -1,24 +1,24 @@
 """``ecat-arm sweep EXPERIMENT --grid NODE.PARAM=V1,V2,... [--grid ...]``: a gain sweep.
 
-Every point of the grid (the Cartesian product of the ``--grid`` options) runs in-process —
-the same plant and controller code as the graph, bit-identical data, no DDS — with its own bag
-under ``DIR/runs/<n>/``; the points run in parallel on ``--jobs`` processes (the standard
-library's process pool). The metrics of each point come from its bag (the same analysis as
-``ecat-arm report``). Writes ``DIR/sweep.csv`` and ``DIR/sweep.json`` (grid, one row per point)
-and prints the best point for ``--objective`` (default: e_ss for torque steps, RMS error for
-harmonic tracking, mean |F_z error| for polishing; lower is better).
+Every point of the grid (the Cartesian product of the ``--grid`` options) is an in-process run
+— the same plant and controller code as the graph, bit-identical data, no DDS — on Ray
+(:mod:`ecat_arm.distributed`): a local instance by default (``--jobs`` CPUs, 127.0.0.1 only),
+a cluster with ``--address`` or ``RAY_ADDRESS``. A point's seed comes from the point itself.
+Rows stream into ``OUT/results.csv`` as points finish (parameters, seed, the metrics of the
+point's bag: the analysis of ``ecat-arm report``); a re-run into the same ``OUT`` runs only the
+points it lacks. ``OUT/sweep.json`` holds the grid and the best point for ``--objective``
+(default: e_ss for torque steps, RMS error for harmonic tracking, mean |F_z error| for
+polishing; lower is better), which is also printed. Bags are kept only with ``--keep-bags``
+(``OUT/bags/<key>/``).
 """
 from __future__ import annotations
 
 import argparse
-import csv
 import itertools
 import json
 import math
-import os
 import sys
-import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +29,7 @@ DEFAULT_OBJECTIVE = {'torque_step': 'step.ess_nm', 'harmonic': 'tracking.rms_nm'
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    from ecat_arm.commands.robustness import add_engine_arguments
     p.add_argument('experiment', help='a name under config/experiments/ or a YAML file')
     p.add_argument('--grid', action='append', required=True, metavar='NODE.PARAM=V1,V2,...',
                    help='values of one parameter (repeatable: the grid is their product)')
@@ -36,9 +37,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help='a fixed override for every point')
     p.add_argument('--controller', help='controller of every servo')
     p.add_argument('--duration', type=float, help='simulated seconds per point')
-    p.add_argument('--jobs', type=int, default=os.cpu_count() or 1, help='parallel processes')
     p.add_argument('--out', type=Path, default=Path('reports/sweep'), help='output directory')
     p.add_argument('--objective', help='metric to minimise, e.g. step.ess_nm (default: by kind)')
+    add_engine_arguments(p)
 
 
 def parse_grid(items: list[str]) -> list[tuple[str, list[str]]]:
@@ -54,85 +55,73 @@ def parse_grid(items: list[str]) -> list[tuple[str, list[str]]]:
     return grid
 
 
-def _point(args: tuple[str, list[str], str | None, float | None, str]) -> dict[str, Any]:
-    """One grid point in a worker process: plan, simulate, analyse its bag."""
-    experiment, sets, controller, duration, bag = args
-    from ecat_arm.analysis.report import analyse_bag
-    from ecat_arm.runtime.inprocess import simulate
+def prepare(args: argparse.Namespace, default_out: Path | None = None) -> tuple[Any, Any, Path]:
+    """The study's shared run (its experiment as a path when it is a file, for workers on other
+    machines with the same checkout), the plan of it for checks, and the output directory."""
+    from ecat_arm.distributed import RunSpec
     from ecat_arm.runtime.launcher import plan_run
-    plan = plan_run(experiment, controller=controller, duration=duration, sets=sets, bag=bag)
-    result = simulate(plan)
-    report = analyse_bag(bag)
-    return {'metrics': report.metrics, 'wall_s': result.wall_time,
-            'real_time_factor': result.real_time_factor}
+    from ecat_arm_core.config import ConfigError
+    if args.jobs < 1:
+        raise UsageError('--jobs must be at least 1')
+    experiment = args.experiment
+    if Path(experiment).is_file():
+        experiment = str(Path(experiment).resolve())
+    try:
+        probe = plan_run(experiment, controller=args.controller, duration=args.duration,
+                         sets=args.set, bag=None)
+    except ConfigError as exc:
+        raise UsageError(str(exc)) from None
+    out = args.out if args.out is not None else default_out
+    assert out is not None
+    if out.exists() and not out.is_dir():
+        raise UsageError(f'--out {out}: not a directory')
+    spec = RunSpec(experiment, args.controller, args.duration, tuple(args.set))
+    return spec, probe, out
 
 
-def _lookup(metrics: dict[str, dict[str, Any]], key: str) -> float:
-    section, _, name = key.partition('.')
-    value = metrics.get(section, {}).get(name)
-    return float(value) if isinstance(value, (int, float)) and value is not None else math.nan
+def progress_printer(objective: str) -> Callable[..., None]:
+    """One line per finished point on stderr: its values, objective or error, and the ETA."""
+    from ecat_arm.distributed import eta_line
+
+    def show(done: int, total: int, point: Any, row: dict[str, Any], elapsed: float) -> None:
+        values = ', '.join(f'{k}={v}' for k, v in point.values().items())
+        result = (f'failed: {row["error"]}' if row.get('error')
+                  else f'{objective} = {row.get(objective, math.nan):.4g}')
+        print(f'{eta_line(done, total, elapsed)}: {values or "point"} {point.index}: {result}',
+              file=sys.stderr, flush=True)
+    return show
 
 
 def run(args: argparse.Namespace) -> int:
-    from ecat_arm.runtime.launcher import plan_run
-    from ecat_arm_core.config import ConfigError
+    from ecat_arm.commands.robustness import _check_points, run_study
+    from ecat_arm.distributed import METRIC_COLUMNS, Point, point_seed
     grid = parse_grid(args.grid)
-    if args.jobs < 1:
-        raise UsageError('--jobs must be at least 1')
-    try:  # validate the whole grid before anything runs
-        probe = plan_run(args.experiment, controller=args.controller, duration=args.duration,
-                         sets=args.set, bag=str(args.out / '_probe'))
-        points = [list(p) for p in itertools.product(*[[f'{n}={v}' for v in vals]
-                                                       for n, vals in grid])]
-        for sets in points:
-            plan_run(args.experiment, controller=args.controller, duration=args.duration,
-                     sets=[*args.set, *sets], bag=str(args.out / '_probe'))
-    except ConfigError as exc:
-        raise UsageError(str(exc)) from None
-    objective = args.objective or DEFAULT_OBJECTIVE.get(probe.experiment.kind)
-    if objective is None:
-        raise UsageError(f'experiment kind {probe.experiment.kind!r} has no default objective: '
-                         'give --objective SECTION.METRIC')
-    runs_dir = args.out / 'runs'
-    if runs_dir.exists() and any(runs_dir.iterdir()):
-        raise UsageError(f'{runs_dir} exists and is not empty')
-    runs_dir.mkdir(parents=True, exist_ok=True)
-    tasks = [(args.experiment, [*args.set, *sets], args.controller, args.duration,
-              str(runs_dir / f'{i:04d}')) for i, sets in enumerate(points)]
-    rows: list[dict[str, Any] | None] = [None] * len(tasks)
-    failed = 0
-    start = time.monotonic()
-    with ProcessPoolExecutor(max_workers=min(args.jobs, len(tasks))) as pool:
-        futures = {pool.submit(_point, task): i for i, task in enumerate(tasks)}
-        for done, future in enumerate(as_completed(futures), 1):
-            i = futures[future]
-            values = dict(s.split('=', 1) for s in points[i])
-            try:
-                out = future.result()
-            except Exception as exc:  # a point that fails is reported, the sweep goes on
-                failed += 1
-                print(f'[{done}/{len(tasks)}] {values}: failed: {exc}', file=sys.stderr)
-                continue
-            score = _lookup(out['metrics'], objective)
-            rows[i] = {'point': i, 'bag': tasks[i][4], **values, objective: score,
-                       'metrics': out['metrics'], 'wall_s': out['wall_s']}
-            print(f'[{done}/{len(tasks)}] {values}: {objective} = {score:.4g} '
-                  f'({time.monotonic() - start:.0f} s)', file=sys.stderr)
-    finished = [r for r in rows if r is not None]
-    ranked = sorted((r for r in finished if math.isfinite(r[objective])),
-                    key=lambda r: r[objective])
-    best = ranked[0] if ranked else None
+    spec, probe, out = prepare(args)
+    kind = probe.experiment.kind
+    objective = args.objective or DEFAULT_OBJECTIVE.get(kind)
+    metrics = list(METRIC_COLUMNS[kind])
+    if objective is None or objective not in metrics:
+        raise UsageError(f'--objective: one of {", ".join(metrics) or "no metric"} '
+                         f'(experiment kind {kind})')
+    combos = itertools.product(*[[f'{n}={v}' for v in vals] for n, vals in grid])
+    points = [Point(i, tuple(sets), point_seed(spec, sets)) for i, sets in enumerate(combos)]
+    _check_points(points, spec)  # the whole grid is valid before anything runs
+    names = [n for n, _ in grid]
+    columns = ['key', 'point', 'seed', *names, *metrics, 'wall_s', 'error']
+    results, _ran, failed = run_study(args, spec, points, out, columns, metrics,
+                                      progress_printer(objective))
+    keys = {p.key(spec): p for p in points}
+    rows = sorted((r for r in results.rows.values() if r['key'] in keys),
+                  key=lambda r: int(r['point']))
+    scored = [r for r in rows if not r.get('error') and math.isfinite(float(r[objective]))]
+    best = min(scored, key=lambda r: float(r[objective])) if scored else None
     document = {'experiment': args.experiment, 'objective': objective,
-                'grid': {n: v for n, v in grid}, 'fixed': args.set, 'runs': finished,
+                'grid': {n: v for n, v in grid}, 'fixed': args.set, 'runs': rows,
                 'best': best}
-    (args.out / 'sweep.json').write_text(json.dumps(document, indent=2, default=str))
-    columns = ['point', *[n for n, _ in grid], objective, 'wall_s', 'bag']
-    with (args.out / 'sweep.csv').open('w', newline='') as f:
-        writer = csv.DictWriter(f, fieldnames=columns, extrasaction='ignore')
-        writer.writeheader()
-        writer.writerows(finished)
+    (out / 'sweep.json').write_text(json.dumps(document, indent=2, default=str))
     if best is not None:
-        chosen = ', '.join(f'{n}={best[n]}' for n, _ in grid)
-        print(f'best: {chosen} ({objective} = {best[objective]:.4g})')
-    print(f'sweep: {args.out / "sweep.csv"}')
-    return 1 if failed else 0
+        chosen = ', '.join(f'{n}={best[n]}' for n in names)
+        print(f'best: {chosen} ({objective} = {float(best[objective]):.4g})')
+    print(f'sweep: {out / "results.csv"}')
+    errors = sum(1 for r in rows if r.get('error'))
+    return 1 if failed or errors else 0

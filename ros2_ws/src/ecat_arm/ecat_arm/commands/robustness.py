@@ -176,9 +176,9 @@ def _markdown(doc: dict[str, Any], figures: list[str], rows: list[dict[str, str]
     y = doc['yield']
     who = doc['controller'] or "the experiment's controller"
     lines = [f'# Robustness of {who} on `{doc["experiment"]}`', '',
-             f'{len(rows)} of {doc["samples"]} samples (seed {doc["seed"]}), '
-             f'{doc["wall_s"]:.0f} s of wall time for the {doc["ran_now"]} run now; '
-             f'{doc["failed"]} failed.', '',
+             f'{len(rows)} of {doc["samples"]} samples (seed {doc["seed"]}); '
+             f'{doc["wall_s"]:.0f} s of wall time for the {doc["ran_now"]} that this call ran '
+             f'(the others were in the results already); {doc["failed"]} failed.', '',
              'Varied: ' + ', '.join(f'`{v}`' for v in doc['vary']) + '.',
              *([f'Fixed: {", ".join(f"`{s}`" for s in doc["fixed"])}.'] if doc['fixed']
                else []), '',

@@ -139,7 +139,10 @@ def test_a_graph_that_does_not_come_up_exits_1_saying_what_is_missing(
     assert not descendants(run.proc.pid)
 
 
-ROOM = 400_000  # bytes a file may grow to before writes fail as on a full disk
+# Bytes a file may grow to before writes fail as on a full disk: a few seconds of the run, and
+# room for a whole first chunk (flushed every 0.05 s of wall time: up to ~0.5 MB when the
+# lock-step graph runs at several times real time).
+ROOM = 4_000_000
 
 
 def _limited_file_size() -> None:
@@ -152,7 +155,7 @@ def _limited_file_size() -> None:
 @pytest.mark.parametrize('mode', [[], ['--processes']], ids=['composed', 'processes'])
 def test_a_full_disk_under_the_recorder_fails_the_run_with_a_readable_prefix(
         mode, ros_env, processes, tmp_path) -> None:
-    """The run would go on for 20 s; the bag fills the disk within the first: the run stops
+    """The run would go on for 20 s; the bag fills the disk within its first seconds: it stops
     there with exit code 1 and the recorder's reason, the bag a gap-free prefix."""
     run = Run(['run', 'torque_step_rigid', '--duration', '20', '--bag', 'bags/full', *mode,
                '--set', 'recorder.flush_period=0.05', '--set', 'hardware.lockstep_timeout=30'],

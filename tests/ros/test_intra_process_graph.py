@@ -18,13 +18,19 @@ from ecat_arm.bag.reader import BagReader
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
+# The counter takes every queued message at each wake-up (the lean executor, without in-memory
+# delivery): a lock-step graph runs at several times real time, and a reader taking one message
+# per spin falls more than the writers' 1000 messages of history behind on a loaded machine.
 COUNTER = '''
 import signal, sys, rclpy
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from ecat_arm.runtime.lean_executor import LeanExecutor
 from ecat_arm.topics import STATE_QOS
 rclpy.init()
 node = Node('outside_counter')
+executor = LeanExecutor(intra_process=False)
+executor.add_node(node)
 stamps = []
 node.create_subscription(JointState, '/joint_states',
                          lambda b: stamps.append(int.from_bytes(b[4:8], 'little') * 10**9
@@ -35,12 +41,13 @@ signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
 print('ready', flush=True)
 told = False
 while not stop:
-    rclpy.spin_once(node, timeout_sec=0.05)
+    executor.spin_once(0.05)
     if not told and len(stamps) >= int(sys.argv[2]):
         told = True
         print('heard', flush=True)
 for _ in range(40):  # what is still queued
-    rclpy.spin_once(node, timeout_sec=0.005)
+    executor.spin_once(0.005)
+executor.shutdown()
 open(sys.argv[1], 'w').write('\\n'.join(map(str, stamps)))
 node.destroy_node()
 rclpy.shutdown()

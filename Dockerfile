@@ -11,7 +11,7 @@ RUN apt-get update && apt-get install -y --no-install-recommends \
 # What Ubuntu/ROS do not package, at the versions pinned in requirements.txt.
 RUN pip3 install --no-cache-dir --break-system-packages \
         pybullet==3.2.7 mcap==1.6.0 mcap-ros2-support==0.6.0 control==0.10.2 \
-        numba==0.68.1 foxglove-sdk==0.30.3 websockets==17.4 ray==2.60.0
+        numba==0.68.1 foxglove-sdk==0.30.3 websockets==17.4 ray==2.60.0 optuna==5.0.0
 
 WORKDIR /ecat_arm
 COPY . .

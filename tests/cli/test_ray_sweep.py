@@ -172,3 +172,34 @@ def test_bad_vary_is_one_line_and_exit_2(tmp_path, vary, message) -> None:
     assert run.returncode == 2, run.stderr
     assert len(run.stderr.strip().splitlines()) == 1 and message in run.stderr
     assert not out.exists()
+
+
+def test_tune_judges_each_trial_on_the_same_plants_and_a_rerun_asks_the_same_gains(
+        tmp_path) -> None:
+    out = tmp_path / 'tune'
+    command = [*ECAT_ARM, 'tune', 'torque_step_rigid', '--search', f'{WC}=uniform:15:35',
+               '--trials', '4', '--plants', '2', '--vary',
+               'hardware.environment.stiffness=loguniform:1e4:1e6', '--duration', '1.2',
+               '--jobs', '2', '--aggregate', 'worst', '--seed', '5', '--out', str(out)]
+    run = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr[-3000:]
+    doc = json.loads((out / 'tune.json').read_text())
+    rows = list(csv.DictReader((out / 'results.csv').open(newline='')))
+    assert len(doc['trials']) == 4 and len(rows) == 8
+    # Plant j is the same plant, with the same seed, in every trial.
+    plants: dict[int, set[tuple[str, str]]] = {}
+    for r in rows:
+        plants.setdefault(int(r['point']) % 2, set()).add(
+            (r['hardware.environment.stiffness'], r['seed']))
+    assert all(len(p) == 1 for p in plants.values()) and len(plants) == 2
+    for trial in doc['trials']:
+        mine = [r for r in rows if int(r['point']) // 2 == trial['trial']]
+        assert {float(r[WC]) for r in mine} == {trial[WC]}
+        assert trial['value'] == max(float(r['step.ess_nm']) for r in mine)
+    best = min(doc['trials'], key=lambda t: t['value'])
+    assert doc['best']['trial'] == best['trial']
+    assert f'--set {WC}={best[WC]!r}' in run.stdout
+    again = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert not re.findall(r'^\[\d+/\d+\]', again.stderr, re.MULTILINE)  # nothing ran again
+    assert json.loads((out / 'tune.json').read_text())['trials'] == doc['trials']

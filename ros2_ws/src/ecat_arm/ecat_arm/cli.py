@@ -28,6 +28,7 @@ COMMANDS = {
     'perf': 'measure real-time factor and latency of the graph',
     'sweep': 'run an experiment over a grid of parameter values on Ray (in-process runs)',
     'robustness': 'a Monte-Carlo study of an experiment over varied plant parameters (Ray)',
+    'tune': 'search gains with Optuna against an objective over a set of plants (Ray)',
 }
 
 

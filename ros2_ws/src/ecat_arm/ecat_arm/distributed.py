@@ -156,23 +156,45 @@ def _cell(value: Any) -> str:
 Progress = Callable[[int, int, Point, dict[str, Any], float], None]
 
 
-def run_points(spec: RunSpec, points: Sequence[Point], results: ResultsFile, *,
-               metric_columns: Sequence[str],
-               address: str | None = None, jobs: int = 1, bags_dir: Path | None = None,
-               progress: Progress | None = None) -> tuple[int, int]:
-    """Run the points whose key ``results`` does not hold yet; returns (ran, failed)."""
-    todo = [p for p in points if p.key(spec) not in results.rows]
-    if not todo:
-        return 0, 0
-    ray = _start_ray(address, jobs)
-    remote = ray.remote(max_retries=MAX_RETRIES, retry_exceptions=False)(run_point)
-    pending: dict[Any, Point] = {}
-    ran = failed = 0
-    start = time.monotonic()
-    try:
+class Engine:
+    """A Ray session for one or more batches of points (``with Engine(address, jobs) as e``):
+    joined to the cluster at ``address`` (or RAY_ADDRESS), else a local instance of ``jobs``
+    CPUs on 127.0.0.1 (:func:`_start_ray`)."""
+
+    def __init__(self, address: str | None = None, jobs: int = 1) -> None:
+        self._address, self._jobs = address, jobs
+        self._ray: Any = None
+        self._remote: Any = None
+
+    def __enter__(self) -> Engine:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._ray is not None:
+            # A local instance ends with its workers; a cluster drops the points still
+            # running when this driver leaves (a forced ray.cancel of them can crash Ray's
+            # task manager).
+            self._ray.shutdown()
+
+    def run(self, spec: RunSpec, points: Sequence[Point], results: ResultsFile, *,
+            metric_columns: Sequence[str], bags_dir: Path | None = None,
+            progress: Progress | None = None) -> tuple[int, int]:
+        """Run the points whose key ``results`` does not hold yet; returns (ran, failed).
+        Ray starts with the first point to run."""
+        todo = [p for p in points if p.key(spec) not in results.rows]
+        if not todo:
+            return 0, 0
+        if self._ray is None:
+            self._ray = _start_ray(self._address, self._jobs)
+            self._remote = self._ray.remote(max_retries=MAX_RETRIES,
+                                            retry_exceptions=False)(run_point)
+        ray = self._ray
+        pending: dict[Any, Point] = {}
+        ran = failed = 0
+        start = time.monotonic()
         for p in todo:
             bag = None if bags_dir is None else str(bags_dir / p.key(spec))
-            pending[remote.remote(spec, p, bag)] = p
+            pending[self._remote.remote(spec, p, bag)] = p
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)
             point = pending.pop(ready[0])
@@ -190,11 +212,17 @@ def run_points(spec: RunSpec, points: Sequence[Point], results: ResultsFile, *,
             results.append(row)
             if progress is not None:
                 progress(ran, len(todo), point, row, time.monotonic() - start)
-    finally:
-        # A local instance ends with its workers; a cluster drops the points still running
-        # when this driver leaves (a forced ray.cancel of them can crash Ray's task manager).
-        ray.shutdown()
-    return ran, failed
+        return ran, failed
+
+
+def run_points(spec: RunSpec, points: Sequence[Point], results: ResultsFile, *,
+               metric_columns: Sequence[str], address: str | None = None, jobs: int = 1,
+               bags_dir: Path | None = None,
+               progress: Progress | None = None) -> tuple[int, int]:
+    """One batch of points in a session of its own (see :class:`Engine`)."""
+    with Engine(address, jobs) as engine:
+        return engine.run(spec, points, results, metric_columns=metric_columns,
+                          bags_dir=bags_dir, progress=progress)
 
 
 def _one_line(exc: BaseException) -> str:

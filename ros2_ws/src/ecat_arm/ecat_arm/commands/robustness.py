@@ -129,14 +129,21 @@ def run(args: argparse.Namespace) -> int:
     return 1 if failed or errors else 0
 
 
+def open_results(out: Path, columns: list[str]) -> Any:
+    """``OUT/results.csv`` with these columns, with the rows it holds (UsageError when it holds
+    another study's)."""
+    from ecat_arm.distributed import ResultsFile
+    try:
+        return ResultsFile(out / 'results.csv', columns)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
 def run_study(args: argparse.Namespace, spec: Any, points: list[Any], out: Path,
               columns: list[str], metrics: list[str], progress: Any) -> tuple[Any, int, int]:
     """Run the points not in ``OUT/results.csv`` yet (shared with sweep)."""
-    from ecat_arm.distributed import ResultsFile, run_points
-    try:
-        results = ResultsFile(out / 'results.csv', columns)
-    except ValueError as exc:
-        raise UsageError(str(exc)) from None
+    from ecat_arm.distributed import run_points
+    results = open_results(out, columns)
     try:
         ran, failed = run_points(spec, points, results, metric_columns=metrics,
                                  address=args.address, jobs=args.jobs,

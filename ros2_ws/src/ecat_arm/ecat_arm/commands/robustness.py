@@ -17,13 +17,13 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import statistics
 import time
 from pathlib import Path
 from typing import Any
 
 from ecat_arm.cli import UsageError
+from ecat_arm.commands.studies import add_study_arguments
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -39,27 +39,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "PD-ADRC's targets of the bench for the experiment's kind)")
     p.add_argument('--objective', help='metric whose largest value is the worst case '
                                        '(default: by kind, as sweep)')
-    add_engine_arguments(p)
-    p.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE',
-                   help='a fixed override for every sample')
-    p.add_argument('--controller', help='controller of every servo')
-    p.add_argument('--duration', type=float, help='simulated seconds per sample')
-    p.add_argument('--out', type=Path, help='output directory (default: '
-                                             'reports/robustness/<experiment>)')
-
-
-def add_engine_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument('--address', help='Ray cluster to run on (default: $RAY_ADDRESS, else a '
-                                     'local instance on 127.0.0.1)')
-    p.add_argument('--jobs', type=int, default=os.cpu_count() or 1,
-                   help='CPUs of the local instance (default: all)')
-    p.add_argument('--keep-bags', action='store_true', help='keep every run\'s bag in OUT/bags')
+    add_study_arguments(p, None)  # default OUT: reports/robustness/<experiment>
 
 
 def run(args: argparse.Namespace) -> int:
     from ecat_arm.analysis import robustness as study
-    from ecat_arm.commands.sweep import DEFAULT_OBJECTIVE, prepare, progress_printer
-    from ecat_arm.distributed import METRIC_COLUMNS, Point, point_seed
+    from ecat_arm.commands.studies import check_points, objective_and_metrics, prepare, run_study
+    from ecat_arm.distributed import Point, point_seed
     if args.samples < 1:
         raise UsageError('--samples must be at least 1')
     try:
@@ -74,11 +60,7 @@ def run(args: argparse.Namespace) -> int:
         args.experiment).stem)
     kind = probe.experiment.kind
     targets = targets or study.default_targets(kind)
-    metrics = list(METRIC_COLUMNS[kind])
-    objective = args.objective or DEFAULT_OBJECTIVE.get(kind)
-    if objective is None or objective not in metrics:
-        raise UsageError(f'--objective: one of {", ".join(metrics) or "no metric"} '
-                         f'(experiment kind {kind})')
+    objective, metrics = objective_and_metrics(args, kind)
     for t in targets:
         if t.metric not in metrics:
             raise UsageError(f'--target {t}: {t.metric} is not a metric of a {kind} run '
@@ -96,11 +78,10 @@ def run(args: argparse.Namespace) -> int:
     for i in range(args.samples):
         sets = study.sample(variations, args.seed, i, base)
         points.append(Point(i, tuple(sets), point_seed(spec, sets, salt=[args.seed, i])))
-    _check_points(points, spec)
+    check_points(points, spec)
     columns = ['key', 'point', 'seed', *varied, *metrics, 'wall_s', 'error']
     start = time.monotonic()
-    results, ran, failed = run_study(args, spec, points, out, columns, metrics,
-                                     progress_printer(objective))
+    results, ran, failed = run_study(args, spec, points, out, columns, metrics, objective)
     wall = time.monotonic() - start
     keys = {p.key(spec) for p in points}
     rows = [r for r in results.rows.values() if r['key'] in keys and not r.get('error')]
@@ -127,43 +108,6 @@ def run(args: argparse.Namespace) -> int:
         print(f'worst ({objective} = {worst_row[objective] or "not computed"}): {command}')
     print(f'report: {out / "report.md"}')
     return 1 if failed or errors else 0
-
-
-def open_results(out: Path, columns: list[str]) -> Any:
-    """``OUT/results.csv`` with these columns, with the rows it holds (UsageError when it holds
-    another study's)."""
-    from ecat_arm.distributed import ResultsFile
-    try:
-        return ResultsFile(out / 'results.csv', columns)
-    except ValueError as exc:
-        raise UsageError(str(exc)) from None
-
-
-def run_study(args: argparse.Namespace, spec: Any, points: list[Any], out: Path,
-              columns: list[str], metrics: list[str], progress: Any) -> tuple[Any, int, int]:
-    """Run the points not in ``OUT/results.csv`` yet (shared with sweep)."""
-    from ecat_arm.distributed import run_points
-    results = open_results(out, columns)
-    try:
-        ran, failed = run_points(spec, points, results, metric_columns=metrics,
-                                 address=args.address, jobs=args.jobs,
-                                 bags_dir=out / 'bags' if args.keep_bags else None,
-                                 progress=progress)
-    finally:
-        results.close()
-    return results, ran, failed
-
-
-def _check_points(points: list[Any], spec: Any) -> None:
-    """Every sample's overrides are valid before anything runs (exit 2 otherwise)."""
-    from ecat_arm.runtime.launcher import plan_run
-    from ecat_arm_core.config import ConfigError
-    for p in points:
-        try:
-            plan_run(spec.experiment, controller=spec.controller, duration=spec.duration,
-                     seed=p.seed, sets=[*spec.fixed, *p.sets], bag=None)
-        except ConfigError as exc:
-            raise UsageError(f'sample {p.index}: {exc}') from None
 
 
 def _summary(rows: list[dict[str, str]], metrics: list[str], targets: list[Any],

@@ -17,29 +17,18 @@ import argparse
 import itertools
 import json
 import math
-import sys
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 from ecat_arm.cli import UsageError
 
-DEFAULT_OBJECTIVE = {'torque_step': 'step.ess_nm', 'harmonic': 'tracking.rms_nm',
-                     'polishing': 'polishing.fz_mean_n'}
-
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from ecat_arm.commands.robustness import add_engine_arguments
+    from ecat_arm.commands.studies import add_study_arguments
     p.add_argument('experiment', help='a name under config/experiments/ or a YAML file')
     p.add_argument('--grid', action='append', required=True, metavar='NODE.PARAM=V1,V2,...',
                    help='values of one parameter (repeatable: the grid is their product)')
-    p.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE',
-                   help='a fixed override for every point')
-    p.add_argument('--controller', help='controller of every servo')
-    p.add_argument('--duration', type=float, help='simulated seconds per point')
-    p.add_argument('--out', type=Path, default=Path('reports/sweep'), help='output directory')
     p.add_argument('--objective', help='metric to minimise, e.g. step.ess_nm (default: by kind)')
-    add_engine_arguments(p)
+    add_study_arguments(p, Path('reports/sweep'))
 
 
 def parse_grid(items: list[str]) -> list[tuple[str, list[str]]]:
@@ -55,61 +44,18 @@ def parse_grid(items: list[str]) -> list[tuple[str, list[str]]]:
     return grid
 
 
-def prepare(args: argparse.Namespace, default_out: Path | None = None) -> tuple[Any, Any, Path]:
-    """The study's shared run (its experiment as a path when it is a file, for workers on other
-    machines with the same checkout), the plan of it for checks, and the output directory."""
-    from ecat_arm.distributed import RunSpec
-    from ecat_arm.runtime.launcher import plan_run
-    from ecat_arm_core.config import ConfigError
-    if args.jobs < 1:
-        raise UsageError('--jobs must be at least 1')
-    experiment = args.experiment
-    if Path(experiment).is_file():
-        experiment = str(Path(experiment).resolve())
-    try:
-        probe = plan_run(experiment, controller=args.controller, duration=args.duration,
-                         sets=args.set, bag=None)
-    except ConfigError as exc:
-        raise UsageError(str(exc)) from None
-    out = args.out if args.out is not None else default_out
-    assert out is not None
-    if out.exists() and not out.is_dir():
-        raise UsageError(f'--out {out}: not a directory')
-    spec = RunSpec(experiment, args.controller, args.duration, tuple(args.set))
-    return spec, probe, out
-
-
-def progress_printer(objective: str) -> Callable[..., None]:
-    """One line per finished point on stderr: its values, objective or error, and the ETA."""
-    from ecat_arm.distributed import eta_line
-
-    def show(done: int, total: int, point: Any, row: dict[str, Any], elapsed: float) -> None:
-        values = ', '.join(f'{k}={v}' for k, v in point.values().items())
-        result = (f'failed: {row["error"]}' if row.get('error')
-                  else f'{objective} = {row.get(objective, math.nan):.4g}')
-        print(f'{eta_line(done, total, elapsed)}: {values or "point"} {point.index}: {result}',
-              file=sys.stderr, flush=True)
-    return show
-
-
 def run(args: argparse.Namespace) -> int:
-    from ecat_arm.commands.robustness import _check_points, run_study
-    from ecat_arm.distributed import METRIC_COLUMNS, Point, point_seed
+    from ecat_arm.commands.studies import check_points, objective_and_metrics, prepare, run_study
+    from ecat_arm.distributed import Point, point_seed
     grid = parse_grid(args.grid)
     spec, probe, out = prepare(args)
-    kind = probe.experiment.kind
-    objective = args.objective or DEFAULT_OBJECTIVE.get(kind)
-    metrics = list(METRIC_COLUMNS[kind])
-    if objective is None or objective not in metrics:
-        raise UsageError(f'--objective: one of {", ".join(metrics) or "no metric"} '
-                         f'(experiment kind {kind})')
+    objective, metrics = objective_and_metrics(args, probe.experiment.kind)
     combos = itertools.product(*[[f'{n}={v}' for v in vals] for n, vals in grid])
     points = [Point(i, tuple(sets), point_seed(spec, sets)) for i, sets in enumerate(combos)]
-    _check_points(points, spec)  # the whole grid is valid before anything runs
+    check_points(points, spec)  # the whole grid is valid before anything runs
     names = [n for n, _ in grid]
     columns = ['key', 'point', 'seed', *names, *metrics, 'wall_s', 'error']
-    results, _ran, failed = run_study(args, spec, points, out, columns, metrics,
-                                      progress_printer(objective))
+    results, _ran, failed = run_study(args, spec, points, out, columns, metrics, objective)
     keys = {p.key(spec): p for p in points}
     rows = sorted((r for r in results.rows.values() if r['key'] in keys),
                   key=lambda r: int(r['point']))

@@ -26,7 +26,7 @@ from ecat_arm.cli import UsageError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from ecat_arm.commands.robustness import add_engine_arguments
+    from ecat_arm.commands.studies import add_study_arguments
     p.add_argument('experiment', help='a name under config/experiments/ or a YAML file')
     p.add_argument('--search', action='append', required=True, metavar='NODE.PARAM=DIST',
                    help='a gain and its range: uniform:a:b, loguniform:a:b, choice:a,b,... '
@@ -40,12 +40,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--objective', help='metric to minimise (default: by kind, as sweep)')
     p.add_argument('--aggregate', choices=('mean', 'worst'), default='mean',
                    help='of the objective over the plants (default mean)')
-    p.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE',
-                   help='a fixed override for every run')
-    p.add_argument('--controller', help='controller of every servo')
-    p.add_argument('--duration', type=float, help='simulated seconds per run')
-    p.add_argument('--out', type=Path, default=Path('reports/tune'), help='output directory')
-    add_engine_arguments(p)
+    add_study_arguments(p, Path('reports/tune'))
 
 
 def _distribution(v: Any) -> Any:
@@ -63,9 +58,14 @@ def _distribution(v: Any) -> Any:
 
 def run(args: argparse.Namespace) -> int:
     from ecat_arm.analysis import robustness as study
-    from ecat_arm.commands.robustness import _check_points, open_results
-    from ecat_arm.commands.sweep import DEFAULT_OBJECTIVE, prepare, progress_printer
-    from ecat_arm.distributed import METRIC_COLUMNS, Engine, Point, point_seed
+    from ecat_arm.commands.studies import (
+        check_points,
+        objective_and_metrics,
+        open_results,
+        prepare,
+        progress_printer,
+    )
+    from ecat_arm.distributed import Engine, Point, point_seed
     if args.trials < 1:
         raise UsageError('--trials must be at least 1')
     if args.plants < 0 or (args.plants > 0) != bool(args.vary):
@@ -80,12 +80,7 @@ def run(args: argparse.Namespace) -> int:
     names = [v.targets[0] for v in searched]
     spaces = {v.targets[0]: _distribution(v) for v in searched}
     spec, probe, out = prepare(args)
-    kind = probe.experiment.kind
-    metrics = list(METRIC_COLUMNS[kind])
-    objective = args.objective or DEFAULT_OBJECTIVE.get(kind)
-    if objective is None or objective not in metrics:
-        raise UsageError(f'--objective: one of {", ".join(metrics) or "no metric"} '
-                         f'(experiment kind {kind})')
+    objective, metrics = objective_and_metrics(args, probe.experiment.kind)
     base = {t: probe.params.get(t.partition('.')[0], {}).get(t.partition('.')[2])
             for v in varied for t in v.targets}
     plants = [study.sample(varied, args.seed, j, base) for j in range(args.plants)] or [[]]
@@ -112,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
                         Point(trial.number * len(plants) + j, (*gains, *plant), plant_seeds[j])
                         for j, plant in enumerate(plants)]
                 todo = [p for ps in points.values() for p in ps]
-                _check_points(todo, spec)
+                check_points(todo, spec)
                 _ran, bad = engine.run(spec, todo, results, metric_columns=metrics,
                                        bags_dir=out / 'bags' if args.keep_bags else None,
                                        progress=progress_printer(objective))

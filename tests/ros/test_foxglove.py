@@ -128,6 +128,16 @@ def test_live_view_of_a_run(tmp_path, ros_env, processes, typestore):
             and '-1' in status['message']
         assert reply['parameters'][0]['value'] == wanted  # kept
         assert float(_param_get(ros_env, 'pd_adrc.kp')) == wanted
+        # A change made elsewhere (ecat-arm param set) is pushed to a client subscribed to it.
+        client.subscribe_parameter_updates([name])
+        elsewhere = round(wanted * 1.1, 6)
+        changed = subprocess.run([*ECAT_ARM, 'param', 'set', SERVO, 'pd_adrc.kp',
+                                  str(elsewhere)], env=ros_env, capture_output=True, text=True,
+                                 timeout=120)
+        assert changed.returncode == 0, changed.stdout + changed.stderr
+        client.wait_until(lambda: any(p['name'] == name and p['value'] == elsewhere
+                                      for update in client.parameter_updates() for p in update),
+                          'the pushed change', timeout=30)
 
         # Services: the hardware's answer, decoded from the advertised schema.
         service = client.wait_for_service('/hardware/reset_faults')

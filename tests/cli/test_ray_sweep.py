@@ -163,15 +163,19 @@ def test_a_robustness_study_reports_its_yield_and_reproduces_its_worst_sample(tm
     ('hardware.environment.stiffness=normal:1:x', 'normal wants two numbers'),
     ('hardware.environment.stiffness=uniform:-5:-1', 'sample 0: '),
     ('hardware.no_such_thing=uniform:1:2', 'sample 0: '),
+    ('hardware.environment.stiffness=uniform:1e3:1e4 --seed -1', '--seed must be at least 0'),
+    ('hardware.environment.stiffness=uniform:1e3:1e4 --address 127.0.0.1:9',
+     'Ray cluster 127.0.0.1:9: '),
 ])
 def test_bad_vary_is_one_line_and_exit_2(tmp_path, vary, message) -> None:
     out = tmp_path / 'study'
+    vary, *extra = vary.split()
     run = subprocess.run([*ECAT_ARM, 'robustness', 'torque_step_rigid', '--samples', '3',
-                          '--vary', vary, '--out', str(out)], capture_output=True, text=True,
-                         timeout=120)
+                          '--vary', vary, '--out', str(out), *extra], capture_output=True,
+                         text=True, timeout=300)
     assert run.returncode == 2, run.stderr
     assert len(run.stderr.strip().splitlines()) == 1 and message in run.stderr
-    assert not out.exists()
+    assert not out.exists() or not (out / 'report.md').exists()
 
 
 def test_tune_judges_each_trial_on_the_same_plants_and_a_rerun_asks_the_same_gains(

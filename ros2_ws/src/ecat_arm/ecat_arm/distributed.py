@@ -6,10 +6,12 @@
   installation of the project (docs/design.md §9).
 - **A point** is an experiment run with its own parameter overrides and its own seed, in a Ray
   worker process: :func:`run_point`, the in-process runner (:mod:`ecat_arm.runtime.inprocess`)
-  and the bag analysis of ``ecat-arm report``. Its key is a hash of everything that defines the
-  run (experiment, controller, duration, overrides, seed), so running a point again is the same
-  run: Ray retries the points of a worker that died (``max_retries``), and a re-run into the same
-  output directory skips the keys the results file holds.
+  and the bag analysis of ``ecat-arm report``. Its key is a hash of what defines the run
+  (experiment, controller, duration, the shared overrides in order, a digest of the resolved
+  parameters of config and experiment, the point's overrides, its seed), so running a point
+  again is the same run: Ray retries the points of a worker that died (``max_retries``), and a
+  re-run into the same output directory skips the keys the results file holds without an error
+  (a failed point runs again; a line a killed writer left half-written is dropped).
 - **Results** stream into one CSV file as points finish, one row per point (its key, index,
   seed, parameters, metrics, wall time, or its error), flushed and synced at once: a stopped or
   killed sweep loses no finished point.
@@ -50,7 +52,8 @@ class RunSpec:
     experiment: str              # a name under config/experiments/ or an absolute YAML path
     controller: str | None
     duration: float | None
-    fixed: tuple[str, ...] = ()  # NODE.PARAM=VALUE for every point
+    fixed: tuple[str, ...] = ()  # NODE.PARAM=VALUE for every point, in order
+    context: str = ''            # digest of the resolved parameters (config and experiment)
 
 
 @dataclass(frozen=True)
@@ -62,8 +65,8 @@ class Point:
     seed: int
 
     def key(self, spec: RunSpec) -> str:
-        return _digest([spec.experiment, spec.controller, spec.duration, sorted(spec.fixed),
-                        sorted(self.sets), self.seed])[:16]
+        return _digest([spec.experiment, spec.controller, spec.duration, list(spec.fixed),
+                        spec.context, sorted(self.sets), self.seed])[:16]
 
     def values(self) -> dict[str, str]:
         return dict(s.split('=', 1) for s in self.sets)
@@ -76,7 +79,7 @@ def _digest(value: object) -> str:
 def point_seed(spec: RunSpec, sets: Iterable[str], salt: object = None) -> int:
     """The seed of a point, from the point itself (its overrides, and ``salt``: a study's seed
     and sample number), so that running it again gives the same run."""
-    return int(_digest([spec.experiment, spec.controller, spec.duration, sorted(spec.fixed),
+    return int(_digest([spec.experiment, spec.controller, spec.duration, list(spec.fixed),
                         sorted(sets), salt])[:8], 16) & 0x7FFFFFFF
 
 
@@ -109,8 +112,9 @@ def metric(metrics: dict[str, dict[str, Any]], column: str) -> float:
     """``section.name`` of a run's metrics as a float (NaN when absent or not finite)."""
     section, _, name = column.partition('.')
     value = metrics.get(section, {}).get(name)
-    return float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) \
-        else math.nan
+    if not isinstance(value, (int, float)) or isinstance(value, bool):
+        return math.nan
+    return float(value) if math.isfinite(value) else math.nan
 
 
 class ResultsFile:
@@ -121,18 +125,26 @@ class ResultsFile:
         self.columns = list(columns)
         self.rows: dict[str, dict[str, str]] = {}
         if path.exists() and path.stat().st_size:
+            _cut_torn_line(path)
             with path.open(newline='') as f:
                 reader = csv.DictReader(f)
                 if reader.fieldnames != self.columns:
                     raise ValueError(f'{path} holds another study (columns '
                                      f'{reader.fieldnames}); use another output directory')
-                self.rows = {r['key']: r for r in reader if r.get('key')}
+                # A later row of a key (a failed point run again) replaces the earlier one.
+                self.rows = {r['key']: r for r in reader
+                             if r.get('key') and None not in r.values()}
         else:
             path.parent.mkdir(parents=True, exist_ok=True)
             with path.open('w', newline='') as f:
                 csv.writer(f).writerow(self.columns)
         self._file = path.open('a', newline='')
         self._writer = csv.DictWriter(self._file, fieldnames=self.columns)
+
+    def done(self, key: str) -> bool:
+        """The point ran without an error (a failed one runs again on a re-run)."""
+        row = self.rows.get(key)
+        return row is not None and not row.get('error')
 
     def append(self, row: dict[str, Any]) -> None:
         text = {c: _cell(row.get(c)) for c in self.columns}
@@ -143,6 +155,15 @@ class ResultsFile:
 
     def close(self) -> None:
         self._file.close()
+
+
+def _cut_torn_line(path: Path) -> None:
+    """Drop a last row that a killed writer left without its newline: a row counts only once
+    its line is whole."""
+    data = path.read_bytes()
+    if data and not data.endswith(b'\n'):
+        with path.open('r+b') as f:
+            f.truncate(data.rfind(b'\n') + 1)
 
 
 def _cell(value: Any) -> str:
@@ -181,7 +202,7 @@ class Engine:
             progress: Progress | None = None) -> tuple[int, int]:
         """Run the points whose key ``results`` does not hold yet; returns (ran, failed).
         Ray starts with the first point to run."""
-        todo = [p for p in points if p.key(spec) not in results.rows]
+        todo = [p for p in points if not results.done(p.key(spec))]
         if not todo:
             return 0, 0
         if self._ray is None:
@@ -230,6 +251,10 @@ def _one_line(exc: BaseException) -> str:
     return (text[-1] if text else type(exc).__name__)[:300]
 
 
+class EngineError(ValueError):
+    """Ray could not be started or joined (one line: the address and Ray's reason)."""
+
+
 def _start_ray(address: str | None, jobs: int) -> Any:
     """Ray, joined to the cluster at ``address`` (or RAY_ADDRESS), else with a local instance
     of ``jobs`` CPUs on 127.0.0.1 only. Ray resolves a node address of 127.0.0.1 to the
@@ -243,11 +268,29 @@ def _start_ray(address: str | None, jobs: int) -> Any:
         os.environ['RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER'] = '0'
     import ray
     if address is not None:
-        ray.init(address=address, log_to_driver=False, logging_level=logging.ERROR)
+        _reachable(address)
+        try:
+            ray.init(address=address, log_to_driver=False, logging_level=logging.ERROR)
+        except (ConnectionError, ValueError, RuntimeError) as exc:
+            raise EngineError(f'Ray cluster {address}: {_one_line(exc)}') from None
     else:
         ray.init(num_cpus=jobs, include_dashboard=False, log_to_driver=False,
                  logging_level=logging.ERROR)
     return ray
+
+
+def _reachable(address: str) -> None:
+    """A HOST:PORT address must accept a connection within 5 s (Ray itself would retry it for
+    minutes); other forms (``auto``, ``ray://…``) are Ray's to resolve."""
+    import socket
+    host, sep, port = address.rpartition(':')
+    if not sep or not port.isdigit() or '/' in host:
+        return
+    try:
+        with socket.create_connection((host.strip('[]'), int(port)), timeout=5.0):
+            pass
+    except OSError as exc:
+        raise EngineError(f'Ray cluster {address}: {exc.strerror or exc}') from None
 
 
 def eta_line(done: int, total: int, elapsed: float) -> str:

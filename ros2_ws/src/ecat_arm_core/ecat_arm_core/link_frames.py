@@ -12,6 +12,7 @@ origin (docs/design.md §3), the frame of the impedance node's poses.
 """
 from __future__ import annotations
 
+import math
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -48,7 +49,7 @@ class LinkFrames:
             if parent is None or child is None:
                 raise ValueError(f'URDF joint {joint.get("name")!r} lacks a parent or child')
             self._edges.append((str(parent.get('link')), str(child.get('link'))))
-            if joint.get('type') == 'revolute':
+            if joint.get('type') in ('revolute', 'continuous'):  # as PyBullet counts them
                 revolute.append(str(joint.get('name')))
         children = {child for _, child in self._edges}
         roots = [str(link.get('name')) for link in root.iter('link')
@@ -59,14 +60,15 @@ class LinkFrames:
         self.model = pin.buildModelFromXML(urdf)
         self.data = self.model.createData()
         names = list(joints) or revolute
-        self._q_index = []
+        self._q_index: list[tuple[int, int]] = []
         for name in names:
             if not self.model.existJointName(name):
                 raise ValueError(f'URDF has no movable joint {name!r}')
             joint_model = self.model.joints[self.model.getJointId(name)]
-            if joint_model.nq != 1:
+            if joint_model.nv != 1:
                 raise ValueError(f'URDF joint {name!r} is not a 1-DOF joint')
-            self._q_index.append(joint_model.idx_q)
+            # A continuous joint's configuration is (cos q, sin q) in Pinocchio.
+            self._q_index.append((joint_model.idx_q, joint_model.nq))
         self.n = len(names)
         self._frame = {link: self.model.getFrameId(link, pin.BODY)
                        for edge in self._edges for link in edge}
@@ -76,7 +78,11 @@ class LinkFrames:
         """``world`` → root link, then parent → child of every URDF joint, at q (rad)."""
         if len(q) != self.n:
             raise ValueError(f'expected {self.n} joint positions, got {len(q)}')
-        self._q[self._q_index] = q
+        for (index, nq), angle in zip(self._q_index, q):
+            if nq == 1:
+                self._q[index] = angle
+            else:
+                self._q[index:index + 2] = (math.cos(angle), math.sin(angle))
         pin.framesForwardKinematics(self.model, self.data, self._q)
         placements = self.data.oMf
         out = [LinkTransform(WORLD, self.root_link, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))]

@@ -86,7 +86,8 @@ def run(args: argparse.Namespace) -> int:
     keys = {p.key(spec) for p in points}
     rows = [r for r in results.rows.values() if r['key'] in keys and not r.get('error')]
     errors = sum(1 for r in results.rows.values() if r['key'] in keys and r.get('error'))
-    summary = _summary(rows, metrics, targets, objective, study)
+    # A sample that failed (a plant that broke the run) misses the targets.
+    summary = _summary(rows, metrics, targets, objective, study, errors)
     worst_row = study.worst(rows, objective)
     command = None if worst_row is None else study.reproduce_command(
         args.experiment, args.controller, args.duration, worst_row, args.set, varied)
@@ -111,8 +112,10 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _summary(rows: list[dict[str, str]], metrics: list[str], targets: list[Any],
-             objective: str, study: Any) -> dict[str, Any]:
-    out: dict[str, Any] = {'yield': study.study_yield(rows, targets), 'metrics': {}}
+             objective: str, study: Any, failed: int) -> dict[str, Any]:
+    met = study.study_yield(rows, targets) * len(rows) if rows else 0.0
+    share = met / (len(rows) + failed) if rows or failed else math.nan
+    out: dict[str, Any] = {'yield': share if targets else math.nan, 'metrics': {}}
     for m in metrics:
         values = sorted(float(r[m]) for r in rows if r.get(m) and math.isfinite(float(r[m])))
         out['metrics'][m] = {

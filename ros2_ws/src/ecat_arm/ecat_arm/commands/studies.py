@@ -4,6 +4,8 @@ file and the progress lines (the engine itself is :mod:`ecat_arm.distributed`)."
 from __future__ import annotations
 
 import argparse
+import hashlib
+import json
 import math
 import os
 import sys
@@ -51,12 +53,19 @@ def prepare(args: argparse.Namespace, default_out: Path | None = None) -> tuple[
                          sets=args.set, bag=None)
     except ConfigError as exc:
         raise UsageError(str(exc)) from None
+    if getattr(args, 'seed', 0) < 0:
+        raise UsageError(f'--seed must be at least 0, got {args.seed}')
     out = args.out if args.out is not None else default_out
     assert out is not None
     if out.exists() and not out.is_dir():
         raise UsageError(f'--out {out}: not a directory')
-    spec = RunSpec(experiment, args.controller, args.duration, tuple(args.set))
-    return spec, probe, out
+    # What config/*.yaml and the experiment resolve to: a changed file makes new points.
+    shared = {n: {k: v for k, v in p.items() if n != 'recorder'}
+              for n, p in probe.params.items()}
+    context = hashlib.sha256(json.dumps(shared, sort_keys=True, default=str).encode()
+                             ).hexdigest()[:16]
+    spec = RunSpec(experiment, args.controller, args.duration, tuple(args.set), context)
+    return spec, probe, out.resolve()
 
 
 def objective_and_metrics(args: argparse.Namespace, kind: str) -> tuple[str, list[str]]:
@@ -96,13 +105,15 @@ def run_study(args: argparse.Namespace, spec: Any, points: list[Any], out: Path,
               columns: list[str], metrics: list[str], objective: str) -> tuple[Any, int, int]:
     """Run the points not in ``OUT/results.csv`` yet, in one Ray session; returns the results
     file (closed, its rows kept), and how many points ran and failed."""
-    from ecat_arm.distributed import run_points
+    from ecat_arm.distributed import EngineError, run_points
     results = open_results(out, columns)
     try:
         ran, failed = run_points(spec, points, results, metric_columns=metrics,
                                  address=args.address, jobs=args.jobs,
                                  bags_dir=out / 'bags' if args.keep_bags else None,
                                  progress=progress_printer(objective))
+    except EngineError as exc:
+        raise UsageError(str(exc)) from None
     finally:
         results.close()
     return results, ran, failed

@@ -3,7 +3,8 @@
 Every point of the grid (the Cartesian product of the ``--grid`` options) is an in-process run
 — the same plant and controller code as the graph, bit-identical data, no DDS — on Ray
 (:mod:`ecat_arm.distributed`): a local instance by default (``--jobs`` CPUs, 127.0.0.1 only),
-a cluster with ``--address`` or ``RAY_ADDRESS``. A point's seed comes from the point itself.
+a cluster with ``--address`` or ``RAY_ADDRESS``. Every point runs on the experiment's own seed,
+so points differ in their gains only.
 Rows stream into ``OUT/results.csv`` as points finish (parameters, seed, the metrics of the
 point's bag: the analysis of ``ecat-arm report``); a re-run into the same ``OUT`` runs only the
 points it lacks. ``OUT/sweep.json`` holds the grid and the best point for ``--objective``
@@ -46,12 +47,15 @@ def parse_grid(items: list[str]) -> list[tuple[str, list[str]]]:
 
 def run(args: argparse.Namespace) -> int:
     from ecat_arm.commands.studies import check_points, objective_and_metrics, prepare, run_study
-    from ecat_arm.distributed import Point, point_seed
+    from ecat_arm.distributed import Point
     grid = parse_grid(args.grid)
     spec, probe, out = prepare(args)
     objective, metrics = objective_and_metrics(args, probe.experiment.kind)
     combos = itertools.product(*[[f'{n}={v}' for v in vals] for n, vals in grid])
-    points = [Point(i, tuple(sets), point_seed(spec, sets)) for i, sets in enumerate(combos)]
+    # Every point on the experiment's own seed (its noise and losses): points differ in their
+    # gains only, and `ecat-arm run EXPERIMENT --set <the point>` makes a point again.
+    seed = int(probe.params['hardware']['seed'])
+    points = [Point(i, tuple(sets), seed) for i, sets in enumerate(combos)]
     check_points(points, spec)  # the whole grid is valid before anything runs
     names = [n for n, _ in grid]
     columns = ['key', 'point', 'seed', *names, *metrics, 'wall_s', 'error']

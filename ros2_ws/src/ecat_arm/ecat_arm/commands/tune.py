@@ -9,9 +9,10 @@ A trial's value is the ``--aggregate`` (``mean`` or ``worst``) of ``--objective`
 plants (lower is better; a run whose metric could not be computed counts as infinitely bad).
 Trials run ``--jobs`` at a time (asked together, told together), every point on Ray
 (:mod:`ecat_arm.distributed`), each a row of ``OUT/results.csv`` as it finishes. The sampler
-sees the same values in the same order on a re-run, so a re-run into the same ``OUT`` asks the
-same gains and runs only the points it lacks. Writes ``OUT/tune.json`` (every trial, the best)
-and prints the best gains with the ``ecat-arm run`` command for the experiment's own plant.
+sees the same values in the same order on a re-run, so a re-run into the same ``OUT`` with the
+same ``--jobs`` (the size of a batch) asks the same gains and runs only the points it lacks.
+Writes ``OUT/tune.json`` (every trial, the best) and prints the best gains with the
+``ecat-arm run`` command for the experiment's own plant.
 """
 from __future__ import annotations
 
@@ -65,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
         prepare,
         progress_printer,
     )
-    from ecat_arm.distributed import Engine, Point, point_seed
+    from ecat_arm.distributed import Engine, EngineError, Point, point_seed
     if args.trials < 1:
         raise UsageError('--trials must be at least 1')
     if args.plants < 0 or (args.plants > 0) != bool(args.vary):
@@ -102,15 +103,18 @@ def run(args: argparse.Namespace) -> int:
                                                                 args.trials - len(trials)))]
                 points: dict[int, list[Point]] = {}
                 for trial in batch:
-                    gains = [f'{n}={trial.params[n]!r}' for n in names]
+                    gains = [_override(n, trial.params[n]) for n in names]
                     points[trial.number] = [
                         Point(trial.number * len(plants) + j, (*gains, *plant), plant_seeds[j])
                         for j, plant in enumerate(plants)]
                 todo = [p for ps in points.values() for p in ps]
                 check_points(todo, spec)
-                _ran, bad = engine.run(spec, todo, results, metric_columns=metrics,
-                                       bags_dir=out / 'bags' if args.keep_bags else None,
-                                       progress=progress_printer(objective))
+                try:
+                    _ran, bad = engine.run(spec, todo, results, metric_columns=metrics,
+                                           bags_dir=out / 'bags' if args.keep_bags else None,
+                                           progress=progress_printer(objective))
+                except EngineError as exc:
+                    raise UsageError(str(exc)) from None
                 failed += bad
                 for trial in batch:
                     rows = [results.rows[p.key(spec)] for p in points[trial.number]]
@@ -130,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
             command += ['--controller', args.controller]
         if args.duration is not None:
             command += ['--duration', f'{args.duration:g}']
-        for s in [*args.set, *(f'{n}={best[n]!r}' for n in names)]:
+        for s in [*args.set, *(_override(n, best[n]) for n in names)]:
             command += ['--set', s]
         best['command'] = ' '.join(command)
         print(f'best: trial {best["trial"]}, {args.aggregate} {objective} = '
@@ -141,6 +145,11 @@ def run(args: argparse.Namespace) -> int:
     (out / 'tune.json').write_text(json.dumps(document, indent=2, default=str))
     print(f'tune: {out / "tune.json"}')
     return 1 if failed else 0
+
+
+def _override(name: str, value: Any) -> str:
+    """NODE.PARAM=VALUE as --set reads it: a float exactly, a choice as given."""
+    return f'{name}={value!r}' if isinstance(value, float) else f'{name}={value}'
 
 
 def _number(text: Any) -> float:

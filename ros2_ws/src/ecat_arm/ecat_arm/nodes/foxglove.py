@@ -198,7 +198,11 @@ class GraphParameters:
             result = _wait(client.set_parameters([parameter]), node).results[0]
         except TimeoutError as exc:
             return str(exc)
-        return None if result.successful else str(result.reason)
+        if not result.successful:
+            return str(result.reason)
+        with self._lock:  # taken: the reply holds it before /parameter_events says so
+            self._values[name] = (parameter.value, known[1])
+        return None
 
 
 class FoxgloveNode(Node):
@@ -240,6 +244,10 @@ class FoxgloveNode(Node):
             urdf, default_joints = robot_description({})
             joints = joints or list(default_joints)
         self._frames = LinkFrames(urdf, joints)
+        if self._frames.n != len(joint_names()):
+            raise ValueError(f'foxglove: the robot description has {self._frames.n} movable '
+                             f'joints, /joint_states names {len(joint_names())}')
+        self._transforms_failed = 0.0
         self.live.robot(urdf)
         latched = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                              reliability=ReliabilityPolicy.RELIABLE,
@@ -301,9 +309,14 @@ class FoxgloveNode(Node):
         self._next_transforms = t_ns + self._period_ns
         if not self.live.wants_transforms():
             return
-        position = self._codec.decode(data)[2]
-        if position is not None:
-            self.live.transforms(t_ns, self._frames.transforms(position))
+        try:
+            position = self._codec.decode(data)[2]
+            self.live.transforms(t_ns, self._frames.transforms(list(position or ())))
+        except ValueError as exc:  # a /joint_states of another layout: the view only skips it
+            now = time.monotonic()
+            if now - self._transforms_failed > 1.0:
+                self._transforms_failed = now
+                self.get_logger().warning(f'no link transforms for this /joint_states: {exc}')
 
     def _tick_time(self) -> None:
         self.live.time(self._now().nanoseconds)

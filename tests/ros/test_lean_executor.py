@@ -157,3 +157,33 @@ def test_teardown_destroys_the_node_in_either_order(rclpy_context, ros_env,
     finally:
         watcher.destroy_node()
         rclpy.shutdown(context=other)
+
+
+def test_a_client_future_runs_its_done_callbacks_and_leaves_no_pending_request(
+        rclpy_context) -> None:
+    """The executor runs no tasks: it completes a client's future itself, so done callbacks
+    (rclpy's removal of the pending request among them) run at once, not never."""
+    from std_srvs.srv import Trigger
+    server = Node('server', context=rclpy_context)
+    server.create_service(Trigger, '/poke', lambda _req, res: setattr(res, 'success', True)
+                          or res)
+    caller = Node('caller', context=rclpy_context)
+    client = caller.create_client(Trigger, '/poke')
+    executor = LeanExecutor(context=rclpy_context)
+    executor.add_node(server)
+    executor.add_node(caller)
+    try:
+        deadline = time.monotonic() + 10
+        while not client.service_is_ready() and time.monotonic() < deadline:
+            executor.spin_once(0.05)
+        called: list[bool] = []
+        for _ in range(20):
+            future = client.call_async(Trigger.Request())
+            future.add_done_callback(lambda f: called.append(f.result().success))
+            executor.spin_until_future_complete(future, timeout_sec=10)
+        assert called == [True] * 20
+        assert not client._pending_requests  # rclpy's table of requests awaiting an answer
+    finally:
+        executor.shutdown()
+        caller.destroy_node()
+        server.destroy_node()

@@ -264,7 +264,9 @@ class LeanExecutor(Executor):
                     future = cli.get_pending_request(header.request_id.sequence_number)
                 except KeyError:
                     continue
-                future._set_executor(self)
+                # Completed with no executor attached: its done callbacks run here and now
+                # (rclpy's removal of the pending request among them); attached, rclpy would
+                # schedule them as tasks, which this executor does not run.
                 future.set_result(response)
 
     def _serve_events(self) -> None:

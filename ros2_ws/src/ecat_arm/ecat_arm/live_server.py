@@ -12,16 +12,16 @@ What ``foxglove_bridge`` offers a ROS graph, for the pip-installed one (docs/des
   convention) and Services, through the callbacks a :class:`ParameterStore` and
   :class:`ServiceSpec` give.
 
-The SDK calls the listener from its own thread: what it reads here is guarded, and what it must
-wait for (a node's answer to a parameter change, a service) the store's and the specs' callables
-wait for themselves. Only channels with a subscribed client cost anything: :meth:`LiveServer.
-subscribed` tells which, and a message of another channel is dropped before it is copied.
+The SDK calls the listener from its own thread. The channels are made at start and never change
+after, and that thread only looks them up; what it must wait for (a node's answer to
+a parameter change, a service) the store's and the specs' callables wait for themselves. Only
+channels with a subscribed client cost anything: :meth:`LiveServer.subscribed` (the channels with
+a sink) tells which, and a message of another channel is dropped before it is copied.
 No rclpy here.
 """
 from __future__ import annotations
 
 import struct
-import threading
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -128,9 +128,7 @@ class LiveServer:
                  parameters: ParameterStore | None = None,
                  services: Sequence[ServiceSpec] = (), name: str = 'ecat_arm') -> None:
         self._context = foxglove.Context()
-        self._lock = threading.Lock()
         self._channels: dict[str, Any] = {}
-        self._subscribers: dict[str, int] = {}
         self._description: bytes | None = None
         self._assets: dict[str, Path] = {}
         self._store = parameters
@@ -151,14 +149,12 @@ class LiveServer:
         """Offer a topic of the graph to clients (pkg/msg/Type, forwarded as CDR)."""
         schema = Schema(name=type_name, encoding='ros2msg',
                         data=message_definition(type_name).encode())
-        channel = Channel(topic, schema=schema, message_encoding='cdr', context=self._context)
-        with self._lock:
-            self._channels[topic] = channel
+        self._channels[topic] = Channel(topic, schema=schema, message_encoding='cdr',
+                                        context=self._context)
 
     def subscribed(self) -> set[str]:
-        """The topics a client is subscribed to now."""
-        with self._lock:
-            return {topic for topic, n in self._subscribers.items() if n > 0}
+        """The topics a client is subscribed to now (the channels with a sink)."""
+        return {topic for topic, channel in list(self._channels.items()) if channel.has_sinks()}
 
     def forward(self, topic: str, data: bytes, log_ns: int) -> None:
         """One message of a topic, as its CDR bytes, at its log time (ns)."""
@@ -178,9 +174,7 @@ class LiveServer:
         self._assets = files
         self._description = string_cdr(text)
         self.advertise(ROBOT_DESCRIPTION, _STRING)
-        channel = FrameTransformsChannel(TRANSFORMS, context=self._context)
-        with self._lock:
-            self._channels[TRANSFORMS] = channel
+        self._channels[TRANSFORMS] = FrameTransformsChannel(TRANSFORMS, context=self._context)
 
     def wants_transforms(self) -> bool:
         channel = self._channels.get(TRANSFORMS)
@@ -259,17 +253,8 @@ class _Listener(ServerListener):
         self._live = live
 
     def on_subscribe(self, client: Any, channel: Any) -> None:
-        live = self._live
-        with live._lock:
-            live._subscribers[channel.topic] = live._subscribers.get(channel.topic, 0) + 1
         if channel.topic == ROBOT_DESCRIPTION:  # latched, as transient local is in ROS
-            live._send_description()
-
-    def on_unsubscribe(self, client: Any, channel: Any) -> None:
-        live = self._live
-        with live._lock:
-            live._subscribers[channel.topic] = max(0, live._subscribers.get(channel.topic, 0)
-                                                   - 1)
+            self._live._send_description()
 
     def on_get_parameters(self, client: Any, param_names: list[str],
                           request_id: str | None = None) -> list[Parameter]:

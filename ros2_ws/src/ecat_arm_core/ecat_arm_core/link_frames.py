@@ -17,7 +17,6 @@ import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import numpy as np
 import pinocchio as pin
 
 WORLD = 'world'
@@ -92,7 +91,3 @@ class LinkFrames:
             out.append(LinkTransform(parent, child, tuple(xyzquat[:3].tolist()),
                                      tuple(xyzquat[3:].tolist())))
         return out
-
-    def placement(self, link: str) -> np.ndarray:
-        """The 4×4 pose of ``link`` in ``world`` at the q of the last :meth:`transforms`."""
-        return self.data.oMf[self._frame[link]].homogeneous.copy()

@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import struct
 import sys
 from functools import cache
 from pathlib import Path
@@ -137,6 +138,19 @@ def has_wide_sequence(type_name: str) -> bool:
     """Whether ``type_name`` (or a type it contains) has a sequence of 8-byte numbers, the case
     in which ``serialize_message`` returns stray bytes after the message when it is empty."""
     return _WIDE_SEQUENCE.search(message_definition(type_name)) is not None
+
+
+_STAMP = {1: struct.Struct('<iI'), 0: struct.Struct('>iI')}  # by the encapsulation's byte 1
+
+
+def header_stamp_ns(data: bytes) -> int | None:
+    """The stamp (ns) of a serialized message whose type :func:`starts_with_stamp`: the 8 bytes
+    after the CDR encapsulation header, in its byte order; None when the message is too short.
+    A zero stamp too is a stamp: in simulated time it is cycle 0, not "unstamped"."""
+    if len(data) < 12:
+        return None
+    sec, nsec = _STAMP[data[1] & 1].unpack_from(data, 4)
+    return sec * 1_000_000_000 + nsec
 
 
 @cache

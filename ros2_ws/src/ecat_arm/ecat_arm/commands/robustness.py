@@ -44,7 +44,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ecat_arm.analysis import robustness as study
-    from ecat_arm.commands.studies import check_points, objective_and_metrics, prepare, run_study
+    from ecat_arm.commands.studies import (
+        check_points,
+        draw_samples,
+        objective_and_metrics,
+        prepare,
+        run_study,
+    )
     from ecat_arm.distributed import Point, point_seed
     if args.samples < 1:
         raise UsageError('--samples must be at least 1')
@@ -65,19 +71,9 @@ def run(args: argparse.Namespace) -> int:
         if t.metric not in metrics:
             raise UsageError(f'--target {t}: {t.metric} is not a metric of a {kind} run '
                              f'({", ".join(metrics)})')
-    base = {}
-    for v in variations:
-        for target in v.targets:
-            node, _, name = target.partition('.')
-            value = probe.params.get(node, {}).get(name)
-            if v.factor and not isinstance(value, (int, float)):
-                raise UsageError(f'--vary {target}: factor needs a number parameter '
-                                 f'(it is {value!r})')
-            base[target] = value
-    points = []
-    for i in range(args.samples):
-        sets = study.sample(variations, args.seed, i, base)
-        points.append(Point(i, tuple(sets), point_seed(spec, sets, salt=[args.seed, i])))
+    samples = draw_samples(variations, args.seed, args.samples, probe.params)
+    points = [Point(i, tuple(sets), point_seed(spec, sets, salt=[args.seed, i]))
+              for i, sets in enumerate(samples)]
     check_points(points, spec)
     columns = ['key', 'point', 'seed', *varied, *metrics, 'wall_s', 'error']
     start = time.monotonic()

@@ -79,6 +79,23 @@ def objective_and_metrics(args: argparse.Namespace, kind: str) -> tuple[str, lis
     return objective, metrics
 
 
+def draw_samples(variations: Sequence[Any], seed: int, count: int,
+                 params: dict[str, dict[str, Any]]) -> list[list[str]]:
+    """The overrides of samples 0 … count-1 (:func:`ecat_arm.analysis.robustness.sample`),
+    a factor taken of each target's value in the run's resolved ``params``."""
+    from ecat_arm.analysis.robustness import sample
+    base = {}
+    for v in variations:
+        for target in v.targets:
+            node, _, name = target.partition('.')
+            value = params.get(node, {}).get(name)
+            if v.factor and (isinstance(value, bool) or not isinstance(value, (int, float))):
+                raise UsageError(f'--vary {target}: factor needs a number parameter '
+                                 f'(it is {value!r})')
+            base[target] = value
+    return [sample(variations, seed, i, base) for i in range(count)]
+
+
 def check_points(points: Sequence[Any], spec: Any) -> None:
     """Every point's overrides are valid before anything runs (exit 2 otherwise)."""
     from ecat_arm.runtime.launcher import plan_run

@@ -61,6 +61,7 @@ def run(args: argparse.Namespace) -> int:
     from ecat_arm.analysis import robustness as study
     from ecat_arm.commands.studies import (
         check_points,
+        draw_samples,
         objective_and_metrics,
         open_results,
         prepare,
@@ -82,9 +83,7 @@ def run(args: argparse.Namespace) -> int:
     spaces = {v.targets[0]: _distribution(v) for v in searched}
     spec, probe, out = prepare(args)
     objective, metrics = objective_and_metrics(args, probe.experiment.kind)
-    base = {t: probe.params.get(t.partition('.')[0], {}).get(t.partition('.')[2])
-            for v in varied for t in v.targets}
-    plants = [study.sample(varied, args.seed, j, base) for j in range(args.plants)] or [[]]
+    plants = draw_samples(varied, args.seed, args.plants, probe.params) or [[]]
     plant_seeds = [point_seed(spec, sets, salt=[args.seed, j]) for j, sets in enumerate(plants)]
     plant_names = [t for v in varied for t in v.targets]
     columns = ['key', 'point', 'seed', *names, *plant_names, *metrics, 'wall_s', 'error']

@@ -26,7 +26,6 @@ thread; the node's executor keeps spinning meanwhile. Port in use or an invalid 
 """
 from __future__ import annotations
 
-import struct
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -45,17 +44,18 @@ from rclpy.task import Future
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from ecat_arm.bag.interfaces import starts_with_stamp
+from ecat_arm.bag.interfaces import header_stamp_ns, starts_with_stamp
 from ecat_arm.joint_state_codec import JointStateCodec
 from ecat_arm.live_server import (
     DEFAULT_HOST,
     DEFAULT_PORT,
     ROBOT_DESCRIPTION,
+    TRANSFORMS,
     LiveServer,
     ParameterValue,
     ServiceSpec,
 )
-from ecat_arm.nodes.recorder import message_class
+from ecat_arm.nodes.recorder import message_class, parse_topic_entry
 from ecat_arm.runtime.node_runtime import run_node
 from ecat_arm.runtime.parameter_binding import ParameterBinding
 from ecat_arm.topics import GRAPH_TOPICS, JOINT_STATES, PARAMETER_EVENTS
@@ -85,7 +85,6 @@ _WATCH_PERIOD = 0.1   # s (wall clock) between looks at what clients subscribe t
 _TIME_PERIOD = 0.05   # s (wall clock) between time messages
 _CALL_TIMEOUT = 5.0   # s a client's parameter set or service call waits for the node
 _HARDWARE_SERVICES = ('enable', 'disable', 'reset_faults')
-_STAMP = struct.Struct('<iI')
 
 
 def _python(value: Any) -> ParameterValue:
@@ -217,16 +216,15 @@ class FoxgloveNode(Node):
         self.finished: Future = Future()  # never set: the node runs until the graph stops
         self._topics: dict[str, str] = {}
         for entry in values['topics']:
-            name, _, type_name = str(entry).partition(':')
-            type_name = type_name or GRAPH_TOPICS.get(name, '')
-            if not type_name:
+            name, type_name = parse_topic_entry(str(entry))  # the recorder's form
+            if type_name is None:
                 raise ValueError(f'foxglove: the type of topic {name} is unknown '
                                  '(give it as name:pkg/msg/Type)')
             self._topics[name] = type_name
         self._depth = int(values['queue_depth'])
         self._graph_params = GraphParameters(self, [str(n) for n in values['nodes']])
         self._hardware_clients = {s: self.create_client(Trigger, f'/hardware/{s}')
-                          for s in _HARDWARE_SERVICES}
+                                  for s in _HARDWARE_SERVICES}
         try:
             self.live = LiveServer(
                 str(values['host']), int(values['port']), parameters=self._graph_params,
@@ -272,8 +270,9 @@ class FoxgloveNode(Node):
     def _watch(self) -> None:
         """Subscribe to what clients watch, unsubscribe from what they left; read parameters
         of nodes that appeared."""
-        wanted = self.live.subscribed() & set(self._topics)
-        if self.live.wants_transforms():
+        watched = self.live.subscribed()
+        wanted = watched & set(self._topics)
+        if TRANSFORMS in watched:  # computed from the positions
             wanted.add(JOINT_STATES)
         for topic in set(self._watched) - wanted:
             self.destroy_subscription(self._watched.pop(topic))
@@ -282,7 +281,7 @@ class FoxgloveNode(Node):
         self._graph_params.watch()
 
     def _subscribe(self, topic: str) -> None:
-        type_name = self._topics.get(topic, GRAPH_TOPICS.get(topic, ''))
+        type_name = self._topics.get(topic) or GRAPH_TOPICS[topic]  # /joint_states: transforms
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self._depth,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
@@ -291,11 +290,8 @@ class FoxgloveNode(Node):
         transforms = self._transforms if topic == JOINT_STATES else None
 
         def on_message(data: bytes) -> None:
-            if stamped and len(data) >= 12:
-                sec, nsec = _STAMP.unpack_from(data, 4)
-                log_ns = sec * 1_000_000_000 + nsec
-            else:
-                log_ns = now().nanoseconds
+            stamp = header_stamp_ns(data) if stamped else None
+            log_ns = now().nanoseconds if stamp is None else stamp
             forward(topic, data, log_ns)
             if transforms is not None:
                 transforms(data, log_ns)

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -290,16 +291,7 @@ class HardwareNode(Node):
             except LayoutMismatch as exc:
                 self._warn_dropped(f'dropped a command on {self._cmd_subs[i].topic_name}: {exc}')
                 return
-            if self.realtime is not None:
-                self._cmd[i] = effort  # the newest, as a drive's PDO holds it
-                self.realtime.take(i, sec * 1_000_000_000 + nsec, time.monotonic())
-                return
-            if sec * 1_000_000_000 + nsec != self._cycle.t_ns or not self._started \
-                    or self.finished.done():
-                return  # late answer to a frame already lost
-            self._cmd[i] = effort
-            if self.lockstep.take(i):
-                self._advance()
+            self._take_commands(sec * 1_000_000_000 + nsec, ((i, effort),))
         return on_command
 
     def _on_joint_commands(self, msg: JointState) -> None:
@@ -312,20 +304,25 @@ class HardwareNode(Node):
                                f'{len(effort)} efforts' + (f', unknown joints {unknown}'
                                                            if unknown else ''))
             return
-        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        stamp = msg.header.stamp
+        self._take_commands(stamp.sec * 1_000_000_000 + stamp.nanosec,
+                            [(self._index[n], e) for n, e in zip(names, effort)])
+
+    def _take_commands(self, stamp_ns: int, commands: Iterable[tuple[int, float]]) -> None:
+        """Motor torque commands (drive index, effort) stamped ``stamp_ns``: in real time the
+        newest, as a drive's PDO holds it; in lock-step only as the answer to state t_k, the
+        cycle advancing once it holds every command it waits for."""
         if self.realtime is not None:
             now = time.monotonic()
-            for name, value in zip(names, effort):
-                i = self._index[name]
-                self._cmd[i] = value
+            for i, effort in commands:
+                self._cmd[i] = effort
                 self.realtime.take(i, stamp_ns, now)
             return
         if stamp_ns != self._cycle.t_ns or not self._started or self.finished.done():
-            return
+            return  # late answer to a frame already lost
         complete = False
-        for name, value in zip(names, effort):
-            i = self._index[name]
-            self._cmd[i] = value
+        for i, effort in commands:
+            self._cmd[i] = effort
             complete = self.lockstep.take(i)
         if complete:
             self._advance()

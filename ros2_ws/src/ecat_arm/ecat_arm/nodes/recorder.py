@@ -36,7 +36,6 @@ readable.
 from __future__ import annotations
 
 import importlib
-import struct
 import sys
 import time
 from typing import Any
@@ -48,7 +47,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 
-from ecat_arm.bag.interfaces import split_type_name, starts_with_stamp
+from ecat_arm.bag.interfaces import header_stamp_ns, split_type_name, starts_with_stamp
 from ecat_arm.bag.writer import BagWriteError
 from ecat_arm.bag.writer_process import WriterProcess
 from ecat_arm.nodes.hardware_cycle import clock_message
@@ -238,12 +237,8 @@ class RecorderNode(Node):
             if topic.channel is None:
                 topic.channel = writer.add_topic(topic.name, topic.type_name,
                                                  self._offered_qos(topic.name))
-            publish_ns = log_ns
-            if topic.stamped and len(data) >= 12:
-                # A zero stamp too: in simulated time it is cycle 0, not "unstamped".
-                order = '<' if data[1] == 1 else '>'
-                sec, nsec = struct.unpack_from(order + 'iI', data, 4)
-                publish_ns = sec * 1_000_000_000 + nsec
+            stamp = header_stamp_ns(data) if topic.stamped else None
+            publish_ns = log_ns if stamp is None else stamp
             writer.write(topic.channel, data, log_ns, publish_ns, exact=True)  # from DDS
         except BagWriteError as exc:
             self._fail(exc)

@@ -209,11 +209,18 @@ def test_killed_servo_trips_its_command_timeout_stops_the_arm_and_recovers_after
     u_last = float(reader.series(f'/{SERVO[:6]}/motor_torque_command')['effort'][
         last][0])
     step = hw['joint4.torque_limit'] / 1000.0  # the PDO's torque resolution (per mille)
-    held = (motors['t'] >= t_last + (hw['io_delay_cycles'] + 1) * H - 1e-9) & (
+    # The drive's last command is COMMAND_TIMEOUT before the trip. The bag holds it, or lacks
+    # only it: a servo killed while it sends may reach the hardware and not the recorder.
+    t_taken = trip_t - H - COMMAND_TIMEOUT
+    in_bag = abs(t_taken - t_last) <= 1e-9
+    assert in_bag or abs(t_taken - (t_last + H)) <= 1e-9, (t_taken, t_last)
+    held = (motors['t'] >= t_taken + (hw['io_delay_cycles'] + 1) * H - 1e-9) & (
         motors['t'] <= trip_t - H + 1e-9)
     assert held.sum() == round(COMMAND_TIMEOUT / H) - hw['io_delay_cycles']
     applied = motors['effort'][held, 3]
-    assert np.all(applied == applied[0]) and abs(applied[0] - u_last) <= step / 2 + 1e-9
+    assert np.all(applied == applied[0])
+    if in_bag:  # else the value it holds is the one the bag lacks
+        assert abs(applied[0] - u_last) <= step / 2 + 1e-9
     off = (motors['t'] >= trip_t - 1e-9) & (motors['t'] <= reset_t + 1e-9)
     assert np.all(motors['effort'][off, 3] == 0.0)
 

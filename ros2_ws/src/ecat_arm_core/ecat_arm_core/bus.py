@@ -126,7 +126,9 @@ RATED_PERMILLE = 1000
 MAX_IO_DELAY_CYCLES = 4
 
 
-class _Goal(enum.Enum):
+class Goal(enum.Enum):
+    """What the master's device control drives a drive towards."""
+
     DISABLED = 'disabled'
     ENABLED = 'enabled'
     RESET = 'reset'
@@ -134,7 +136,7 @@ class _Goal(enum.Enum):
 
 
 # Module-level names of the members the cycle compares against (cheaper than attribute lookups).
-_ENABLED = _Goal.ENABLED
+_ENABLED = Goal.ENABLED
 _OPERATION_ENABLED = State.OPERATION_ENABLED
 _FAULT_REACTION_ACTIVE = State.FAULT_REACTION_ACTIVE
 _FAULT = State.FAULT
@@ -150,6 +152,26 @@ _ENABLE_STEP = {
     State.QUICK_STOP_ACTIVE: 0x00,
 }
 _FAULTED = (State.FAULT_REACTION_ACTIVE, State.FAULT)
+
+
+def next_controlword(goal: Goal, seen: State, last: int) -> tuple[int, Goal]:
+    """The master's CiA 402 device control, one step per cycle: the controlword it writes to a
+    drive whose last statusword read ``seen``, towards ``goal`` (``last``: the controlword it
+    wrote before), and the goal from then on (a reset is done in Switch on disabled; a faulted
+    drive drops the enable goal: it is never re-enabled automatically)."""
+    if goal is Goal.RESET:
+        if seen is State.FAULT:
+            return (0x00 if last & CW_FAULT_RESET else CW_FAULT_RESET), goal
+        if seen is State.SWITCH_ON_DISABLED:  # reset done (the fault may be unseen yet)
+            return 0x00, Goal.DISABLED
+        return 0x00, goal
+    if goal is Goal.ENABLED:
+        if seen in _FAULTED:
+            return 0x00, Goal.DISABLED
+        return _ENABLE_STEP[seen], goal
+    if goal is Goal.QUICK_STOP:
+        return CONTROLWORD[Command.QUICK_STOP], goal
+    return 0x00, goal
 
 
 def _check_array(name: str, value: ArrayLike, n: int, dtype: type = float) -> np.ndarray:
@@ -244,7 +266,7 @@ class EthercatBus:
         self._dropout = dropout
         self._watchdog_after = self.watchdog_timeout - 0.5 * self.cycle_time
         self._command_after = self.command_timeout - 0.5 * self.cycle_time
-        self._goal = [_Goal.DISABLED] * n
+        self._goal = [Goal.DISABLED] * n
         # Set after a cycle in which every drive stayed enabled and delivered (see _steady_cycle).
         self._steady = False
         # The last diagnostics, valid until something they show may change (None: rebuild).
@@ -328,7 +350,7 @@ class EthercatBus:
             self.names, self._al_status_code, self._al_op, strict=True) if not op]
         if faulted:
             return False, f'not enabled: {", ".join(faulted)}; reset faults first'
-        self._goal = [_Goal.ENABLED] * self.size
+        self._goal = [Goal.ENABLED] * self.size
         self._steady = False
         self._invalidate()
         self._stop_cause = [''] * self.size
@@ -338,7 +360,7 @@ class EthercatBus:
 
     def disable(self) -> tuple[bool, str]:
         """Request Switch on disabled (Disable voltage) for every drive; brakes close."""
-        self._goal = [_Goal.RESET if g is _Goal.RESET else _Goal.DISABLED for g in self._goal]
+        self._goal = [Goal.RESET if g is Goal.RESET else Goal.DISABLED for g in self._goal]
         self._steady = False
         self._invalidate()
         self._stop_cause = [''] * self.size
@@ -350,7 +372,7 @@ class EthercatBus:
         unreachable = [d.name for d, on in zip(self.drives, self._on_bus, strict=True) if not on]
         resetting = [i for i, d in enumerate(self.drives) if d.faulted and self._on_bus[i]]
         for i in resetting:
-            self._goal[i] = _Goal.RESET
+            self._goal[i] = Goal.RESET
         acknowledging = [i for i, op in enumerate(self._al_op) if not op and self._on_bus[i]]
         for i in acknowledging:
             self._al_acknowledge[i] = True
@@ -367,22 +389,8 @@ class EthercatBus:
 
     def _controlword(self, i: int, seen: State) -> int:
         """The controlword the master writes to drive i this cycle, from its last statusword."""
-        goal = self._goal[i]
-        if goal is _Goal.RESET:
-            if seen is State.FAULT:
-                last = self._master_controlword[i]
-                return 0x00 if last & CW_FAULT_RESET else CW_FAULT_RESET
-            if seen is State.SWITCH_ON_DISABLED:  # reset done (the fault may be unseen yet)
-                self._goal[i] = _Goal.DISABLED
-            return 0x00
-        if goal is _Goal.ENABLED:
-            if seen in _FAULTED:
-                self._goal[i] = _Goal.DISABLED
-                return 0x00
-            return _ENABLE_STEP[seen]
-        if goal is _Goal.QUICK_STOP:
-            return CONTROLWORD[Command.QUICK_STOP]
-        return 0x00
+        word, self._goal[i] = next_controlword(self._goal[i], seen, self._master_controlword[i])
+        return word
 
     # -- the cycle -------------------------------------------------------------------------
 
@@ -443,7 +451,6 @@ class EthercatBus:
         master_target = self._master_target
         drive_controlword = self._drive_controlword
         drive_target = self._drive_target
-        last_command_t = self._last_command_t
         last_output_t = self._last_output_t
         al_op = self._al_op
         al_acknowledge = self._al_acknowledge
@@ -501,53 +508,12 @@ class EthercatBus:
                 al_op[i] = False
                 self._al_status_code[i] = AL_STATUS_SM_WATCHDOG
                 self._watchdog_trips[i] += 1
-                goals[i] = _Goal.DISABLED  # never re-enabled without reset_faults and enable
+                goals[i] = Goal.DISABLED  # never re-enabled without reset_faults and enable
                 drive_controlword[i] = 0
                 drive_target[i] = 0.0
                 if culprit < 0:
                     culprit = i
-            new_command = accepted and outputs
-
-            # The drive's command timeout, while it uses its target (Operation enabled).
-            was_enabled = drive.state is _OPERATION_ENABLED
-            starved = was_enabled and not new_command and al_op[i]
-            if new_command:
-                last_command_t[i] = t
-            elif starved:
-                self._missed[i] += 1
-                if t - last_command_t[i] >= self._command_after:
-                    self._command_timeouts[i] += 1
-                    drive.fault(FAULT_COMMAND_TIMEOUT, 'command timeout')
-
-            state = drive.step(drive_controlword[i], MODE_CST)
-            enabled = state is _OPERATION_ENABLED
-            if not (was_enabled and enabled):
-                last_command_t[i] = t  # the window opens on entering Operation enabled
-
-            torque_on = enabled and drive.mode_display == MODE_CST
-            if not delay:
-                held = drive_target[i]
-            elif torque_on:
-                held = in_flight[0][i]  # latched now: the buffer of `delay` cycles ago
-                entering[i] = drive_target[i]
-            else:  # no torque: nothing in flight survives (the FIFO holds the hold value 0)
-                held = 0.0
-                for row in in_flight:
-                    row[i] = 0.0
-            high = max_torque[i]
-            limited = -high if held < -high else high if held > high else held
-            flags[i] = (SW_WARNING if starved else 0) \
-                | (SW_INTERNAL_LIMIT_ACTIVE if torque_on and limited != held else 0)
-            if torque_on:
-                applied[i] = limited
-            elif drive.quick_stopping:  # the torque ramps to zero from what it applied last
-                ramp = self._last_applied[i] if was_enabled else self._ramp[i]
-                down = self._ramp_step
-                ramp = ramp - down if ramp > down else ramp + down if ramp < -down else 0.0
-                self._ramp[i] = ramp
-                applied[i] = rint(ramp)
-                if ramp == 0.0:
-                    drive.quick_stop_done()
+            state, applied[i] = self._drive_step(i, t, accepted and outputs, al_op[i], entering)
             if delivered:
                 seen_states[i] = state
                 seen_flags[i] = flags[i]
@@ -568,6 +534,107 @@ class EthercatBus:
         self._steady = not lost and all(g is _ENABLED for g in goals) and all(on_bus) \
             and all(d.state is _OPERATION_ENABLED and d.holds(0x0F, MODE_CST) for d in drives)
         return self.scaling.counts_to_torque(applied)
+
+    def exchange_outputs(self, t: float, buffers: Sequence[tuple[int, float] | None],
+                         fresh: Sequence[bool], op: Sequence[bool]) -> list[float]:
+        """The drives' side of a cycle whose master and ESCs are outside this object (the
+        EtherCAT wire, :mod:`ecat_arm_core.drive_slave`); returns the torque each drive applies,
+        Nm, as :meth:`exchange` does.
+
+        Per drive: ``buffers[i]`` the (controlword, target torque per mille) the frame wrote into
+        its RxPDO buffer, None if no frame wrote it this cycle (the buffer keeps what it holds);
+        ``fresh[i]`` the target is a new command (the master's command counter moved);
+        ``op[i]`` its ESC is in OP without error (else the outputs are at their safe value,
+        zero). Then the same drive cycle as :meth:`exchange`: command timeout, state machine,
+        I/O delay, max torque, quick stop. ``dropout`` applies as there; the master, the frame
+        loss and the sync-manager watchdog are the wire's.
+        """
+        t = float(t)
+        if not math.isfinite(t) or (self._t_last is not None and t <= self._t_last):
+            raise ValueError(f'bus time must be finite and increasing, got t={t!r} after '
+                             f'{self._t_last!r}')
+        n = len(self.drives)
+        if not len(buffers) == len(fresh) == len(op) == n:
+            raise ValueError(f'buffers, fresh and op must have {n} values each')
+        self._t_last = t
+        self.cycles += 1
+        self._invalidate()
+        if self._dropout is not None and self._on_bus[self._dropout[0]] \
+                and t >= self._dropout[1]:
+            self._on_bus[self._dropout[0]] = False
+            self.drives[self._dropout[0]].fault(FAULT_DRIVE_DROPPED_OUT, 'drive dropped out')
+        applied = [0.0] * n
+        entering = [0.0] * n
+        for i in range(n):
+            buffer = buffers[i]
+            if not op[i]:
+                self._drive_controlword[i] = 0
+                self._drive_target[i] = 0.0
+            elif buffer is not None:
+                self._drive_controlword[i], self._drive_target[i] = buffer
+            self._al_op[i] = bool(op[i])
+            _, applied[i] = self._drive_step(
+                i, t, bool(op[i]) and buffer is not None and bool(fresh[i]), bool(op[i]),
+                entering)
+        if self.io_delay_cycles:
+            self._in_flight.popleft()
+            self._in_flight.append(entering)
+        self._last_applied = applied
+        return self.scaling.counts_to_torque(applied)
+
+    @property
+    def on_bus(self) -> tuple[bool, ...]:
+        """Per drive: still on the bus (not dropped out)."""
+        return tuple(self._on_bus)
+
+    def _drive_step(self, i: int, t: float, new_command: bool, al_op: bool,
+                    entering: list[float]) -> tuple[State, float]:
+        """Drive i's side of a cycle with its RxPDO buffer as the frame left it: the command
+        timeout, the state machine, the target it latches (I/O delay FIFO; this cycle's buffer
+        goes into ``entering``), the max torque limit, statusword bits 7 and 11 and the quick
+        stop ramp. Returns the new state and the torque applied (per mille)."""
+        drive = self.drives[i]
+        was_enabled = drive.state is _OPERATION_ENABLED
+        starved = was_enabled and not new_command and al_op
+        if new_command:
+            self._last_command_t[i] = t
+        elif starved:
+            self._missed[i] += 1
+            if t - self._last_command_t[i] >= self._command_after:
+                self._command_timeouts[i] += 1
+                drive.fault(FAULT_COMMAND_TIMEOUT, 'command timeout')
+
+        state = drive.step(self._drive_controlword[i], MODE_CST)
+        enabled = state is _OPERATION_ENABLED
+        if not (was_enabled and enabled):
+            self._last_command_t[i] = t  # the window opens on entering Operation enabled
+
+        torque_on = enabled and drive.mode_display == MODE_CST
+        if not self.io_delay_cycles:
+            held = self._drive_target[i]
+        elif torque_on:
+            held = self._in_flight[0][i]  # latched now: the buffer of `delay` cycles ago
+            entering[i] = self._drive_target[i]
+        else:  # no torque: nothing in flight survives (the FIFO holds the hold value 0)
+            held = 0.0
+            for row in self._in_flight:
+                row[i] = 0.0
+        high = self.max_torque[i]
+        limited = -high if held < -high else high if held > high else held
+        self._flags[i] = (SW_WARNING if starved else 0) \
+            | (SW_INTERNAL_LIMIT_ACTIVE if torque_on and limited != held else 0)
+        applied = 0.0
+        if torque_on:
+            applied = limited
+        elif drive.quick_stopping:  # the torque ramps to zero from what it applied last
+            ramp = self._last_applied[i] if was_enabled else self._ramp[i]
+            down = self._ramp_step
+            ramp = ramp - down if ramp > down else ramp + down if ramp < -down else 0.0
+            self._ramp[i] = ramp
+            applied = rint(ramp)
+            if ramp == 0.0:
+                drive.quick_stop_done()
+        return state, applied
 
     def _steady_cycle(self, t: float, command_nm: list[float]) -> list[float]:
         """The cycle of the loop above when nothing but the targets changes: every drive on
@@ -616,7 +683,7 @@ class EthercatBus:
         cause = f'quick stop: {self.names[culprit]} faulted'
         for i, goal in enumerate(self._goal):
             if goal is _ENABLED and not self.drives[i].faulted and self._al_op[i]:
-                self._goal[i] = _Goal.QUICK_STOP
+                self._goal[i] = Goal.QUICK_STOP
                 self._stop_cause[i] = cause
 
     def feedback(self, qm: ArrayLike, vm: ArrayLike, tau_m: ArrayLike, tau_sensor: ArrayLike

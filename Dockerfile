@@ -6,12 +6,13 @@ FROM ros:jazzy-ros-base
 
 RUN apt-get update && apt-get install -y --no-install-recommends \
         python3-pip python3-numpy python3-scipy python3-yaml python3-matplotlib \
-        ros-jazzy-pinocchio ros-jazzy-rmw-fastrtps-cpp ros-jazzy-rosbag2-storage-mcap \
+        ros-jazzy-pinocchio ros-jazzy-rmw-fastrtps-cpp ros-jazzy-rosbag2-storage-mcap iproute2 \
     && rm -rf /var/lib/apt/lists/*
 # What Ubuntu/ROS do not package, at the versions pinned in requirements.txt.
 RUN pip3 install --no-cache-dir --break-system-packages \
         pybullet==3.2.7 mcap==1.6.0 mcap-ros2-support==0.6.0 control==0.10.2 \
-        numba==0.68.1 foxglove-sdk==0.30.3 websockets==17.4 ray==2.60.0 optuna==5.0.0
+        numba==0.68.1 foxglove-sdk==0.30.3 websockets==17.4 ray==2.60.0 optuna==5.0.0 \
+        pysoem==1.1.13
 
 WORKDIR /ecat_arm
 COPY . .

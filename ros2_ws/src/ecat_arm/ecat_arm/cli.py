@@ -29,6 +29,7 @@ COMMANDS = {
     'sweep': 'run an experiment over a grid of parameter values on Ray (in-process runs)',
     'robustness': 'a Monte-Carlo study of an experiment over varied plant parameters (Ray)',
     'tune': 'search gains with Optuna against an objective over a set of plants (Ray)',
+    'slaves': 'serve the emulated EtherCAT segment (7 CiA 402 drives and the arm) on an interface',
 }
 
 

@@ -112,7 +112,7 @@ from ecat_arm_core.cia402 import (
     statusword,
 )
 from ecat_arm_core.parameters import joint_names
-from ecat_arm_core.pdo import PdoScaling, rint, rxpdo_image, txpdo_image
+from ecat_arm_core.pdo import TXPDO, PdoScaling, rint, rxpdo_image, txpdo_image
 
 #: Working counter of one drive that exchanged its process data (LRW: +1 read, +2 write).
 WKC_PER_DRIVE = 3
@@ -122,6 +122,13 @@ WKC_READ_ONLY = 1
 AL_STATUS_SM_WATCHDOG = 0x001B
 #: Max torque 0x6072 of a drive unless set: the rated torque (1000 per mille).
 RATED_PERMILLE = 1000
+#: The cause text of each fault code the drives raise (diagnostics' ``fault_cause``).
+FAULT_CAUSES = {
+    FAULT_COMMAND_TIMEOUT: 'command timeout',
+    FAULT_NON_FINITE_TARGET: 'non-finite target torque',
+    FAULT_DRIVE_DROPPED_OUT: 'drive dropped out',
+    FAULT_NON_FINITE_FEEDBACK: 'non-finite feedback',
+}
 #: The longest I/O delay the bus models (cycles between a frame and the SYNC0 that applies it).
 MAX_IO_DELAY_CYCLES = 4
 
@@ -172,6 +179,18 @@ def next_controlword(goal: Goal, seen: State, last: int) -> tuple[int, Goal]:
     if goal is Goal.QUICK_STOP:
         return CONTROLWORD[Command.QUICK_STOP], goal
     return 0x00, goal
+
+
+def stop_all(goals: list[Goal], eligible: Sequence[bool]) -> list[int]:
+    """The master's stop-all policy after it saw a drive fault: every drive it is enabling or
+    holding enabled that is ``eligible`` (not faulted, its slave in OP) gets the Quick stop
+    command from the next cycle on (brake closes, torque zero). Changes ``goals`` in place;
+    returns the drives it stopped."""
+    stopped = [i for i, (goal, ok) in enumerate(zip(goals, eligible, strict=True))
+               if goal is Goal.ENABLED and ok]
+    for i in stopped:
+        goals[i] = Goal.QUICK_STOP
+    return stopped
 
 
 def _check_array(name: str, value: ArrayLike, n: int, dtype: type = float) -> np.ndarray:
@@ -281,6 +300,7 @@ class EthercatBus:
         self._master_target: list[float] = [0.0] * n  # per mille (integral)
         self._drive_controlword = [0] * n
         self._drive_target: list[float] = [0.0] * n
+        self._drive_mode = [MODE_CST] * n  # modes of operation 0x6060 in the buffer
         # What each drive applied in the last cycle and its quick stop ramp (per mille).
         self._last_applied: list[float] = [0.0] * n
         self._ramp = [0.0] * n
@@ -338,6 +358,22 @@ class EthercatBus:
                 or not (math.isfinite(value) and 0.0 <= value <= 1.0):
             raise ValueError(f'frame_loss must be a probability in [0, 1], got {value!r}')
         self._frame_loss = float(value)
+
+    def draw_frame_loss(self) -> bool:
+        """Whether this cycle's frame is lost: one uniform draw from the bus's generator when
+        ``frame_loss > 0`` (none otherwise, so the pattern depends only on the cycles drawn)."""
+        return self._frame_loss > 0.0 and bool(self._rng.random() < self._frame_loss)
+
+    def set_max_torque(self, i: int, permille: int) -> None:
+        """Max torque 0x6072 of drive i (per mille of rated, 1..32767), from the next cycle."""
+        if isinstance(permille, bool) or not isinstance(permille, int) \
+                or not 1 <= permille <= 32767:
+            raise ValueError(f'max torque must be a whole per mille value in 1..32767, '
+                             f'got {permille!r}')
+        limits = list(self.max_torque)
+        limits[i] = float(permille)
+        self.max_torque = tuple(limits)
+        self._common_limit = min(limits)
 
     # -- device control --------------------------------------------------------------------
 
@@ -435,10 +471,11 @@ class EthercatBus:
         if self._dropout is not None and self._on_bus[self._dropout[0]] \
                 and t >= self._dropout[1]:
             self._on_bus[self._dropout[0]] = False
-            drives[self._dropout[0]].fault(FAULT_DRIVE_DROPPED_OUT, 'drive dropped out')
+            drives[self._dropout[0]].fault(FAULT_DRIVE_DROPPED_OUT,
+                FAULT_CAUSES[FAULT_DRIVE_DROPPED_OUT])
             culprit = self._dropout[0]
 
-        lost = self._frame_loss > 0.0 and bool(self._rng.random() < self._frame_loss)
+        lost = self.draw_frame_loss()
         self.lost_frames += lost
         # Steady holds every drive in Operation enabled: a drive faults only through the bus,
         # which then clears it (here below, or in feedback).
@@ -487,7 +524,7 @@ class EthercatBus:
             elif fresh:
                 self._rejected[i] += 1
                 master_target[i] = 0
-                drive.fault(FAULT_NON_FINITE_TARGET, 'non-finite target torque')
+                drive.fault(FAULT_NON_FINITE_TARGET, FAULT_CAUSES[FAULT_NON_FINITE_TARGET])
             elif seen is not _OPERATION_ENABLED:
                 master_target[i] = 0
 
@@ -535,13 +572,14 @@ class EthercatBus:
             and all(d.state is _OPERATION_ENABLED and d.holds(0x0F, MODE_CST) for d in drives)
         return self.scaling.counts_to_torque(applied)
 
-    def exchange_outputs(self, t: float, buffers: Sequence[tuple[int, float] | None],
+    def exchange_outputs(self, t: float, buffers: Sequence[tuple[int, int, float] | None],
                          fresh: Sequence[bool], op: Sequence[bool]) -> list[float]:
         """The drives' side of a cycle whose master and ESCs are outside this object (the
         EtherCAT wire, :mod:`ecat_arm_core.drive_slave`); returns the torque each drive applies,
         Nm, as :meth:`exchange` does.
 
-        Per drive: ``buffers[i]`` the (controlword, target torque per mille) the frame wrote into
+        Per drive: ``buffers[i]`` the (controlword, modes of operation, target torque per mille)
+        the frame wrote into
         its RxPDO buffer, None if no frame wrote it this cycle (the buffer keeps what it holds);
         ``fresh[i]`` the target is a new command (the master's command counter moved);
         ``op[i]`` its ESC is in OP without error (else the outputs are at their safe value,
@@ -562,7 +600,8 @@ class EthercatBus:
         if self._dropout is not None and self._on_bus[self._dropout[0]] \
                 and t >= self._dropout[1]:
             self._on_bus[self._dropout[0]] = False
-            self.drives[self._dropout[0]].fault(FAULT_DRIVE_DROPPED_OUT, 'drive dropped out')
+            self.drives[self._dropout[0]].fault(FAULT_DRIVE_DROPPED_OUT,
+                FAULT_CAUSES[FAULT_DRIVE_DROPPED_OUT])
         applied = [0.0] * n
         entering = [0.0] * n
         for i in range(n):
@@ -571,7 +610,7 @@ class EthercatBus:
                 self._drive_controlword[i] = 0
                 self._drive_target[i] = 0.0
             elif buffer is not None:
-                self._drive_controlword[i], self._drive_target[i] = buffer
+                self._drive_controlword[i], self._drive_mode[i], self._drive_target[i] = buffer
             self._al_op[i] = bool(op[i])
             _, applied[i] = self._drive_step(
                 i, t, bool(op[i]) and buffer is not None and bool(fresh[i]), bool(op[i]),
@@ -581,6 +620,18 @@ class EthercatBus:
             self._in_flight.append(entering)
         self._last_applied = applied
         return self.scaling.counts_to_torque(applied)
+
+    def drive_inputs(self, position: Sequence[float], velocity: Sequence[float],
+                     torque: Sequence[float], sensor: Sequence[float]) -> list[bytes]:
+        """Each drive's TxPDO as it writes it (the wire's input data): its own statusword (with
+        bits 7 and 11), modes of operation display and error code, and the measurements given
+        (rad, rad/s, Nm, Nm; :meth:`feedback_lists` values) as their counts."""
+        scaling = self.scaling
+        counts = zip(scaling.angle_to_counts(position), scaling.angle_to_counts(velocity),
+                     scaling.torque_to_counts(torque), scaling.sensor_torque_to_counts(sensor))
+        return [TXPDO.pack(d.statusword | f, d.mode_display, int(p), int(v), int(k), int(c),
+                           d.fault_code)
+                for d, f, (p, v, k, c) in zip(self.drives, self._flags, counts, strict=True)]
 
     @property
     def on_bus(self) -> tuple[bool, ...]:
@@ -602,9 +653,9 @@ class EthercatBus:
             self._missed[i] += 1
             if t - self._last_command_t[i] >= self._command_after:
                 self._command_timeouts[i] += 1
-                drive.fault(FAULT_COMMAND_TIMEOUT, 'command timeout')
+                drive.fault(FAULT_COMMAND_TIMEOUT, FAULT_CAUSES[FAULT_COMMAND_TIMEOUT])
 
-        state = drive.step(self._drive_controlword[i], MODE_CST)
+        state = drive.step(self._drive_controlword[i], self._drive_mode[i])
         enabled = state is _OPERATION_ENABLED
         if not (was_enabled and enabled):
             self._last_command_t[i] = t  # the window opens on entering Operation enabled
@@ -678,13 +729,10 @@ class EthercatBus:
         return scaling.counts_to_torque(limited)
 
     def _quick_stop_all(self, culprit: int) -> None:
-        """The stop-all policy: every drive the master is enabling or holding enabled gets the
-        Quick stop command from the next cycle on (brake closes, torque zero)."""
-        cause = f'quick stop: {self.names[culprit]} faulted'
-        for i, goal in enumerate(self._goal):
-            if goal is _ENABLED and not self.drives[i].faulted and self._al_op[i]:
-                self._goal[i] = Goal.QUICK_STOP
-                self._stop_cause[i] = cause
+        """The stop-all policy (:func:`stop_all`) with the drives' own state."""
+        eligible = [not d.faulted and op for d, op in zip(self.drives, self._al_op, strict=True)]
+        for i in stop_all(self._goal, eligible):
+            self._stop_cause[i] = f'quick stop: {self.names[culprit]} faulted'
 
     def feedback(self, qm: ArrayLike, vm: ArrayLike, tau_m: ArrayLike, tau_sensor: ArrayLike
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -725,7 +773,8 @@ class EthercatBus:
                       and math.isfinite(d) for a, b, c, d in zip(qm, vm, tau_m, tau_sensor)]
             for i, ok in enumerate(finite):
                 if not ok and self._on_bus[i]:
-                    self.drives[i].fault(FAULT_NON_FINITE_FEEDBACK, 'non-finite feedback')
+                    self.drives[i].fault(FAULT_NON_FINITE_FEEDBACK,
+                                         FAULT_CAUSES[FAULT_NON_FINITE_FEEDBACK])
             self._invalidate()
             self._steady = False
             qm, vm, tau_m, tau_sensor = ([x if ok else 0.0 for x, ok in zip(v, finite)]

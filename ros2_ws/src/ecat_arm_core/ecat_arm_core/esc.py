@@ -24,7 +24,7 @@ EtherCAT frame at a time (:meth:`Segment.process`). The emulation choices a mast
   lock-step runs deterministic.
 - ``lose_frame()`` (asked once per cycle frame) loses a cycle frame: nothing of it is
   applied, ``on_cycle`` still runs (SYNC0 still fires), and :meth:`Segment.process` returns
-  None, as no frame comes back.
+  None, as no frame comes back. An ESC it marks dropped is out of that frame already.
 - A dropped ESC (``esc.dropped = True``) is bypassed: the frame passes it untouched, no
   access, no working counter, no auto-increment (as if a bypass switch took it out of the
   line; the line stays closed). Its SM watchdog still runs on the segment's clock, so its
@@ -675,7 +675,6 @@ class Segment:
         self.tick(now)
         self.frames += 1
         buffer = bytearray(frame)
-        active = [esc for esc in self.escs if not esc.dropped]
         base_ns = int(now * 1e9)
         last = len(self.escs) - 1
         for esc in self.escs:
@@ -683,6 +682,7 @@ class Segment:
             esc._frame_ns = base_ns + esc._position * HOP_NS
             esc._return_ns = base_ns + (2 * last - esc._position) * HOP_NS
         if not any(command in (LWR, LRW) for _, command, _ in datagrams):
+            active = [esc for esc in self.escs if not esc.dropped]
             for offset, command, length in datagrams:
                 _datagram(buffer, offset, command, length, active, 0)
             return bytes(buffer)
@@ -694,6 +694,8 @@ class Segment:
             if self.on_cycle is not None:
                 self.on_cycle(now)
             return None
+        # After lose_frame, which may drop a slave from this frame on (fault injection).
+        active = [esc for esc in self.escs if not esc.dropped]
         for offset, command, length in datagrams:
             _datagram(buffer, offset, command, length, active, _WRITE_PASS)
         if self.on_cycle is not None:

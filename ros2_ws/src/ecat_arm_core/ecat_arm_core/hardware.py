@@ -189,6 +189,12 @@ HARDWARE_PARAMETERS: tuple[ParamSpec, ...] = tuple(
               read_only=True),
     ParamSpec('torque_sensor_resolution', 0.01, 'joint torque sensor resolution (Nm per count)',
               1e-6, 1.0, read_only=True),
+    ParamSpec('bus', 'memory', 'memory: the in-memory master and drives; wire: a real '
+              'EtherCAT master (SOEM through pysoem) of the emulated segment on a veth pair in a '
+              'network namespace of its own (needs CAP_NET_ADMIN)', choices=('memory', 'wire'),
+              read_only=True),
+    ParamSpec('wire.frame_timeout', 0.1, 'wire: how long the master waits for a cycle\'s '
+              'frame before it counts it lost (s)', 1e-4, 10.0, read_only=True),
     # Fault injection.
     ParamSpec('fault.frame_loss', 0.0, 'probability that a bus cycle\'s frame is lost',
               0.0, 1.0, read_only=True),
@@ -437,16 +443,32 @@ class ArmHardware:
         if self._any_braked:
             command_list = [0.0 if b else u for u, b in zip(command_list, braked)]
             fresh_list = [b or r for r, b in zip(fresh_list, braked)]
-        h = self.cycle_time
-        bus = self.bus
-        applied = bus.exchange_lists(self.cycle * h, command_list, fresh_list)
+        self._advance(self.bus.exchange_lists(self.cycle * self.cycle_time, command_list,
+                                              fresh_list))
+
+    def step_outputs(self, buffers: list[tuple[int, int, float] | None], fresh: list[bool],
+                     op: list[bool]) -> None:
+        """One cycle whose master is outside (the EtherCAT wire): the drives take the outputs
+        its frame wrote (see :meth:`~ecat_arm_core.bus.EthercatBus.exchange_outputs`), then the
+        plant is integrated from t_k to t_{k+1}. Braked joints stay braked."""
+        self._advance(self.bus.exchange_outputs(self.cycle * self.cycle_time, buffers, fresh, op))
+
+    def drive_inputs(self) -> list[bytes]:
+        """Each drive's TxPDO of the current state, as the drive writes it (the wire's inputs)."""
+        state = self._state
+        return self.bus.drive_inputs(state.qm.tolist(), state.vm.tolist(), state.tau_m.tolist(),
+                                     state.tau.tolist())
+
+    def _advance(self, applied: list[float]) -> None:
+        """Integrate the plant from t_k to t_{k+1} under the torques the drives applied."""
+        bus, braked = self.bus, self._braked_list
         # The brake is closed in every state but Operation enabled (where a steady bus holds
         # every drive).
         if bus.steady:
             locked = braked if self._any_braked else None
         else:
             locked = [d.brake_engaged or b for d, b in zip(bus.drives, braked)]
-        self.world.advance(self.actuator, applied, h, locked)
+        self.world.advance(self.actuator, applied, self.cycle_time, locked)
         self._tau_m = applied
         self.cycle += 1
         self._state = self._measure()

@@ -35,6 +35,7 @@ are link-referred here (N increments per link revolution).
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Sequence
 from typing import Final
 
@@ -63,6 +64,11 @@ TXPDO_DTYPE: Final = np.dtype([
     ('statusword', '<u2'), ('modes_of_operation_display', 'i1'), ('position_actual', '<i4'),
     ('velocity_actual', '<i4'), ('torque_actual', '<i2'), ('torque_sensor', '<i4'),
     ('error_code', '<u2')])
+
+#: One drive's RxPDO / TxPDO as the frame carries it (the same layout as the dtypes).
+RXPDO: Final = struct.Struct('<Hbh')
+TXPDO: Final = struct.Struct('<HbiihiH')
+assert RXPDO.size == RXPDO_DTYPE.itemsize and TXPDO.size == TXPDO_DTYPE.itemsize
 
 PERMILLE: Final = 1000.0
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 import struct
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
@@ -31,6 +31,9 @@ from ecat_arm.topics import (
 )
 from ecat_arm_core.hardware import HARDWARE_PARAMETERS, ArmHardware, HardwareState
 from ecat_arm_core.parameters import Value
+
+if TYPE_CHECKING:
+    from ecat_arm.wire import WireHardware
 
 PLANT_PARAMETERS = frozenset(s.name for s in HARDWARE_PARAMETERS)
 CONTACT_NAMES = ('contact_force_x', 'contact_force_y', 'contact_force_z')
@@ -238,6 +241,14 @@ class BusCounters:
         return out
 
 
+def _hardware(plant: Mapping[str, Value]) -> ArmHardware | WireHardware:
+    """The arm on the bus ``plant['bus']`` names: in memory, or behind a real master."""
+    if plant.get('bus', 'memory') == 'wire':
+        from ecat_arm.wire import WireHardware  # pysoem and raw sockets only for a wire run
+        return WireHardware(plant)
+    return ArmHardware(plant)
+
+
 class HardwareCycle:
     """The emulated arm one bus cycle at a time (see the module docstring).
 
@@ -246,8 +257,8 @@ class HardwareCycle:
     in the diagnostics (lock-step, real-time, in-process)."""
 
     def __init__(self, params: Mapping[str, Value], mode: str) -> None:
-        self.hardware = hw = ArmHardware({k: v for k, v in params.items()
-                                          if k in PLANT_PARAMETERS})
+        plant = {k: v for k, v in params.items() if k in PLANT_PARAMETERS}
+        self.hardware = hw = _hardware(plant)
         self.h_ns = int(round(hw.cycle_time * 1e9))
         self.duration_ns = int(round(float(params.get('duration', 0.0)) * 1e9))
         self.counters = BusCounters(mode)

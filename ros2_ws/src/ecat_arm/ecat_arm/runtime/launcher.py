@@ -199,6 +199,14 @@ def parameter_file(starts: Sequence[NodeStart]) -> str:
 
 
 # -- child processes ------------------------------------------------------------------------
+def die_with_parent() -> None:
+    """In a child, before exec: SIGKILL when its parent dies (no orphans)."""
+    try:
+        ctypes.CDLL('libc.so.6', use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+    except OSError:
+        pass
+
+
 def _child_setup() -> None:
     """In the child, before exec: SIGKILL when the launcher dies (no orphans); SIGINT blocked
     (the mask survives exec) until the node's stop handler is installed and unblocks it
@@ -206,10 +214,7 @@ def _child_setup() -> None:
     still starting is a stop request once it can take one, not a KeyboardInterrupt in the
     middle of an import."""
     signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    try:
-        ctypes.CDLL('libc.so.6', use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
-    except OSError:
-        pass
+    die_with_parent()
 
 
 def _spawn(cmd: list[str], env: Mapping[str, str], output: int | None) -> subprocess.Popen:

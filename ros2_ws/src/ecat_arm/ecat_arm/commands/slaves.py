@@ -1,0 +1,132 @@
+"""``ecat-arm slaves IFACE [--experiment NAME] [--set hardware.PARAM=VALUE …]``: the emulated
+EtherCAT segment on a network interface, for any master.
+
+Seven CiA 402 drive slaves (:mod:`ecat_arm_core.drive_slave`: the ESI's identity, SII, CoE
+object dictionary, PDOs) with the arm, plant and environment of the experiment's hardware
+parameters behind them answer the EtherCAT frames (ethertype 0x88A4) arriving on IFACE until
+Ctrl-C. Each process data frame is one bus cycle of the plant (``cycle_time`` of simulated time,
+however fast the master cycles); the sync-manager watchdog runs on the wall clock. Needs
+CAP_NET_ADMIN (root) for the raw socket. On exit one line gives the frames served, the cycles,
+the lost frames and the slaves' processing time per frame.
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from ecat_arm.cli import UsageError
+
+if TYPE_CHECKING:
+    from ecat_arm.ethernet import SegmentServer
+    from ecat_arm_core.drive_slave import ArmSegment
+    from ecat_arm_core.parameters import Value
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument('iface', metavar='IFACE', help='the network interface to serve')
+    p.add_argument('--netns', metavar='NAME',
+                   help='the network namespace IFACE is in (default: this process\'s)')
+    where = p.add_mutually_exclusive_group()
+    where.add_argument('--experiment', default='free_space',
+                       help='experiment whose hardware parameters make the plant (default '
+                            'free_space)')
+    where.add_argument('--params-file', type=Path, metavar='FILE',
+                       help='a ROS 2 parameter file with the hardware node\'s parameters')
+    p.add_argument('--set', action='append', default=[], metavar='hardware.PARAM=VALUE',
+                   help='override a hardware parameter (repeatable; with --experiment)')
+    p.add_argument('--clock', choices=('wall', 'plant'), default='wall',
+                   help='the clock of the sync-manager watchdog: wall (default) or the plant\'s '
+                        'simulated time (a lock-step master)')
+    p.add_argument('--plant-memory', metavar='NAME',
+                   help='shared memory to hand the plant\'s signals that are not on the bus to '
+                        'a master (hardware.bus: wire)')
+
+
+def _hardware_parameters(args: argparse.Namespace) -> dict[str, Value]:
+    """The plant parameters of the command line (UsageError for bad input)."""
+    from ecat_arm.nodes.hardware_cycle import PLANT_PARAMETERS
+    from ecat_arm.runtime.graph import specs_for
+    from ecat_arm_core.config import ConfigError, load_experiment, load_param_file, resolve
+
+    try:
+        if args.params_file is not None:
+            if args.set:
+                raise UsageError('--set goes with --experiment, not --params-file')
+            params = load_param_file(args.params_file).get('hardware')
+            if params is None:
+                raise UsageError(f'{args.params_file}: no parameters of the hardware node')
+            return {k: v for k, v in params.items() if k in PLANT_PARAMETERS}
+        experiment = load_experiment(args.experiment)
+        experiment.nodes = ['hardware']
+        experiment.parameters = {'hardware': experiment.parameters.get('hardware', {})}
+        resolved = resolve(experiment, specs_for, sets=args.set)['hardware']
+    except ConfigError as exc:
+        raise UsageError(str(exc)) from None
+    return {k: v for k, v in resolved.items() if k in PLANT_PARAMETERS}
+
+
+def run(args: argparse.Namespace) -> int:
+    from ecat_arm.ethernet import SegmentServer, entered_namespace, open_raw_socket
+    from ecat_arm_core.drive_slave import ArmSegment
+
+    params = _hardware_parameters(args)
+    try:
+        with contextlib.ExitStack() as stack:
+            if args.netns:
+                stack.enter_context(entered_namespace(args.netns))
+            sock = open_raw_socket(args.iface)
+    except PermissionError:
+        raise UsageError(f'{args.iface}: a raw EtherCAT socket needs CAP_NET_RAW '
+                         '(run as root)') from None
+    except (OSError, ValueError) as exc:
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else exc
+        raise UsageError(f'{args.iface}: cannot open a raw socket ({reason})') from None
+    try:
+        try:
+            arm = ArmSegment(params)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+        try:
+            clock = (lambda: arm.t) if args.clock == 'plant' else time.monotonic
+            server = SegmentServer(arm.segment, sock, clock=clock)
+            if args.plant_memory:
+                _hand_over(arm, server, args.plant_memory)
+            vendor, product, _ = arm.escs[0].identity
+            print(f'ecat-arm slaves: {len(arm.escs)} CiA 402 drive slaves (vendor '
+                  f'0x{vendor:08X}, product 0x{product:08X}) on {args.iface}; Ctrl-C stops',
+                  file=sys.stderr, flush=True)
+            try:
+                server.serve_forever(threading.Event())
+            finally:
+                per_frame = 1e6 * server.process_seconds / max(server.frames, 1)
+                print(f'ecat-arm slaves: {server.frames} frames, {server.cycle_frames} cycles '
+                      f'({arm.t:.3f} s of plant time), {server.lost_frames} lost, '
+                      f'{per_frame:.0f} us per frame in the slaves (longest '
+                      f'{1e6 * server.max_process_seconds:.0f} us)', file=sys.stderr)
+        finally:
+            arm.close()
+    finally:
+        sock.close()
+    return 0
+
+
+def _hand_over(arm: ArmSegment, server: SegmentServer, name: str) -> None:
+    """Publish the plant's signals that are not on the bus after every cycle (and now, the
+    state of cycle 0) into the master's shared memory block, then say ready."""
+    from ecat_arm.wire import PlantSignals
+
+    signals = PlantSignals.attach(name, arm.hardware.n)
+
+    def publish() -> None:
+        signals.publish(arm.hardware.cycle, arm.hardware.state(), (
+            server.frames, server.cycle_frames, server.lost_frames, server.process_seconds,
+            server.max_process_seconds))
+
+    arm.after_cycle = publish
+    publish()
+    signals.set_ready()

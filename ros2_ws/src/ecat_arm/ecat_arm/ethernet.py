@@ -118,7 +118,8 @@ class SegmentServer:
     ``clock()`` is the segment's time (s) for each frame. Counters: ``frames`` (EtherCAT frames
     received), ``malformed_frames`` (dropped as not well formed), ``process_seconds`` and
     ``max_process_seconds`` (time spent in ``Segment.process``); the cycle and lost frames are
-    counted by the segment (``cycle_frames``, ``lost_frames``).
+    counted by the segment (``cycle_frames``, ``lost_frames``), ``cycle_process_seconds`` the
+    time spent on cycle frames (their datagrams and the applications' cycle).
     """
 
     def __init__(self, segment: Segment, sock: socket.socket, clock: Callable[[], float]) -> None:
@@ -129,6 +130,7 @@ class SegmentServer:
         self.malformed_frames = 0
         self.process_seconds = 0.0
         self.max_process_seconds = 0.0
+        self.cycle_process_seconds = 0.0
 
     @property
     def cycle_frames(self) -> int:
@@ -152,12 +154,15 @@ class SegmentServer:
             return True
         self.frames += 1
         started = time.perf_counter()
+        cycles = self.segment.cycle_frames
         try:
             reply = self.segment.process(packet[_ETH_HEADER:], self.clock())
         except ValueError:
             self.malformed_frames += 1
             return True
         spent = time.perf_counter() - started
+        if self.segment.cycle_frames != cycles:
+            self.cycle_process_seconds += spent
         self.process_seconds += spent
         self.max_process_seconds = max(self.max_process_seconds, spent)
         if reply is not None:

@@ -81,12 +81,14 @@ class PlantSignals:
     memory.
 
     Float64 slots: ready, cycle, frames, cycle frames, lost frames, seconds spent processing
-    frames, the longest; then q, dq (n each), wrench (6), tool position (3), friction (n),
-    contact force (3). The slaves write a cycle's values and then its number, before they
-    answer its frame, so the master reads the values of the cycle it just exchanged.
+    frames, the longest, the seconds of the cycle frames, the seconds of their applications'
+    cycle (drives and plant); then q, dq (n each), wrench (6), tool
+    position (3), friction (n), contact force (3). The slaves write a cycle's values and then
+    its number, before they answer its frame, so the master reads the values of the cycle it
+    just exchanged.
     """
 
-    _HEADER = 7
+    _HEADER = 9
 
     def __init__(self, memory: shared_memory.SharedMemory, n: int) -> None:
         self._memory = memory
@@ -160,9 +162,11 @@ class PlantSignals:
 
     @property
     def counters(self) -> dict[str, float]:
-        """The slaves' frames, cycle frames, lost frames and processing seconds (total, max)."""
+        """The slaves' frames, cycle frames, lost frames and processing seconds (total, longest,
+        of the cycle frames, of the drives and plant in them)."""
         return dict(zip(('frames', 'cycle_frames', 'lost_frames', 'process_seconds',
-                         'max_process_seconds'), self.slots[2:self._HEADER].tolist()))
+                         'max_process_seconds', 'cycle_process_seconds', 'plant_seconds'),
+                        self.slots[2:self._HEADER].tolist()))
 
 
 class WireError(RuntimeError):
@@ -229,6 +233,7 @@ class WireHardware:
         # The input image: position, velocity, torque actual, sensor counts per drive.
         self._inputs_counts = [[0.0] * 4 for _ in range(n)]
         self._lost = 0
+        self._exchange_seconds = 0.0
         self._missed = [0] * n
         self._clamped = [0] * n
         self._rejected = [0] * n
@@ -378,8 +383,10 @@ class WireHardware:
             new[i] = fresh[i] and math.isfinite(x)
             slave.output = RXPDO.pack(word | self._counter[i] << COMMAND_COUNTER_SHIFT,
                                       MODE_CST, int(self._target[i]))
+        sent = time.perf_counter()
         self.master.send_processdata()
         wkc = self.master.receive_processdata(timeout=self._frame_timeout_us)
+        self._exchange_seconds += time.perf_counter() - sent
         self.cycle += 1
         delivered = wkc > 0
         self._missed = [m + (e and not (delivered and c)) for m, e, c in
@@ -462,6 +469,22 @@ class WireHardware:
             except subprocess.TimeoutExpired:
                 self._slaves.kill()
                 self._slaves.wait()
+
+    def bus_statistics(self) -> dict[str, object]:
+        """The wire's figures: the master's cycle frames, lost frames and mean exchange time
+        (send to receive, the slaves' processing included), the slaves' frames served and their
+        processing time per cycle frame (datagrams, drives and plant step) and the drives' and
+        plant's share of it."""
+        slaves = self.plant.counters
+        cycle_frames = max(slaves['cycle_frames'], 1.0)
+        return {'bus': 'wire', 'wire_cycles': self.cycle, 'wire_lost_frames': self._lost,
+                'wire_exchange_us': 1e6 * self._exchange_seconds / max(self.cycle, 1),
+                'wire_slave_frames': int(slaves['frames']),
+                'wire_slave_cycle_frames': int(slaves['cycle_frames']),
+                'wire_slave_us_per_cycle_frame':
+                    1e6 * slaves['cycle_process_seconds'] / cycle_frames,
+                'wire_slave_plant_us_per_cycle_frame': 1e6 * slaves['plant_seconds'] / cycle_frames,
+                'wire_slave_max_us': 1e6 * slaves['max_process_seconds']}
 
     # -- diagnostics -------------------------------------------------------------------------
 

@@ -26,6 +26,7 @@ default, for any master) every frame that writes the outputs brings a new comman
 """
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
 
@@ -203,6 +204,8 @@ class ArmSegment:
         self._dropout = (hw.joint_names.index(joint), float(hw.parameters['fault.dropout_time'])
                          ) if joint else None
         self.running = False
+        #: Seconds spent in on_cycle: the drives, the plant step and the new inputs.
+        self.cycle_seconds = 0.0
         self._counters = [0] * hw.n
         self._set_inputs()
 
@@ -231,6 +234,7 @@ class ArmSegment:
         one cycle and the drives' inputs are the new state's."""
         if not self._started():
             return
+        started = time.perf_counter()
         buffers: list[tuple[int, int, float] | None] = []
         written_data: list[bytes | None] = []
         fresh: list[bool] = []
@@ -254,6 +258,7 @@ class ArmSegment:
             op.append(in_op)
         self.hardware.step_outputs(buffers, fresh, op)
         self._set_inputs(written_data)
+        self.cycle_seconds += time.perf_counter() - started
         if self.after_cycle is not None:
             self.after_cycle()
 

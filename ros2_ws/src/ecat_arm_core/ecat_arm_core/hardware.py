@@ -513,6 +513,10 @@ class ArmHardware:
                              data[at_vm], data[at_tau_m], data[at_wrench], data[at_tool],
                              data[at_friction], data[at_force])
 
+    def bus_statistics(self) -> dict[str, object]:
+        """What the bus counted that the diagnostics do not show (the wire has more)."""
+        return {'bus': 'memory'}
+
     def close(self) -> None:
         """Release the physics client."""
         self.world.close()

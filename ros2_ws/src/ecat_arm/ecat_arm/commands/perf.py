@@ -19,7 +19,13 @@ PD-ADRC servos, the impedance node, the recorder) for a fixed number of cycles a
   Foxglove client (``foxglove`` mode: a websockets client in a process of its own) subscribed to
   ``/joint_states``, ``/ft_sensor/wrench`` and ``/transforms``, ``foxglove_messages`` what it
   got and ``foxglove_first_stamp_s`` the stamp of the first (how soon it was subscribed);
-- ``rtf_inprocess``: the same experiment in the in-process runner (no DDS), with its bag.
+- ``rtf_inprocess``: the same experiment in the in-process runner (no DDS), with its bag;
+- ``rtf_lockstep_composed_wire``: the composed lock-step graph with ``hardware.bus: wire`` (a
+  SOEM master of the emulated segment, docs/design.md §11), its cycle frames per second of wall
+  time (``wire_frames_per_s``), the master's mean exchange time per cycle
+  (``wire_exchange_us``: send to receive, the slaves included) and the slaves' processing time
+  per cycle frame (``wire_slave_us_per_cycle_frame``: datagrams, drives and plant step; the
+  drives' and plant's share ``wire_slave_plant_us_per_cycle_frame``).
 
 ``--soak SECONDS`` instead runs the composed real-time graph with its recorder for that long
 and reports its misses, the growth of the process's resident memory from the end of the first
@@ -55,7 +61,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_executor_argument(p)
 
 
-MODES = ('composed', 'outside', 'foxglove', 'processes', 'realtime', 'inprocess')
+MODES = ('composed', 'outside', 'foxglove', 'processes', 'realtime', 'inprocess', 'wire')
 
 OUTSIDE_READER_NODE = 'perf_outside_reader'
 #: A reader of /joint_states in a process of its own (``outside`` mode): counts what it gets.
@@ -325,6 +331,16 @@ def run(args: argparse.Namespace) -> int:
             results['foxglove_messages'] = heard[0] if heard else None
             results['foxglove_first_stamp_s'] = (heard[1] * 1e-9 if heard and heard[1] is not None
                                                   else None)
+        elif mode == 'wire':
+            p, h = plan('wire')
+            p.params['hardware']['bus'] = 'wire'
+            stats = _graph(p, processes=False)
+            results['rtf_lockstep_composed_wire'] = stats['cycles'] * h / stats['wall_s']
+            results['wire_frames_per_s'] = stats['wire_cycles'] / stats['wall_s']
+            results.update({key: stats[key] for key in (
+                'wire_lost_frames', 'wire_exchange_us', 'wire_slave_frames',
+                'wire_slave_us_per_cycle_frame', 'wire_slave_plant_us_per_cycle_frame',
+                'wire_slave_max_us')})
         elif mode == 'outside':
             p, h = plan('outside')
             stats = _graph(p, processes=False, outside_reader=True)

@@ -125,7 +125,7 @@ def _hand_over(arm: ArmSegment, server: SegmentServer, name: str) -> None:
     def publish() -> None:
         signals.publish(arm.hardware.cycle, arm.hardware.state(), (
             server.frames, server.cycle_frames, server.lost_frames, server.process_seconds,
-            server.max_process_seconds))
+            server.max_process_seconds, server.cycle_process_seconds, arm.cycle_seconds))
 
     arm.after_cycle = publish
     publish()

@@ -456,6 +456,7 @@ class HardwareNode(Node):
                      'recorder_hold_s': hold.held_s if hold is not None else 0.0,
                      'scheduling': realtime.scheduling(),
                      **self._publication_counts(),
+                     **self._cycle.hardware.bus_statistics(),
                      **(self.realtime.summary() if self.realtime is not None
                         else {'deadline_misses': 0})}
             Path(stats_file).write_text(json.dumps(stats, indent=2))

@@ -44,9 +44,9 @@ def to_op(master: pysoem.Master) -> None:
     assert master.config_init() == 7
     assert master.config_map() == 7 * (5 + 19)
     assert master.state_check(pysoem.SAFEOP_STATE, 50000) == pysoem.SAFEOP_STATE
-    # Outputs before OP: the SM watchdog runs from the last write.
+    # In SAFE-OP a cycle frame reads the inputs and writes no outputs: 1 per slave.
     master.send_processdata()
-    assert master.receive_processdata(2000) == master.expected_wkc
+    assert master.receive_processdata(2000) == 7
     master.state = pysoem.OP_STATE
     master.write_state()
     assert master.state_check(pysoem.OP_STATE, 50000) == pysoem.OP_STATE

@@ -35,6 +35,10 @@ EtherCAT frame at a time (:meth:`Segment.process`). The emulation choices a mast
 - Time comes from the caller (``now`` in seconds, the segment's clock). Each hop (ESC and
   cable) delays the frame by :data:`HOP_NS` each way, which the DC port receive times show,
   so ``ecx_configdc`` measures propagation delays of HOP_NS per slave.
+- The output SM takes logical writes only in OP without error: below OP (and after a
+  watchdog trip) a slave's outputs are not written and count nothing, so a cycle frame gives
+  it working counter 1 (its inputs read), as the master expects of a slave in SAFE-OP. Its
+  watchdog starts when it enters OP.
 - FMMUs are byte oriented (ESC feature register 0x0008 bit 0 set): their start/stop bits are
   ignored.
 """
@@ -323,6 +327,8 @@ class Esc:
             if code:
                 self._set_al(self.state, True, code)
                 return
+        if target is AlState.OP:
+            self._last_output_write = self._now  # the output SM opens: its watchdog starts
         self._set_al(target, False, AL_OK)
 
     def _transition_check(self, target: AlState) -> int:
@@ -813,8 +819,8 @@ def _logical_write(esc: Esc, logical: int, view: memoryview, length: int) -> boo
     end = logical + length
     for low, high, physical, plain, watched in esc._fmmu_write:
         start, stop = max(low, logical), min(high, end)
-        if start >= stop:
-            continue
+        if start >= stop or (watched is not None and not esc.operational):
+            continue  # the output SM takes writes in OP only (below, its PDI holds it off)
         target = physical + start - low
         chunk = view[start - logical:stop - logical]
         if plain:

@@ -17,6 +17,7 @@ import pysoem
 import pytest
 
 from ecat_arm.ethernet import entered_namespace, veth_namespace
+from ecat_arm.wire import patient_soem
 from ecat_arm_core.cia402 import MODE_CST, State, state_from_statusword
 from ecat_arm_core.pdo import RXPDO, TXPDO
 
@@ -43,6 +44,9 @@ class Served:
             master = pysoem.Master()
             master.open(self.master_end)
         return master
+
+
+patient_soem()  # the segment is a Python process: SOEM's 2 ms assume an ESC's µs
 
 
 @pytest.fixture

@@ -13,9 +13,13 @@ from wire_app import INPUT_FORMAT, LONG_TEXT
 from wire_segment import WireSegment, wire_segment
 
 from ecat_arm.ethernet import entered_namespace
+from ecat_arm.wire import patient_soem
 
 pytestmark = pytest.mark.skipif(os.geteuid() != 0,
                                 reason='the wire needs root for its network namespace')
+
+
+patient_soem()  # the segment is a Python process: SOEM's 2 ms assume an ESC's µs
 
 
 @pytest.fixture

@@ -38,8 +38,8 @@ def _compare(memory: BagReader, wire: BagReader, cycles: int) -> None:
 def _drives(reader: BagReader) -> dict[str, dict[str, str]]:
     """The last /diagnostics message's drive entries: {name: {key: value}}."""
     _log, _publish, data = reader.raw('/diagnostics')
-    from rclpy.serialization import deserialize_message
     from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.serialization import deserialize_message
     last = deserialize_message(data[-1], DiagnosticArray)
     return {status.hardware_id: {kv.key: kv.value for kv in status.values}
             for status in last.status}
@@ -70,7 +70,7 @@ def test_wire_frame_loss_and_dropout_give_the_memory_bus_joint_data(ros_env, tmp
     common = ['torque_step_rigid', '--inprocess', '--duration', '0.8', *faults]
     _run([*common, '--bag', 'bags/memory'], ros_env, tmp_path)
     _run([*common, '--bag', 'bags/wire', '--set', 'hardware.bus=wire', '--set',
-          'hardware.wire.frame_timeout=0.02'], ros_env, tmp_path)
+          'hardware.wire.frame_timeout=0.001'], ros_env, tmp_path)
     memory = BagReader(tmp_path / 'bags' / 'memory')
     wire = BagReader(tmp_path / 'bags' / 'wire')
     _compare(memory, wire, 801)

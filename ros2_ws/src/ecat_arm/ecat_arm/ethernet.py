@@ -131,6 +131,8 @@ class SegmentServer:
         self.process_seconds = 0.0
         self.max_process_seconds = 0.0
         self.cycle_process_seconds = 0.0
+        #: Called once a cycle frame is answered (or lost: not answered).
+        self.after_cycle_frame: Callable[[], None] | None = None
 
     @property
     def cycle_frames(self) -> int:
@@ -161,7 +163,8 @@ class SegmentServer:
             self.malformed_frames += 1
             return True
         spent = time.perf_counter() - started
-        if self.segment.cycle_frames != cycles:
+        cycle = self.segment.cycle_frames != cycles
+        if cycle:
             self.cycle_process_seconds += spent
         self.process_seconds += spent
         self.max_process_seconds = max(self.max_process_seconds, spent)
@@ -169,6 +172,8 @@ class SegmentServer:
             source = bytes([packet[6] | 0x02]) + packet[7:12]
             frame = packet[0:6] + source + packet[12:14] + reply
             self.sock.send(frame.ljust(_ETH_MIN_FRAME, b'\x00'))
+        if cycle and self.after_cycle_frame is not None:
+            self.after_cycle_frame()
         return True
 
     def serve_forever(self, stop: threading.Event, poll: float = 0.005) -> None:

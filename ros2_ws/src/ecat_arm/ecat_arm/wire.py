@@ -29,6 +29,8 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
+import select
 import signal
 import subprocess
 import sys
@@ -75,24 +77,40 @@ _START_TIMEOUT = 60.0
 _STOP_TIMEOUT = 5.0
 
 
+def patient_soem() -> None:
+    """Give SOEM's datagrams 50 ms instead of 2 ms (and its EEPROM and safe waits 200 ms): the
+    segment is a Python process that a loaded machine can deschedule for milliseconds, where
+    SOEM's timeouts assume an ESC's microseconds. A frame that is really lost still counts as
+    lost, only later. Process-wide (pysoem's settings)."""
+    timeouts = pysoem.settings.timeouts
+    timeouts.ret = max(timeouts.ret, 50_000)
+    timeouts.safe = max(timeouts.safe, 200_000)
+    timeouts.eeprom = max(timeouts.eeprom, 200_000)
+
+
 class PlantSignals:
     """What the slaves' process hands the master besides the frames: the plant's signals that
     are not on the segment (link encoders, F/T sensor, ground truth) and its counters, in shared
     memory.
 
-    Float64 slots: ready, cycle, frames, cycle frames, lost frames, seconds spent processing
-    frames, the longest, the seconds of the cycle frames, the seconds of their applications'
-    cycle (drives and plant); then q, dq (n each), wrench (6), tool
-    position (3), friction (n), contact force (3). The slaves write a cycle's values and then
-    its number, before they answer its frame, so the master reads the values of the cycle it
-    just exchanged.
+    Float64 slots: ready, the cycle whose frame the slaves are done with, frames, cycle frames,
+    lost frames, seconds spent processing frames, the longest, the seconds of the cycle frames,
+    the seconds of their applications' cycle (drives and plant); then q, dq (n each), wrench
+    (6), tool position (3), friction (n), contact force (3). The slaves write a cycle's values
+    before they answer its frame, and its number once they did (or lost it), so a master that
+    waits for the number reads the values of the cycle it just exchanged, and its frame is in
+    its socket by then unless it was lost.
     """
 
     _HEADER = 9
 
-    def __init__(self, memory: shared_memory.SharedMemory, n: int) -> None:
+    def __init__(self, memory: shared_memory.SharedMemory, n: int, done_fd: int = -1) -> None:
         self._memory = memory
         self.n = n
+        #: The read end (the master's) or the write end (the slaves') of the cycle pipe.
+        self.done_fd = done_fd
+        #: The master's copy of the write end until the slaves' process has it (pass_fds).
+        self.write_fd = -1
         self.slots = np.ndarray((self._HEADER + 5 * n + 12,), dtype=np.float64,
                                 buffer=memory.buf)
         ends = np.cumsum([self._HEADER, n, n, 6, 3, n, 3]).tolist()
@@ -107,7 +125,9 @@ class PlantSignals:
     def create(cls, n: int) -> Iterator[PlantSignals]:
         """A new block for n joints, removed on exit (the master's side)."""
         memory = shared_memory.SharedMemory(create=True, size=8 * (cls._HEADER + 5 * n + 12))
-        signals = cls(memory, n)
+        read_end, write_end = os.pipe()
+        signals = cls(memory, n, read_end)
+        signals.write_fd = write_end
         try:
             signals.slots[:] = 0.0
             yield signals
@@ -115,24 +135,38 @@ class PlantSignals:
             del signals.slots
             memory.close()
             memory.unlink()
+            os.close(read_end)
+            signals.close_write_end()
 
     @classmethod
-    def attach(cls, name: str, n: int) -> PlantSignals:
-        """The master's block (the slaves' side; the master owns and removes it)."""
+    def attach(cls, name: str, n: int, done_fd: int) -> PlantSignals:
+        """The master's block and the write end of its pipe (the slaves' side; the master owns
+        and removes them)."""
         memory = shared_memory.SharedMemory(name=name)
         # Python 3.11 tracks an attached block as if created here and would remove it at exit.
         resource_tracker.unregister(memory._name, 'shared_memory')  # type: ignore[attr-defined]
-        return cls(memory, n)
+        return cls(memory, n, done_fd)
 
-    def publish(self, cycle: int, state: HardwareState, counters: tuple[float, ...]) -> None:
-        """The slaves' side, after each cycle: the plant's signals, the counters, then the
-        cycle number."""
-        slots, fields = self.slots, self._fields
-        for field, values in zip(fields, (state.q, state.dq, state.wrench, state.tool_position,
-                                          state.friction, state.contact_force), strict=True):
+    def publish(self, state: HardwareState, counters: tuple[float, ...]) -> None:
+        """The slaves' side, after each cycle: the plant's signals and the counters."""
+        slots = self.slots
+        for field, values in zip(self._fields, (state.q, state.dq, state.wrench,
+                                                state.tool_position, state.friction,
+                                                state.contact_force), strict=True):
             slots[field] = values
         slots[2:self._HEADER] = counters
-        slots[1] = cycle
+
+    def done(self, cycle: int) -> None:
+        """The slaves' side: the frame of the cycle that led to ``cycle`` is answered (or
+        lost), and its signals are published; wakes the master."""
+        self.slots[1] = cycle
+        os.write(self.done_fd, b'.')
+
+    def close_write_end(self) -> None:
+        """The master's side, once the slaves' process holds the write end."""
+        if self.write_fd >= 0:
+            os.close(self.write_fd)
+            self.write_fd = -1
 
     def set_ready(self) -> None:
         self.slots[0] = 1.0
@@ -148,16 +182,26 @@ class PlantSignals:
                 raise WireError(f'wire: the slaves\' process did not serve within {timeout:g} s')
             time.sleep(0.01)
 
-    def read(self, cycle: int, process: subprocess.Popen
-             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The master's side: copies of q, dq, wrench, tool position, friction and contact force
-        of ``cycle``, waiting for it if the slaves are still on it (a lost frame's cycle)."""
-        slots = self.slots
-        while slots[1] < cycle:
-            if process.poll() is not None:
+    def wait(self, cycle: int, process: subprocess.Popen, timeout: float | None) -> bool:
+        """The master's side: wait until the slaves are done with ``cycle``'s frame (True), for
+        at most ``timeout`` s (None: as long as the slaves' process lives). The slaves write a
+        byte to :attr:`done_fd` after each cycle frame: the master sleeps in the kernel."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while self.slots[1] < cycle:
+            left = 1.0 if deadline is None else deadline - time.monotonic()
+            if left <= 0.0:
+                return False
+            if select.select([self.done_fd], [], [], left)[0]:
+                os.read(self.done_fd, 4096)
+            elif process.poll() is not None:
                 raise WireError(f'wire: the slaves\' process ended ({process.returncode})')
-            time.sleep(0.0001)
-        q, dq, wrench, tool, friction, contact = (slots[f].copy() for f in self._fields)
+        return True
+
+    def read(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                            np.ndarray]:
+        """The master's side: copies of q, dq, wrench, tool position, friction and contact
+        force as last published."""
+        q, dq, wrench, tool, friction, contact = (self.slots[f].copy() for f in self._fields)
         return q, dq, wrench, tool, friction, contact
 
     @property
@@ -186,7 +230,7 @@ class WireHardware:
             raise
 
     def _open(self, params: Mapping[str, Value]) -> None:
-        self._frame_timeout_us = int(float(params.get('wire.frame_timeout', 0.1)) * 1e6)
+        self._frame_timeout_us = int(float(params.get('wire.frame_timeout', 0.002)) * 1e6)
         # The master's own copy of the plant parameters (scaling, limits, braked joints); the
         # plant itself runs behind the segment, in the slaves' process.
         values = resolve_parameters(params)
@@ -194,6 +238,7 @@ class WireHardware:
         self.joint_names = JOINTS
         self.n = n = len(JOINTS)
         self.cycle_time = float(values['cycle_time'])
+        self._lockstep = values['mode'] == 'lockstep'
         self.cycle = 0
         self.scaling = PdoScaling([float(values[f'{j}.torque_limit']) for j in JOINTS],
                                   int(values['encoder_resolution']),
@@ -207,9 +252,12 @@ class WireHardware:
         self._slaves = subprocess.Popen(
             [sys.executable, '-m', 'ecat_arm.cli', 'slaves', segment_end, '--netns', namespace,
              '--params-file', str(params_file), '--plant-memory', self.plant.name,
-             '--clock', 'plant'], preexec_fn=die_with_parent)
+             '--plant-fd', str(self.plant.write_fd), '--clock', 'plant'],
+            pass_fds=(self.plant.write_fd,), preexec_fn=die_with_parent)
+        self.plant.close_write_end()
         self._stack.callback(self._stop_slaves)
         self.plant.wait_ready(self._slaves, _START_TIMEOUT)
+        patient_soem()
         with entered_namespace(namespace):
             self.master = master = pysoem.Master()
             master.open(master_end)
@@ -269,7 +317,7 @@ class WireHardware:
         self._request(pysoem.SAFEOP_STATE)
         # In SAFE-OP a frame reads the drives' inputs and moves nothing: state 0.
         master.send_processdata()
-        if master.receive_processdata(timeout=self._frame_timeout_us) <= 0:
+        if master.receive_processdata(timeout=pysoem.settings.timeouts.ret) <= 0:
             raise WireError('wire: no process data returned in SAFE-OP')
         self._read_inputs(range(self.n))
         # (The frame also wrote the outputs, which starts the sync-manager watchdog.)
@@ -385,6 +433,10 @@ class WireHardware:
                                       MODE_CST, int(self._target[i]))
         sent = time.perf_counter()
         self.master.send_processdata()
+        # Lock-step: the slaves take as long as they take (deterministic); after they are
+        # done, a frame not back within the timeout was lost. Real time: the timeout is all.
+        self.plant.wait(self.cycle + 1, self._slaves,
+                        None if self._lockstep else self._frame_timeout_us * 1e-6)
         wkc = self.master.receive_processdata(timeout=self._frame_timeout_us)
         self._exchange_seconds += time.perf_counter() - sent
         self.cycle += 1
@@ -450,7 +502,7 @@ class WireHardware:
     def _compose_state(self) -> HardwareState:
         """The master's input image decoded, with the plant's link encoders, F/T sensor and
         ground truth of the same cycle."""
-        q, dq, wrench, tool, friction, contact = self.plant.read(self.cycle, self._slaves)
+        q, dq, wrench, tool, friction, contact = self.plant.read()
         counts = list(zip(*self._inputs_counts))
         scaling = self.scaling
         return HardwareState(

@@ -193,8 +193,9 @@ HARDWARE_PARAMETERS: tuple[ParamSpec, ...] = tuple(
               'EtherCAT master (SOEM through pysoem) of the emulated segment on a veth pair in a '
               'network namespace of its own (needs CAP_NET_ADMIN)', choices=('memory', 'wire'),
               read_only=True),
-    ParamSpec('wire.frame_timeout', 0.1, 'wire: how long the master waits for a cycle\'s '
-              'frame before it counts it lost (s)', 1e-4, 10.0, read_only=True),
+    ParamSpec('wire.frame_timeout', 0.002, 'wire: how long the master waits for a cycle\'s '
+              'frame before it counts it lost (s; in lock-step, from when the slaves are done '
+              'with it)', 1e-4, 10.0, read_only=True),
     # Fault injection.
     ParamSpec('fault.frame_loss', 0.0, 'probability that a bus cycle\'s frame is lost',
               0.0, 1.0, read_only=True),

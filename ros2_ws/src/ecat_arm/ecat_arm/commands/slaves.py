@@ -45,6 +45,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--plant-memory', metavar='NAME',
                    help='shared memory to hand the plant\'s signals that are not on the bus to '
                         'a master (hardware.bus: wire)')
+    p.add_argument('--plant-fd', type=int, metavar='FD',
+                   help='with --plant-memory: a pipe to write a byte to after each cycle frame')
 
 
 def _hardware_parameters(args: argparse.Namespace) -> dict[str, Value]:
@@ -95,7 +97,9 @@ def run(args: argparse.Namespace) -> int:
             clock = (lambda: arm.t) if args.clock == 'plant' else time.monotonic
             server = SegmentServer(arm.segment, sock, clock=clock)
             if args.plant_memory:
-                _hand_over(arm, server, args.plant_memory)
+                if args.plant_fd is None:
+                    raise UsageError('--plant-memory needs --plant-fd')
+                _hand_over(arm, server, args.plant_memory, args.plant_fd)
             vendor, product, _ = arm.escs[0].identity
             print(f'ecat-arm slaves: {len(arm.escs)} CiA 402 drive slaves (vendor '
                   f'0x{vendor:08X}, product 0x{product:08X}) on {args.iface}; Ctrl-C stops',
@@ -115,18 +119,20 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _hand_over(arm: ArmSegment, server: SegmentServer, name: str) -> None:
-    """Publish the plant's signals that are not on the bus after every cycle (and now, the
-    state of cycle 0) into the master's shared memory block, then say ready."""
+def _hand_over(arm: ArmSegment, server: SegmentServer, name: str, done_fd: int) -> None:
+    """Hand the master what is not on the bus through its shared memory block: the plant's
+    signals and the counters after every cycle, and the cycle's number once its frame is
+    answered (or lost); the state of cycle 0 now, then say ready."""
     from ecat_arm.wire import PlantSignals
 
-    signals = PlantSignals.attach(name, arm.hardware.n)
+    signals = PlantSignals.attach(name, arm.hardware.n, done_fd)
 
     def publish() -> None:
-        signals.publish(arm.hardware.cycle, arm.hardware.state(), (
+        signals.publish(arm.hardware.state(), (
             server.frames, server.cycle_frames, server.lost_frames, server.process_seconds,
             server.max_process_seconds, server.cycle_process_seconds, arm.cycle_seconds))
 
     arm.after_cycle = publish
+    server.after_cycle_frame = lambda: signals.done(arm.hardware.cycle)
     publish()
     signals.set_ready()

@@ -51,6 +51,13 @@ ROWS: tuple[tuple[str, str, int, dict[str, Target]], ...] = (
     ('rt_wakeup_p99_us', 'real time: timer wake-up lateness p99, µs', 0, {}),
     ('rtf_inprocess', 'in-process, × real time', 2,
      {FULL: ('≥ 5 (stretch 10)', lambda v: v >= 5.0)}),
+    ('rtf_lockstep_composed_wire', 'lock-step composed on the EtherCAT wire (SOEM master, '
+     'emulated segment), × real time', 2, {STEP: ('≥ 0.5', lambda v: v >= 0.5)}),
+    ('wire_frames_per_s', '… cycle frames per second', 0, {}),
+    ('wire_exchange_us', '… master: send to receive per cycle, µs', 0, {}),
+    ('wire_slave_us_per_cycle_frame', '… slaves: processing per cycle frame, µs', 0, {}),
+    ('wire_slave_plant_us_per_cycle_frame', '… of which the drives and the plant step, µs', 0,
+     {}),
 )
 
 

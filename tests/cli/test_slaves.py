@@ -199,3 +199,19 @@ def test_bad_input_is_one_line_and_exit_2(args, message) -> None:
     assert result.returncode == 2, result.stderr
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0], result.stderr
+
+
+@pytest.mark.parametrize('command, message', [
+    (['run', 'torque_step_rigid', '--inprocess', '--set', 'hardware.bus=wire'],
+     'ecat-arm run: hardware.bus=wire: the EtherCAT wire needs CAP_NET_ADMIN and CAP_NET_RAW'),
+    (['slaves', 'lo'], 'ecat-arm slaves: lo: a raw EtherCAT socket needs CAP_NET_RAW'),
+])
+def test_without_the_network_capabilities_it_is_one_line_and_exit_2(command, message,
+                                                                    tmp_path) -> None:
+    # Root without CAP_NET_ADMIN and CAP_NET_RAW, as in a container that drops them.
+    result = subprocess.run(['setpriv', '--bounding-set=-net_admin,-net_raw', sys.executable,
+                             '-m', 'ecat_arm.cli', *command], capture_output=True, text=True,
+                            timeout=60, cwd=tmp_path)
+    assert result.returncode == 2, result.stderr
+    assert result.stderr.strip().splitlines()[-1].startswith(message), result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1, result.stderr

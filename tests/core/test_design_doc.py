@@ -27,6 +27,7 @@ SECTIONS = {
     8: 'Runtimes',
     9: 'Command line and file contracts',
     10: 'Live view and external controllers',
+    11: 'The EtherCAT wire',
 }
 
 

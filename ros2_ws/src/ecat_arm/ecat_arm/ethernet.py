@@ -51,6 +51,23 @@ def _ip(*args: str) -> None:
         raise RuntimeError(f'ip {" ".join(args)}: {message}')
 
 
+#: CAP_NET_ADMIN's and CAP_NET_RAW's bits in the capability sets (linux/capability.h).
+_CAP_NET_ADMIN: Final = 12
+_CAP_NET_RAW: Final = 13
+
+
+def check_wire_permissions() -> None:
+    """PermissionError (one line) unless this process may create network namespaces and raw
+    sockets: CAP_NET_ADMIN and CAP_NET_RAW in its effective set (root has them, unless a
+    container took them away)."""
+    with open('/proc/self/status') as status:
+        effective = next((int(line.split()[1], 16) for line in status
+                          if line.startswith('CapEff:')), 0)
+    if not effective >> _CAP_NET_ADMIN & 1 or not effective >> _CAP_NET_RAW & 1:
+        raise PermissionError('the EtherCAT wire needs CAP_NET_ADMIN and CAP_NET_RAW (root) for '
+                              'its network namespace and raw sockets')
+
+
 @contextlib.contextmanager
 def veth_namespace(prefix: str = 'ecat') -> Iterator[tuple[str, str, str]]:
     """A fresh network namespace holding a veth pair, both ends and lo up.

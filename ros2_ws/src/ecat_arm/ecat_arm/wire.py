@@ -1,4 +1,5 @@
-"""``hardware.bus: wire``: the hardware as a real EtherCAT master of the emulated segment.
+"""``hardware.bus: wire``: the hardware as a real EtherCAT master of the emulated segment
+(docs/design.md §11).
 
 :class:`WireHardware` has the interface of :class:`~ecat_arm_core.hardware.ArmHardware` (what
 :class:`~ecat_arm.nodes.hardware_cycle.HardwareCycle` drives), but its bus is a wire:
@@ -6,7 +7,8 @@
 - a network namespace of its own with a veth pair in it (:mod:`ecat_arm.ethernet`; needs
   CAP_NET_ADMIN);
 - on one end the emulated segment, :class:`~ecat_arm_core.drive_slave.ArmSegment` (seven CiA
-  402 drive slaves and the arm behind them), served in a thread of this process on a raw socket;
+  402 drive slaves and the arm behind them), served by ``ecat-arm slaves`` in a process of its
+  own (pysoem holds the GIL in most of its calls, so a server thread here would stall);
 - on the other end SOEM, through pysoem, as the master: ``config_init`` (7 slaves, their
   identity checked against the ESI), the command counter switched on by SDO (0x2011),
   ``config_map`` (PDO assignment read over CoE), SAFE-OP (one frame reads state 0), OP, then one
@@ -17,13 +19,14 @@ next_controlword`, :func:`~ecat_arm_core.bus.stop_all`), fed from the statusword
 it publishes is what a master knows: the TxPDOs decoded (motor position and velocity, torque
 actual, joint torque sensor), the AL states and the working counter. The link-side encoders,
 the F/T sensor and the ground truth are not on the segment (as in memory, the link encoder is
-not in the TxPDO) and are read from the plant. Diagnostics come from the master's view:
-state and error code from the statusword and 0x603F, ``al_state``/``al_status_code`` from the
-AL status registers, the counters counted by the master.
+not in the TxPDO): the slaves' process hands them over in shared memory (:class:`PlantSignals`).
+Diagnostics come from the master's view: state and error code from the statusword and 0x603F,
+``al_state``/``al_status_code`` from the AL status registers, the counters counted by the
+master.
 
-Lock-step: the segment steps its plant on the cycle's frame, so a wire run gives the same joint
-data as the in-memory bus. A frame the segment loses is not answered: the master waits
-``wire.frame_timeout`` for it, counts it lost and keeps its input image.
+Lock-step: the segment steps its plant on the cycle's frame and the master waits until the
+slaves are done with it, so a wire run gives the same joint data as the in-memory bus. A frame
+the segment loses is not answered: the master counts it lost and keeps its input image.
 """
 from __future__ import annotations
 
@@ -230,11 +233,11 @@ class WireHardware:
             raise
 
     def _open(self, params: Mapping[str, Value]) -> None:
-        self._frame_timeout_us = int(float(params.get('wire.frame_timeout', 0.002)) * 1e6)
         # The master's own copy of the plant parameters (scaling, limits, braked joints); the
         # plant itself runs behind the segment, in the slaves' process.
         values = resolve_parameters(params)
         self.parameters = values
+        self._frame_timeout_us = int(float(values['wire.frame_timeout']) * 1e6)
         self.joint_names = JOINTS
         self.n = n = len(JOINTS)
         self.cycle_time = float(values['cycle_time'])

@@ -205,6 +205,12 @@ def run(args: argparse.Namespace) -> int:
                         foxglove=live)
     except ConfigError as exc:
         raise UsageError(str(exc)) from None
+    if plan.params['hardware'].get('bus') == 'wire':
+        from ecat_arm.ethernet import check_wire_permissions
+        try:
+            check_wire_permissions()
+        except PermissionError as exc:
+            raise UsageError(f'hardware.bus=wire: {exc}') from None
     exp = plan.experiment
     mode = 'in-process' if args.inprocess else ('one process per node' if args.processes
                                                  else 'composed')

@@ -140,3 +140,16 @@ def cmdline(pid: int) -> list[str]:
     except OSError:
         return []
 
+
+
+def run_experiment(args: list[str], env: dict[str, str], cwd: Path) -> None:
+    """``ecat-arm run ARGS`` in ``cwd``; fails the test with its output's tail unless exit 0."""
+    result = subprocess.run([sys.executable, '-m', 'ecat_arm.cli', 'run', *args], env=env,
+                            cwd=cwd, capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+
+
+def messages_by_stamp(reader, topic: str) -> list[tuple[int, bytes]]:
+    """A bag topic's (header stamp, message bytes), in stamp order."""
+    _log, publish, data = reader.raw(topic)
+    return sorted(zip(publish.tolist(), data))

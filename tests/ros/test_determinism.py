@@ -5,8 +5,6 @@ is written with zero padding (rclpy's serializer leaves the padding uninitialise
 diagnostics came out as different bytes run to run)."""
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -14,12 +12,12 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.serialization import deserialize_message
 from rosbags.typesys import Stores, get_typestore
 
+from conftest import run_experiment
 from ecat_arm.bag.reader import BagReader
 from ecat_arm.nodes.hardware_cycle import HardwareCycle, diagnostics_message
 from ecat_arm.runtime.launcher import plan_run
 from ecat_arm.topics import DIAGNOSTICS, MIDDLEWARE_TOPICS
 
-ECAT_ARM = [sys.executable, '-m', 'ecat_arm.cli']
 DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
 
 
@@ -91,12 +89,6 @@ def test_the_hardwares_diagnostics_are_canonical_cdr(tmp_path) -> None:
 
 # -- graph runs -----------------------------------------------------------------------------
 
-def _run(args: list[str], ros_env: dict[str, str], cwd: Path) -> None:
-    result = subprocess.run([*ECAT_ARM, 'run', *args], env=ros_env, cwd=cwd,
-                            capture_output=True, text=True, timeout=600)
-    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-
-
 def _payloads(bag: Path) -> dict[str, list[tuple[int, bytes]]]:
     """Every data topic's (stamp, bytes), in stamp order (topics the recorder listed but
     nobody published left out); the middleware's topics left out too: /rosout and
@@ -127,9 +119,9 @@ def test_one_seed_gives_the_same_bytes_composed_twice_and_one_process_per_node(
     # any order; the generous lockstep_timeout keeps a loaded machine from losing a frame.
     common = ['polishing', '--duration', '0.4', '--seed', '7',
               '--set', 'hardware.lockstep_timeout=30']
-    _run([*common, '--bag', 'bags/a'], ros_env, tmp_path)
-    _run([*common, '--bag', 'bags/b'], ros_env, tmp_path)
-    _run([*common, '--bag', 'bags/p', '--processes'], ros_env, tmp_path)
+    run_experiment([*common, '--bag', 'bags/a'], ros_env, tmp_path)
+    run_experiment([*common, '--bag', 'bags/b'], ros_env, tmp_path)
+    run_experiment([*common, '--bag', 'bags/p', '--processes'], ros_env, tmp_path)
     a, b, p = (_payloads(tmp_path / 'bags' / name) for name in ('a', 'b', 'p'))
     cycles = 401
     per_cycle = ['/clock', '/joint_states', '/motor_states', '/ft_sensor/wrench',
@@ -146,7 +138,8 @@ def test_one_seed_gives_the_same_bytes_composed_twice_and_one_process_per_node(
             assert other[topic] == a[topic], (
                 f'{name}: {topic} differs at {_first_difference(a[topic], other[topic])}')
     # The comparison can fail: another seed (other sensor noise) gives other bytes.
-    _run([*common[:3], '--seed', '8', '--bag', 'bags/seed8', '--inprocess'], ros_env, tmp_path)
+    run_experiment([*common[:3], '--seed', '8', '--bag', 'bags/seed8', '--inprocess'], ros_env,
+                   tmp_path)
     other_seed = _payloads(tmp_path / 'bags' / 'seed8')
     assert other_seed['/joint_states'][0][0] == a['/joint_states'][0][0]
     assert other_seed['/joint_states'] != a['/joint_states']

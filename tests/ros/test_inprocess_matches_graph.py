@@ -2,28 +2,14 @@
 same plant, same controllers, same seed, same message bytes, no DDS."""
 from __future__ import annotations
 
-import subprocess
-import sys
-from pathlib import Path
-
 import pytest
 
+from conftest import messages_by_stamp, run_experiment
 from ecat_arm.bag.reader import BagReader
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 LOCKSTEP_TIMEOUT = 30.0  # s
 JOINT_TOPICS = ['/joint_states', '/motor_states', '/hardware/true_friction', '/ft_sensor/wrench']
-
-
-def _run(args: list[str], ros_env: dict[str, str], cwd: Path) -> None:
-    result = subprocess.run([sys.executable, '-m', 'ecat_arm.cli', 'run', *args], env=ros_env,
-                            cwd=cwd, capture_output=True, text=True, timeout=300)
-    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-
-
-def _by_stamp(reader: BagReader, topic: str) -> list[tuple[int, bytes]]:
-    _log, publish, data = reader.raw(topic)
-    return sorted(zip(publish.tolist(), data))
 
 
 @pytest.mark.parametrize('experiment, duration, servos', [
@@ -37,16 +23,16 @@ def test_inprocess_bag_equals_graph_bag(experiment, duration, servos, ros_env, t
     common = [experiment, '--duration', duration, '--seed', '7']
     # Lock-step holds only while no node stalls longer than lockstep_timeout (wall clock): a
     # generous one keeps a loaded machine from losing a frame, which would change the data.
-    _run([*common, '--bag', 'bags/graph', '--set', f'hardware.lockstep_timeout={LOCKSTEP_TIMEOUT}'],
-         ros_env, tmp_path)
-    _run([*common, '--bag', 'bags/inprocess', '--inprocess'], ros_env, tmp_path)
+    run_experiment([*common, '--bag', 'bags/graph', '--set',
+                    f'hardware.lockstep_timeout={LOCKSTEP_TIMEOUT}'], ros_env, tmp_path)
+    run_experiment([*common, '--bag', 'bags/inprocess', '--inprocess'], ros_env, tmp_path)
     graph = BagReader(tmp_path / 'bags' / 'graph')
     inproc = BagReader(tmp_path / 'bags' / 'inprocess')
     assert graph.run_info().run_parameters['hardware']['ros__parameters'][
         'lockstep_timeout'] == LOCKSTEP_TIMEOUT
     cycles = round(float(duration) * 1000) + 1
     for topic in [*JOINT_TOPICS, *servos, '/desired_joint_torques']:
-        a, b = _by_stamp(graph, topic), _by_stamp(inproc, topic)
+        a, b = messages_by_stamp(graph, topic), messages_by_stamp(inproc, topic)
         assert len(a) == len(b) == cycles, topic
         assert a == b, f'{topic}: first difference at cycle ' + str(
             next(i for i, (x, y) in enumerate(zip(a, b)) if x != y))

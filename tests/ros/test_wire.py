@@ -3,12 +3,9 @@ emulated segment on a veth pair, and a lock-step run gives the same joint data a
 bus, in a steady run and with frames lost and a drive dropping off the bus (docs/design.md §11)."""
 from __future__ import annotations
 
-import subprocess
-import sys
-from pathlib import Path
-
 import pytest
 
+from conftest import messages_by_stamp, run_experiment
 from ecat_arm.bag.reader import BagReader
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -16,20 +13,9 @@ JOINT_TOPICS = ['/joint_states', '/motor_states', '/hardware/true_friction', '/f
                 '/joint4/motor_torque_command']
 
 
-def _run(args: list[str], ros_env: dict[str, str], cwd: Path) -> None:
-    result = subprocess.run([sys.executable, '-m', 'ecat_arm.cli', 'run', *args], env=ros_env,
-                            cwd=cwd, capture_output=True, text=True, timeout=300)
-    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-
-
-def _by_stamp(reader: BagReader, topic: str) -> list[tuple[int, bytes]]:
-    _log, publish, data = reader.raw(topic)
-    return sorted(zip(publish.tolist(), data))
-
-
 def _compare(memory: BagReader, wire: BagReader, cycles: int) -> None:
     for topic in JOINT_TOPICS:
-        a, b = _by_stamp(memory, topic), _by_stamp(wire, topic)
+        a, b = messages_by_stamp(memory, topic), messages_by_stamp(wire, topic)
         assert len(a) == len(b) == cycles, topic
         assert a == b, f'{topic}: first difference at cycle ' + str(
             next(i for i, (x, y) in enumerate(zip(a, b)) if x != y))
@@ -47,8 +33,8 @@ def _drives(reader: BagReader) -> dict[str, dict[str, str]]:
 
 def test_wire_torque_step_gives_the_memory_bus_joint_data(ros_env, tmp_path) -> None:
     common = ['torque_step_rigid', '--inprocess', '--duration', '2.2']
-    _run([*common, '--bag', 'bags/memory'], ros_env, tmp_path)
-    _run([*common, '--bag', 'bags/wire', '--set', 'hardware.bus=wire'], ros_env, tmp_path)
+    run_experiment([*common, '--bag', 'bags/memory'], ros_env, tmp_path)
+    run_experiment([*common, '--bag', 'bags/wire', '--set', 'hardware.bus=wire'], ros_env, tmp_path)
     memory = BagReader(tmp_path / 'bags' / 'memory')
     wire = BagReader(tmp_path / 'bags' / 'wire')
     assert wire.run_info().run_parameters['hardware']['ros__parameters']['bus'] == 'wire'
@@ -68,8 +54,8 @@ def test_wire_frame_loss_and_dropout_give_the_memory_bus_joint_data(ros_env, tmp
     faults = ['--set', 'hardware.fault.frame_loss=0.01', '--set',
               'hardware.fault.dropout_joint=joint4', '--set', 'hardware.fault.dropout_time=0.6']
     common = ['torque_step_rigid', '--inprocess', '--duration', '0.8', *faults]
-    _run([*common, '--bag', 'bags/memory'], ros_env, tmp_path)
-    _run([*common, '--bag', 'bags/wire', '--set', 'hardware.bus=wire', '--set',
+    run_experiment([*common, '--bag', 'bags/memory'], ros_env, tmp_path)
+    run_experiment([*common, '--bag', 'bags/wire', '--set', 'hardware.bus=wire', '--set',
           'hardware.wire.frame_timeout=0.001'], ros_env, tmp_path)
     memory = BagReader(tmp_path / 'bags' / 'memory')
     wire = BagReader(tmp_path / 'bags' / 'wire')

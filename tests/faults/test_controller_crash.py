@@ -119,6 +119,13 @@ def test_killed_servo_trips_its_command_timeout_stops_the_arm_and_recovers_after
         probe.states[j] == 'Quick stop active' for j in ('joint2', 'joint6')), 60,
         'the command timeout and the quick stop of the others')
 
+    # SIGKILL sends no goodbye: the hardware holds the killed servo's participant alive until its
+    # lease runs out (Fast DDS: 20 s). A servo restarted before that came up, once in about a
+    # dozen runs, beside the dead participant whose ports it reused and never received
+    # /joint_states (a Fast DDS shared-memory hazard after a crash, eProsima/Fast-DDS#5053,
+    # #5469). The restart waits until the dead participant has left the graph.
+    probe.wait(lambda: SERVO not in probe.node.get_node_names(), 60,
+               'the killed servo to leave the graph')
     restarted = subprocess.Popen(
         [sys.executable, '-c', 'import sys; from ecat_arm.nodes.torque_servo import main; '
          'sys.exit(main())', '--ros-args', '-r', f'__node:={SERVO}', '-p', 'use_sim_time:=true',

@@ -4,7 +4,8 @@ master (pysoem) on the other end.
 The server runs in a child process: pysoem holds the GIL in most of its calls (config_map,
 read_state, write_state, state_check, config_dc), so a server thread of the same interpreter
 would never answer them. The test talks to the child over a pipe: ``stats()`` for its
-counters, ``lose_next()`` to lose the next cycle frame.
+counters, ``lose_next()`` to lose the next cycle frame. A server that died (an error of the
+slaves' cycle propagates out of ``Segment.process``) fails the call instead of hanging it.
 """
 from __future__ import annotations
 
@@ -71,17 +72,22 @@ class WireSegment:
         self._process = multiprocessing.get_context('fork').Process(
             target=_serve, args=(namespace, segment, child, watchdog_time), daemon=True)
         self._process.start()
+        child.close()  # the child's end lives in the child only: its exit ends the pipe
         if not self._control.poll(10) or self._control.recv() != 'ready':
             raise RuntimeError('the segment server did not start')
 
+    def _ask(self, command: str) -> Any:
+        self._control.send(command)
+        if not self._control.poll(10):
+            raise RuntimeError(f'the segment server did not answer {command!r}')
+        return self._control.recv()  # EOFError if it died
+
     def stats(self) -> dict[str, Any]:
-        self._control.send('stats')
-        result: dict[str, Any] = self._control.recv()
+        result: dict[str, Any] = self._ask('stats')
         return result
 
     def lose_next(self) -> None:
-        self._control.send('lose_next')
-        self._control.recv()
+        self._ask('lose_next')
 
     def stop(self) -> None:
         if self._process.is_alive():

@@ -203,15 +203,31 @@ def test_bad_input_is_one_line_and_exit_2(args, message) -> None:
 
 @pytest.mark.parametrize('command, message', [
     (['run', 'torque_step_rigid', '--inprocess', '--set', 'hardware.bus=wire'],
-     'ecat-arm run: hardware.bus=wire: the EtherCAT wire needs CAP_NET_ADMIN and CAP_NET_RAW'),
+     'ecat-arm run: hardware.bus=wire: the EtherCAT wire needs CAP_NET_ADMIN, CAP_NET_RAW, '
+     'CAP_SYS_ADMIN (root) for its network namespace and raw sockets; missing: CAP_NET_ADMIN, '
+     'CAP_NET_RAW'),
     (['slaves', 'lo'], 'ecat-arm slaves: lo: a raw EtherCAT socket needs CAP_NET_RAW'),
 ])
 def test_without_the_network_capabilities_it_is_one_line_and_exit_2(command, message,
                                                                     tmp_path) -> None:
-    # Root without CAP_NET_ADMIN and CAP_NET_RAW, as in a container that drops them.
+    # Root without CAP_NET_ADMIN and CAP_NET_RAW, as in a container that drops them (CAP_SYS_ADMIN
+    # alone is tested below).
     result = subprocess.run(['setpriv', '--bounding-set=-net_admin,-net_raw', sys.executable,
                              '-m', 'ecat_arm.cli', *command], capture_output=True, text=True,
                             timeout=60, cwd=tmp_path)
     assert result.returncode == 2, result.stderr
     assert result.stderr.strip().splitlines()[-1].startswith(message), result.stderr
     assert len(result.stderr.strip().splitlines()) == 1, result.stderr
+
+
+def test_without_cap_sys_admin_the_wire_is_one_line_and_exit_2(tmp_path) -> None:
+    # docker --cap-add NET_ADMIN gives CAP_NET_ADMIN, not the CAP_SYS_ADMIN of setns/unshare.
+    result = subprocess.run(['setpriv', '--bounding-set=-sys_admin', sys.executable, '-m',
+                             'ecat_arm.cli', 'run', 'torque_step_rigid', '--inprocess', '--set',
+                             'hardware.bus=wire'], capture_output=True, text=True, timeout=60,
+                            cwd=tmp_path)
+    assert result.returncode == 2, result.stderr
+    assert result.stderr.strip().splitlines() == [
+        'ecat-arm run: hardware.bus=wire: the EtherCAT wire needs CAP_NET_ADMIN, CAP_NET_RAW, '
+        'CAP_SYS_ADMIN (root) for its network namespace and raw sockets; missing: '
+        'CAP_SYS_ADMIN'], result.stderr

@@ -6,6 +6,10 @@ the sync-manager watchdog (docs/design.md §11)."""
 from __future__ import annotations
 
 import os
+import signal
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
@@ -127,3 +131,75 @@ def test_a_non_finite_command_is_not_sent_and_its_drive_is_disabled() -> None:
         assert np.all(wire.state().tau_m == 0.0)
     finally:
         wire.close()
+
+
+def test_with_stop_all_off_the_others_run_on_as_in_memory() -> None:
+    memory, wire = twins = _twins({'fault.stop_all_on_fault': False})
+    try:
+        gravity = memory.world.gravity_torques()
+        every = np.ones(7, dtype=bool)
+        silent = every.copy()
+        silent[3] = False
+        for received in [every] * 10 + [silent] * 15:
+            _step(twins, gravity, received)
+        drives = wire.diagnostics()
+        assert drives[3]['state'] == 'Fault'
+        assert [d['state'] for i, d in enumerate(drives) if i != 3] == ['Operation enabled'] * 6
+    finally:
+        for hw in twins:
+            hw.close()
+
+
+def test_a_long_watchdog_time_is_taken_exactly() -> None:
+    # Beyond the 16 bits of 100 us of SM watchdog register 0x0420 (6.5535 s).
+    memory, wire = twins = _twins({'watchdog_timeout': 8.0})
+    try:
+        gravity = memory.world.gravity_torques()
+        for _ in range(10):
+            _step(twins, gravity, np.ones(7, dtype=bool))
+        assert wire.commanded_joints().all()
+    finally:
+        for hw in twins:
+            hw.close()
+
+
+KILLED_MASTER = """
+import sys
+from ecat_arm.wire import WireHardware
+hw = WireHardware({'bus': 'wire'})
+print(hw._slaves.pid, flush=True)
+sys.stdin.read()
+"""
+
+
+def _namespaces_in_use() -> set[str]:
+    """The network namespaces of every process (one that ends meanwhile is skipped)."""
+    out = set()
+    for pid in filter(str.isdigit, os.listdir('/proc')):
+        try:
+            out.add(os.readlink(f'/proc/{pid}/ns/net'))
+        except OSError:
+            pass
+    return out
+
+
+def test_a_killed_master_leaves_no_slaves_and_no_namespace_behind() -> None:
+    master = subprocess.Popen([sys.executable, '-c', KILLED_MASTER], stdin=subprocess.PIPE,
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert master.stdout is not None
+        slaves = int(master.stdout.readline())
+        namespace = os.readlink(f'/proc/{slaves}/ns/net')
+        assert namespace != os.readlink('/proc/self/ns/net')
+        master.send_signal(signal.SIGKILL)
+        master.wait()
+        deadline = time.monotonic() + 10
+        while os.path.exists(f'/proc/{slaves}') and time.monotonic() < deadline:
+            time.sleep(0.05)
+        # The slaves died with their master, and with the last process in it the namespace
+        # (it has no name that would keep it).
+        assert not os.path.exists(f'/proc/{slaves}')
+        assert namespace not in _namespaces_in_use()
+    finally:
+        if master.poll() is None:
+            master.kill()

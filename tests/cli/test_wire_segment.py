@@ -20,11 +20,14 @@ pytestmark = pytest.mark.skipif(os.geteuid() != 0,
 
 
 patient_soem()  # the segment is a Python process: SOEM's 2 ms assume an ESC's µs
+#: µs to wait for a frame that must come back (a loaded machine may deschedule the segment).
+PATIENT = 100_000
 
 
 @pytest.fixture
-def wire() -> Iterator[WireSegment]:
-    with wire_segment() as served:
+def wire(request: pytest.FixtureRequest) -> Iterator[WireSegment]:
+    """The served segment; its SM watchdog time (s) by indirect parametrization, else 0.1."""
+    with wire_segment(getattr(request, 'param', 0.1)) as served:
         yield served
 
 
@@ -50,7 +53,7 @@ def to_op(master: pysoem.Master) -> None:
     assert master.state_check(pysoem.SAFEOP_STATE, 50000) == pysoem.SAFEOP_STATE
     # In SAFE-OP a cycle frame reads the inputs and writes no outputs: 1 per slave.
     master.send_processdata()
-    assert master.receive_processdata(2000) == 7
+    assert master.receive_processdata(PATIENT) == 7
     master.state = pysoem.OP_STATE
     master.write_state()
     assert master.state_check(pysoem.OP_STATE, 50000) == pysoem.OP_STATE
@@ -58,7 +61,7 @@ def to_op(master: pysoem.Master) -> None:
 
 def cycle(master: pysoem.Master) -> int:
     master.send_processdata()
-    wkc: int = master.receive_processdata(2000)
+    wkc: int = master.receive_processdata(PATIENT)
     return wkc
 
 
@@ -85,6 +88,13 @@ def test_config_map_reads_the_pdo_mapping_with_complete_access(
 def test_state_machine_up_down_and_a_refused_request(master: pysoem.Master) -> None:
     to_op(master)
     slave = master.slaves[2]
+    # BOOT from OP is no transition: the error flag, but the slave stays in OP, outputs live.
+    slave.state = pysoem.BOOT_STATE
+    slave.write_state()
+    master.read_state()
+    assert (slave.state, slave.al_status) == (pysoem.OP_STATE | 0x10, 0x0011)
+    assert cycle(master) == master.expected_wkc
+    # INIT needs no acknowledge: down, the error cleared.
     slave.state = pysoem.INIT_STATE
     slave.write_state()
     assert slave.state_check(pysoem.INIT_STATE, 50000) == pysoem.INIT_STATE
@@ -106,6 +116,7 @@ def test_state_machine_up_down_and_a_refused_request(master: pysoem.Master) -> N
 def test_sdo_expedited_normal_segmented_and_aborts(master: pysoem.Master) -> None:
     master.config_init()
     slave = master.slaves[0]
+    assert slave.sdo_read(0x2101, 0) == b''                         # empty: size 0
     assert slave.sdo_read(0x6072, 0) == struct.pack('<H', 1000)
     slave.sdo_write(0x6072, 0, struct.pack('<H', 1234))
     assert slave.sdo_read(0x6072, 0) == struct.pack('<H', 1234)
@@ -127,19 +138,19 @@ def test_sdo_expedited_normal_segmented_and_aborts(master: pysoem.Master) -> Non
 
 def test_two_seconds_of_cyclic_exchange(wire: WireSegment, master: pysoem.Master) -> None:
     to_op(master)
-    counters, bad, cycles = [], 0, 0
+    counters, cycles = [], 0
     started = time.monotonic()
     while time.monotonic() - started < 2.0:
         torque = cycles % 1000
         for n, slave in enumerate(master.slaves):
             slave.output = struct.pack('<Hbh', 0x000F, 10, torque - n)
-        bad += cycle(master) != master.expected_wkc
+        assert cycle(master) == master.expected_wkc
         cycles += 1
         inputs = [struct.unpack(INPUT_FORMAT, s.input) for s in master.slaves]
         counters.append(inputs[0][2])
         # The hook ran between the frame's writes and reads: this cycle's outputs come back.
         assert [(i[4], i[5], i[3]) for i in inputs] == [(torque - n, 0x000F, n) for n in range(7)]
-    assert bad == 0 and cycles > 1000
+    assert cycles > 1000, f'{cycles} cycles in 2 s'
     assert all(b - a == 1 for a, b in zip(counters, counters[1:]))
 
 
@@ -152,34 +163,34 @@ def test_config_dc_and_sync0(master: pysoem.Master) -> None:
     assert all(s._fprd(0x0981, 1) == b'\x03' for s in master.slaves)
     assert struct.unpack('<I', master.slaves[3]._fprd(0x09A0, 4))[0] == 1_000_000
     assert struct.unpack('<I', master.slaves[3]._fprd(0x0928, 4))[0] == 3 * 500  # 3 hops
-    cycle(master)
+    assert cycle(master) == 7                       # SAFE-OP: the inputs only
     # The frame's FRMW carried the reference clock's system time, close to the master's.
     now = (time.time() - 946684800) * 1e9
     assert abs(master.dc_time - now) < 5e9
 
 
-def test_sm_watchdog_trips_when_the_master_stops_cycling() -> None:
-    with wire_segment(watchdog_time=0.2) as wire:
-        master = open_master(wire)
-        try:
-            to_op(master)
-            for _ in range(50):
-                assert cycle(master) == master.expected_wkc
-            time.sleep(0.5)
-            master.read_state()
-            assert [(s.state, s.al_status) for s in master.slaves] == [
-                (pysoem.SAFEOP_STATE | 0x10, 0x001B)] * 7
-            stats = wire.stats()
-            assert stats['watchdog_trips'] == [1] * 7
-            assert all(0.2 <= t < 0.7 for t in stats['watchdog_intervals'])
-        finally:
-            master.close()
+@pytest.mark.parametrize('wire', [0.2], indirect=True)
+def test_sm_watchdog_trips_when_the_master_stops_cycling(wire: WireSegment,
+                                                         master: pysoem.Master) -> None:
+    to_op(master)
+    for _ in range(50):
+        assert cycle(master) == master.expected_wkc
+    time.sleep(0.5)
+    master.read_state()
+    assert [(s.state, s.al_status) for s in master.slaves] == [
+        (pysoem.SAFEOP_STATE | 0x10, 0x001B)] * 7
+    stats = wire.stats()
+    assert stats['watchdog_trips'] == [1] * 7
+    assert all(0.2 <= t < 0.7 for t in stats['watchdog_intervals'])
 
 
+# The lost frame is waited for PATIENT µs: a watchdog longer than that stays quiet.
+@pytest.mark.parametrize('wire', [1.0], indirect=True)
 def test_a_lost_frame_is_one_short_cycle(wire: WireSegment, master: pysoem.Master) -> None:
     to_op(master)
     assert [cycle(master) for _ in range(5)] == [master.expected_wkc] * 5
     wire.lose_next()
     results = [cycle(master) for _ in range(3)]
-    assert results[0] < master.expected_wkc and results[1:] == [master.expected_wkc] * 2
+    # The lost frame does not come back: SOEM's EC_NOFRAME.
+    assert results == [-1] + [master.expected_wkc] * 2
     assert wire.stats()['lost_frames'] == 1

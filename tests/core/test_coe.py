@@ -35,13 +35,26 @@ def abort_code(reply: bytes) -> int:
 
 @pytest.fixture
 def server() -> CoeServer:
-    return CoeServer(TestApplication(0).dictionary, 128, 128)
+    return CoeServer(TestApplication(0).dictionary, 128)
 
 
 def test_expedited_upload_of_a_uint16_says_two_unused_bytes(server: CoeServer) -> None:
     reply = server.handle(sdo(0x40, 0x6072, 0))
     # scs 2, expedited, size indicated, n = 2 unused: 0x4B; value 1000 = e8 03.
     assert reply == struct.pack('<HBHB', 3 << 12, 0x4B, 0x6072, 0) + b'\xe8\x03\x00\x00'
+
+
+def test_upload_of_an_empty_value_is_a_normal_upload_of_size_0(server: CoeServer) -> None:
+    # Expedited would need "4 of 4 bytes unused", which its 2-bit field cannot say.
+    assert server.dictionary.value(0x2101, 0) == ''
+    reply = server.handle(sdo(0x40, 0x2101, 0))
+    assert reply == struct.pack('<HBHBI', 3 << 12, 0x41, 0x2101, 0, 0)
+    assert server.counts == {'upload_normal': 1}
+
+
+def test_mailboxes_too_small_for_an_sdo_are_refused() -> None:
+    with pytest.raises(ValueError, match='at least 16'):
+        CoeServer(ObjectDictionary(), 15)
 
 
 def test_expedited_download_stores_and_answers_0x60(server: CoeServer) -> None:
@@ -105,7 +118,7 @@ def test_complete_access_download_checks_read_only_entries() -> None:
     dictionary = ObjectDictionary([Entry(0x3000, 0, 'n', 'USINT', 'ro', 2),
                                    Entry(0x3000, 1, 'a', 'UINT', 'rw', 0),
                                    Entry(0x3000, 2, 'b', 'DINT', 'rw', 0)])
-    server = CoeServer(dictionary, 128, 128)
+    server = CoeServer(dictionary, 128)
     data = b'\x02\x00' + struct.pack('<Hi', 7, -9)
     request = struct.pack('<HBHBI', REQUEST, 0x31, 0x3000, 0, len(data)) + data
     assert server.handle(request) == struct.pack('<HBHBI', 3 << 12, 0x60, 0x3000, 0, 0)
@@ -147,7 +160,7 @@ def test_on_write_can_refuse_after_validation() -> None:
             raise SdoAbort(0x06090031)
 
     dictionary.on_write = refuse_big
-    server = CoeServer(dictionary, 128, 128)
+    server = CoeServer(dictionary, 128)
     assert abort_code(server.handle(sdo(0x2B, 0x6072, 0, b'\xd1\x07\x00\x00')) or b'') \
         == 0x06090031
     assert dictionary.value(0x6072, 0) == 1000 and seen == [(0x6072, 2001)]

@@ -6,7 +6,7 @@ import struct
 import time
 
 import pytest
-from wire_app import INPUT_FORMAT, make_segment
+from wire_app import ESI, INPUT_FORMAT, TestApplication, make_segment
 
 from ecat_arm_core.esc import (
     APRD,
@@ -26,8 +26,11 @@ from ecat_arm_core.esc import (
     LWR,
     NOP,
     AlState,
+    Esc,
+    MalformedFrame,
     Segment,
 )
+from ecat_arm_core.sii import parse_sii, sii_image
 
 SM0, SM2, FMMU0, AL_CONTROL, AL_STATUS = 0x0800, 0x0810, 0x0600, 0x0120, 0x0130
 
@@ -233,11 +236,14 @@ def test_al_transitions_and_their_refusals() -> None:
     assert request(0x11) == (0x01, 0)           # acknowledged
     one(segment, datagram(FPWR, (0x1001, SM0), sm(0x1000, 128, 0x26) + sm(0x1080, 64, 0x22)))
     assert request(0x12) == (0x11, 0x0016)     # SM1 shorter than the SII says
+    assert request(1) == (0x01, 0)             # INIT needs no acknowledge: the error clears
     one(segment, datagram(FPWR, (0x1001, SM0), sm(0x1000, 128, 0x26) + sm(0x1080, 128, 0x22)))
     assert request(0x18) == (0x11, 0x0011)     # INIT -> OP is no transition
-    assert request(0x13) == (0x11, 0x0013)     # no bootstrap
+    assert request(0x13) == (0x11, 0x0013)     # INIT -> BOOT: no bootstrap
     assert request(0x17) == (0x11, 0x0012)     # unknown state
     assert request(0x12) == (0x02, 0)
+    assert request(0x13) == (0x12, 0x0011)     # BOOT from PRE-OP is no transition
+    assert request(0x12) == (0x02, 0)          # acknowledged, the state stays
     one(segment, datagram(FPWR, (0x1001, SM2), sm(0x1100, 4, 0x64) + sm(0x1180, 19, 0x20)))
     assert request(4) == (0x12, 0x001D)        # 4 output bytes, the application takes 5
     one(segment, datagram(FPWR, (0x1001, SM2), sm(0x1100, 5, 0x64) + sm(0x1180, 19, 0x20, 0)))
@@ -246,10 +252,32 @@ def test_al_transitions_and_their_refusals() -> None:
     assert request(0x14) == (0x04, 0)
     apps[0].refuse_op = 0x0024
     assert request(8) == (0x14, 0x0024)        # the application refuses
-    apps[0].refuse_op = 0
-    assert request(1) == (0x14, 0x0024)        # even going down needs the acknowledge
-    assert request(0x11) == (0x01, 0)           # acknowledged and down to INIT at once
+    assert request(2) == (0x14, 0x0024)        # without acknowledge only INIT is served
+    assert request(0x12) == (0x02, 0)          # acknowledged and down to PRE-OP
+    assert request(4) == (0x04, 0)
+    assert request(8) == (0x14, 0x0024)
+    assert request(1) == (0x01, 0)             # INIT without acknowledge, the error cleared
     assert apps[0].transitions[-1] == (AlState.SAFE_OP, AlState.INIT)
+    apps[0].refuse_op = 0
+    assert request(2) == (0x02, 0) and request(4) == (0x04, 0) and request(8) == (0x08, 0)
+    assert request(0x13) == (0x18, 0x0011)     # BOOT from OP: refused, the slave stays in OP
+
+
+def test_a_refused_request_in_op_keeps_the_outputs_live() -> None:
+    segment, apps = make_segment(2, watchdog_time=0.25)
+    to_op(segment, now=0.125)
+    lrw = datagram(LRW, 0, b'\x07' * 10 + bytes(38))
+    one(segment, datagram(FPWR, (0x1001, AL_CONTROL), struct.pack('<H', 0x03)), now=0.125)
+    assert states(segment) == [(0x18, 0x0011), (0x08, 0)]
+    esc = segment.escs[0]
+    assert esc.operational and apps[0].transitions[-1] == (AlState.SAFE_OP, AlState.OP)
+    assert one(segment, lrw, now=0.25)[0][2] == 6            # 2 x 3: outputs written
+    assert esc.outputs() == b'\x07' * 5 and apps[0].last_outputs == b'\x07' * 5
+    # Its watchdog still guards the live outputs; the trip goes to SAFE-OP, outputs zero.
+    segment.tick(0.5)
+    assert states(segment) == [(0x14, 0x001B)] * 2 and not esc.operational
+    assert one(segment, lrw, now=0.5)[0][2] == 2             # 2 x 1: inputs only
+    assert esc.outputs() == bytes(5) and apps[0].last_outputs == bytes(5)
 
 
 def test_sm_watchdog_trips_at_exactly_its_time_and_zeroes_outputs() -> None:
@@ -269,8 +297,9 @@ def test_sm_watchdog_trips_at_exactly_its_time_and_zeroes_outputs() -> None:
         == (1, 0.5, 0.25)
     assert esc.outputs() == bytes(5) and esc.mem[0x0440] & 0x01 == 0
     assert apps[0].transitions[-1] == (AlState.OP, AlState.SAFE_OP)
-    # Frames do not leave the safe state: the master acknowledges and asks for OP again.
-    one(segment, lrw, now=0.625)
+    # Frames do not leave the safe state (inputs only: 1 per slave): the master acknowledges
+    # and asks for OP again.
+    assert one(segment, lrw, now=0.625)[0][2] == 2
     assert esc.outputs() == bytes(5)
     one(segment, datagram(BWR, (0, AL_CONTROL), struct.pack('<H', 0x18)), now=0.625)
     assert states(segment) == [(0x08, 0)] * 2 and esc.outputs() == b'\x07' * 5
@@ -281,6 +310,59 @@ def test_sm_watchdog_trips_at_exactly_its_time_and_zeroes_outputs() -> None:
     assert states(segment) == [(0x08, 0)] * 2
     segment.tick(0.9375)
     assert states(segment) == [(0x14, 0x001B)] * 2 and esc.last_watchdog_interval == 0.1875
+
+
+def test_sm_watchdog_keeps_the_constructors_time_exactly() -> None:
+    # 8 s is more than 16 bits of 100 us: the registers show it with the smallest divider that
+    # fits ((3050 + 2) x 40 ns x 65531 = 8.000024 s); the ESC keeps 8 s.
+    segment, _ = make_segment(1, watchdog_time=8.0)
+    esc = segment.escs[0]
+    assert struct.unpack_from('<H', esc.mem, 0x0400) + struct.unpack_from('<H', esc.mem, 0x0420) \
+        == (3050, 65531)
+    assert 0xFFFF * 3051 * 40e-9 < 8.0
+    to_op(segment, now=0.125)
+    one(segment, datagram(LRW, 0, 24), now=0.25)
+    segment.tick(8.25 - 1e-6)
+    assert states(segment) == [(0x08, 0)]
+    segment.tick(8.25)
+    assert states(segment) == [(0x14, 0x001B)] and esc.last_watchdog_interval == 8.0
+    # 630 us is 6.3 units of 100 us: the registers show 6 (600 us), the ESC keeps 630 us.
+    segment, _ = make_segment(1, watchdog_time=0.00063)
+    assert struct.unpack_from('<H', segment.escs[0].mem, 0x0420)[0] == 6
+    to_op(segment, now=0.0)
+    segment.tick(0.00062)
+    assert states(segment) == [(0x08, 0)]
+    segment.tick(0.00063)
+    assert states(segment) == [(0x14, 0x001B)]
+
+
+@pytest.mark.parametrize(('register', 'value', 'trip'), [
+    (0x0420, 6, 0.0006),                     # 6 x 100 us
+    (0x0400, 498, 0.00012),                  # 6 units of (498 + 2) x 40 ns (20 us)
+])
+def test_sm_watchdog_follows_its_registers_once_the_master_writes_them(
+        register: int, value: int, trip: float) -> None:
+    segment, _ = make_segment(1, watchdog_time=0.00063)
+    one(segment, datagram(BWR, (0, register), struct.pack('<H', value)))
+    to_op(segment, now=0.0)
+    segment.tick(trip * 0.99)
+    assert states(segment) == [(0x08, 0)]
+    segment.tick(trip)
+    assert states(segment) == [(0x14, 0x001B)]
+
+
+@pytest.mark.parametrize(('time_', 'registers'), [
+    (0.0, (2498, 0)), (0.00004, (2498, 1)), (6.5535, (2498, 0xFFFF)), (10.0, (3813, 65531))])
+def test_sm_watchdog_registers_at_power_on(time_: float, registers: tuple[int, int]) -> None:
+    esc = make_segment(1, watchdog_time=time_)[0].escs[0]
+    assert struct.unpack_from('<H', esc.mem, 0x0400) + struct.unpack_from('<H', esc.mem, 0x0420) \
+        == registers
+
+
+@pytest.mark.parametrize('time_', [-0.001, 10.001, float('nan')])
+def test_sm_watchdog_time_outside_0_to_10_s_is_refused(time_: float) -> None:
+    with pytest.raises(ValueError, match='outside 0..10 s'):
+        make_segment(1, watchdog_time=time_)
 
 
 def mailbox_exchange(segment: Segment, request: bytes, now: float = 0.0) -> tuple[bytes, int]:
@@ -330,6 +412,55 @@ def test_unknown_mailbox_type_gets_a_mailbox_error() -> None:
     assert reply[5] & 0x0F == 0 and struct.unpack_from('<HH', reply, 6) == (1, 2)
 
 
+@pytest.mark.parametrize('sms', [
+    sm(0x1000, 4, 0x26) + sm(0x1080, 128, 0x22),      # SM0 shorter than the mailbox header
+    sm(0x1000, 15, 0x26) + sm(0x1080, 128, 0x22),     # SM0 too short for an SDO
+    sm(0x1000, 128, 0x26) + sm(0x1FF0, 128, 0x22),    # SM1 runs past the memory
+    sm(0x1000, 128, 0x26) + sm(0x0F80, 128, 0x22),    # SM1 starts below the process RAM
+    sm(0x1000, 128, 0x26) + sm(0x1080, 15, 0x22),     # SM1 too short for an SDO
+], ids=['sm0-4-bytes', 'sm0-15-bytes', 'sm1-past-memory', 'sm1-below-ram', 'sm1-15-bytes'])
+def test_unusable_mailbox_sms_work_as_not_enabled(sms: bytes) -> None:
+    segment, _ = make_segment(1)
+    addresses(segment)
+    esc = segment.escs[0]
+    one(segment, datagram(FPWR, (0x1001, SM0), sms))
+    assert bytes(esc.mem[SM0:SM0 + 16]) == sms                 # read back as written
+    # An SDO request filling SM0's area and a repeat request on SM1: no reply shows up.
+    request = struct.pack('<HHBB', 10, 0, 0, 0x13) + struct.pack('<HBHBI', 2 << 12, 0x40,
+                                                                 0x1000, 0, 0)
+    request = request.ljust(max(struct.unpack_from('<H', sms, 2)[0], 16), b'\0')
+    assert one(segment, datagram(FPWR, (0x1001, 0x1000), request))[0][2] == 1
+    one(segment, datagram(FPWR, (0x1001, 0x080E), b'\x03'))
+    assert not one(segment, datagram(FPRD, (0x1001, 0x080D), 1))[0][1][0] & 0x08
+    assert bytes(esc.mem[0x0F80:0x1000]) == bytes(128)
+    assert bytes(esc.mem[0x1FF0:0x2000]) == bytes(16)
+    # PRE-OP needs both mailboxes: refused with its AL status code.
+    one(segment, datagram(FPWR, (0x1001, AL_CONTROL), struct.pack('<H', 2)))
+    assert states(segment) == [(0x11, 0x0016)]
+
+
+def test_an_sii_whose_mailbox_is_too_small_for_an_sdo_is_refused() -> None:
+    sii = sii_image(ESI, alias=1, serial=1)
+    at = sii.rindex(struct.pack('<HH', 0x1000, 128))        # SM0 in the SYNCM category
+    small = sii[:at + 2] + struct.pack('<H', 15) + sii[at + 4:]
+    assert parse_sii(small).sms[0].size == 15
+    with pytest.raises(ValueError, match='mailboxes of 15/128 bytes are too small'):
+        Esc(small, TestApplication(0))
+
+
+def test_fmmus_map_only_the_part_of_their_range_inside_the_memory() -> None:
+    segment, _ = make_segment(1)
+    addresses(segment)
+    esc = segment.escs[0]
+    esc.mem[0x1FF0:0x2000] = bytes(range(1, 17))
+    one(segment, datagram(FPWR, (0x1001, FMMU0), fmmu(0x100, 32, 0x1FF0, 1)
+                          + fmmu(0x200, 8, 0xFFF8, 1) + fmmu(0x300, 16, 0x1FF8, 2)))
+    assert one(segment, datagram(LRD, 0x100, 32))[0][1:] == (bytes(range(1, 17)) + bytes(16), 1)
+    assert one(segment, datagram(LRD, 0x200, 8))[0][2] == 0    # wholly outside: ignored
+    assert one(segment, datagram(LWR, 0x300, b'\xAA' * 16))[0][2] == 1
+    assert bytes(esc.mem[0x1FF0:0x2000]) == bytes(range(1, 9)) + b'\xAA' * 8
+
+
 def test_eeprom_reads_eight_bytes_per_command() -> None:
     segment, _ = make_segment(2)
     addresses(segment)
@@ -376,10 +507,39 @@ def test_dropped_slave_is_bypassed() -> None:
     (struct.pack('<H', 0x1000 | 12) + datagram(APRD, 0, 4)[:12], 'runs past'),
     (struct.pack('<H', 0x1000 | 12) + bytes([20]) + bytes(11), 'unknown datagram command'),
 ])
-def test_malformed_frames_are_value_errors(data: bytes, message: str) -> None:
+def test_malformed_frames_are_malformed_frame_errors(data: bytes, message: str) -> None:
     segment, _ = make_segment(1)
-    with pytest.raises(ValueError, match=message):
+    with pytest.raises(MalformedFrame, match=message):
         segment.process(data, 0.0)
+    assert issubclass(MalformedFrame, ValueError)
+
+
+def test_a_malformed_frame_applies_nothing() -> None:
+    segment, apps = make_segment(1)
+    good = frame(datagram(BWR, (0, 0x0F80), b'\x01'), datagram(LRW, 0, 24))
+    runs_past = struct.pack('<H', struct.unpack_from('<H', good)[0] - 1) + good[2:-1]
+    unknown = good[:15] + bytes([20]) + good[16:]   # the LRW (after 2 + 13 bytes) made 20
+    for bad in (runs_past, unknown):
+        with pytest.raises(MalformedFrame):
+            segment.process(bad, 0.0)
+    assert segment.escs[0].mem[0x0F80] == 0 and apps[0].cycles == 0
+    assert (segment.frames, segment.cycle_frames) == (0, 0)
+    assert segment.process(good, 0.0) is not None and segment.escs[0].mem[0x0F80] == 1
+
+
+@pytest.mark.parametrize('hook', ['on_cycle', 'lose_frame'])
+def test_errors_of_the_cycle_propagate_unchanged(hook: str) -> None:
+    segment, _ = make_segment(1)
+    to_op(segment)
+    fault = ValueError('the plant diverged')
+
+    def fail(*_: object) -> bool:
+        raise fault
+
+    setattr(segment, hook, fail)
+    with pytest.raises(ValueError) as raised:
+        segment.process(frame(datagram(LRW, 0, 24)), 0.001)
+    assert raised.value is fault and not isinstance(raised.value, MalformedFrame)
 
 
 def test_a_cycle_frame_of_seven_slaves_takes_well_under_100_us() -> None:

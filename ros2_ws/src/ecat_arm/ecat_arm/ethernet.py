@@ -3,9 +3,11 @@ raw sockets for ethertype 0x88A4, and the server that answers a master's frames.
 
 A master (SOEM through pysoem) opens one end of a veth pair, the :class:`SegmentServer`
 serves a :class:`~ecat_arm_core.esc.Segment` on the other; both ends live in a network
-namespace of their own (:func:`veth_namespace`), so no host interface is touched. A thread
-enters a namespace with :func:`entered_namespace` (``setns(2)`` for the calling thread only);
-a socket opened there stays in it after the thread leaves.
+namespace of their own, so no host interface is touched: a named one (:func:`veth_namespace`,
+``ip netns``, removed on exit), or the unnamed one the slaves' process makes for itself
+(:func:`own_veth_pair`, gone with the last process or socket in it, so nothing outlives a
+killed run). A thread enters a namespace with :func:`entered_namespace` (``setns(2)`` for the
+calling thread only); a socket opened there stays in it after the thread leaves.
 
 Frames (ETG.1000.4 5.1): the master sends from 01:01:01:01:01:01 to ff:ff:ff:ff:ff:ff with
 ethertype 0x88A4; the segment returns the processed frame with the destination unchanged and
@@ -13,7 +15,8 @@ the source address with the locally administered bit (bit 1 of the first octet) 
 first ESC's port 0 does (SOEM's ``nicdrv.c`` reads that word for redundancy), padded to the
 60-byte Ethernet minimum.
 
-Needs CAP_NET_ADMIN (root) for the namespace and CAP_NET_RAW for the sockets.
+Needs CAP_NET_ADMIN and CAP_SYS_ADMIN (root) for the namespace and CAP_NET_RAW for the
+sockets (:func:`check_wire_permissions`).
 """
 from __future__ import annotations
 
@@ -29,7 +32,7 @@ import time
 from collections.abc import Callable, Iterator
 from typing import Final
 
-from ecat_arm_core.esc import Segment
+from ecat_arm_core.esc import MalformedFrame, Segment
 
 ETHERTYPE_ECAT: Final = 0x88A4
 _CLONE_NEWNET: Final = 0x40000000
@@ -38,34 +41,51 @@ _ETH_MIN_FRAME: Final = 60
 _names = itertools.count()
 
 
+class WireError(RuntimeError):
+    """The EtherCAT wire could not be set up or brought up (one line: what failed)."""
+
+
 def _ip(*args: str) -> None:
     try:
         result = subprocess.run(['ip', *args], capture_output=True, text=True, timeout=10)
     except FileNotFoundError:
-        raise RuntimeError('the EtherCAT wire needs the ip command (iproute2)') from None
+        raise WireError('the EtherCAT wire needs the ip command (iproute2)') from None
     if result.returncode != 0:
         message = (result.stderr.strip().splitlines() or ['failed'])[-1]
-        if 'not permitted' in message.lower() or 'permission denied' in message.lower():
-            raise PermissionError('the EtherCAT wire needs CAP_NET_ADMIN (root) to create its '
-                                  f'network namespace: {message}')
-        raise RuntimeError(f'ip {" ".join(args)}: {message}')
+        raise WireError(f'ip {" ".join(args)}: {message}')
 
 
-#: CAP_NET_ADMIN's and CAP_NET_RAW's bits in the capability sets (linux/capability.h).
-_CAP_NET_ADMIN: Final = 12
-_CAP_NET_RAW: Final = 13
+#: The capabilities the wire needs (linux/capability.h): namespaces and links, raw sockets,
+#: and setns/unshare of a network namespace.
+_CAPABILITIES: Final = {'CAP_NET_ADMIN': 12, 'CAP_NET_RAW': 13, 'CAP_SYS_ADMIN': 21}
 
 
 def check_wire_permissions() -> None:
-    """PermissionError (one line) unless this process may create network namespaces and raw
-    sockets: CAP_NET_ADMIN and CAP_NET_RAW in its effective set (root has them, unless a
+    """PermissionError (one line) unless this process has the capabilities of the wire in its
+    effective set: CAP_NET_ADMIN, CAP_NET_RAW and CAP_SYS_ADMIN (root has them, unless a
     container took them away)."""
     with open('/proc/self/status') as status:
         effective = next((int(line.split()[1], 16) for line in status
                           if line.startswith('CapEff:')), 0)
-    if not effective >> _CAP_NET_ADMIN & 1 or not effective >> _CAP_NET_RAW & 1:
-        raise PermissionError('the EtherCAT wire needs CAP_NET_ADMIN and CAP_NET_RAW (root) for '
-                              'its network namespace and raw sockets')
+    missing = [name for name, bit in _CAPABILITIES.items() if not effective >> bit & 1]
+    if missing:
+        raise PermissionError(f'the EtherCAT wire needs {", ".join(_CAPABILITIES)} (root) for '
+                              f'its network namespace and raw sockets; missing: '
+                              f'{", ".join(missing)}')
+
+
+def own_veth_pair(interface: str, peer: str) -> None:
+    """Move the calling thread (at start-up: the process) into a network namespace of its own
+    with the veth pair ``interface`` - ``peer``, both ends and lo up. The namespace has no name:
+    it goes when the last process or socket in it does, so a killed run leaves nothing behind.
+    Another process enters it through ``/proc/<pid>/ns/net`` (:func:`entered_namespace`)."""
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.unshare(_CLONE_NEWNET) != 0:
+        error = ctypes.get_errno()
+        raise WireError(f'unshare(CLONE_NEWNET): {os.strerror(error)}')
+    _ip('link', 'add', interface, 'type', 'veth', 'peer', 'name', peer)
+    for name in ('lo', interface, peer):
+        _ip('link', 'set', name, 'up')
 
 
 @contextlib.contextmanager
@@ -86,7 +106,7 @@ def veth_namespace(prefix: str = 'ecat') -> Iterator[tuple[str, str, str]]:
             _ip('-n', namespace, 'link', 'set', interface, 'up')
         yield namespace, master, segment
     finally:
-        with contextlib.suppress(RuntimeError, PermissionError):
+        with contextlib.suppress(WireError):
             _ip('netns', 'delete', namespace)
 
 
@@ -99,11 +119,12 @@ def _setns(fd: int) -> None:
 
 @contextlib.contextmanager
 def entered_namespace(name: str) -> Iterator[None]:
-    """Run the calling thread in network namespace ``name``; back to its own one on exit."""
+    """Run the calling thread in network namespace ``name`` (a name of ``ip netns``, or a path
+    such as ``/proc/<pid>/ns/net``); back to its own one on exit."""
     own = os.open(f'/proc/self/task/{threading.get_native_id()}/ns/net', os.O_RDONLY)
     try:
         try:
-            target = os.open(f'/run/netns/{name}', os.O_RDONLY)
+            target = os.open(name if name.startswith('/') else f'/run/netns/{name}', os.O_RDONLY)
         except FileNotFoundError:
             raise ValueError(f'no network namespace {name!r}') from None
         try:
@@ -176,7 +197,7 @@ class SegmentServer:
         cycles = self.segment.cycle_frames
         try:
             reply = self.segment.process(packet[_ETH_HEADER:], self.clock())
-        except ValueError:
+        except MalformedFrame:  # dropped and counted; the application's own errors propagate
             self.malformed_frames += 1
             return True
         spent = time.perf_counter() - started

@@ -47,14 +47,14 @@ import numpy as np
 import pysoem
 from numpy.typing import ArrayLike
 
-from ecat_arm.ethernet import entered_namespace, veth_namespace
-from ecat_arm.runtime.launcher import die_with_parent
+from ecat_arm.ethernet import WireError, entered_namespace
 from ecat_arm_core.bus import (
     AL_STATUS_SM_WATCHDOG,
     FAULT_CAUSES,
     WKC_PER_DRIVE,
     WKC_READ_ONLY,
     Goal,
+    encode_target,
     next_controlword,
     stop_all,
 )
@@ -69,7 +69,7 @@ from ecat_arm_core.config import dump_parameters
 from ecat_arm_core.drive_slave import COMMAND_COUNTER_OBJECT, COMMAND_COUNTER_SHIFT, esi_path
 from ecat_arm_core.hardware import JOINTS, HardwareState, resolve_parameters
 from ecat_arm_core.parameters import Value
-from ecat_arm_core.pdo import RXPDO, TXPDO, PdoScaling, rint
+from ecat_arm_core.pdo import RXPDO, TXPDO, PdoScaling
 from ecat_arm_core.sii import read_esi
 
 _FAULTED = (State.FAULT_REACTION_ACTIVE, State.FAULT)
@@ -78,17 +78,22 @@ _STATE_TIMEOUT_US = 2_000_000
 #: How long the slaves' process may take to start (imports, plant) and to stop, s.
 _START_TIMEOUT = 60.0
 _STOP_TIMEOUT = 5.0
+#: How long a lock-step master waits for the slaves to finish a cycle before it gives up, s.
+_CYCLE_TIMEOUT = 60.0
+#: The veth pair of the slaves' namespace: the master's end and the segment's.
+MASTER_END, SEGMENT_END = 'ecat-master', 'ecat-segment'
 
 
 def patient_soem() -> None:
-    """Give SOEM's datagrams 50 ms instead of 2 ms (and its EEPROM and safe waits 200 ms): the
-    segment is a Python process that a loaded machine can deschedule for milliseconds, where
-    SOEM's timeouts assume an ESC's microseconds. A frame that is really lost still counts as
-    lost, only later. Process-wide (pysoem's settings)."""
+    """Give SOEM's datagrams, EEPROM and safe waits 1 s instead of 2-20 ms: the segment is a
+    Python process that a loaded machine can deschedule for milliseconds, where SOEM's timeouts
+    assume an ESC's microseconds, and a lock-step run must not take a late answer for a slave
+    off the bus. The segment loses only cycle frames (``fault.frame_loss``), which the master
+    does not wait for this way. Process-wide (pysoem's settings)."""
     timeouts = pysoem.settings.timeouts
-    timeouts.ret = max(timeouts.ret, 50_000)
-    timeouts.safe = max(timeouts.safe, 200_000)
-    timeouts.eeprom = max(timeouts.eeprom, 200_000)
+    timeouts.ret = max(timeouts.ret, 1_000_000)
+    timeouts.safe = max(timeouts.safe, 1_000_000)
+    timeouts.eeprom = max(timeouts.eeprom, 1_000_000)
 
 
 class PlantSignals:
@@ -185,13 +190,13 @@ class PlantSignals:
                 raise WireError(f'wire: the slaves\' process did not serve within {timeout:g} s')
             time.sleep(0.01)
 
-    def wait(self, cycle: int, process: subprocess.Popen, timeout: float | None) -> bool:
+    def wait(self, cycle: int, process: subprocess.Popen, timeout: float) -> bool:
         """The master's side: wait until the slaves are done with ``cycle``'s frame (True), for
-        at most ``timeout`` s (None: as long as the slaves' process lives). The slaves write a
-        byte to :attr:`done_fd` after each cycle frame: the master sleeps in the kernel."""
-        deadline = None if timeout is None else time.monotonic() + timeout
+        at most ``timeout`` s. The slaves write a byte to :attr:`done_fd` after each cycle
+        frame: the master sleeps in the kernel."""
+        deadline = time.monotonic() + timeout
         while self.slots[1] < cycle:
-            left = 1.0 if deadline is None else deadline - time.monotonic()
+            left = min(1.0, deadline - time.monotonic())
             if left <= 0.0:
                 return False
             if select.select([self.done_fd], [], [], left)[0]:
@@ -214,10 +219,6 @@ class PlantSignals:
         return dict(zip(('frames', 'cycle_frames', 'lost_frames', 'process_seconds',
                          'max_process_seconds', 'cycle_process_seconds', 'plant_seconds'),
                         self.slots[2:self._HEADER].tolist()))
-
-
-class WireError(RuntimeError):
-    """The wire could not be brought up (one line: what failed)."""
 
 
 class WireHardware:
@@ -246,27 +247,28 @@ class WireHardware:
         self.scaling = PdoScaling([float(values[f'{j}.torque_limit']) for j in JOINTS],
                                   int(values['encoder_resolution']),
                                   float(values['torque_sensor_resolution']))
-        namespace, master_end, segment_end = self._stack.enter_context(
-            veth_namespace('ecat'))
         self.plant = self._stack.enter_context(PlantSignals.create(n))
         directory = Path(self._stack.enter_context(tempfile.TemporaryDirectory()))
         params_file = directory / 'hardware.yaml'
         params_file.write_text(dump_parameters({'hardware': dict(params)}))
+        # The slaves make a network namespace of their own with the veth pair: it goes with
+        # the last process or socket in it, so a killed run leaves no namespace behind.
         self._slaves = subprocess.Popen(
-            [sys.executable, '-m', 'ecat_arm.cli', 'slaves', segment_end, '--netns', namespace,
+            [sys.executable, '-m', 'ecat_arm.cli', 'slaves', SEGMENT_END, '--veth', MASTER_END,
              '--params-file', str(params_file), '--plant-memory', self.plant.name,
              '--plant-fd', str(self.plant.write_fd), '--clock', 'plant'],
-            pass_fds=(self.plant.write_fd,), preexec_fn=die_with_parent)
+            pass_fds=(self.plant.write_fd,))
         self.plant.close_write_end()
         self._stack.callback(self._stop_slaves)
         self.plant.wait_ready(self._slaves, _START_TIMEOUT)
         patient_soem()
-        with entered_namespace(namespace):
+        with entered_namespace(f'/proc/{self._slaves.pid}/ns/net'):
             self.master = master = pysoem.Master()
-            master.open(master_end)
+            master.open(MASTER_END)
         self._stack.callback(master.close)
 
         self._braked = [j in values['braked_joints'] for j in JOINTS]
+        self._stop_all_on_fault = bool(values['fault.stop_all_on_fault'])
         self._max_torque = [float(values[f'{j}.max_torque']) for j in JOINTS]
         self._goal = [Goal.DISABLED] * n
         self._word = [0] * n            # controlword written last (without the counter)
@@ -323,7 +325,6 @@ class WireHardware:
         if master.receive_processdata(timeout=pysoem.settings.timeouts.ret) <= 0:
             raise WireError('wire: no process data returned in SAFE-OP')
         self._read_inputs(range(self.n))
-        # (The frame also wrote the outputs, which starts the sync-manager watchdog.)
         self._request(pysoem.OP_STATE)
         self._expected_wkc = master.expected_wkc
         self._state = self._compose_state()
@@ -417,10 +418,9 @@ class WireHardware:
             self._word[i] = word
             x = commands[i]
             if fresh[i] and math.isfinite(x):
-                step, low, high = self.scaling.torque_fields[i]
-                self._target[i] = target = rint(min(max(x, low), high) / step)
-                if not -self._max_torque[i] <= target <= self._max_torque[i]:
-                    self._clamped[i] += 1
+                self._target[i], clamped = encode_target(x, self.scaling.torque_fields[i],
+                                                         self._max_torque[i])
+                self._clamped[i] += clamped
                 self._counter[i] = (self._counter[i] + 1) & 0x3
             elif fresh[i]:
                 # Not sendable: the master disables the drive (brake closes) and stops the rest.
@@ -438,9 +438,13 @@ class WireHardware:
         self.master.send_processdata()
         # Lock-step: the slaves take as long as they take (deterministic); after they are
         # done, a frame not back within the timeout was lost. Real time: the timeout is all.
-        self.plant.wait(self.cycle + 1, self._slaves,
-                        None if self._lockstep else self._frame_timeout_us * 1e-6)
-        wkc = self.master.receive_processdata(timeout=self._frame_timeout_us)
+        done = self.plant.wait(self.cycle + 1, self._slaves, _CYCLE_TIMEOUT if self._lockstep
+                               else self._frame_timeout_us * 1e-6)
+        if not done and self._lockstep:
+            raise WireError(f'wire: the slaves did not finish cycle {self.cycle} within '
+                            f'{_CYCLE_TIMEOUT:g} s')
+        # Done: the frame is back unless lost. In real time, late is lost: only SOEM's clean-up.
+        wkc = self.master.receive_processdata(timeout=self._frame_timeout_us if done else 1)
         self._exchange_seconds += time.perf_counter() - sent
         self.cycle += 1
         delivered = wkc > 0
@@ -454,7 +458,7 @@ class WireHardware:
             self._wkc = [0] * self.n
         else:
             culprit = self._read_partial(culprit)
-        if culprit >= 0 and Goal.ENABLED in self._goal:
+        if culprit >= 0 and self._stop_all_on_fault and Goal.ENABLED in self._goal:
             eligible = [s not in _FAULTED and al == 'OP'
                         for s, al in zip(self._seen_state, self._al_state)]
             for i in stop_all(self._goal, eligible):
@@ -474,7 +478,7 @@ class WireHardware:
                 culprit = i if culprit < 0 else culprit
                 continue
             answering.append(i)
-            operational = slave.state == pysoem.OP_STATE
+            operational = slave.state & 0x0F == pysoem.OP_STATE  # OP, error flag or not
             self._wkc[i] = WKC_PER_DRIVE if operational else WKC_READ_ONLY
             if not operational and self._al_state[i] == 'OP':
                 self._al_state[i] = 'SAFE-OP + ERR' if slave.state & pysoem.STATE_ERROR \

@@ -193,6 +193,17 @@ def stop_all(goals: list[Goal], eligible: Sequence[bool]) -> list[int]:
     return stopped
 
 
+def encode_target(x: float, fields: tuple[float, float, float],
+                  max_torque: float) -> tuple[float, bool]:
+    """A finite command ``x`` (Nm) as the master writes it into target torque 0x6071: per mille
+    of rated torque, ``k = rint(x / step)`` of ``x`` saturated to the int16 range ``fields`` =
+    (step, low, high) (``PdoScaling.torque_fields``); and whether the drive will limit it
+    (beyond +-``max_torque`` per mille, 0x6072)."""
+    step, low, high = fields
+    target = rint((low if x < low else high if x > high else x) / step)
+    return target, not -max_torque <= target <= max_torque
+
+
 def _check_array(name: str, value: ArrayLike, n: int, dtype: type = float) -> np.ndarray:
     array: np.ndarray = np.asarray(value, dtype=dtype)
     if array.shape != (n,):
@@ -516,11 +527,8 @@ class EthercatBus:
             x = command_nm[i]
             accepted = fresh and isfinite(x)
             if accepted:
-                step, low, high = torque_fields[i]
-                target = rint((low if x < low else high if x > high else x) / step)
-                master_target[i] = target
-                if not -max_torque[i] <= target <= max_torque[i]:
-                    self._clamped[i] += 1
+                master_target[i], clamped = encode_target(x, torque_fields[i], max_torque[i])
+                self._clamped[i] += clamped
             elif fresh:
                 self._rejected[i] += 1
                 master_target[i] = 0

@@ -5,7 +5,8 @@ dictionary, SDO abort codes). The server answers the CoE part of a mailbox messa
 header and what follows; the 6-byte mailbox header is the ESC's business, see ``esc.py``):
 
 - SDO download: expedited, normal, segmented (toggle bit), complete access (CA);
-- SDO upload: expedited, normal, segmented (toggle bit), complete access;
+- SDO upload: expedited (1 to 4 bytes), normal (also for an empty value, e.g. an empty
+  VISIBLE_STRING: expedited cannot say 0 bytes), segmented (toggle bit), complete access;
 - abort transfer requests from the master (they end a segmented transfer, no reply);
 - anything else is answered with an abort, code 0x05040001 (command specifier unknown).
 
@@ -259,17 +260,16 @@ class _Transfer:
 class CoeServer:
     """Answers the SDO requests of one slave's mailbox.
 
-    ``mailbox_out`` / ``mailbox_in`` are the sizes of SM0 (master -> slave) and SM1 (slave ->
-    master) in bytes, mailbox header included; they bound what one request may carry and what
-    one response carries before the server goes to segments.
+    ``mailbox_in`` is the size of SM1 (slave -> master) in bytes, mailbox header included: what
+    one response carries before the server goes to segments. (What one request carries is
+    bounded by SM0, which the ESC checks against the mailbox header's length.)
     """
 
-    def __init__(self, dictionary: ObjectDictionary, mailbox_out: int, mailbox_in: int) -> None:
-        if mailbox_out < 6 + _SDO_HEADER or mailbox_in < 6 + _SDO_HEADER:
-            raise ValueError(f'mailboxes of {mailbox_out}/{mailbox_in} bytes are too small '
-                             f'for CoE (at least {6 + _SDO_HEADER})')
+    def __init__(self, dictionary: ObjectDictionary, mailbox_in: int) -> None:
+        if mailbox_in < 6 + _SDO_HEADER:
+            raise ValueError(f'a mailbox of {mailbox_in} bytes is too small for CoE (at least '
+                             f'{6 + _SDO_HEADER})')
         self.dictionary = dictionary
-        self.mailbox_out = mailbox_out
         self.mailbox_in = mailbox_in
         self._transfer: _Transfer | None = None
         #: Requests served, by kind (for tests and diagnostics).
@@ -377,7 +377,9 @@ class CoeServer:
             data = self.dictionary.read_complete(index, subindex)
         else:
             data = self.dictionary.read(index, subindex)
-        if len(data) <= 4 and not complete:
+        # Expedited for 1 to 4 bytes: its 2-bit "unused bytes" field cannot say 4 of 4, so
+        # an empty value goes as a normal upload of size 0.
+        if 0 < len(data) <= 4 and not complete:
             self._count('upload_expedited')
             command = 0x43 | ((4 - len(data)) << 2)
             return self._frame(command, struct.pack('<HB', index, subindex)

@@ -150,9 +150,8 @@ class _DriveDictionary(ObjectDictionary):
     """The drive's objects; the process values (0x6040/0x6060/0x6071 of the last RxPDO, the
     TxPDO objects of the last TxPDO) are decoded when read, not every cycle."""
 
-    _OUTPUTS = ((0x6040, 0), (0x6060, 0), (0x6071, 0))
-    _INPUTS = ((0x6041, 0), (0x6061, 0), (0x6064, 0), (0x606C, 0), (0x6077, 0),
-               (TORQUE_SENSOR_OBJECT, 0), (0x603F, 0))
+    _OUTPUTS = tuple((index, subindex) for index, subindex, _ in RXPDO_OBJECTS)
+    _INPUTS = tuple((index, subindex) for index, subindex, _ in TXPDO_OBJECTS)
 
     def __init__(self, entries: list[Entry]) -> None:
         super().__init__(entries)

@@ -35,15 +35,37 @@ EtherCAT frame at a time (:meth:`Segment.process`). The emulation choices a mast
 - Time comes from the caller (``now`` in seconds, the segment's clock). Each hop (ESC and
   cable) delays the frame by :data:`HOP_NS` each way, which the DC port receive times show,
   so ``ecx_configdc`` measures propagation delays of HOP_NS per slave.
-- The output SM takes logical writes only in OP without error: below OP (and after a
-  watchdog trip) a slave's outputs are not written and count nothing, so a cycle frame gives
-  it working counter 1 (its inputs read), as the master expects of a slave in SAFE-OP. Its
-  watchdog starts when it enters OP.
+- :meth:`Segment.process` raises :class:`MalformedFrame` (a ValueError) if the frame is not
+  well formed, before anything of it is applied; errors of the application's cycle
+  (``on_cycle``, ``lose_frame``) propagate unchanged, so a server can drop bad frames without
+  hiding its own faults.
+- The output SM takes logical writes only in OP (:attr:`Esc.operational`, the AL state
+  alone): below OP (and so after a watchdog trip, which goes to SAFE-OP) a slave's outputs are
+  not written and count nothing, so a cycle frame gives it working counter 1 (its inputs
+  read), as the master expects of a slave in SAFE-OP. Its watchdog starts when it enters OP.
+- The AL state machine behaves as the Beckhoff SSC's: a refused request sets the error
+  indication and leaves the state as it was (in OP the outputs stay live); BOOT is refused with
+  0x0013 from INIT and is an invalid state change (0x0011) from any other state. While the
+  error indication is set, a request with acknowledge clears it and is then served; a request
+  for INIT without acknowledge is served too (it goes to INIT, clearing the error), any other
+  request without acknowledge is ignored.
+- A master's SyncManager settings cannot upset the ESC: an SM whose area is not inside the
+  process RAM (starts below 0x1000 or runs past 0x1FFF), or a mailbox SM shorter than 16 bytes
+  (the 6-byte mailbox header and the shortest SDO), works as if it were not enabled (its
+  registers read back as written), so the state that needs it is refused with its AL status
+  code. The part of an FMMU's physical range past the memory (0x1FFF) is ignored.
+- The SM watchdog time is the constructor's ``watchdog_time`` exactly (0 to 10 s, 0: off) until
+  the master writes the watchdog divider (0x0400) or the SM watchdog time (0x0420); from then on
+  it is (divider + 2) x 40 ns x SM watchdog time, as an ESC counts it. At power-on the two
+  registers show the closest representation of ``watchdog_time``: the reset divider 2498
+  (100 us units) if it fits in 16 bits of those, else the smallest divider that makes it fit
+  (a time above 0 shows at least 1 unit, never "off").
 - FMMUs are byte oriented (ESC feature register 0x0008 bit 0 set): their start/stop bits are
   ignored.
 """
 from __future__ import annotations
 
+import math
 import struct
 from collections import deque
 from collections.abc import Callable, Sequence
@@ -109,6 +131,12 @@ _REG_SYNC_PULSE: Final = 0x0982
 _MEMORY: Final = 0x2000
 _RAM: Final = 0x1000
 
+# Watchdog clock: 40 ns steps (25 MHz), (divider + 2) steps per unit; the reset divider makes
+# 100 us units. Constructor times up to 10 s (the project's watchdog_timeout range).
+_WD_STEP_NS: Final = 40
+_WD_RESET_DIVIDER: Final = 2498
+_WD_MAX_TIME: Final = 10.0
+
 # EEPROM control/status (0x0502): 8-byte reads, command field, error bits.
 _EEP_READ64: Final = 0x0040
 _EEP_COMMAND: Final = 0x0700
@@ -127,6 +155,13 @@ _MBX_ERROR: Final = 0x00
 # Mailbox error details (ETG.1000.6 Table 30).
 _MBXERR_UNSUPPORTED_PROTOCOL: Final = 0x0002
 _MBXERR_INVALID_SIZE: Final = 0x0008
+# The shortest usable mailbox SM: the mailbox header and an SDO (CoE header, command, index,
+# subindex, 4 data bytes).
+_MIN_MAILBOX: Final = 6 + 10
+
+
+class MalformedFrame(ValueError):
+    """The frame is not a well-formed EtherCAT frame (nothing of it was applied)."""
 
 
 def _writable_mask() -> bytes:
@@ -167,6 +202,16 @@ def _writable_mask() -> bytes:
 _WRITABLE: Final = _writable_mask()
 
 
+def _watchdog_registers(time: float) -> tuple[int, int]:
+    """(divider, SM watchdog time) that show ``time`` s best (see the module docstring)."""
+    units = round(time / ((_WD_RESET_DIVIDER + 2) * _WD_STEP_NS * 1e-9))
+    divider = _WD_RESET_DIVIDER
+    if units > 0xFFFF:
+        divider = math.ceil(time * 1e9 / (_WD_STEP_NS * 0xFFFF)) - 2
+        units = round(time * 1e9 / ((divider + 2) * _WD_STEP_NS))
+    return divider, max(units, 1) if time > 0 else 0
+
+
 class SlaveApplication(Protocol):
     """What runs behind one ESC's process data interface."""
     dictionary: ObjectDictionary
@@ -181,8 +226,8 @@ class SlaveApplication(Protocol):
 class Esc:
     """One slave's ESC with its SII and the application behind it.
 
-    ``watchdog_time`` (s) is the reset value of the process data watchdog (register 0x0420,
-    in units of 100 us with the reset divider 2498); 0 disables it.
+    ``watchdog_time`` (s, 0 to 10) is the process data watchdog's time until the master
+    writes its registers (see the module docstring); 0 disables it.
     """
 
     def __init__(self, sii: bytes, application: SlaveApplication, *,
@@ -190,9 +235,8 @@ class Esc:
         self.info = parse_sii(sii)
         self._sii = bytes(sii)
         self.application = application
-        units = round(watchdog_time / 100e-6)
-        if not 0 <= units <= 0xFFFF:
-            raise ValueError(f'watchdog time {watchdog_time} s is outside 0..6.5535 s')
+        if not 0 <= watchdog_time <= _WD_MAX_TIME:
+            raise ValueError(f'watchdog time {watchdog_time} s is outside 0..{_WD_MAX_TIME:g} s')
         sms = self.info.sms
         try:
             self._sii_mailbox = (sms[0], sms[1])
@@ -201,7 +245,10 @@ class Esc:
         except (IndexError, StopIteration):
             raise ValueError('the SII needs SM0/SM1 mailboxes and an output and an input SM') \
                 from None
-        self.coe = CoeServer(application.dictionary, sms[0].size, sms[1].size)
+        if min(sms[0].size, sms[1].size) < _MIN_MAILBOX:
+            raise ValueError(f'the SII mailboxes of {sms[0].size}/{sms[1].size} bytes are too '
+                             f'small (at least {_MIN_MAILBOX})')
+        self.coe = CoeServer(application.dictionary, sms[1].size)
         self.mem = bytearray(_MEMORY)
         self._view = memoryview(self.mem)
         #: Bypassed: takes no part in frames (see the module docstring).
@@ -221,7 +268,7 @@ class Esc:
         self._frame_ns = 0
         self._return_ns = 0
         self._last_output_write: float | None = None
-        self._watchdog_s = 0.0
+        self._watchdog_s = float(watchdog_time)
         self._mailbox_in_full = False
         self._mailbox_queue: deque[bytes] = deque()
         self._mailbox_last = b''
@@ -229,11 +276,11 @@ class Esc:
         self._sm: list[tuple[int, int, int, bool]] = [(0, 0, 0, False)] * 8
         self._fmmu_read: list[tuple[int, int, int, bool]] = []
         self._fmmu_write: list[tuple[int, int, int, bool, bool | None]] = []
-        self._power_on(units)
+        self._power_on()
 
     # -- power-on and registers ---------------------------------------------------------
 
-    def _power_on(self, watchdog_units: int) -> None:
+    def _power_on(self) -> None:
         words = self.info.words
         struct.pack_into('<BBHBBBBH', self.mem, 0x0000,
                          0x04,   # type: an EtherCAT IP core
@@ -245,14 +292,14 @@ class Esc:
         struct.pack_into('<H', self.mem, _REG_ALIAS, words[WORD_ALIAS])
         self._load_pdi_configuration()
         struct.pack_into('<H', self.mem, _REG_SYNC_PULSE, words[2])
-        struct.pack_into('<HHH', self.mem, _REG_WD_DIVIDER, 2498, 0, 0)
+        divider, units = _watchdog_registers(self._watchdog_s)
+        struct.pack_into('<HHH', self.mem, _REG_WD_DIVIDER, divider, 0, 0)
         struct.pack_into('<H', self.mem, _REG_WD_PDI, 1000)
-        struct.pack_into('<H', self.mem, _REG_WD_SM, watchdog_units)
+        struct.pack_into('<H', self.mem, _REG_WD_SM, units)
         struct.pack_into('<H', self.mem, _REG_EEP_CONTROL, _EEP_READ64)
         struct.pack_into('<HxxH', self.mem, 0x0930, 0x1000, 0x0C00)
         self._set_al(AlState.INIT, False, AL_OK)
         self._update_dl_status()
-        self._update_watchdog_time()
 
     def _load_pdi_configuration(self) -> None:
         # SII words 0, 1, 3: PDI control/ESC configuration, PDI configuration, extended PDI
@@ -286,8 +333,9 @@ class Esc:
 
     @property
     def operational(self) -> bool:
-        """In OP without error: the outputs are live."""
-        return self.state is AlState.OP and not self.error
+        """In OP (with or without the error indication of a refused request): the outputs are
+        live."""
+        return self.state is AlState.OP
 
     def _addressed(self, address: int) -> bool:
         if self._u16(_REG_STATION) == address:
@@ -305,8 +353,8 @@ class Esc:
         control = self._u16(_REG_AL_CONTROL)
         requested, acknowledge = control & 0x0F, bool(control & 0x10)
         if self.error:
-            if not acknowledge:
-                return  # an error indication is cleared only with acknowledge
+            if not acknowledge and requested != AlState.INIT:
+                return  # only INIT goes without acknowledge while the error is set (as the SSC)
             self._set_al(self.state, False, AL_OK)
         if requested == self.state:
             return
@@ -333,7 +381,9 @@ class Esc:
 
     def _transition_check(self, target: AlState) -> int:
         if target is AlState.BOOT:
-            return AL_BOOTSTRAP_NOT_SUPPORTED
+            # BOOT is entered from INIT only (the ETG.1000.6 state machine); not offered here.
+            return AL_BOOTSTRAP_NOT_SUPPORTED if self.state is AlState.INIT \
+                else AL_INVALID_STATE_CHANGE
         if target < self.state:
             return AL_OK
         upward = {(AlState.INIT, AlState.PRE_OP), (AlState.PRE_OP, AlState.SAFE_OP),
@@ -360,7 +410,7 @@ class Esc:
     # -- process data and watchdog ------------------------------------------------------
 
     def outputs(self) -> bytes:
-        """The output SM's bytes as last written; zeros unless in OP without error."""
+        """The output SM's bytes as last written; zeros unless in OP."""
         size = self.application.output_size
         if self.operational:
             start = self._sii_out.start
@@ -376,9 +426,9 @@ class Esc:
         self.mem[start:start + len(data)] = data
 
     def _update_watchdog_time(self) -> None:
+        # The master set the watchdog: from now on its registers rule, as in an ESC.
         divider = self._u16(_REG_WD_DIVIDER)
-        # 40 ns per divider step (25 MHz), (divider + 2) steps per watchdog unit.
-        self._watchdog_s = self._u16(_REG_WD_SM) * (divider + 2) * 40 / 1e9
+        self._watchdog_s = self._u16(_REG_WD_SM) * (divider + 2) * _WD_STEP_NS / 1e9
 
     def _watchdog_armed(self) -> bool:
         return any(enabled and control & _SM_WATCHDOG for _, _, control, enabled in self._sm)
@@ -392,11 +442,12 @@ class Esc:
     def check_watchdog(self, now: float, tolerance: float = 0.0) -> bool:
         """Trip the process data watchdog if it expired at ``now``; True if it tripped.
 
-        It runs from the last write of a watchdog-triggering SM and trips in OP only: the
-        slave falls to SAFE-OP with the error indication and AL status code 0x001B, and its
-        outputs read as zeros.
+        It runs from the last write of a watchdog-triggering SM and trips in OP only (also with
+        the error indication of a refused request: the outputs are still live): the slave
+        falls to SAFE-OP with the error indication and AL status code 0x001B, and its outputs
+        read as zeros.
         """
-        if self.state is not AlState.OP or self.error or self._watchdog_s <= 0:
+        if self.state is not AlState.OP or self._watchdog_s <= 0:
             return False
         if not self._watchdog_armed():
             return False
@@ -522,10 +573,14 @@ class Esc:
                 continue
             start, length, control = struct.unpack_from('<HHB', self.mem, base)
             activate = self.mem[base + 6]
-            enabled = bool(activate & 0x01)
+            mailbox = control & 0x03 == _SM_MAILBOX
+            # An area outside the process RAM, or a mailbox too short for its header and an
+            # SDO, works as not enabled (see the module docstring).
+            enabled = bool(activate & 0x01) and start >= _RAM and start + length <= _MEMORY \
+                and (length >= _MIN_MAILBOX or not mailbox)
             was_enabled = self._sm[n][3]
             self._sm[n] = (start, length, control, enabled)
-            if control & 0x03 == _SM_MAILBOX and not control & 0x04:
+            if mailbox and not control & 0x04:
                 if not enabled:
                     self._mailbox_in_full = False
                     self._mailbox_queue.clear()
@@ -544,11 +599,13 @@ class Esc:
         for base in range(_REG_FMMU[0], _REG_FMMU[1], 16):
             logical, length, _, _, physical, _, kind, active = struct.unpack_from(
                 '<IHBBHBBB', self.mem, base)
-            if not active & 0x01 or not length:
+            # The part of the physical range past the memory is ignored.
+            length = min(length, _MEMORY - physical)
+            if not active & 0x01 or length <= 0:
                 continue
             end = physical + length
             # A plain range is process RAM outside the mailboxes: copied without checks.
-            plain = physical >= _RAM and end <= _MEMORY and not any(
+            plain = physical >= _RAM and not any(
                 physical < high and end > low for low, high in mailboxes)
             if kind & 0x01:
                 reads.append((logical, logical + length, physical, plain))
@@ -582,7 +639,7 @@ class Esc:
 
     def _mailbox_fill(self) -> None:
         n = 1
-        start, size, _, enabled = self._sm[n]
+        enabled = self._sm[n][3]
         if not enabled or self._mailbox_in_full or not self._mailbox_queue:
             return
         message = self._mailbox_queue.popleft()
@@ -675,7 +732,8 @@ class Segment:
         """Pass one frame (the Ethernet payload: EtherCAT header and datagrams) through the
         segment; the returned frame (same length), or None if it is lost.
 
-        ValueError if the frame is not a well-formed EtherCAT frame (nothing is applied).
+        MalformedFrame if the frame is not well formed (nothing is applied); errors of the
+        application's cycle (``on_cycle``, ``lose_frame``) propagate.
         """
         datagrams = _parse(frame)
         self.tick(now)
@@ -717,26 +775,27 @@ _READ_PASS: Final = 2
 
 
 def _parse(frame: bytes) -> list[tuple[int, int, int]]:
-    """(offset, command, data length) of each datagram; ValueError if malformed."""
+    """(offset, command, data length) of each datagram; MalformedFrame if malformed."""
     if len(frame) < 2:
-        raise ValueError('an EtherCAT frame needs its 2-byte header')
+        raise MalformedFrame('an EtherCAT frame needs its 2-byte header')
     header = frame[0] | frame[1] << 8
     if header >> 12 != 1:
-        raise ValueError(f'EtherCAT frame type {header >> 12} is not 1 (datagrams)')
+        raise MalformedFrame(f'EtherCAT frame type {header >> 12} is not 1 (datagrams)')
     end = 2 + (header & 0x07FF)
     if end > len(frame):
-        raise ValueError(f'EtherCAT header says {end - 2} bytes, the frame has {len(frame) - 2}')
+        raise MalformedFrame(f'EtherCAT header says {end - 2} bytes, the frame has '
+                             f'{len(frame) - 2}')
     datagrams, offset = [], 2
     while True:
         if offset + 12 > end:
-            raise ValueError(f'datagram at byte {offset} runs past the frame')
+            raise MalformedFrame(f'datagram at byte {offset} runs past the frame')
         command = frame[offset]
         length_field = frame[offset + 6] | frame[offset + 7] << 8
         length = length_field & 0x07FF
         if command > FRMW:
-            raise ValueError(f'unknown datagram command {command}')
+            raise MalformedFrame(f'unknown datagram command {command}')
         if offset + 12 + length > end:
-            raise ValueError(f'datagram at byte {offset} runs past the frame')
+            raise MalformedFrame(f'datagram at byte {offset} runs past the frame')
         datagrams.append((offset, command, length))
         offset += 12 + length
         if not length_field & 0x8000:  # no more datagrams follow

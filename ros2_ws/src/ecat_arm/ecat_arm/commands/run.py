@@ -222,8 +222,13 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError('--inprocess runs as fast as it can; it has no --realtime')
     line = ProgressLine(duration, sys.stdout) if sys.stdout.isatty() else None
     if args.inprocess:
+        from ecat_arm.ethernet import WireError
         from ecat_arm.runtime.inprocess import run_inprocess
-        code = run_inprocess(plan, on_progress=None if line is None else line.update)
+        try:
+            code = run_inprocess(plan, on_progress=None if line is None else line.update)
+        except WireError as exc:  # hardware.bus: wire could not come up
+            print(f'ecat-arm run: {exc}', file=sys.stderr)
+            code = 1
         if line is not None:
             line.finish(duration if code == 0 and duration > 0 else None)
     else:

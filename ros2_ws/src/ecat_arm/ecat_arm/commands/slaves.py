@@ -1,18 +1,26 @@
-"""``ecat-arm slaves IFACE [--experiment NAME] [--set hardware.PARAM=VALUE …]``: the emulated
-EtherCAT segment on a network interface, for any master.
+"""``ecat-arm slaves IFACE [--netns NAME | --veth PEER] [--experiment NAME] [--set
+hardware.PARAM=VALUE …]``: the emulated EtherCAT segment on a network interface, for any master
+(docs/design.md §11).
 
 Seven CiA 402 drive slaves (:mod:`ecat_arm_core.drive_slave`: the ESI's identity, SII, CoE
 object dictionary, PDOs) with the arm, plant and environment of the experiment's hardware
 parameters behind them answer the EtherCAT frames (ethertype 0x88A4) arriving on IFACE until
 Ctrl-C. Each process data frame is one bus cycle of the plant (``cycle_time`` of simulated time,
-however fast the master cycles); the sync-manager watchdog runs on the wall clock. Needs
-CAP_NET_ADMIN (root) for the raw socket. On exit one line gives the frames served, the cycles,
-the lost frames and the slaves' processing time per frame.
+however fast the master cycles; a master that spreads its process data over several frames a
+cycle steps it for each); the sync-manager watchdog runs on the wall clock (``--clock plant``:
+on the plant's time, for a lock-step master). Needs CAP_NET_RAW (root) for the raw socket, and
+CAP_NET_ADMIN and CAP_SYS_ADMIN with ``--veth``. On exit one line gives the frames served, the
+cycles, the lost frames and the slaves' processing time per frame.
+
+``hardware.bus: wire`` runs it with ``--veth`` (a namespace of its own), ``--params-file`` (the
+hardware's parameters), ``--plant-memory``/``--plant-fd`` (what is not on the bus goes to the
+master through shared memory, a byte on the pipe after each cycle frame) and ``--clock plant``.
 """
 from __future__ import annotations
 
 import argparse
 import contextlib
+import os
 import sys
 import threading
 import time
@@ -29,8 +37,14 @@ if TYPE_CHECKING:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('iface', metavar='IFACE', help='the network interface to serve')
-    p.add_argument('--netns', metavar='NAME',
-                   help='the network namespace IFACE is in (default: this process\'s)')
+    namespace = p.add_mutually_exclusive_group()
+    namespace.add_argument('--netns', metavar='NAME',
+                           help='the network namespace IFACE is in (default: this process\'s)')
+    namespace.add_argument('--veth', metavar='PEER',
+                           help='create IFACE as a veth pair with PEER, in a network namespace '
+                                'of this process\'s own (a master enters it through '
+                                '/proc/PID/ns/net); it goes when the last process or socket in '
+                                'it does')
     where = p.add_mutually_exclusive_group()
     where.add_argument('--experiment', default='free_space',
                        help='experiment whose hardware parameters make the plant (default '
@@ -73,18 +87,33 @@ def _hardware_parameters(args: argparse.Namespace) -> dict[str, Value]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ecat_arm.ethernet import SegmentServer, entered_namespace, open_raw_socket
+    from ecat_arm.ethernet import (
+        SegmentServer,
+        WireError,
+        entered_namespace,
+        open_raw_socket,
+        own_veth_pair,
+    )
+    from ecat_arm.runtime.launcher import die_with_parent
     from ecat_arm_core.drive_slave import ArmSegment
 
+    if args.plant_memory:  # the wire's slaves: they go with their master
+        die_with_parent()
+        if os.getppid() == 1:
+            return 1
     params = _hardware_parameters(args)
     try:
         with contextlib.ExitStack() as stack:
-            if args.netns:
+            if args.veth:
+                own_veth_pair(args.iface, args.veth)
+            elif args.netns:
                 stack.enter_context(entered_namespace(args.netns))
             sock = open_raw_socket(args.iface)
     except PermissionError:
         raise UsageError(f'{args.iface}: a raw EtherCAT socket needs CAP_NET_RAW '
                          '(run as root)') from None
+    except WireError as exc:
+        raise UsageError(str(exc)) from None
     except (OSError, ValueError) as exc:
         reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else exc
         raise UsageError(f'{args.iface}: cannot open a raw socket ({reason})') from None

@@ -22,6 +22,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
+from ecat_arm.ethernet import WireError
 from ecat_arm.runtime import graph
 from ecat_arm.runtime.environment import apply_defaults
 from ecat_arm.runtime.node_runtime import (
@@ -114,6 +115,9 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f'error: {exc}', file=sys.stderr)
         code = 2
+    except WireError as exc:  # hardware.bus: wire could not come up
+        print(f'error: {exc}', file=sys.stderr)
+        code = 1
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

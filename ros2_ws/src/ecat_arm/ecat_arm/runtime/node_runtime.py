@@ -26,6 +26,7 @@ from rclpy.duration import Duration
 from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.signals import SignalHandlerOptions
 
+from ecat_arm.ethernet import WireError
 from ecat_arm.runtime.environment import DEFAULTS, PROGRESS_FILE, PROGRESS_PERIOD, apply_defaults
 from ecat_arm.runtime.lean_executor import LeanExecutor
 
@@ -148,6 +149,9 @@ def run_node(factory: Callable[[], Any], args: list[str] | None = None) -> int:
         except ValueError as exc:
             print(f'error: {exc}', file=sys.stderr)
             return 2
+        except WireError as exc:  # hardware.bus: wire could not come up
+            print(f'error: {exc}', file=sys.stderr)
+            return 1
         executor.add_node(node)
         report_progress(node)
         try:

@@ -8,7 +8,7 @@ by its path), so this script lays out a copy, ``.mutation/`` at the top of the c
 
     .mutation/pyproject.toml        the checkout's (the [tool.mutmut] section, pytest's options)
     .mutation/src/ecat_arm_core/    ros2_ws/src/ecat_arm_core/ecat_arm_core
-    .mutation/tests/                tests/conftest.py and tests/core
+    .mutation/tests/                tests/conftest.py, tests/wire_app.py and tests/core
     .mutation/config/, README.md    read by the tests
 
 runs ``mutmut run`` there (mutmut writes its mutants and results under ``.mutation/mutants/``)
@@ -293,7 +293,8 @@ def prepare(keep: bool) -> None:
             shutil.rmtree(stale, ignore_errors=True)
     _copy_tree(PACKAGE, WORK / 'src' / 'ecat_arm_core')
     _copy_tree(REPO / 'tests' / 'core', WORK / 'tests' / 'core')
-    shutil.copy2(REPO / 'tests' / 'conftest.py', WORK / 'tests' / 'conftest.py')
+    for helper in ('conftest.py', 'wire_app.py'):  # what tests/core imports from tests/
+        shutil.copy2(REPO / 'tests' / helper, WORK / 'tests' / helper)
     _copy_tree(REPO / 'config', WORK / 'config')
     for name in ('pyproject.toml', 'README.md'):
         shutil.copy2(REPO / name, WORK / name)

@@ -54,8 +54,11 @@ from ecat_arm_core.bus import (
     WKC_PER_DRIVE,
     WKC_READ_ONLY,
     Goal,
+    disable_reply,
+    enable_reply,
     encode_target,
     next_controlword,
+    reset_reply,
     stop_all,
 )
 from ecat_arm_core.cia402 import (
@@ -350,16 +353,17 @@ class WireHardware:
         blocked += [f'{name} in {al} (AL status 0x{code:04X})' for name, al, code in zip(
             self.joint_names, self._al_state, self._al_code) if al != 'OP']
         if blocked:
-            return False, f'not enabled: {", ".join(blocked)}; reset faults first'
+            return enable_reply(blocked, self.n, False)
         self._goal = [Goal.ENABLED] * self.n
         self._stop_cause = [''] * self.n
-        return True, f'enabling {self.n} drives: Operation enabled within 4 bus cycles'
+        return enable_reply([], self.n, all(s is State.OPERATION_ENABLED
+                                            for s in self._seen_state))
 
     def disable(self) -> tuple[bool, str]:
         """Disable voltage on every drive (brakes close)."""
         self._goal = [Goal.RESET if g is Goal.RESET else Goal.DISABLED for g in self._goal]
         self._stop_cause = [''] * self.n
-        return True, f'disabling {self.n} drives: Switch on disabled at the next bus cycle'
+        return disable_reply(self.n)
 
     def reset_faults(self) -> tuple[bool, str]:
         """Fault reset of the faulted drives on the bus, and OP with acknowledge for the slaves
@@ -377,13 +381,8 @@ class WireHardware:
             slave.write_state()
             if slave.state_check(pysoem.OP_STATE, _STATE_TIMEOUT_US) == pysoem.OP_STATE:
                 self._al_state[i], self._al_code[i] = 'OP', 0
-        names = ', '.join(self.joint_names[i] for i in sorted(set(resetting) | set(acknowledging)))
-        if unreachable:
-            return False, (f'{", ".join(unreachable)}: not on the bus, cannot reset'
-                           + (f'; resetting {names}' if names else ''))
-        if not names:
-            return True, 'no drive in fault'
-        return True, f'resetting {names}: Switch on disabled after the fault reaction'
+        return reset_reply(unreachable, [self.joint_names[i] for i in
+                                         sorted(set(resetting) | set(acknowledging))])
 
     def commanded_joints(self) -> np.ndarray:
         """bool (n,): joints whose command the lock-step waits for (Operation enabled in CST as

@@ -204,6 +204,32 @@ def encode_target(x: float, fields: tuple[float, float, float],
     return target, not -max_torque <= target <= max_torque
 
 
+def enable_reply(blocked: list[str], n: int, already: bool) -> tuple[bool, str]:
+    """The answer to ``enable`` (the service's): refused while drives are ``blocked`` (faulted,
+    their slave not in OP; each named with why), else accepted for all ``n``."""
+    if blocked:
+        return False, f'not enabled: {", ".join(blocked)}; reset faults first'
+    if already:
+        return True, f'all {n} drives already in Operation enabled'
+    return True, f'enabling {n} drives: Operation enabled within 4 bus cycles'
+
+
+def disable_reply(n: int) -> tuple[bool, str]:
+    """The answer to ``disable``."""
+    return True, f'disabling {n} drives: Switch on disabled at the next bus cycle'
+
+
+def reset_reply(unreachable: list[str], resetting: list[str]) -> tuple[bool, str]:
+    """The answer to ``reset_faults``: refused for drives off the bus, the others reset."""
+    names = ', '.join(resetting)
+    if unreachable:
+        return False, (f'{", ".join(unreachable)}: drive dropped out (not on the bus), '
+                       f'cannot reset' + (f'; resetting {names}' if resetting else ''))
+    if not resetting:
+        return True, 'no drive in fault'
+    return True, f'resetting {names}: Switch on disabled after the fault reaction'
+
+
 def _check_array(name: str, value: ArrayLike, n: int, dtype: type = float) -> np.ndarray:
     array: np.ndarray = np.asarray(value, dtype=dtype)
     if array.shape != (n,):
@@ -396,14 +422,13 @@ class EthercatBus:
         faulted += [f'{name} in SAFE-OP (AL status 0x{code:04X})' for name, code, op in zip(
             self.names, self._al_status_code, self._al_op, strict=True) if not op]
         if faulted:
-            return False, f'not enabled: {", ".join(faulted)}; reset faults first'
+            return enable_reply(faulted, self.size, False)
         self._goal = [Goal.ENABLED] * self.size
         self._steady = False
         self._invalidate()
         self._stop_cause = [''] * self.size
-        if all(d.state is State.OPERATION_ENABLED for d in self.drives):
-            return True, f'all {self.size} drives already in Operation enabled'
-        return True, f'enabling {self.size} drives: Operation enabled within 4 bus cycles'
+        return enable_reply([], self.size,
+                            all(d.state is State.OPERATION_ENABLED for d in self.drives))
 
     def disable(self) -> tuple[bool, str]:
         """Request Switch on disabled (Disable voltage) for every drive; brakes close."""
@@ -411,7 +436,7 @@ class EthercatBus:
         self._steady = False
         self._invalidate()
         self._stop_cause = [''] * self.size
-        return True, f'disabling {self.size} drives: Switch on disabled at the next bus cycle'
+        return disable_reply(self.size)
 
     def reset_faults(self) -> tuple[bool, str]:
         """Reset every faulted drive that is on the bus (rising edge of controlword bit 7) and
@@ -426,13 +451,7 @@ class EthercatBus:
         resetting = sorted(set(resetting) | set(acknowledging))
         self._steady = False
         self._invalidate()
-        names = ', '.join(self.names[i] for i in resetting)
-        if unreachable:
-            return False, (f'{", ".join(unreachable)}: drive dropped out (not on the bus), '
-                           f'cannot reset' + (f'; resetting {names}' if resetting else ''))
-        if not resetting:
-            return True, 'no drive in fault'
-        return True, f'resetting {names}: Switch on disabled after the fault reaction'
+        return reset_reply(unreachable, [self.names[i] for i in resetting])
 
     def _controlword(self, i: int, seen: State) -> int:
         """The controlword the master writes to drive i this cycle, from its last statusword."""

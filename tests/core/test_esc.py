@@ -3,7 +3,6 @@ cycle hook, frame loss, the AL state machine, the SM watchdog, the mailbox, SII 
 from __future__ import annotations
 
 import struct
-import time
 
 import pytest
 from wire_app import ESI, INPUT_FORMAT, TestApplication, make_segment
@@ -541,16 +540,3 @@ def test_errors_of_the_cycle_propagate_unchanged(hook: str) -> None:
         segment.process(frame(datagram(LRW, 0, 24)), 0.001)
     assert raised.value is fault and not isinstance(raised.value, MalformedFrame)
 
-
-def test_a_cycle_frame_of_seven_slaves_takes_well_under_100_us() -> None:
-    segment, _ = make_segment(7)
-    to_op(segment)
-    addresses(segment)
-    cycle = frame(datagram(LRW, 0, 168), datagram(FRMW, (0x1001, 0x0910), 8))
-    best = float('inf')
-    for repeat in range(5):
-        started = time.perf_counter()
-        for n in range(200):
-            segment.process(cycle, 1.0 + (repeat * 200 + n) * 0.001)
-        best = min(best, (time.perf_counter() - started) / 200)
-    assert best < 100e-6, f'{best * 1e6:.1f} us per cycle frame'

@@ -238,6 +238,185 @@ EQUIVALENT.update({
         'e >= 0 instead of e > 0: at e = 0 integrating adds nothing',
 })
 
+_COE = 'ecat_arm_core.coe.'
+_COE_SERVER = f'{_COE}xǁCoeServerǁ'
+EQUIVALENT.update({
+    f'{_COE}x_decode__mutmut_7': 'codec names are case-insensitive: LATIN-1 is latin-1',
+    f'{_COE}x_encode__mutmut_8': 'codec names are case-insensitive: LATIN-1 is latin-1',
+    **{f'{_COE_SERVER}{function}__mutmut_{n}':
+       "the message of an SdoAbort raised in the server: handle() catches it and answers "
+       "with its code alone"
+       for function, numbers in (('_download', (8, 10, 11, 12, 43, 45, 46, 47)),
+                                 ('_download_segment', (5, 7, 8, 9, 13, 15, 16, 17, 39, 41)),
+                                 ('_upload_segment', (6, 8, 9, 10, 14, 16, 17, 18)),
+                                 ('handle', (63, 65)))
+       for n in numbers},
+    f'{_COE_SERVER}_download__mutmut_30':
+        'None instead of False for complete: _store() only tests it for truth',
+    f'{_COE_SERVER}_download__mutmut_90':
+        'None instead of False for upload: a transfer\'s upload is only tested for truth',
+    f'{_COE_SERVER}_frame__mutmut_9':
+        "'<hb' for '<HB': the service word is 0x3000 and every response command byte is "
+        "below 0x80 (0x00-0x1F, 0x20/0x30, 0x41-0x51, 0x60), so both pack the same bytes",
+    f'{_COE_SERVER}_upload__mutmut_75':
+        'complete of an upload transfer: never read (only a download stores)',
+    f'{_COE_SERVER}_upload__mutmut_77':
+        'size of an upload transfer: never read (the segments run until the data is out)',
+    f'{_COE_SERVER}_upload_segment__mutmut_35':
+        'padding a last segment of exactly 7 bytes: n = 0 and ljust(7) change nothing',
+})
+
+_ESC = 'ecat_arm_core.esc.'
+_ESC_ESC = f'{_ESC}xǁEscǁ'
+_SEGMENT = f'{_ESC}xǁSegmentǁ'
+EQUIVALENT.update({
+    **{f'{_ESC}x__writable_mask__mutmut_{n}':
+       'the range runs one byte into the next rw(), which then overwrites that byte with its '
+       'own bits: the same mask'
+       for n in (67, 76, 145)},
+    f'{_ESC_ESC}_eeprom_command__mutmut_25':
+        "'<i' for the EEPROM address: an address of 2^31 or more is past the image either way; "
+        'as a negative word its slice starts at len + 2 word (an image is at least 130 bytes) '
+        'and stops at 2 word + 8 <= 6, so it is empty and both read 8 bytes of 0xFF',
+    f'{_ESC_ESC}_eeprom_command__mutmut_58':
+        "'<h' for the EEPROM status: bit 15 is never set (the master writes only bits 0 and "
+        '8-10 of 0x0502, the ESC sets 0x0040 and 0x2000), so it always fits',
+    f'{_ESC_ESC}_mailbox_emptied__mutmut_1':
+        'None instead of False: _mailbox_in_full is only tested for truth',
+    f'{_ESC_ESC}_mailbox_emptied__mutmut_13':
+        'clearing the whole SM status byte instead of bit 3: the master cannot write it and '
+        'the ESC sets no other bit of it',
+    f'{_ESC_ESC}_mailbox_repeat__mutmut_19':
+        'clearing the whole PDI control byte instead of bit 1: the master cannot write it and '
+        'the ESC sets no other bit of it',
+    f'{_ESC_ESC}_latch_receive_times__mutmut_36':
+        "'<q' for the 64-bit receive time: now x 1e9 ns stays below 2^63 (292 years)",
+    f'{_ESC_ESC}_output_written__mutmut_4':
+        'setting the watchdog status byte to 0x01 instead of or-ing bit 0 in: it is read-only '
+        'for the master and the ESC uses no other bit of it',
+    f'{_ESC_ESC}_mailbox_put__mutmut_12':
+        'setting the SM status byte to 0x08 instead of or-ing bit 3 in: the master cannot '
+        'write it and the ESC sets no other bit of it',
+    **{f'{_ESC_ESC}_mailbox_received__mutmut_{n}':
+       "'<hh' for a mailbox error: it packs the constants 1 and 2 or 8"
+       for n in (28, 52)},
+    f'{_ESC_ESC}_offset__mutmut_9':
+        "'<Q' for the signed offset: it is only used modulo 2^64 (the 64-bit system time) "
+        'and modulo 2^32 (the difference), where both readings agree',
+    f'{_ESC}x__logical_write__mutmut_1': 'None instead of False: hit is only tested for truth',
+    f'{_ESC}x__logical_read__mutmut_1': 'None instead of False: hit is only tested for truth',
+    f'{_ESC_ESC}_al_control__mutmut_38':
+        'target <= state instead of <: a request for the current state returned before',
+    f'{_ESC_ESC}_transition_check__mutmut_5':
+        'target <= state instead of <: only called for a state other than the current one',
+    f'{_ESC_ESC}read__mutmut_8':
+        'end >= 0x1000 instead of >: a read ending at 0x1000 overlaps no SM (their areas start '
+        'at 0x1000 or they are off), so the loop finds nothing',
+    f'{_ESC_ESC}read__mutmut_22':
+        'control & 13 instead of & 0x0C for a mailbox SM: its mode bits are 2, so bit 0 is 0',
+    f'{_ESC_ESC}_sm_written__mutmut_50':
+        'control & 5 instead of & 4 for a mailbox SM: its mode bits are 2, so bit 0 is 0',
+    f'{_ESC_ESC}_sm_written__mutmut_52':
+        'None instead of False: _mailbox_in_full is only tested for truth',
+    f'{_ESC_ESC}_sm_written__mutmut_60':
+        'clearing the whole SM status byte instead of bit 3: the master cannot write it and '
+        'the ESC sets no other bit of it',
+    f'{_ESC_ESC}_update_fmmus__mutmut_47':
+        'an active FMMU of length 0 kept: its empty range never overlaps a datagram '
+        '(start >= stop), so it maps nothing either way',
+    **{f'{_ESC_ESC}_update_fmmus__mutmut_{n}':
+       'plain is a fast path: these make (more) ranges take the slow one, Esc.read/Esc.write, '
+       'which for process RAM outside the mailboxes copy the same bytes and mark the same '
+       'output SM writes (no mutant makes a range over a mailbox plain)'
+       for n in (52, 54, 57, 58, 59)},
+    **{f'{_ESC_ESC}__init____mutmut_{n}':
+       'an initial AL state, error flag or status code that _power_on() (_set_al(INIT, False, '
+       '0)) overwrites before anything reads it'
+       for n in (56, 57, 58, 59)},
+    **{f'{_ESC_ESC}__init____mutmut_{n}':
+       'an initial line position: read only by Segment.process(), after Segment() set it'
+       for n in (60, 61)},
+    f'{_ESC_ESC}__init____mutmut_70':
+        'an initial last output write: only check_watchdog() in OP reads it, and entering OP '
+        'sets it',
+    f'{_ESC_ESC}__init____mutmut_73':
+        'None instead of False: _mailbox_in_full is only tested for truth',
+    f'{_ESC_ESC}__init____mutmut_76':
+        "None instead of b'' for no last mailbox message: only tested for truth",
+    **{f'{_ESC_ESC}__init____mutmut_{n}':
+       'an initial SM entry that is not enabled (or one more of them): every use of _sm '
+       'skips an SM that is not enabled first (and _sm_written() sets entries 0-7 only)'
+       for n in (82, 83, 84, 86)},
+    **{f'{_ESC_ESC}_power_on__mutmut_{n}':
+       'a signed format for constants (and a divider of at most 3813) below 0x8000'
+       for n in (25, 71, 83, 104, 116)},
+    f'{_ESC_ESC}_update_dl_status__mutmut_26':
+        "'<h' for the DL status: it is 0x5613 or 0x5A33, below 0x8000",
+    f'{_ESC_ESC}check_watchdog__mutmut_21':
+        'last is never None in OP (entering OP sets it), so the interval is now - last '
+        'either way',
+    f'{_ESC_ESC}write__mutmut_5':
+        'end >= 0x1000 instead of >: a write ending at 0x1000 overlaps no SM and copies an '
+        'empty slice into the process RAM',
+    f'{_ESC_ESC}write__mutmut_21':
+        'control & 5 instead of & 4 for a mailbox SM: its mode bits are 2, so bit 0 is 0',
+    f'{_ESC_ESC}write__mutmut_41':
+        'address <= 0x1000 instead of <: a write at 0x1000 hands an empty slice to '
+        '_write_registers(), which touches no register then',
+    f'{_SEGMENT}process__mutmut_36':
+        'phase None instead of 0: only compared with _WRITE_PASS (1) and _READ_PASS (2)',
+    **{f'{_ESC_ESC}_update_dl_status__mutmut_{n}':
+       'a DL status constant + 1: bit 0 is set by 0x0003 already'
+       for n in (6, 7, 8, 13, 15, 16)},
+    f'{_ESC_ESC}_update_fmmus__mutmut_4':
+        'plain is a fast path: this makes ranges over process data SMs (and over mailboxes '
+        'that are off) take the slow one, Esc.read/Esc.write, which copy the same bytes and '
+        'mark the same output SM writes there',
+    f'{_ESC_ESC}_system_time_written__mutmut_4':
+        'a 9-byte copy of the 8-byte system time: only its bytes 0-3 are read',
+    f'{_ESC_ESC}_system_time_written__mutmut_17':
+        'the slice may reach byte 8 of the copy: only its bytes 0-3 are read',
+    f'{_ESC_ESC}_system_time_written__mutmut_22':
+        'a longer data slice (to the end of the datagram) only adds bytes after byte '
+        'high - 0x0910; that is >= 4 whenever the data runs on past it, and only bytes 0-3 '
+        'are read',
+    f'{_ESC_ESC}_system_time_written__mutmut_28':
+        'a 5th byte adds a multiple of 2^32 to the written time, which the difference '
+        'taken modulo 2^32 drops',
+    f'{_ESC_ESC}_system_time_written__mutmut_39':
+        "'<i' for the delay: a delay of 2^31 or more differs by 2^32, which the difference "
+        'taken modulo 2^32 drops',
+    f'{_ESC_ESC}_system_time_written__mutmut_48':
+        '- 2^31 instead of + 2^31 inside the modulo 2^32: they differ by 2^32',
+})
+
+_SII = 'ecat_arm_core.sii.'
+EQUIVALENT.update({
+    f'{_SII}x_parse_sii__mutmut_81': 'codec names are case-insensitive: LATIN-1 is latin-1',
+    f'{_SII}xǁ_Stringsǁdata__mutmut_9': 'codec names are case-insensitive: LATIN-1 is latin-1',
+    f'{_SII}x__flag__mutmut_3':
+        "'XXXX' instead of '' for a missing attribute: 'xxxx' is no more in ('1', 'true')",
+    f'{_SII}x__text__mutmut_11':
+        "a default for an empty text that cannot be empty there: the line before raises then",
+    f'{_SII}x_read_esi__mutmut_150':
+        '|= 1 for an attribute that is off: details starts at COE_SDO = 0x01 there already',
+    f'{_SII}x_read_esi__mutmut_165':
+        'ConfigData padded to 9 bytes instead of 8: only its first 8 are unpacked (<4H)',
+    f'{_SII}x_parse_sii__mutmut_91':
+        "b'XXXX' as the default SYNCM data: 4 bytes hold no 8-byte SM entry either, so "
+        'range(0, len - 7, 8) is empty, as for b\'\'',
+    **{f'{_SII}x_parse_sii__mutmut_{n}':
+       "b'XXXX' as the default PDO category: 4 bytes hold no 8-byte PDO header either, so "
+       '_parse_pdos() gives (), as for b\'\''
+       for n in (192, 201)},
+    f'{_SII}x_build_sii__mutmut_62':
+        "'<h' for the checksum word: crc8() is 0-255, which fits either way",
+    f'{_SII}x_build_sii__mutmut_185':
+        "signed formats for GENERAL: every value packed is below 0x80 (the string indices "
+        '0-3: name, order code and group are strings 1-3; CoE details use bits 0-5; the '
+        'ports word is at most 0x4444)',
+})
+
 
 def _without(text: str, *parts: str) -> str:
     for part in parts:

@@ -406,15 +406,20 @@ def parse_sii(image: bytes) -> SiiInfo:
         length = words[offset // 2 + 1] * 2
         categories.setdefault(kind, image[offset + 4:offset + 4 + length])
         offset += 4 + length
-    raw = categories.get(CAT_STRINGS, b'\x00')
-    strings, pos = [], 1
-    for _ in range(raw[0]):
-        strings.append(raw[pos + 1:pos + 1 + raw[pos]].decode('latin-1'))
-        pos += 1 + raw[pos]
-    syncm = categories.get(CAT_SYNCM, b'')
-    sms = tuple(SyncManager(*struct.unpack_from('<HHB', syncm, n), *syncm[n + 6:n + 8])
-                for n in range(0, len(syncm) - 7, 8))
-    names = tuple(strings)
+    try:  # a category shorter than the counts it holds
+        raw = categories.get(CAT_STRINGS, b'\x00')
+        strings, pos = [], 1
+        for _ in range(raw[0]):
+            strings.append(raw[pos + 1:pos + 1 + raw[pos]].decode('latin-1'))
+            pos += 1 + raw[pos]
+        syncm = categories.get(CAT_SYNCM, b'')
+        sms = tuple(SyncManager(*struct.unpack_from('<HHB', syncm, n), *syncm[n + 6:n + 8])
+                    for n in range(0, len(syncm) - 7, 8))
+        names = tuple(strings)
+        tx_pdos = _parse_pdos(categories.get(CAT_TXPDO, b''), names)
+        rx_pdos = _parse_pdos(categories.get(CAT_RXPDO, b''), names)
+    except (IndexError, struct.error):
+        raise ValueError('an SII category is shorter than the entries it counts') from None
 
     def u32(word: int) -> int:
         return words[word] | words[word + 1] << 16
@@ -427,8 +432,7 @@ def parse_sii(image: bytes) -> SiiInfo:
         protocols=words[WORD_PROTOCOLS], strings=names,
         general=categories.get(CAT_GENERAL, bytes(32)).ljust(32, b'\x00'),
         fmmus=tuple(categories.get(CAT_FMMU, b'')), sms=sms,
-        tx_pdos=_parse_pdos(categories.get(CAT_TXPDO, b''), names),
-        rx_pdos=_parse_pdos(categories.get(CAT_RXPDO, b''), names))
+        tx_pdos=tx_pdos, rx_pdos=rx_pdos)
 
 
 def mapping_entries(device: Device) -> list[Entry]:

@@ -42,6 +42,14 @@ COMMAND_TIMEOUT = base_parameters()['hardware']['command_timeout']
 MOST_TRAVEL = 0.005  # m, of the tool from the kill to the reset
 ACTIVE = ('joint2', 'joint4', 'joint6')
 SERVO = 'joint4_torque_servo'
+#: Fast DDS's default participant profile for the restarted servo: an id beyond the run's.
+RESTARTED_PROFILE = '''<?xml version="1.0" encoding="UTF-8"?>
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <participant profile_name="restarted_servo" is_default_profile="true">
+    <rtps><participantID>90</participantID></rtps>
+  </participant>
+</profiles>
+'''
 
 
 class Probe:
@@ -119,18 +127,20 @@ def test_killed_servo_trips_its_command_timeout_stops_the_arm_and_recovers_after
         probe.states[j] == 'Quick stop active' for j in ('joint2', 'joint6')), 60,
         'the command timeout and the quick stop of the others')
 
-    # SIGKILL sends no goodbye: the hardware holds the killed servo's participant alive until its
-    # lease runs out (Fast DDS: 20 s). A servo restarted before that came up, once in about a
-    # dozen runs, beside the dead participant whose ports it reused and never received
-    # /joint_states (a Fast DDS shared-memory hazard after a crash, eProsima/Fast-DDS#5053,
-    # #5469). The restart waits until the dead participant has left the graph.
-    probe.wait(lambda: SERVO not in probe.node.get_node_names(), 60,
-               'the killed servo to leave the graph')
+    # The restarted servo must not take the killed one's participant id: a process that takes
+    # a dead participant's id takes over its shared-memory port and clears it as a zombie,
+    # which deletes the segment the surviving participants still write to
+    # (eProsima/Fast-DDS#4728). Once in about a dozen runs the restarted servo then never got
+    # /joint_states, or the recorder never got its commands. A profile gives it an id no
+    # participant of this run had, so its ports are fresh.
+    profile = tmp_path / 'restarted_servo.xml'
+    profile.write_text(RESTARTED_PROFILE)
     restarted = subprocess.Popen(
         [sys.executable, '-c', 'import sys; from ecat_arm.nodes.torque_servo import main; '
          'sys.exit(main())', '--ros-args', '-r', f'__node:={SERVO}', '-p', 'use_sim_time:=true',
          '--params-file', str(params)],
-        env=ros_env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        env={**ros_env, 'FASTRTPS_DEFAULT_PROFILES_FILE': str(profile)}, stdout=log,
+        stderr=subprocess.STDOUT, start_new_session=True)
     processes.append(restarted)
     before = probe.commands
     probe.wait(lambda: probe.commands >= before + 100, 60, 'the restarted servo to command')

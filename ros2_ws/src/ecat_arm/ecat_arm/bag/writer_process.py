@@ -77,13 +77,15 @@ def writer_delay() -> float:
 
 
 @contextlib.contextmanager
-def sigint_deferred() -> Iterator[None]:
+def sigint_deferred() -> Iterator[list[int]]:
     """On the main thread: a SIGINT during the block is handed to the handler it would have
-    reached (KeyboardInterrupt by default) when the block ends; a second one at once."""
-    if threading.current_thread() is not threading.main_thread():
-        yield  # signals are delivered to the main thread only
-        return
+    reached (KeyboardInterrupt by default) when the block ends; a second one at once. Yields the
+    list of SIGINTs held (empty until one came): a loop can end the block at a point of its
+    choosing."""
     caught: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield caught  # signals are delivered to the main thread only
+        return
     previous = signal.getsignal(signal.SIGINT)
 
     def defer(signum: int, frame: Any) -> None:
@@ -93,7 +95,7 @@ def sigint_deferred() -> Iterator[None]:
 
     signal.signal(signal.SIGINT, defer)
     try:
-        yield
+        yield caught
     finally:
         signal.signal(signal.SIGINT, previous)
         if caught:

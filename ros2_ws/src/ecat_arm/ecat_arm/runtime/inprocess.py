@@ -117,33 +117,37 @@ def simulate(plan: RunPlan, *, on_progress: Progress | None = None,
         write = writer.writer.write if writer is not None else None
         start = time.perf_counter()
         next_report = start + PROGRESS_PERIOD
-        for k in range(cycles + 1):
-            t_ns = hardware.t_ns
-            state = hardware.state()
-            if write is not None:
-                for topic, data in hardware.messages(state):
-                    write(channels[topic], data, t_ns, t_ns)
-            for s in servos:
-                i = s.index
-                data = s.answer(t_ns, float(state.tau[i]), float(state.vm[i]),
-                                float(state.tau_m[i]))
-                command[s.index] = s.servo.u
+        # A Ctrl-C ends the run between two cycles, so the bag holds whole cycles only.
+        with sigint_deferred() as interrupted:
+            for k in range(cycles + 1):
+                if interrupted:
+                    break
+                t_ns = hardware.t_ns
+                state = hardware.state()
                 if write is not None:
-                    write(channels[s.topic], data, t_ns, t_ns)
-            for source in sources:
-                for topic, data, demand in source(t_ns, state):
-                    if write is not None:
+                    for topic, data in hardware.messages(state):
                         write(channels[topic], data, t_ns, t_ns)
-                    if topic == DESIRED_TORQUES:
-                        for s in servos:
-                            tau_d, v_ff = demand.get(s.joint, (None, 0.0))
-                            s.receive_desired(t_ns, tau_d, v_ff)
-            if k == cycles:
-                break  # the graph answers the last state too, but the plant stops there
-            hardware.advance(command, received)
-            if on_progress is not None and time.perf_counter() > next_report:
-                next_report += PROGRESS_PERIOD
-                on_progress(k * h)
+                for s in servos:
+                    i = s.index
+                    data = s.answer(t_ns, float(state.tau[i]), float(state.vm[i]),
+                                    float(state.tau_m[i]))
+                    command[s.index] = s.servo.u
+                    if write is not None:
+                        write(channels[s.topic], data, t_ns, t_ns)
+                for source in sources:
+                    for topic, data, demand in source(t_ns, state):
+                        if write is not None:
+                            write(channels[topic], data, t_ns, t_ns)
+                        if topic == DESIRED_TORQUES:
+                            for s in servos:
+                                tau_d, v_ff = demand.get(s.joint, (None, 0.0))
+                                s.receive_desired(t_ns, tau_d, v_ff)
+                if k == cycles:
+                    break  # the graph answers the last state too, but the plant stops there
+                hardware.advance(command, received)
+                if on_progress is not None and time.perf_counter() > next_report:
+                    next_report += PROGRESS_PERIOD
+                    on_progress(k * h)
     return InprocessResult(cycles, time.perf_counter() - start, h)
 
 

@@ -484,26 +484,15 @@ class EthercatBus:
     def exchange_lists(self, t: float, command_nm: list[float],
                        received: list[bool] | None = None) -> list[float]:
         """:meth:`exchange` on plain lists of n values (the per-cycle path of the hardware)."""
-        t = float(t)
-        if not math.isfinite(t) or (self._t_last is not None and t <= self._t_last):
-            raise ValueError(f'bus time must be finite and increasing, got t={t!r} after '
-                             f'{self._t_last!r}')
         n = len(self.drives)
         if len(command_nm) != n or (received is not None and len(received) != n):
             raise ValueError(f'command_nm and received must have {n} values each')
-        self._t_last = t
-        self.cycles += 1
+        t = float(t)
+        # A drive the master sees faulted this cycle (stop_all_on_fault): the dropout's first.
+        culprit = self._start_cycle(t)
         if self._last_output_t is None:  # the frame that brought the slaves to OP wrote them
             self._last_output_t = [t] * n
         drives = self.drives
-        culprit = -1  # a drive the master sees faulted this cycle (stop_all_on_fault)
-
-        if self._dropout is not None and self._on_bus[self._dropout[0]] \
-                and t >= self._dropout[1]:
-            self._on_bus[self._dropout[0]] = False
-            drives[self._dropout[0]].fault(FAULT_DRIVE_DROPPED_OUT,
-                FAULT_CAUSES[FAULT_DRIVE_DROPPED_OUT])
-            culprit = self._dropout[0]
 
         lost = self.draw_frame_loss()
         self.lost_frames += lost
@@ -614,21 +603,12 @@ class EthercatBus:
         I/O delay, max torque, quick stop. ``dropout`` applies as there; the master, the frame
         loss and the sync-manager watchdog are the wire's.
         """
-        t = float(t)
-        if not math.isfinite(t) or (self._t_last is not None and t <= self._t_last):
-            raise ValueError(f'bus time must be finite and increasing, got t={t!r} after '
-                             f'{self._t_last!r}')
         n = len(self.drives)
         if not len(buffers) == len(fresh) == len(op) == n:
             raise ValueError(f'buffers, fresh and op must have {n} values each')
-        self._t_last = t
-        self.cycles += 1
+        t = float(t)
+        self._start_cycle(t)
         self._invalidate()
-        if self._dropout is not None and self._on_bus[self._dropout[0]] \
-                and t >= self._dropout[1]:
-            self._on_bus[self._dropout[0]] = False
-            self.drives[self._dropout[0]].fault(FAULT_DRIVE_DROPPED_OUT,
-                FAULT_CAUSES[FAULT_DRIVE_DROPPED_OUT])
         applied = [0.0] * n
         entering = [0.0] * n
         for i in range(n):
@@ -664,6 +644,22 @@ class EthercatBus:
     def on_bus(self) -> tuple[bool, ...]:
         """Per drive: still on the bus (not dropped out)."""
         return tuple(self._on_bus)
+
+    def _start_cycle(self, t: float) -> int:
+        """The cycle's time (finite, increasing: ValueError otherwise) and count, and the
+        dropout when its time has come: returns the drive that dropped out now, else -1."""
+        if not math.isfinite(t) or (self._t_last is not None and t <= self._t_last):
+            raise ValueError(f'bus time must be finite and increasing, got t={t!r} after '
+                             f'{self._t_last!r}')
+        self._t_last = t
+        self.cycles += 1
+        if self._dropout is None or not self._on_bus[self._dropout[0]] \
+                or t < self._dropout[1]:
+            return -1
+        i = self._dropout[0]
+        self._on_bus[i] = False
+        self.drives[i].fault(FAULT_DRIVE_DROPPED_OUT, FAULT_CAUSES[FAULT_DRIVE_DROPPED_OUT])
+        return i
 
     def _drive_step(self, i: int, t: float, new_command: bool, al_op: bool,
                     entering: list[float]) -> tuple[State, float]:
